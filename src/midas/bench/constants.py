@@ -1,0 +1,45 @@
+"""Numbers shared by the whole benchmark, restated from VIMA-Bench (spec/vima-bench.md §0, §5, §6).
+
+Kept in one place because a compatible clone lives or dies by these values matching the original."""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Workspace (metres). The "left the workspace" failure test uses the same 2-D box.
+WORKSPACE_LOW = np.array([0.25, -0.5, 0.0])
+WORKSPACE_HIGH = np.array([0.75, 0.5, 0.3])
+WORKSPACE_CENTER = (0.5, 0.0)
+ACTION_LOW = np.array([0.25, -0.5], dtype=np.float32)
+ACTION_HIGH = np.array([0.75, 0.5], dtype=np.float32)
+
+# Heightmap used by the pose sampler and the oracles: 0.003125 m pixels give 160 x 320.
+PIXEL_SIZE = 0.003125
+HEIGHTMAP_SHAPE = (160, 320)
+
+# Physics.
+SIM_HZ = 240
+GRAVITY = -9.8
+SETTLE_SPEED = 5e-3  # m/s: a scene is static once every object is slower than this
+SETTLE_MAX_STEPS = 1000  # simulated steps, never wall-clock
+
+# Observations.
+IMAGE_HEIGHT = 128
+IMAGE_WIDTH = 256
+VIEWS = ("front", "top")
+
+# Segmentation ids (VIMA convention): plane 0, workspace 1, task objects after.
+PLANE_ID = 0
+WORKSPACE_ID = 1
+
+# End effectors, as encoded in obs["ee"].
+SUCTION = 0
+SPATULA = 1
+END_EFFECTORS = {"suction": SUCTION, "spatula": SPATULA}
+
+# Success tolerances.
+DEFAULT_POS_EPS = 0.01
+ROT_EPS = np.deg2rad(15.0)
+
+# Neutral grey used by the novel-concept tasks for prompt images (RGB 186/176/172).
+NEUTRAL_GREY = (186 / 255, 176 / 255, 172 / 255)

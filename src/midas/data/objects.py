@@ -1,0 +1,100 @@
+"""The object-centric view the policy consumes: one 32x32 crop and one bounding box per object per view.
+
+VIMA's policy never sees full frames; it sees each object cropped from its segmentation mask (spec/vima-bench.md
+§9). Computing this once, at data-generation time, is what lets training skip image decoding entirely. The same
+function runs at inference on live observations, so train and test crops are produced by identical code."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+from PIL import Image
+
+CROP_SIZE = 32
+VIEWS = ("front", "top")
+MIN_PIXELS = 2  # VIMA: a slot with fewer pixels in a view is zero-filled and masked out
+
+
+@dataclass
+class ObjectView:
+    """Objects of one image set (an observation or a prompt asset), across views.
+
+    crops:  uint8 (n_obj, n_views, 3, 32, 32)
+    bboxes: float32 (n_obj, n_views, 4) as VIMA's [x_centre, y_centre, h, w] in pixels
+    mask:   bool (n_obj, n_views), True where the object has >= 2 pixels in that view
+    """
+
+    crops: np.ndarray
+    bboxes: np.ndarray
+    mask: np.ndarray
+
+    @property
+    def n_objects(self) -> int:
+        return int(self.crops.shape[0])
+
+    @staticmethod
+    def empty(n_views: int = len(VIEWS)) -> "ObjectView":
+        return ObjectView(
+            np.zeros((0, n_views, 3, CROP_SIZE, CROP_SIZE), np.uint8),
+            np.zeros((0, n_views, 4), np.float32),
+            np.zeros((0, n_views), bool),
+        )
+
+
+def crop_object(rgb: np.ndarray, obj_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Crop one object: tight box from its mask, zero-pad the short side to a square, area-resize to 32x32.
+
+    `rgb` is (3, H, W) uint8. Returns (crop (3,32,32) uint8, bbox [xc, yc, h, w] float32) or None when the
+    mask has fewer than MIN_PIXELS pixels. Pixels outside the object are kept (as VIMA does: the crop is a box
+    of the image, not a masked cut-out)."""
+    ys, xs = np.nonzero(obj_mask)
+    if ys.size < MIN_PIXELS:
+        return None
+    y0, y1, x0, x1 = int(ys.min()), int(ys.max()), int(xs.min()), int(xs.max())
+    h, w = y1 - y0, x1 - x0
+    bbox = np.array([(x0 + x1) // 2, (y0 + y1) // 2, h, w], dtype=np.float32)
+    patch = rgb[:, y0 : y1 + 1, x0 : x1 + 1].transpose(1, 2, 0)
+    ph, pw = patch.shape[:2]
+    side = max(ph, pw)
+    square = np.zeros((side, side, 3), np.uint8)
+    oy, ox = (side - ph) // 2, (side - pw) // 2
+    square[oy : oy + ph, ox : ox + pw] = patch
+    resized = Image.fromarray(square).resize((CROP_SIZE, CROP_SIZE), Image.Resampling.BOX)
+    return np.asarray(resized, dtype=np.uint8).transpose(2, 0, 1).copy(), bbox
+
+
+def extract_objects(
+    rgb: Mapping[str, np.ndarray],
+    segm: Mapping[str, np.ndarray],
+    obj_ids: Sequence[int],
+    views: Sequence[str] = VIEWS,
+) -> ObjectView:
+    """Object slots in the given id order (VIMA: the order of `obj_id_to_info`), views in `views` order."""
+    n, v = len(obj_ids), len(views)
+    crops = np.zeros((n, v, 3, CROP_SIZE, CROP_SIZE), np.uint8)
+    bboxes = np.zeros((n, v, 4), np.float32)
+    mask = np.zeros((n, v), bool)
+    for j, view in enumerate(views):
+        image, seg = np.asarray(rgb[view]), np.asarray(segm[view])
+        for i, oid in enumerate(obj_ids):
+            out = crop_object(image, seg == oid)
+            if out is not None:
+                crops[i, j], bboxes[i, j] = out
+                mask[i, j] = True
+    return ObjectView(crops, bboxes, mask)
+
+
+def extract_prompt_asset(asset: Mapping, views: Sequence[str] = VIEWS) -> ObjectView:
+    """Object tokens of one prompt placeholder.
+
+    Object assets (placeholder_type "object") show one object whose mask value is 0 on a 255 background: one
+    slot. Scene assets list their objects in `segm["obj_info"]`: one slot per listed object, in list order."""
+    kind = asset.get("placeholder_type", "object")
+    info = asset["segm"].get("obj_info")
+    if kind == "object":
+        ids = [int(info["obj_id"]) if isinstance(info, Mapping) else 0]
+    else:
+        ids = [int(o["obj_id"]) for o in (info or [])]
+    return extract_objects(asset["rgb"], asset["segm"], ids, views)
