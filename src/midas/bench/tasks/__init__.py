@@ -1,0 +1,44 @@
+"""Task registry under VIMA's names, their old aliases, and the paper's T-numbers."""
+
+from __future__ import annotations
+
+from midas.bench.tasks.base import Scene, Task
+from midas.bench.tasks.rearrange import Rearrange
+from midas.bench.tasks.rotate import Rotate
+from midas.bench.tasks.sweep import SweepWithoutExceeding
+from midas.bench.tasks.visual_manipulation import VisualManipulation
+
+TASK_NUMBERS = {
+    "visual_manipulation": 1, "scene_understanding": 2, "rotate": 3, "rearrange": 4, "rearrange_then_restore": 5,
+    "novel_adj": 6, "novel_noun": 7, "novel_adj_and_noun": 8, "twist": 9, "follow_motion": 10, "follow_order": 11,
+    "sweep_without_exceeding": 12, "sweep_without_touching": 13, "same_texture": 14, "same_shape": 15,
+    "manipulate_old_neighbor": 16, "pick_in_order_then_restore": 17, "move_then_rotate": 18,
+    "rotate_then_move": 19, "move_then_stack": 20, "stack_then_move": 21,
+}  # fmt: skip
+
+TASKS: dict[str, type[Task]] = {
+    cls.name: cls for cls in (VisualManipulation, Rotate, Rearrange, SweepWithoutExceeding)
+}
+
+
+def resolve_task(name: str) -> str:
+    """Canonical task name for a VIMA name, an old alias, a `group/name` key or a T-number ("T3", "3")."""
+    key = name.strip().split("/")[-1]
+    if key.upper().startswith("T") and key[1:].isdigit():
+        key = key[1:]
+    if key.isdigit():
+        by_number = {n: t for t, n in TASK_NUMBERS.items()}
+        key = by_number.get(int(key), key)
+    for cls in TASKS.values():
+        if key in cls.aliases:
+            key = cls.name
+    if key not in TASKS:
+        raise ValueError(f"unknown task {name!r}; valid tasks: {', '.join(TASKS)}")
+    return key
+
+
+def make_task(name: str, **kwargs) -> Task:
+    return TASKS[resolve_task(name)](**kwargs)
+
+
+__all__ = ["TASKS", "TASK_NUMBERS", "Scene", "Task", "make_task", "resolve_task"]

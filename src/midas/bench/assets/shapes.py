@@ -1,0 +1,128 @@
+"""The shape encyclopedia: every object of VIMA-Bench (spec/vima-bench.md §4) with its size, symmetry and profile.
+
+Names, roles, sizes, symmetries and profiles are restated from the §4 table, in its order, because prompts,
+partitions and success checks refer to shapes by these exact names and numbers.
+
+Deliberate differences from the §4 table (our meshes are built procedurally, so every object needs a real
+volume, and a few §4 numbers describe a template rather than the object you see):
+
+- bowl: §4 gives z = 0; we use 0.05 m, a dish with a floor and a flared wall, so objects can sit "in" it.
+- frame: §4 gives z = 0; we use 0.01 m, a flat square outline with 0.015 m bars that objects can lie inside.
+- square: §4 gives (0.2, 0.04, 0.001). We read 0.2 m as the side and 0.04 m as the bar width of a hollow square
+  outline, so the footprint is (0.2, 0.2) and the height 0.005 m. The pose sampler needs the real footprint:
+  with (0.2, 0.04) it would let objects land on the outline.
+- three-sided rectangle: §4 gives z = 0; we use 0.003 m walls. They stay low on purpose. In T13 the line spans
+  the whole opening, so swept blocks have to cross a marking, and 0.02 m walls would make the task impossible.
+- line: §4 gives z = 0.001 m; we use 0.003 m, the same as the rectangle, so the two markings look alike.
+
+Sampled sizes use one scale factor for all three axes. §4's random ranges (hexagon, pentagon, star: 0.128-0.144
+with z 0.032-0.036; container: 0.15-0.17 square) all have the same low/high ratio on every axis. One factor
+keeps a regular polygon regular and a container square, which is what the symmetry and profile values assume.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class ShapeSpec:
+    """One object kind: what the task generators, the prompt text and the success checks need to know.
+
+    ``symmetry`` is the smallest yaw that maps the shape onto itself, as §4 gives it: 2π means none, and 0 or None
+    mean rotation is never checked for this shape (ring 0, round None, exactly as the table says).
+    """
+
+    name: str
+    kind: str  # "dragged" | "base" | "sweep"
+    size_low: tuple[float, float, float]
+    size_high: tuple[float, float, float]
+    symmetry: float | None
+    profile: str | None  # "square" | "circle" | None (T15)
+    hollow: bool = False
+    alias: tuple[str, ...] = ()
+    novel_name: tuple[str, ...] = ()
+
+    def sample_size(self, rng: np.random.Generator) -> np.ndarray:
+        """Draw a size in [size_low, size_high] with one scale factor for all axes (see the module docstring)."""
+        low = np.asarray(self.size_low, dtype=np.float64)
+        high = np.asarray(self.size_high, dtype=np.float64)
+        return low + rng.uniform() * (high - low)
+
+
+def _fixed(x: float, y: float, z: float) -> dict[str, tuple[float, float, float]]:
+    return {"size_low": (x, y, z), "size_high": (x, y, z)}
+
+
+_LETTER = _fixed(0.144, 0.144, 0.036)
+_KIT = _fixed(0.128, 0.128, 0.032)
+_RANDOM_KIT = {"size_low": (0.128, 0.128, 0.032), "size_high": (0.144, 0.144, 0.036)}
+
+_TABLE: tuple[ShapeSpec, ...] = (
+    ShapeSpec("letter A", "dragged", **_LETTER, symmetry=TWO_PI, profile=None),
+    ShapeSpec("letter E", "dragged", **_LETTER, symmetry=TWO_PI, profile=None),
+    ShapeSpec("letter G", "dragged", **_LETTER, symmetry=TWO_PI, profile=None),
+    ShapeSpec("letter T", "dragged", **_LETTER, symmetry=TWO_PI, profile=None),
+    ShapeSpec("letter V", "dragged", **_LETTER, symmetry=TWO_PI, profile=None),
+    ShapeSpec("letter M", "dragged", **_fixed(0.136, 0.136, 0.034), symmetry=TWO_PI, profile=None),
+    ShapeSpec("letter R", "dragged", **_LETTER, symmetry=TWO_PI, profile=None),
+    ShapeSpec("block", "dragged", **_fixed(0.07, 0.07, 0.07), symmetry=math.pi / 4, profile="square", alias=("cube",)),
+    ShapeSpec("shorter block", "dragged", **_fixed(0.07, 0.07, 0.03), symmetry=math.pi / 4, profile="square"),
+    ShapeSpec("cross", "dragged", **_KIT, symmetry=math.pi, profile=None),
+    ShapeSpec("diamond", "dragged", **_KIT, symmetry=math.pi, profile=None),
+    ShapeSpec("triangle", "dragged", **_KIT, symmetry=TWO_PI / 3, profile=None),
+    ShapeSpec("flower", "dragged", **_LETTER, symmetry=math.pi / 2, profile=None),
+    ShapeSpec("heart", "dragged", **_LETTER, symmetry=TWO_PI, profile=None),
+    ShapeSpec("hexagon", "dragged", **_RANDOM_KIT, symmetry=math.pi / 3, profile=None),
+    ShapeSpec("pentagon", "dragged", **_RANDOM_KIT, symmetry=TWO_PI / 5, profile=None),
+    ShapeSpec("star", "dragged", **_RANDOM_KIT, symmetry=TWO_PI / 5, profile=None),
+    ShapeSpec("L-shaped block", "dragged", **_KIT, symmetry=TWO_PI, profile=None, alias=("L-shape",)),
+    ShapeSpec("ring", "dragged", **_KIT, symmetry=0.0, profile="circle"),
+    ShapeSpec("round", "dragged", **_KIT, symmetry=None, profile="circle"),
+    ShapeSpec("bowl", "base", **_fixed(0.17, 0.17, 0.05), symmetry=0.0, profile="circle"),
+    ShapeSpec(
+        "frame", "base", **_fixed(0.225, 0.225, 0.01), symmetry=None, profile="square", hollow=True, novel_name=("zone",)
+    ),
+    ShapeSpec("container", "base", size_low=(0.15, 0.15, 0.05), size_high=(0.17, 0.17, 0.05), symmetry=None, profile="square"),
+    ShapeSpec("square", "base", **_fixed(0.2, 0.2, 0.005), symmetry=None, profile="square", hollow=True),
+    ShapeSpec("pallet", "base", **_fixed(0.21, 0.175, 0.035), symmetry=None, profile="square"),
+    ShapeSpec("pan", "base", **_fixed(0.16, 0.24, 0.03), symmetry=0.0, profile="circle"),
+    ShapeSpec("small block", "sweep", **_fixed(0.03, 0.03, 0.03), symmetry=None, profile=None),
+    ShapeSpec("three-sided rectangle", "sweep", **_fixed(0.2, 0.2, 0.003), symmetry=None, profile=None),
+    ShapeSpec("line", "sweep", **_fixed(0.25, 0.04, 0.003), symmetry=None, profile=None),
+)
+
+SHAPES: dict[str, ShapeSpec] = {spec.name: spec for spec in _TABLE}
+_BY_ALIAS: dict[str, ShapeSpec] = {alias: spec for spec in _TABLE for alias in spec.alias}
+
+
+def get_shape(name: str) -> ShapeSpec:
+    """Look a shape up by its VIMA name or alias ("cube", "L-shape"); the error lists what would have worked."""
+    spec = SHAPES.get(name) or _BY_ALIAS.get(name)
+    if spec is None:
+        valid = ", ".join(list(SHAPES) + list(_BY_ALIAS))
+        raise KeyError(f"unknown shape {name!r}; valid names: {valid}")
+    return spec
+
+
+_LETTERS_TRAIN = ("letter A", "letter E", "letter G", "letter M", "letter T", "letter V")
+
+# Named sets from §4, in the order §4 lists them.
+TRAIN_DRAGGED: tuple[str, ...] = _LETTERS_TRAIN + (
+    "block", "cross", "triangle", "flower", "heart", "ring", "pentagon", "L-shaped block",
+)
+TRAIN_ASYMMETRIC: tuple[str, ...] = _LETTERS_TRAIN + ("heart", "L-shaped block")
+TRAIN_BASE: tuple[str, ...] = ("bowl", "frame", "container", "square")
+L3_DRAGGED: tuple[str, ...] = ("letter R", "diamond", "hexagon", "round", "star")
+L3_BASE: tuple[str, ...] = ("pallet", "pan")
+DEFAULT_DRAGGED: tuple[str, ...] = TRAIN_DRAGGED + L3_DRAGGED
+DEFAULT_BASE: tuple[str, ...] = ("pan", "bowl", "frame", "square", "container", "pallet")
+# T3/T9 defaults: every dragged shape without rotational symmetry, derived from the table so it cannot drift.
+ROTATION_SHAPES: tuple[str, ...] = tuple(
+    spec.name for spec in _TABLE if spec.name in DEFAULT_DRAGGED and spec.symmetry == TWO_PI
+)

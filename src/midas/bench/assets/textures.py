@@ -1,0 +1,374 @@
+"""The texture encyclopedia: VIMA-Bench's 82 textures (spec/vima-bench.md §4), flat colours plus procedural look-alikes.
+
+Names, order, the nine RGB values and the named sets are restated from §4: partitions and prompts refer to
+textures by these names, and the default half-splits depend on the order. VIMA ships the patterned textures
+as image files. We draw recognisable stand-ins instead, with vectorised numpy and fixed seeds, so every process
+and every machine gets the same pixels.
+
+A dark texture takes every colour of its palette down by 0.3 in HSV value, clipped at 0. §4 states this for
+flat colours, and applying the same rule to patterned ones keeps "darker" meaning one thing in T6.
+"""
+
+from __future__ import annotations
+
+import colorsys
+import functools
+import math
+import os
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from midas.bench.assets.meshes import cache_dir
+
+_VERSION = 1  # bump when any generated image changes, so cached PNGs are redrawn
+_SIZE = 256
+
+RGB = tuple[float, float, float]
+
+# §4 flat colours, in §4's texture order.
+_COLORS: dict[str, RGB] = {
+    "blue": (0.306, 0.475, 0.655),
+    "red": (1.0, 0.341, 0.349),
+    "green": (0.349, 0.663, 0.310),
+    "orange": (0.949, 0.557, 0.169),
+    "yellow": (0.929, 0.788, 0.282),
+    "purple": (0.690, 0.478, 0.631),
+    "pink": (1.0, 0.616, 0.655),
+    "cyan": (0.463, 0.718, 0.698),
+    "olive": (0.502, 0.502, 0.0),
+}
+_PATTERN_COLORS = ("red", "yellow", "green", "blue", "purple")
+_PAIRS = tuple((a, b) for i, a in enumerate(_PATTERN_COLORS) for b in _PATTERN_COLORS[i + 1 :])
+_NO_DARK = ("olive",)
+
+# Backgrounds of the one-colour patterns, and the representative colour of each image texture (used for text and
+# as a fallback wherever a single colour is needed). The image generators below paint with the same values.
+_SWIRL_BACKGROUND: RGB = (0.96, 0.96, 0.95)
+_PAISLEY_BACKGROUND: RGB = (0.97, 0.93, 0.83)
+_IMAGE_RGB: dict[str, RGB] = {
+    "brick": (0.62, 0.27, 0.20),
+    "tiles": (0.86, 0.86, 0.86),
+    "wooden": (0.62, 0.43, 0.25),
+    "granite": (0.55, 0.55, 0.56),
+    "plastic": (0.84, 0.88, 0.92),
+    "polka dot": (0.95, 0.95, 0.95),
+    "checkerboard": (0.5, 0.5, 0.5),
+    "tiger": (0.93, 0.53, 0.12),
+    "magma": (0.55, 0.12, 0.04),
+    "rainbow": (0.6, 0.6, 0.6),
+}
+
+
+def darken(rgb: RGB) -> RGB:
+    """§4's dark variant: HSV value minus 0.3, clipped at 0."""
+    h, s, v = colorsys.rgb_to_hsv(*rgb)
+    r, g, b = colorsys.hsv_to_rgb(h, s, max(v - 0.3, 0.0))
+    return (r, g, b)
+
+
+@dataclass(frozen=True)
+class TextureSpec:
+    """One texture. ``rgb`` is the flat colour, or the dominant colour of a patterned texture."""
+
+    name: str
+    kind: str  # "color" | "stripe" | "polka dot" | "swirl" | "paisley" | "image"
+    rgb: RGB
+    colors: tuple[str, ...] = ()
+    dark: bool = False
+
+    def image(self) -> np.ndarray | None:
+        """(256, 256, 3) uint8 procedural image (read-only, shared); None for a flat colour."""
+        return None if self.kind == "color" else _render(self.name)
+
+
+def _base_entries() -> list[TextureSpec]:
+    entries = [TextureSpec(name, "image", rgb) for name, rgb in _IMAGE_RGB.items()]
+    for kind in ("stripe", "polka dot"):
+        entries += [TextureSpec(f"{a} and {b} {kind}", kind, _COLORS[a], (a, b)) for a, b in _PAIRS]
+    for kind in ("swirl", "paisley"):
+        entries += [TextureSpec(f"{c} {kind}", kind, _COLORS[c], (c,)) for c in _PATTERN_COLORS]
+    entries += [TextureSpec(c, "color", rgb, (c,)) for c, rgb in _COLORS.items()]
+    return entries
+
+
+def _dark(spec: TextureSpec) -> TextureSpec:
+    return TextureSpec(f"dark {spec.name}", spec.kind, darken(spec.rgb), spec.colors, dark=True)
+
+
+def _has_dark(spec: TextureSpec) -> bool:
+    return spec.kind not in ("image", "paisley") and spec.name not in _NO_DARK
+
+
+_BASE = _base_entries()
+BASE_ORDER: tuple[str, ...] = tuple(s.name for s in _BASE)
+TEXTURES: dict[str, TextureSpec] = {s.name: s for s in _BASE + [_dark(s) for s in _BASE if _has_dark(s)]}
+
+
+def get_texture(name: str) -> TextureSpec:
+    """Look a texture up by its exact name; the error lists every valid one."""
+    try:
+        return TEXTURES[name]
+    except KeyError:
+        raise KeyError(f"unknown texture {name!r}; valid names: {', '.join(TEXTURES)}") from None
+
+
+def _with_dark(names: tuple[str, ...]) -> tuple[str, ...]:
+    return tuple(n for name in names for n in (name, f"dark {name}"))
+
+
+# Named sets of §4.
+COLOR_SET_1: tuple[str, ...] = (
+    "red", "green", "yellow", "granite", "polka dot", "tiger", "rainbow",
+    "red and yellow stripe", "yellow and green stripe",
+    "red and yellow polka dot", "red and green polka dot", "red and blue polka dot",
+    "yellow and blue polka dot", "green and blue polka dot",
+    "red swirl", "green swirl", "red paisley", "yellow paisley", "green paisley",
+)  # fmt: skip
+COLOR_SET_2: tuple[str, ...] = (
+    "blue", "purple", "cyan", "olive", "tiles", "wooden", "plastic", "checkerboard",
+    "red and blue stripe", "yellow and blue stripe", "red and purple stripe", "yellow and purple stripe",
+    "green and purple stripe", "blue and purple stripe",
+    "yellow and purple polka dot", "green and purple polka dot", "blue and purple polka dot",
+    "purple swirl", "blue swirl", "blue paisley",
+)  # fmt: skip
+NEVER_IN_TRAIN: tuple[str, ...] = (
+    "brick", "magma", "red and green stripe", "green and blue stripe", "red and purple polka dot",
+    "yellow and green polka dot", "yellow swirl", "purple paisley", "orange", "pink",
+)  # fmt: skip
+# T6 train: red, green, yellow and set 1's stripes, polka dots and swirls (all red/yellow/green based), each
+# followed by its dark version. The L2 set does the same for set 2's blue/purple-based entries and cyan.
+T6_TRAIN: tuple[str, ...] = _with_dark(
+    ("red", "green", "yellow")
+    + tuple(n for n in COLOR_SET_1 if TEXTURES[n].kind in ("stripe", "polka dot", "swirl"))
+)
+T6_L2: tuple[str, ...] = _with_dark(
+    ("blue", "purple", "cyan")
+    + tuple(n for n in COLOR_SET_2 if TEXTURES[n].kind in ("stripe", "polka dot", "swirl"))
+)
+DEFAULT_DRAGGED: tuple[str, ...] = BASE_ORDER[:24]
+DEFAULT_BASE: tuple[str, ...] = BASE_ORDER[24:]
+# T6/T8 default dragged list: every base entry that has a dark version, each followed by it (33 pairs = 66).
+T6_DEFAULT_DRAGGED: tuple[str, ...] = _with_dark(tuple(s.name for s in _BASE if _has_dark(s)))
+
+
+def texture_file(name: str) -> str | None:
+    """PNG of a patterned texture for pybullet's ``loadTexture``, drawn once per cache; None for a flat colour."""
+    image = get_texture(name).image()
+    if image is None:
+        return None
+    folder = cache_dir() / "textures"
+    folder.mkdir(exist_ok=True)
+    path = folder / f"{name.replace(' ', '_')}-v{_VERSION}.png"
+    if not path.exists():
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=path.name + ".", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                Image.fromarray(image).save(fh, format="PNG")
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+    return str(path)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Drawing. Patterns produce a label map that a palette colours, so a dark variant is the same map with a dark
+# palette and both exact §4 colours appear in the pixels. Image textures paint continuous colour directly.
+
+_Y, _X = np.mgrid[0:_SIZE, 0:_SIZE].astype(np.float64)
+
+
+def _paint(labels: np.ndarray, palette: list[RGB]) -> np.ndarray:
+    return np.round(np.asarray(palette) * 255).astype(np.uint8)[labels]
+
+
+def _to_uint8(img: np.ndarray) -> np.ndarray:
+    return np.round(np.clip(img, 0.0, 1.0) * 255).astype(np.uint8)
+
+
+def _value_noise(rng: np.random.Generator, cells: int) -> np.ndarray:
+    """Smooth noise in [0, 1]: random values on a cells x cells grid, interpolated with a smoothstep."""
+    grid = rng.uniform(size=(cells + 1, cells + 1))
+    gx, gy = _X * cells / _SIZE, _Y * cells / _SIZE
+    ix, iy = gx.astype(int), gy.astype(int)
+    fx, fy = gx - ix, gy - iy
+    fx, fy = fx * fx * (3 - 2 * fx), fy * fy * (3 - 2 * fy)
+    top = grid[iy, ix] * (1 - fx) + grid[iy, ix + 1] * fx
+    bottom = grid[iy + 1, ix] * (1 - fx) + grid[iy + 1, ix + 1] * fx
+    return top * (1 - fy) + bottom * fy
+
+
+def _fractal(rng: np.random.Generator, octaves: int, cells: int = 4) -> np.ndarray:
+    total = sum(_value_noise(rng, cells * 2**o) * 0.5**o for o in range(octaves))
+    return total / sum(0.5**o for o in range(octaves))
+
+
+def _mix(a: RGB, b: RGB, t: np.ndarray) -> np.ndarray:
+    return np.asarray(a) * (1 - t[..., None]) + np.asarray(b) * t[..., None]
+
+
+def _stripe_labels() -> np.ndarray:
+    return (((_X + _Y) // 45) % 2).astype(np.intp)  # diagonal bands about 32 px wide
+
+
+def _dot_labels(period: float = 64.0, radius: float = 14.0) -> np.ndarray:
+    """Dots on two interleaved square lattices (the classic staggered polka-dot layout)."""
+    hit = np.zeros(_X.shape, dtype=bool)
+    for offset in (0.0, period / 2):
+        dx = (_X - offset + period / 2) % period - period / 2
+        dy = (_Y - offset + period / 2) % period - period / 2
+        hit |= dx * dx + dy * dy <= radius * radius
+    return hit.astype(np.intp)
+
+
+def _swirl_labels() -> np.ndarray:
+    dx, dy = _X - _SIZE / 2 + 0.5, _Y - _SIZE / 2 + 0.5
+    r, theta = np.hypot(dx, dy), np.arctan2(dy, dx)
+    return (np.sin(3 * theta + r / 9.0) > 0).astype(np.intp)  # three arms winding out from the centre
+
+
+def _paisley_labels() -> np.ndarray:
+    """Curled teardrops: a round head, a tapering tail bent into a hook, and an eye in the head."""
+    rng = np.random.default_rng(7)
+    labels = np.zeros(_X.shape, dtype=np.intp)
+    tail, half_angle = 2.6, math.asin(1 / 2.6)
+    scale = 22.0
+    for row in range(3):
+        for col in range(3):
+            cx = 42 + col * 86 + (row % 2) * 30
+            cy = 40 + row * 88
+            phi = rng.uniform(0, 2 * math.pi)
+            c, s = math.cos(phi), math.sin(phi)
+            u = ((_X - cx) * c + (_Y - cy) * s) / scale
+            v = (-(_X - cx) * s + (_Y - cy) * c) / scale
+            bend = 1.1 * (np.hypot(u, v) / tail) ** 2  # curl grows toward the tip
+            u, v = u * np.cos(bend) - v * np.sin(bend), u * np.sin(bend) + v * np.cos(bend)
+            head = u * u + v * v <= 1.0
+            cone = (u >= 0) & (u <= tail) & (np.abs(v) <= (tail - u) * math.tan(half_angle))
+            eye = (u - 0.05) ** 2 + v * v <= 0.45**2
+            pupil = (u - 0.05) ** 2 + v * v <= 0.2**2
+            labels[(head | cone) & ~eye] = 1
+            labels[eye] = 0
+            labels[pupil] = 1
+    return labels
+
+
+def _brick() -> np.ndarray:
+    rng = np.random.default_rng(11)
+    row = (_Y // 32).astype(int)
+    shifted = _X + (row % 2) * 32
+    col = (shifted // 64).astype(int)
+    mortar = (_Y % 32 < 4) | (shifted % 64 < 4)
+    shade = rng.uniform(0.85, 1.12, size=(row.max() + 1, col.max() + 1))[row, col]
+    grain = 0.94 + 0.12 * _value_noise(rng, 32)
+    img = np.asarray(_IMAGE_RGB["brick"]) * (shade * grain)[..., None]
+    img[mortar] = (0.80, 0.78, 0.74)
+    return _to_uint8(img)
+
+
+def _tiles() -> np.ndarray:
+    rng = np.random.default_rng(12)
+    grout = (_X % 64 < 4) | (_Y % 64 < 4)
+    checker = ((_X // 64 + _Y // 64) % 2).astype(bool)
+    base = np.where(checker, 0.95, 0.78) + 0.03 * (_value_noise(rng, 16) - 0.5)
+    img = np.repeat(base[..., None], 3, axis=2)
+    img[grout] = (0.42, 0.42, 0.44)
+    return _to_uint8(img)
+
+
+def _wooden() -> np.ndarray:
+    rng = np.random.default_rng(13)
+    warp = _fractal(rng, 3, cells=3)
+    rings = 0.5 + 0.5 * np.sin(2 * math.pi * (_Y / _SIZE * 7 + 1.6 * warp))
+    streaks = _value_noise(rng, 64) * 0.25
+    t = np.clip(rings**3 * 0.8 + streaks, 0, 1)
+    return _to_uint8(_mix((0.74, 0.54, 0.33), (0.42, 0.26, 0.13), t))
+
+
+def _granite() -> np.ndarray:
+    """Mid grey with blobs of black mica, white quartz and pink feldspar: thresholded fine noise, not pixel static."""
+    rng = np.random.default_rng(14)
+    grey = 0.52 + 0.14 * (_fractal(rng, 3, cells=8) - 0.5) + 0.05 * (rng.uniform(size=_X.shape) - 0.5)
+    img = np.repeat(grey[..., None], 3, axis=2)
+    for color, threshold in (((0.72, 0.58, 0.55), 0.74), ((0.9, 0.89, 0.88), 0.76), ((0.12, 0.12, 0.13), 0.72)):
+        img[_value_noise(rng, 48) > threshold] = color
+    return _to_uint8(img)
+
+
+def _plastic() -> np.ndarray:
+    rng = np.random.default_rng(15)
+    gloss = np.exp(-(((_X - 80) / 90) ** 2 + ((_Y - 70) / 70) ** 2)) * 0.12
+    noise = 0.015 * (_value_noise(rng, 32) - 0.5)
+    return _to_uint8(np.asarray(_IMAGE_RGB["plastic"]) + (gloss + noise)[..., None])
+
+
+def _polka_image() -> np.ndarray:
+    return _paint(_dot_labels(period=56.0, radius=15.0), [(0.95, 0.95, 0.95), (0.05, 0.05, 0.05)])
+
+
+def _checkerboard() -> np.ndarray:
+    return _paint(((_X // 32 + _Y // 32) % 2).astype(np.intp), [(0.95, 0.95, 0.95), (0.05, 0.05, 0.05)])
+
+
+def _tiger() -> np.ndarray:
+    rng = np.random.default_rng(16)
+    warp = _fractal(rng, 3, cells=3)
+    wave = np.sin(2 * math.pi * (_X / _SIZE * 6 + 0.9 * warp + 0.15 * np.sin(_Y / 40)))
+    width = 0.45 + 0.35 * _value_noise(rng, 6)  # stripes thicken and thin along their length
+    stripe = wave > 1 - width
+    img = _mix(_IMAGE_RGB["tiger"], (0.98, 0.72, 0.35), _value_noise(rng, 8) * 0.6)
+    img[stripe] = (0.06, 0.05, 0.04)
+    return _to_uint8(img)
+
+
+def _magma() -> np.ndarray:
+    rng = np.random.default_rng(17)
+    turbulence = np.abs(2 * _fractal(rng, 5, cells=3) - 1)
+    heat = np.clip(1 - turbulence * 3.2, 0, 1) ** 1.5  # bright cracks where the noise crosses its midpoint
+    stops = [0.0, 0.35, 0.7, 1.0]
+    palette = np.array([(0.05, 0.02, 0.02), (0.45, 0.06, 0.03), (0.95, 0.35, 0.05), (1.0, 0.85, 0.3)])
+    img = np.stack([np.interp(heat, stops, palette[:, ch]) for ch in range(3)], axis=-1)
+    return _to_uint8(img)
+
+
+def _rainbow() -> np.ndarray:
+    bands = [(0.9, 0.1, 0.1), (1.0, 0.5, 0.0), (1.0, 0.9, 0.1), (0.2, 0.75, 0.2),
+             (0.15, 0.45, 0.95), (0.3, 0.2, 0.7), (0.6, 0.25, 0.8)]  # fmt: skip
+    return _paint((_X * len(bands) // _SIZE).astype(np.intp), bands)
+
+
+_IMAGES: dict[str, Callable[[], np.ndarray]] = {
+    "brick": _brick,
+    "tiles": _tiles,
+    "wooden": _wooden,
+    "granite": _granite,
+    "plastic": _plastic,
+    "polka dot": _polka_image,
+    "checkerboard": _checkerboard,
+    "tiger": _tiger,
+    "magma": _magma,
+    "rainbow": _rainbow,
+}
+
+
+@functools.lru_cache(maxsize=None)
+def _render(name: str) -> np.ndarray:
+    spec = TEXTURES[name]
+    if spec.kind == "image":
+        image = _IMAGES[name]()
+    else:
+        colors = [_COLORS[c] for c in spec.colors]
+        labels, palette = {
+            "stripe": lambda: (_stripe_labels(), colors),
+            "polka dot": lambda: (_dot_labels(), colors),  # dots of the second colour on the first
+            "swirl": lambda: (_swirl_labels(), [_SWIRL_BACKGROUND, *colors]),
+            "paisley": lambda: (_paisley_labels(), [_PAISLEY_BACKGROUND, *colors]),
+        }[spec.kind]()
+        image = _paint(labels, [darken(c) for c in palette] if spec.dark else palette)
+    image.setflags(write=False)
+    return image

@@ -1,0 +1,83 @@
+"""The two observation cameras, as exact orthographic projections.
+
+VIMA-Bench places its cameras ~1 km away with a ~0.03° field of view to get an almost orthographic image
+(spec/vima-bench.md §5). We render a true orthographic projection instead: the same pixel <-> world mapping
+(256 px per metre in both views; top: row = 256 (x - 0.25), col = 256 (y + 0.5); front: looking down at 45°,
+row ≈ 183 x - 17 on the table), without the depth-precision problems of a camera 1 km away."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from midas.bench.constants import IMAGE_HEIGHT, IMAGE_WIDTH
+
+PIXELS_PER_METRE = 256.0
+_HALF_W = IMAGE_WIDTH / PIXELS_PER_METRE / 2  # 0.5 m
+_HALF_H = IMAGE_HEIGHT / PIXELS_PER_METRE / 2  # 0.25 m
+_S = np.sqrt(0.5)
+
+
+def _ortho(left: float, right: float, bottom: float, top: float, near: float, far: float) -> list[float]:
+    """OpenGL orthographic matrix, column-major as pybullet expects."""
+    return [
+        2 / (right - left), 0, 0, 0,
+        0, 2 / (top - bottom), 0, 0,
+        0, 0, -2 / (far - near), 0,
+        -(right + left) / (right - left), -(top + bottom) / (top - bottom), -(far + near) / (far - near), 1,
+    ]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Camera:
+    name: str
+    eye: tuple[float, float, float]
+    target: tuple[float, float, float]
+    up: tuple[float, float, float]
+
+    @property
+    def view_matrix(self) -> list[float]:
+        return list(p.computeViewMatrix(self.eye, self.target, self.up))
+
+    @property
+    def projection_matrix(self) -> list[float]:
+        return _ortho(-_HALF_W, _HALF_W, -_HALF_H, _HALF_H, 0.1, 5.0)
+
+
+# Top: straight down over the workspace centre; image "up" is -x so rows grow with x, columns with y.
+TOP = Camera("top", eye=(0.5, 0.0, 2.0), target=(0.5, 0.0, 0.0), up=(-1.0, 0.0, 0.0))
+# Front: from +x, 45° down, aimed so that the table maps to row ≈ 183 x - 17 (fitted on VIMA's frames).
+_FRONT_TARGET = (0.4426, 0.0, 0.0)
+FRONT = Camera(
+    "front",
+    eye=(_FRONT_TARGET[0] + 2.0 * _S, 0.0, 2.0 * _S),
+    target=_FRONT_TARGET,
+    up=(-_S, 0.0, _S),
+)
+CAMERAS = {"front": FRONT, "top": TOP}
+
+
+def render(client: int, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """Render one view with the CPU TinyRenderer: RGB (3, H, W) uint8 and raw body ids (H, W) int32 (-1 = none)."""
+    _, _, rgba, _, seg = p.getCameraImage(
+        IMAGE_WIDTH,
+        IMAGE_HEIGHT,
+        camera.view_matrix,
+        camera.projection_matrix,
+        renderer=p.ER_TINY_RENDERER,
+        shadow=0,
+        lightDirection=[0.4, 0.2, 1.0],
+        lightDiffuseCoeff=0.7,
+        lightAmbientCoeff=0.45,
+        lightSpecularCoeff=0.05,
+        physicsClientId=client,
+    )
+    rgb = np.asarray(rgba, dtype=np.uint8).reshape(IMAGE_HEIGHT, IMAGE_WIDTH, 4)[..., :3].transpose(2, 0, 1)
+    return np.ascontiguousarray(rgb), np.asarray(seg, dtype=np.int32).reshape(IMAGE_HEIGHT, IMAGE_WIDTH)
+
+
+def world_to_top_pixel(x: float, y: float) -> tuple[float, float]:
+    """(row, col) of a table point in the top view."""
+    return (x - 0.25) * PIXELS_PER_METRE, (y + 0.5) * PIXELS_PER_METRE

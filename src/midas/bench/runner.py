@@ -1,0 +1,97 @@
+"""Run episodes of one task with the oracle or a random policy: the benchmark's own sanity check and timer."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from midas.bench.env import MidasEnv
+from midas.bench.world import yaw_quat
+
+EVAL_SEED_BASE = 10_000_000  # training data uses seeds below this; evaluation starts here
+
+
+@dataclass
+class EpisodeResult:
+    task: str
+    partition: str
+    seed: int
+    success: bool
+    failure: bool
+    steps: int
+    seconds: float
+    reason: str = ""
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def random_action(env: MidasEnv, rng: np.random.Generator) -> dict:
+    """Uniform positions in the workspace and a uniform place yaw: the floor every policy must beat."""
+    low, high = env.action_space["pose0_position"].low, env.action_space["pose0_position"].high
+    return {
+        "pose0_position": rng.uniform(low, high).astype(np.float32),
+        "pose0_rotation": np.array([0, 0, 0, 1], np.float32),
+        "pose1_position": rng.uniform(low, high).astype(np.float32),
+        "pose1_rotation": np.asarray(yaw_quat(rng.uniform(-np.pi, np.pi)), np.float32),
+    }
+
+
+def run_episode(
+    env: MidasEnv, seed: int, policy: str = "oracle", record: bool = False
+) -> tuple[EpisodeResult, list[dict]]:
+    """One episode until success, failure or the step limit (oracle max steps + 2)."""
+    t0 = time.perf_counter()
+    obs, _ = env.reset(seed=seed)
+    frames = [obs] if record else []
+    rng = np.random.default_rng(seed)
+    success = failure = False
+    steps = 0
+    reason = ""
+    while True:
+        action = env.oracle_action() if policy == "oracle" else random_action(env, rng)
+        if action is None:
+            reason = "oracle had nothing left to do"
+            break
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        if record:
+            frames.append(obs)
+        success, failure = bool(info["success"]), bool(info["failure"])
+        if terminated or truncated:
+            reason = "success" if success else ("failure" if failure else "step limit")
+            break
+    result = EpisodeResult(env.task_name, env.partition, seed, success, failure, steps, time.perf_counter() - t0, reason)
+    return result, frames
+
+
+def run_many(
+    task: str,
+    partition: str,
+    seeds: Iterable[int],
+    policy: str = "oracle",
+    video_dir: Path | None = None,
+    videos: int = 1,
+    on_result: Callable[[EpisodeResult], None] | None = None,
+) -> list[EpisodeResult]:
+    from midas.bench.video import episode_gif
+
+    env = MidasEnv(task, partition)
+    results = []
+    try:
+        for k, seed in enumerate(seeds):
+            record = video_dir is not None and k < videos
+            result, frames = run_episode(env, seed, policy, record)
+            if record:
+                caps = [f"step {i}" for i in range(len(frames) - 1)] + [f"step {len(frames) - 1}: {result.reason}"]
+                episode_gif(frames, env.prompt, env.prompt_assets, Path(video_dir) / f"{env.task_name}_{partition}_{seed}.gif", caps)
+            results.append(result)
+            if on_result:
+                on_result(result)
+    finally:
+        env.close()
+    return results

@@ -1,0 +1,174 @@
+"""T12 sweep_without_exceeding and the sweep machinery T13 reuses (spec/vima-bench.md §2).
+
+"Sweep <DET> {swept_obj} into {bounds} without exceeding {constraint}." A three-sided rectangle opens toward +x,
+where two piles of 3 cm blocks wait; the spatula must push exactly the requested number of target blocks into
+the strip between the rectangle's open edge and a line, never letting a block touch the line."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from midas.bench.assets import get_shape
+from midas.bench.assets import textures as X
+from midas.bench.tasks.base import Action, ObjectDraw, Scene, Task, in_workspace, make_action
+from midas.bench.world import WorldObject
+
+DETERMINERS = {"any": 1, "one": 1, "two": 2, "three": 3, "all": None}
+PILE_CORNERS = ((0.57, -0.22), (0.58, 0.03))
+BLOCK_GRID = 0.02  # each block is represented by points on a 2 cm grid
+LINE_CHECK_EVERY = 50  # simulated steps between line-touch checks during a push (VIMA: every 50)
+
+
+def block_points(world, obj: WorldObject) -> np.ndarray:
+    """Points on a 2 cm grid over a block's footprint, in world xy (rotation included)."""
+    pos, yaw = world.pose(obj.body_id)
+    half = obj.size[0] / 2
+    ticks = np.arange(-half, half + 1e-9, BLOCK_GRID) if half > BLOCK_GRID else np.array([-half, half])
+    gx, gy = np.meshgrid(ticks, ticks)
+    c, s = np.cos(yaw), np.sin(yaw)
+    local = np.stack([gx.ravel(), gy.ravel()], 1)
+    return pos[:2] + local @ np.array([[c, s], [-s, c]])
+
+
+def inside(points: np.ndarray, box: tuple[float, float, float, float]) -> np.ndarray:
+    x0, x1, y0, y1 = box
+    return (points[:, 0] >= x0) & (points[:, 0] <= x1) & (points[:, 1] >= y0) & (points[:, 1] <= y1)
+
+
+class SweepTask(Task):
+    """Sweep family: scene layout, zone/line geometry, the failure rules and a pushing oracle."""
+
+    end_effector = "spatula"
+    verb = "exceeding"
+    rect_scale: tuple[float, float] = (1.35, 1.35)
+    rect_x = 0.41
+    default_sets = {"swept_textures": X.DEFAULT_DRAGGED, "distractor_textures": X.DEFAULT_DRAGGED, "bounds_textures": X.DEFAULT_BASE, "constraint_textures": X.DEFAULT_BASE}
+
+    # geometry hooks ------------------------------------------------------------------------------------------
+    def place_constraint(self, scene: Scene) -> None:
+        """The line at a random depth (25-60 %) inside the rectangle; the zone is the strip outside it."""
+        open_x = self.rect_x + self.rect_half[0]
+        depth = float(scene.rng.uniform(0.25, 0.6)) * 2 * self.rect_half[0]
+        self.line_x = open_x - depth
+        self.line_len = 1.35 * 0.25
+        self.zone = (self.line_x + self.line_width / 2, open_x, -self.rect_half[1], self.rect_half[1])
+        self.line_box = (self.line_x - self.line_width / 2, self.line_x + self.line_width / 2, -self.line_len / 2, self.line_len / 2)
+
+    def reset(self, scene: Scene) -> None:
+        block = get_shape("small block")
+        rect, line = get_shape("three-sided rectangle"), get_shape("line")
+        rect_size = np.array(rect.size_low) * np.array([*self.rect_scale, 1.0])
+        self.rect_half = (rect_size[0] / 2, rect_size[1] / 2)
+        self.line_width = float(line.size_low[1])
+        self.place_constraint(scene)
+        bounds_tex = scene.choice(self.textures("bounds_textures"))
+        constraint_tex = scene.choice(self.textures("constraint_textures"), exclude=[bounds_tex])
+        # The rectangle opens toward +x in its body frame (see midas.bench.assets.meshes).
+        self.bounds = scene.world.spawn(rect, bounds_tex, rect_size, (self.rect_x, 0.0), 0.0, fixed=True, role="bounds")
+        line_size = np.array([self.line_len, self.line_width, line.size_low[2]])
+        self.line = scene.world.spawn(line, constraint_tex, line_size, (self.line_x, 0.0), np.pi / 2, fixed=True, role="constraint")
+        scene.occupied.append((self.rect_x, 0.0, float(np.hypot(*self.rect_half))))
+        n = int(scene.rng.choice([1, 2, 3], p=[0.5, 0.25, 0.25]))
+        swept_tex = scene.choice(self.textures("swept_textures"))
+        distractor_tex = scene.choice(self.textures("distractor_textures"), exclude=[swept_tex])
+        size = np.array(block.size_low)
+        corners = list(PILE_CORNERS)
+        if scene.rng.random() < 0.5:
+            corners.reverse()
+        self.blocks = self._pile(scene, block, swept_tex, size, n, corners[0], 0.18, "target")
+        self.distractor_blocks = self._pile(scene, block, distractor_tex, size, n, corners[1], self.distractor_extent, "distractor")
+        choices = [d for d, k in DETERMINERS.items() if k is None or k <= n]
+        self.det = str(scene.choice(choices))
+        self.target_count = n if DETERMINERS[self.det] is None else int(DETERMINERS[self.det])
+        self.touched_line = False
+        self.prompt = f"Sweep {self.det} {{swept_obj}} into {{bounds}} without {self.verb} {{constraint}}."
+        self.prompt_assets = {
+            "swept_obj": scene.object_asset(ObjectDraw(block, swept_tex, size, scale=7.0)),
+            "bounds": scene.object_asset(ObjectDraw(rect, bounds_tex, rect_size)),
+            "constraint": scene.object_asset(ObjectDraw(line, constraint_tex, line_size)),
+        }
+
+    distractor_extent = 0.09
+
+    def _pile(self, scene: Scene, shape, tex, size, n: int, corner: Sequence[float], extent: float, role: str) -> list[WorldObject]:
+        region = ((corner[0], min(corner[0] + extent, 0.74)), (corner[1], corner[1] + extent))
+        out = []
+        for _ in range(n):
+            xy = scene.sample_xy(size * 1.2, region=region)
+            out.append(scene.world.spawn(shape, tex, size, xy, scene.yaw(), fixed=False, role=role))
+        return out
+
+    # rules ---------------------------------------------------------------------------------------------------
+    def _in_zone(self, scene: Scene, obj: WorldObject) -> bool:
+        return bool(inside(block_points(scene.world, obj), self.zone).all())
+
+    def _touches_line(self, scene: Scene) -> bool:
+        return any(inside(block_points(scene.world, b), self.line_box).any() for b in self.blocks)
+
+    def on_sim_step(self, scene: Scene) -> bool:
+        if self._touches_line(scene):
+            self.touched_line = True
+        return self.touched_line
+
+    def check(self, scene: Scene) -> tuple[bool, bool]:
+        world = scene.world
+        if self.touched_line or self._touches_line(scene):
+            self.touched_line = True
+            return False, True
+        if any(not in_workspace(world.xy(b.body_id)) for b in self.blocks + self.distractor_blocks):
+            return False, True
+        if any(inside(block_points(world, d), self.zone).any() for d in self.distractor_blocks):
+            return False, True
+        count = sum(self._in_zone(scene, b) for b in self.blocks)
+        if count > self.target_count:
+            return False, True
+        return count == self.target_count, False
+
+    # oracle --------------------------------------------------------------------------------------------------
+    def _slots(self) -> list[np.ndarray]:
+        x0, x1, y0, y1 = self.zone
+        x = (x0 + x1) / 2 + 0.005
+        return [np.array([x, y]) for y in (0.0, -0.075, 0.075)]
+
+    def _path_clear(self, scene: Scene, start: np.ndarray, end: np.ndarray, mover: WorldObject) -> bool:
+        others = [o for o in self.blocks + self.distractor_blocks if o is not mover]
+        d = end - start
+        length = float(np.linalg.norm(d)) or 1.0
+        u = d / length
+        for o in others:
+            rel = scene.world.xy(o.body_id) - start
+            along, across = float(rel @ u), float(abs(rel[0] * u[1] - rel[1] * u[0]))
+            if -0.03 < along < length + 0.03 and across < 0.06:
+                return False
+        return True
+
+    def push_toward(self, scene: Scene, obj: WorldObject, goal: np.ndarray) -> Action:
+        """A push that leaves the block's centre near `goal`: the paddle stops 2 cm (its half-thickness plus the
+        block's half-size) short, and the env pulls the end 5 cm in, so the requested end is 3 cm past the goal."""
+        xy = scene.world.xy(obj.body_id)
+        u = goal - xy
+        u = u / (np.linalg.norm(u) or 1.0)
+        start = xy - 0.01 * u
+        end = goal - 0.02 * u + 0.05 * u
+        return make_action(start, (0, 0, 0, 1), end, (0, 0, 0, 1))
+
+    def oracle(self, scene: Scene) -> Action | None:
+        world = scene.world
+        inside_now = [b for b in self.blocks if self._in_zone(scene, b)]
+        if len(inside_now) >= self.target_count:
+            return None
+        free_slots = [s for s in self._slots() if all(np.linalg.norm(world.xy(b.body_id) - s) > 0.05 for b in inside_now)]
+        todo = sorted((b for b in self.blocks if b not in inside_now), key=lambda b: world.xy(b.body_id)[0])
+        for slot in free_slots:
+            for b in todo:
+                if self._path_clear(scene, world.xy(b.body_id), slot, b):
+                    return self.push_toward(scene, b, slot)
+        return self.push_toward(scene, todo[0], free_slots[0] if free_slots else self._slots()[0])
+
+
+class SweepWithoutExceeding(SweepTask):
+    name = "sweep_without_exceeding"
+    aliases = ("sweep",)
+    oracle_max_steps = 8

@@ -1,0 +1,253 @@
+"""The tabletop world: a pybullet simulation with a ground plane, the dark workspace plate and task objects.
+
+There is no arm. VIMA-Bench drives a UR5 with inverse kinematics millimetre by millimetre, which is most of its
+cost and the source of its wall-clock timeouts (spec/vima-bench.md §10). Here the tools are floating and
+invisible (`midas.bench.primitives`); everything that touches objects is still real rigid-body physics."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as p
+
+from midas.bench import camera as cam
+from midas.bench.assets import ShapeSpec, TextureSpec, build_geometry, cache_dir, texture_file
+from midas.bench.constants import (
+    GRAVITY,
+    NEUTRAL_GREY,
+    SETTLE_MAX_STEPS,
+    SETTLE_SPEED,
+    SIM_HZ,
+)
+
+PLANE_RGBA = (0.85, 0.85, 0.85, 1.0)
+WORKSPACE_RGBA = (0.2, 0.2, 0.2, 1.0)
+DRAGGED_MASS = 0.1
+
+
+@dataclass
+class WorldObject:
+    """A spawned task object and what the benchmark knows about it (becomes `meta_info["obj_id_to_info"]`)."""
+
+    body_id: int
+    shape: ShapeSpec
+    texture: TextureSpec
+    size: np.ndarray
+    fixed: bool
+    role: str  # free-form label used by tasks, e.g. "dragged", "base", "distractor"
+    extra: dict = field(default_factory=dict)
+
+    def info(self) -> dict:
+        return {
+            "obj_name": self.shape.name,
+            "obj_size": [float(v) for v in self.size],
+            "obj_symmetry": self.shape.symmetry,
+            "obj_profile": self.shape.profile,
+            "obj_alias": list(self.shape.alias),
+            "obj_novel_name": list(self.shape.novel_name),
+            "texture_name": self.texture.name,
+            "texture_color_value": [float(v) for v in self.texture.rgb],
+            "fixed": self.fixed,
+        }
+
+
+def yaw_quat(yaw: float) -> tuple[float, float, float, float]:
+    return (0.0, 0.0, float(np.sin(yaw / 2)), float(np.cos(yaw / 2)))
+
+
+def quat_yaw(q) -> float:
+    x, y, z, w = (float(v) for v in q)
+    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def _collision_obj(parts: tuple[np.ndarray, ...]) -> str:
+    """One OBJ file with an `o` section per convex part: pybullet loads it as a compound of convex hulls."""
+    digest = hashlib.sha1(b"faces-v2" + b"".join(np.ascontiguousarray(a, np.float64).tobytes() for a in parts)).hexdigest()
+    path = cache_dir() / "collision" / f"{digest[:20]}.obj"
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        lines: list[str] = []
+        base = 1
+        for k, verts in enumerate(parts):
+            lines.append(f"o part{k}")
+            lines.extend(f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in verts)
+            # pybullet hulls the vertices a section's faces reference; a fan over all of them is enough.
+            lines.extend(f"f {base} {base + i} {base + i + 1}" for i in range(1, len(verts) - 1))
+            base += len(verts)
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_text("\n".join(lines) + "\n")
+        os.replace(tmp, path)
+    return str(path)
+
+
+class World:
+    """One pybullet client: the environment's world, or the studio in which prompt images are rendered."""
+
+    def __init__(self) -> None:
+        self.client = p.connect(p.DIRECT)
+        self.objects: dict[int, WorldObject] = {}
+        self._textures: dict[str, int] = {}
+        self.sim_steps = 0
+        self.reset()
+
+    # -- scene -----------------------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Empty the world. Body ids restart, so plane = 0 and workspace = 1 (VIMA's segmentation ids)."""
+        p.resetSimulation(physicsClientId=self.client)
+        p.setTimeStep(1.0 / SIM_HZ, physicsClientId=self.client)
+        p.setGravity(0, 0, GRAVITY, physicsClientId=self.client)
+        p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=self.client)
+        self.objects = {}
+        self._textures = {}
+        self.sim_steps = 0
+        plane_col = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=self.client)
+        plane_vis = p.createVisualShape(
+            p.GEOM_BOX, halfExtents=[3, 3, 0.0005], rgbaColor=PLANE_RGBA, physicsClientId=self.client
+        )
+        plane = p.createMultiBody(0, plane_col, plane_vis, [0, 0, -0.001], physicsClientId=self.client)
+        ws_vis = p.createVisualShape(
+            p.GEOM_BOX, halfExtents=[0.25, 0.5, 0.0005], rgbaColor=WORKSPACE_RGBA, physicsClientId=self.client
+        )
+        ws = p.createMultiBody(0, -1, ws_vis, [0.5, 0, 0.0], physicsClientId=self.client)
+        assert (plane, ws) == (0, 1), "plane and workspace must get ids 0 and 1"
+
+    def close(self) -> None:
+        if self.client >= 0:
+            p.disconnect(self.client)
+            self.client = -1
+
+    def _texture_id(self, texture: TextureSpec) -> int | None:
+        path = texture_file(texture.name)
+        if path is None:
+            return None
+        if path not in self._textures:
+            self._textures[path] = p.loadTexture(path, physicsClientId=self.client)
+        return self._textures[path]
+
+    def spawn(
+        self,
+        shape: ShapeSpec,
+        texture: TextureSpec,
+        size: np.ndarray,
+        xy: tuple[float, float],
+        yaw: float = 0.0,
+        *,
+        fixed: bool = False,
+        role: str = "",
+        z: float | None = None,
+        grey: bool = False,
+        scale: float = 1.0,
+    ) -> WorldObject:
+        """Create an object resting on the table (or at height `z` for its centre). `grey` draws it in VIMA's
+        neutral grey (novel-concept prompt images); `scale` enlarges it uniformly (the 7x swept-block image)."""
+        size = np.asarray(size, dtype=np.float64) * scale
+        geom = build_geometry(shape.name, size)
+        col = p.createCollisionShape(
+            p.GEOM_MESH, fileName=_collision_obj(geom.collision_parts), physicsClientId=self.client
+        )
+        vis = p.createVisualShape(p.GEOM_MESH, fileName=geom.visual_path, physicsClientId=self.client)
+        if z is None:
+            z = geom.half_extents[2] + 1e-4
+        mass = 0.0 if fixed else DRAGGED_MASS
+        body = p.createMultiBody(mass, col, vis, [xy[0], xy[1], z], yaw_quat(yaw), physicsClientId=self.client)
+        if grey:
+            p.changeVisualShape(body, -1, rgbaColor=(*NEUTRAL_GREY, 1.0), physicsClientId=self.client)
+        else:
+            tex = self._texture_id(texture)
+            if tex is None:
+                p.changeVisualShape(body, -1, rgbaColor=(*texture.rgb, 1.0), physicsClientId=self.client)
+            else:
+                p.changeVisualShape(
+                    body, -1, rgbaColor=(1, 1, 1, 1), textureUniqueId=tex, physicsClientId=self.client
+                )
+        p.changeDynamics(
+            body, -1, lateralFriction=0.6, spinningFriction=0.001, rollingFriction=0.0001,
+            restitution=0.0, physicsClientId=self.client,
+        )  # fmt: skip
+        obj = WorldObject(body, shape, texture, size, fixed, role)
+        self.objects[body] = obj
+        return obj
+
+    # -- state -----------------------------------------------------------------------------------------------
+    def pose(self, body: int) -> tuple[np.ndarray, float]:
+        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=self.client)
+        return np.asarray(pos), quat_yaw(orn)
+
+    def xy(self, body: int) -> np.ndarray:
+        return self.pose(body)[0][:2]
+
+    def quat(self, body: int) -> np.ndarray:
+        return np.asarray(p.getBasePositionAndOrientation(body, physicsClientId=self.client)[1])
+
+    def aabb(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = p.getAABB(body, physicsClientId=self.client)
+        return np.asarray(lo), np.asarray(hi)
+
+    def set_pose(self, body: int, xyz, yaw: float) -> None:
+        p.resetBasePositionAndOrientation(body, list(xyz), yaw_quat(yaw), physicsClientId=self.client)
+
+    # -- physics ---------------------------------------------------------------------------------------------
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            p.stepSimulation(physicsClientId=self.client)
+        self.sim_steps += n
+
+    def is_static(self) -> bool:
+        for body, obj in self.objects.items():
+            if obj.fixed:
+                continue
+            lin, _ = p.getBaseVelocity(body, physicsClientId=self.client)
+            if np.linalg.norm(lin) > SETTLE_SPEED:
+                return False
+        return True
+
+    def settle(self, max_steps: int = SETTLE_MAX_STEPS, check_every: int = 4) -> int:
+        """Step until every object is slower than 5e-3 m/s, capped by a *simulated*-step budget."""
+        done = 0
+        while done < max_steps:
+            self.step(check_every)
+            done += check_every
+            if self.is_static():
+                break
+        return done
+
+    def ray_down(self, x: float, y: float) -> tuple[int, float]:
+        """First body hit by a vertical ray at (x, y), and the hit height. -1 when nothing (not even the plane)."""
+        hit = p.rayTest([x, y, 1.0], [x, y, -0.05], physicsClientId=self.client)[0]
+        return int(hit[0]), float(hit[3][2])
+
+    def rays_down(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Batched `ray_down` over (N, 2) points."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        ids = np.full(len(xy), -1, dtype=np.int64)
+        zs = np.zeros(len(xy))
+        for start in range(0, len(xy), 8192):
+            chunk = xy[start : start + 8192]
+            src = [[x, y, 1.0] for x, y in chunk]
+            dst = [[x, y, -0.05] for x, y in chunk]
+            for k, hit in enumerate(p.rayTestBatch(src, dst, physicsClientId=self.client)):
+                ids[start + k] = hit[0]
+                zs[start + k] = hit[3][2]
+        return ids, zs
+
+    def contacts(self, body: int) -> list[int]:
+        """Bodies touching `body` (the plane included)."""
+        return sorted({c[2] for c in p.getContactPoints(bodyA=body, physicsClientId=self.client)})
+
+    # -- rendering -------------------------------------------------------------------------------------------
+    def render(self, view: str) -> tuple[np.ndarray, np.ndarray]:
+        """RGB (3,128,256) uint8 and segmentation (128,256) uint8 with VIMA's ids (pixels showing nothing -> 0)."""
+        rgb, seg = cam.render(self.client, cam.CAMERAS[view])
+        seg = np.where(seg < 0, 0, seg).astype(np.uint8)
+        return rgb, seg
+
+    def render_object_view(self, view: str) -> tuple[np.ndarray, np.ndarray]:
+        """Studio rendering for object prompt assets: white background, object = 0, background = 255."""
+        rgb, seg = cam.render(self.client, cam.CAMERAS[view])
+        empty = seg < 2
+        rgb = rgb.copy()
+        rgb[:, empty] = 255
+        return rgb, np.where(empty, 255, 0).astype(np.uint8)

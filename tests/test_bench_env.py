@@ -1,0 +1,129 @@
+"""The Gymnasium env: structures, determinism, bad actions, oracle success, robustness to random actions."""
+
+import re
+
+import gymnasium
+import numpy as np
+import pytest
+
+import midas.bench  # noqa: F401  (registers the gymnasium ids)
+from midas.bench.env import MidasEnv
+from midas.bench.runner import EVAL_SEED_BASE, random_action, run_episode
+
+FOUNDATION_TASKS = ["visual_manipulation", "rotate", "rearrange", "sweep_without_exceeding"]
+
+
+@pytest.fixture(scope="module", params=FOUNDATION_TASKS)
+def env(request):
+    e = MidasEnv(request.param, "L1")
+    yield e
+    e.close()
+
+
+def test_observation_prompt_and_meta_structure(env):
+    obs, info = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    for view in ("front", "top"):
+        assert obs["rgb"][view].shape == (3, 128, 256) and obs["rgb"][view].dtype == np.uint8
+        assert obs["segm"][view].shape == (128, 256) and obs["segm"][view].dtype == np.uint8
+    meta = env.meta_info
+    assert meta["end_effector_type"] in ("suction", "spatula")
+    assert obs["ee"] == (0 if meta["end_effector_type"] == "suction" else 1)
+    ids = list(meta["obj_id_to_info"])
+    assert ids == sorted(ids) and min(ids) >= 2 and meta["n_objects"] == len(ids)
+    for oid in ids:  # every object is visible in the top view with its own id
+        assert (obs["segm"]["top"] == oid).sum() > 0, meta["obj_id_to_info"][oid]["obj_name"]
+    assert set(np.unique(obs["segm"]["top"])) <= {0, 1, *ids}
+    assert (obs["segm"]["top"] == 1).mean() > 0.5  # the workspace plate fills most of the top view
+    # every placeholder has an asset and vice versa
+    names = set(re.findall(r"\{([^}]+)\}", env.prompt))
+    assert names == set(env.prompt_assets)
+    for name, asset in env.prompt_assets.items():
+        kind = asset["placeholder_type"]
+        for view in ("front", "top"):
+            assert asset["rgb"][view].shape == (3, 128, 256)
+            seg = asset["segm"][view]
+            if kind == "object":
+                assert set(np.unique(seg)) <= {0, 255} and (seg == 0).any(), name
+            else:
+                assert {o["obj_id"] for o in asset["segm"]["obj_info"]} <= set(np.unique(seg))
+    assert info == {"prompt": env.prompt, "success": False, "failure": False}
+
+
+def test_same_seed_gives_identical_observations(env):
+    a, _ = env.reset(seed=11)
+    prompt_a = env.prompt
+    env.reset(seed=12)
+    b, _ = env.reset(seed=11)
+    assert env.prompt == prompt_a
+    for view in ("front", "top"):
+        assert np.array_equal(a["rgb"][view], b["rgb"][view]) and np.array_equal(a["segm"][view], b["segm"][view])
+
+
+def test_oracle_solves_a_few_seeds(env):
+    wins = [run_episode(env, EVAL_SEED_BASE + s)[0].success for s in range(5)]
+    assert sum(wins) >= 4, wins
+
+
+def test_bad_actions_raise_clear_errors(env):
+    env.reset(seed=0)
+    good = random_action(env, np.random.default_rng(0))
+    bad = dict(good, pose0_position=np.array([0.9, 0.0], np.float32))
+    with pytest.raises(ValueError, match=r"pose0_position.*outside the bounds.*0\.25"):
+        env.step(bad)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(dict(good, pose1_rotation=np.zeros(3, np.float32)))
+    with pytest.raises(ValueError, match="not finite"):
+        env.step(dict(good, pose1_position=np.array([np.nan, 0.0], np.float32)))
+    with pytest.raises(ValueError, match="missing"):
+        env.step({"pose0_position": good["pose0_position"]})
+
+
+def test_clip_actions_clips_instead_of_raising():
+    env = MidasEnv("visual_manipulation", "L1", clip_actions=True)
+    try:
+        env.reset(seed=0)
+        action = random_action(env, np.random.default_rng(0))
+        action["pose1_position"] = np.array([5.0, -5.0], np.float32)
+        env.step(action)  # no error
+    finally:
+        env.close()
+
+
+def test_random_actions_never_crash_or_hang(env):
+    rng = np.random.default_rng(1)
+    env.reset(seed=1)
+    steps = 0
+    for _ in range(60):
+        _, _, terminated, truncated, info = env.step(random_action(env, rng))
+        steps += 1
+        assert info["sim_steps"] < 5000  # the simulated-step cap holds
+        if terminated or truncated:
+            env.reset(seed=int(rng.integers(1000)))
+    assert steps == 60
+
+
+def test_truncation_at_max_steps_plus_two():
+    env = MidasEnv("rotate", "L1")
+    try:
+        env.reset(seed=5)
+        noop = {"pose0_position": np.array([0.26, -0.49], np.float32), "pose0_rotation": np.array([0, 0, 0, 1], np.float32),
+                "pose1_position": np.array([0.26, -0.49], np.float32), "pose1_rotation": np.array([0, 0, 0, 1], np.float32)}
+        flags = [env.step(noop)[3] for _ in range(env.max_steps + 2)]
+        assert flags[-1] and not any(flags[:-1])
+    finally:
+        env.close()
+
+
+def test_gymnasium_registration():
+    env = gymnasium.make("midas/rotate-v0", partition="L1")
+    obs, info = env.reset(seed=0)
+    assert "rgb" in obs and "success" in info
+    env.close()
+
+
+def test_unknown_names_list_valid_ones():
+    with pytest.raises(ValueError, match="valid tasks: .*visual_manipulation"):
+        MidasEnv("no_such_task")
+    with pytest.raises(ValueError, match="valid partitions: .*placement_generalization"):
+        MidasEnv("rotate", "L9")
