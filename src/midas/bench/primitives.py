@@ -164,7 +164,7 @@ def push(world: World, pose0_xy: np.ndarray, pose1_xy: np.ndarray, step_hook=Non
     col = p.createCollisionShape(p.GEOM_BOX, halfExtents=SPATULA_HALF, physicsClientId=world.client)
     pos0 = [start[0], start[1], PUSH_HEIGHT]
     paddle = p.createMultiBody(0.5, col, -1, pos0, orn, physicsClientId=world.client)
-    p.changeDynamics(paddle, -1, lateralFriction=0.2, physicsClientId=world.client)
+    p.changeDynamics(paddle, -1, lateralFriction=0.9, physicsClientId=world.client)  # grip: blocks must not slide off
     grip = _Grip(world, paddle)
     n = max(1, int(np.ceil(np.linalg.norm(end - start) / PUSH_STEP)))
     for k in range(1, n + 1):

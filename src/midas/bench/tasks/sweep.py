@@ -60,13 +60,14 @@ class SweepTask(Task):
         block = get_shape("small block")
         rect, line = get_shape("three-sided rectangle"), get_shape("line")
         rect_size = np.array(rect.size_low) * np.array([*self.rect_scale, 1.0])
-        self.rect_half = (rect_size[0] / 2, rect_size[1] / 2)
+        # The rectangle's mesh opens toward its body +y; at yaw -90° the opening faces world +x (the piles), and
+        # its body x/y extents become world y/x.
+        self.rect_half = (rect_size[1] / 2, rect_size[0] / 2)
         self.line_width = float(line.size_low[1])
         self.place_constraint(scene)
         bounds_tex = scene.choice(self.textures("bounds_textures"))
         constraint_tex = scene.choice(self.textures("constraint_textures"), exclude=[bounds_tex])
-        # The rectangle opens toward +x in its body frame (see midas.bench.assets.meshes).
-        self.bounds = scene.world.spawn(rect, bounds_tex, rect_size, (self.rect_x, 0.0), 0.0, fixed=True, role="bounds")
+        self.bounds = scene.world.spawn(rect, bounds_tex, rect_size, (self.rect_x, 0.0), -np.pi / 2, fixed=True, role="bounds")
         line_size = np.array([self.line_len, self.line_width, line.size_low[2]])
         self.line = scene.world.spawn(line, constraint_tex, line_size, (self.line_x, 0.0), np.pi / 2, fixed=True, role="constraint")
         scene.occupied.append((self.rect_x, 0.0, float(np.hypot(*self.rect_half))))
@@ -83,6 +84,7 @@ class SweepTask(Task):
         self.det = str(scene.choice(choices))
         self.target_count = n if DETERMINERS[self.det] is None else int(DETERMINERS[self.det])
         self.touched_line = False
+        self._planned = None
         self.prompt = f"Sweep {self.det} {{swept_obj}} into {{bounds}} without {self.verb} {{constraint}}."
         self.prompt_assets = {
             "swept_obj": scene.object_asset(ObjectDraw(block, swept_tex, size, scale=7.0)),
@@ -127,10 +129,20 @@ class SweepTask(Task):
         return count == self.target_count, False
 
     # oracle --------------------------------------------------------------------------------------------------
-    def _slots(self) -> list[np.ndarray]:
-        x0, x1, y0, y1 = self.zone
-        x = (x0 + x1) / 2 + 0.005
-        return [np.array([x, y]) for y in (0.0, -0.075, 0.075)]
+    def _plan(self, scene: Scene) -> list[tuple[WorldObject, np.ndarray]]:
+        """Which target blocks go where: the `target_count` blocks nearest the zone, matched in y order to evenly
+        spread lanes at mid-depth, so no push crosses another block's lane."""
+        if self._planned is None:
+            world = scene.world
+            chosen = sorted(self.blocks, key=lambda b: world.xy(b.body_id)[0])[: self.target_count]
+            chosen.sort(key=lambda b: world.xy(b.body_id)[1])
+            x0, x1, y0, y1 = self.zone
+            k = len(chosen)
+            half = min(0.09, (y1 - y0) / 2 - 0.035)
+            lanes = np.linspace(-half, half, k) if k > 1 else np.zeros(1)
+            x = (x0 + x1) / 2 + 0.003
+            self._planned = [(b, np.array([x, y])) for b, y in zip(chosen, lanes)]
+        return self._planned
 
     def _path_clear(self, scene: Scene, start: np.ndarray, end: np.ndarray, mover: WorldObject) -> bool:
         others = [o for o in self.blocks + self.distractor_blocks if o is not mover]
@@ -156,17 +168,15 @@ class SweepTask(Task):
 
     def oracle(self, scene: Scene) -> Action | None:
         world = scene.world
-        inside_now = [b for b in self.blocks if self._in_zone(scene, b)]
-        if len(inside_now) >= self.target_count:
+        if sum(self._in_zone(scene, b) for b in self.blocks) >= self.target_count:
             return None
-        free_slots = [s for s in self._slots() if all(np.linalg.norm(world.xy(b.body_id) - s) > 0.05 for b in inside_now)]
-        todo = sorted((b for b in self.blocks if b not in inside_now), key=lambda b: world.xy(b.body_id)[0])
-        for slot in free_slots:
-            for b in todo:
-                if self._path_clear(scene, world.xy(b.body_id), slot, b):
-                    return self.push_toward(scene, b, slot)
-        return self.push_toward(scene, todo[0], free_slots[0] if free_slots else self._slots()[0])
-
+        todo = [(b, slot) for b, slot in self._plan(scene) if not self._in_zone(scene, b)]
+        if not todo:
+            return None
+        for b, slot in todo:
+            if self._path_clear(scene, world.xy(b.body_id), slot, b):
+                return self.push_toward(scene, b, slot)
+        return self.push_toward(scene, *todo[0])
 
 class SweepWithoutExceeding(SweepTask):
     name = "sweep_without_exceeding"
