@@ -1,9 +1,10 @@
-"""The two observation cameras, as exact orthographic projections.
+"""The two observation cameras: near-orthographic, as in VIMA-Bench.
 
 VIMA-Bench places its cameras ~1 km away with a ~0.03° field of view to get an almost orthographic image
-(spec/vima-bench.md §5). We render a true orthographic projection instead: the same pixel <-> world mapping
-(256 px per metre in both views; top: row = 256 (x - 0.25), col = 256 (y + 0.5); front: looking down at 45°,
-row ≈ 183 x - 17 on the table), without the depth-precision problems of a camera 1 km away."""
+(spec/vima-bench.md §5). We do the same (a true orthographic matrix renders nothing in pybullet's TinyRenderer,
+measured on 3.2.7), with a tight near/far range around the scene for depth precision, and the same pixel <-> world
+mapping: 256 px per metre in both views; top: row = 256 (x - 0.25), col = 256 (y + 0.5); front: looking down at
+45°, row ≈ 183 x - 17 on the table."""
 
 from __future__ import annotations
 
@@ -20,14 +21,8 @@ _HALF_H = IMAGE_HEIGHT / PIXELS_PER_METRE / 2  # 0.25 m
 _S = np.sqrt(0.5)
 
 
-def _ortho(left: float, right: float, bottom: float, top: float, near: float, far: float) -> list[float]:
-    """OpenGL orthographic matrix, column-major as pybullet expects."""
-    return [
-        2 / (right - left), 0, 0, 0,
-        0, 2 / (top - bottom), 0, 0,
-        0, 0, -2 / (far - near), 0,
-        -(right + left) / (right - left), -(top + bottom) / (top - bottom), -(far + near) / (far - near), 1,
-    ]  # fmt: skip
+DISTANCE = 1000.0  # metres from the camera to its target
+_FOV_DEG = float(np.degrees(2 * np.arctan(_HALF_H / DISTANCE)))
 
 
 @dataclass(frozen=True)
@@ -43,16 +38,16 @@ class Camera:
 
     @property
     def projection_matrix(self) -> list[float]:
-        return _ortho(-_HALF_W, _HALF_W, -_HALF_H, _HALF_H, 0.1, 5.0)
+        return list(p.computeProjectionMatrixFOV(_FOV_DEG, _HALF_W / _HALF_H, DISTANCE - 2.0, DISTANCE + 2.0))
 
 
 # Top: straight down over the workspace centre; image "up" is -x so rows grow with x, columns with y.
-TOP = Camera("top", eye=(0.5, 0.0, 2.0), target=(0.5, 0.0, 0.0), up=(-1.0, 0.0, 0.0))
+TOP = Camera("top", eye=(0.5, 0.0, DISTANCE), target=(0.5, 0.0, 0.0), up=(-1.0, 0.0, 0.0))
 # Front: from +x, 45° down, aimed so that the table maps to row ≈ 183 x - 17 (fitted on VIMA's frames).
 _FRONT_TARGET = (0.4426, 0.0, 0.0)
 FRONT = Camera(
     "front",
-    eye=(_FRONT_TARGET[0] + 2.0 * _S, 0.0, 2.0 * _S),
+    eye=(_FRONT_TARGET[0] + DISTANCE * _S, 0.0, DISTANCE * _S),
     target=_FRONT_TARGET,
     up=(-_S, 0.0, _S),
 )
