@@ -65,6 +65,11 @@ def _bench_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--videos", type=int, default=1, help="how many episodes to record")
     p.add_argument("--json", default=None, help="write per-episode results here")
     p.set_defaults(func=_bench_run)
+    try:
+        from midas.bench.gallery import add_gallery_command
+    except ImportError:
+        return
+    add_gallery_command(bsub)
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -73,16 +78,29 @@ def _demo(args: argparse.Namespace) -> int:
     return run_demo(Path(args.out))
 
 
+def _add_commands(sub: argparse._SubParsersAction, module: str, hook: str) -> None:
+    """Register a package's verbs. Each package owns its own argument parsing next to its code."""
+    import importlib
+
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as err:
+        if err.name != module:
+            raise
+        return
+    getattr(mod, hook)(sub)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="midas", description="MIDAS policies and the midas benchmark")
     sub = parser.add_subparsers(dest="cmd", required=True)
     _bench_parser(sub)
-    try:
-        from midas.data.cli import add_data_commands
-    except ImportError:  # the data package is optional at this stage of the build
-        pass
-    else:
-        add_data_commands(sub)
+    for module, hook in (
+        ("midas.data.cli", "add_data_commands"),
+        ("midas.train.cli", "add_train_commands"),
+        ("midas.evaluate.cli", "add_eval_commands"),
+    ):
+        _add_commands(sub, module, hook)
     demo = sub.add_parser("demo", help="the main job: data, training, evaluation and a report")
     demo.add_argument("--out", default="reports/demo")
     demo.set_defaults(func=_demo)

@@ -19,6 +19,10 @@ from midas.bench.world import World, WorldObject, yaw_quat
 Action = dict[str, np.ndarray]
 
 
+_OBJECT_ASSET_CACHE: dict[tuple, tuple[dict, dict]] = {}
+_OBJECT_ASSET_CACHE_SIZE = 512
+
+
 class SamplingError(ValueError):
     """A scene could not be sampled (no free space); the env retries with a derived seed, as VIMA-Bench does."""
 
@@ -34,6 +38,7 @@ class ObjectDraw:
     yaw: float = 0.0
     grey: bool = False
     scale: float = 1.0
+    z: float | None = None  # centre height; None rests it on the table (stacked frames need it higher)
 
     @staticmethod
     def of(obj: WorldObject, world: World, **kw: Any) -> "ObjectDraw":
@@ -97,12 +102,24 @@ class Scene:
 
     # -- prompt assets ---------------------------------------------------------------------------------------
     def object_asset(self, draw: ObjectDraw) -> dict:
-        """VIMA object placeholder: the object alone at (0.5, 0) with yaw π/2 on white; object 0, background 255."""
-        self.studio.reset()
-        self.studio.spawn(draw.shape, draw.texture, draw.size, (0.5, 0.0), np.pi / 2, fixed=True, grey=draw.grey, scale=draw.scale)
-        rgb, segm = {}, {}
-        for view in ("front", "top"):
-            rgb[view], segm[view] = self.studio.render_object_view(view)
+        """VIMA object placeholder: the object alone at (0.5, 0) with yaw π/2 on white; object 0, background 255.
+
+        The image depends only on (shape, texture, size, grey, scale), so renders are memoised per process:
+        identical bytes, a fraction of the cost (most shapes have a fixed size)."""
+        key = (draw.shape.name, draw.texture.name, tuple(np.round(draw.size, 6)), draw.grey, draw.scale)
+        cached = _OBJECT_ASSET_CACHE.get(key)
+        if cached is None:
+            self.studio.reset()
+            self.studio.spawn(draw.shape, draw.texture, draw.size, (0.5, 0.0), np.pi / 2, fixed=True, grey=draw.grey, scale=draw.scale)
+            rgb, segm = {}, {}
+            for view in ("front", "top"):
+                rgb[view], segm[view] = self.studio.render_object_view(view)
+            cached = (rgb, segm)
+            if len(_OBJECT_ASSET_CACHE) >= _OBJECT_ASSET_CACHE_SIZE:
+                _OBJECT_ASSET_CACHE.pop(next(iter(_OBJECT_ASSET_CACHE)))
+            _OBJECT_ASSET_CACHE[key] = cached
+        rgb = {v: a.copy() for v, a in cached[0].items()}
+        segm: dict[str, Any] = {v: a.copy() for v, a in cached[1].items()}
         segm["obj_info"] = {"obj_id": 0, "obj_name": draw.shape.name, "obj_color": draw.texture.name}
         return {"rgb": rgb, "segm": segm, "placeholder_type": "object"}
 
@@ -111,7 +128,7 @@ class Scene:
         self.studio.reset()
         info = []
         for d in draws:
-            o = self.studio.spawn(d.shape, d.texture, d.size, d.xy, d.yaw, fixed=True, grey=d.grey, scale=d.scale)
+            o = self.studio.spawn(d.shape, d.texture, d.size, d.xy, d.yaw, fixed=True, grey=d.grey, scale=d.scale, z=d.z)
             info.append({"obj_id": o.body_id, "obj_name": d.shape.name, "obj_color": d.texture.name})
         rgb, segm = {}, {}
         for view in ("top", "front"):
