@@ -1,65 +1,174 @@
 """`midas demo` / `make demo`: the main job, end to end, on a laptop CPU.
 
-Stages run in order and each reuses what an earlier run left in the output folder, so a second run is quick.
-Every stage prints a heading, long stages show a progress bar, and the last line says where the report is."""
+generate a small dataset -> inverse-dynamics pretraining -> multi-task fine-tuning -> evaluation (the trained
+policy beside the random floor and the oracle ceiling) -> reports/demo/index.html.
+
+Every stage reuses what an earlier run left in the output folder (generation and training resume, evaluation
+results are kept), so a second run is quick. Each stage prints a heading; long ones show a progress bar."""
 
 from __future__ import annotations
 
 import html
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
-DEMO_TASKS = ("visual_manipulation", "rotate", "rearrange", "sweep_without_exceeding")
+from midas.bench.tasks import TASKS
+
+# One task with motion in the prompt (follow_order: a video of stacking), the rest simple and fast.
+PREFERRED_TASKS = ("visual_manipulation", "rotate", "follow_order")
+FALLBACK_TASKS = ("visual_manipulation", "rotate", "rearrange")
+EPISODES_PER_TASK = 150
+PRETRAIN_STEPS = 150
+FINETUNE_STEPS = 250
+EVAL_EPISODES = 20
+BATCH = 16
 
 
-def _heading(text: str) -> None:
-    print(f"\n=== {text} ===", flush=True)
+def demo_tasks() -> list[str]:
+    tasks = PREFERRED_TASKS if all(t in TASKS for t in PREFERRED_TASKS) else FALLBACK_TASKS
+    return list(tasks)
 
 
-def oracle_rollouts(out: Path, episodes: int = 3) -> list[dict]:
-    """Oracle episodes of every demo task with a GIF each: the benchmark's ceiling and a first look at it."""
-    from midas.bench.runner import EVAL_SEED_BASE, run_many
-    from midas.bench.tasks import TASKS
-
-    rows = []
-    for task in DEMO_TASKS:
-        if task not in TASKS:
-            continue
-        results = run_many(task, "L1", range(EVAL_SEED_BASE, EVAL_SEED_BASE + episodes), "oracle", out / "videos", videos=1)
-        gif = f"videos/{task}_L1_{EVAL_SEED_BASE}.gif"
-        rate = sum(r.success for r in results) / len(results)
-        ms = 1000 * sum(r.seconds for r in results) / len(results)
-        print(f"  {task:<28s} oracle success {100 * rate:5.1f}%  {ms:6.1f} ms/episode")
-        rows.append({"task": task, "success_rate": rate, "ms_per_episode": ms, "gif": gif})
-    return rows
+def _heading(k: int, n: int, text: str) -> None:
+    print(f"\n=== [{k}/{n}] {text} ===", flush=True)
 
 
-def write_report(out: Path, rows: list[dict]) -> Path:
-    cells = "\n".join(
-        f"<tr><td>{html.escape(r['task'])}</td><td>{100 * r['success_rate']:.1f}%</td><td>{r['ms_per_episode']:.1f}</td>"
-        f"<td><img src='{r['gif']}' width='600'></td></tr>"
-        for r in rows
+def stage_data(out: Path, tasks: list[str]) -> Path:
+    from midas.data.generate import generate
+
+    root = out / "data"
+    report = generate(str(root), partition="train", tasks=tasks, episodes_per_task=EPISODES_PER_TASK, workers=2)
+    print(f"  {report}")
+    return root
+
+
+def stage_train(out: Path, data: Path, tasks: list[str]) -> Path:
+    from midas.policy.config import PRESETS
+    from midas.train import TrainConfig, train
+    from midas.train.config import DataConfig, FinetuneConfig, LogConfig, OptimConfig, PretrainConfig
+
+    run = out / "run"
+    final = run / "finetune" / "final"
+    if (final / "model.safetensors").exists():
+        print(f"  reusing {final}")
+        return final
+    config = TrainConfig(
+        out=str(run),
+        seed=0,
+        precision="bf16",
+        data=DataConfig(path=str(data), tasks=tasks, val_fraction=0.05, workers=0),
+        policy=replace(PRESETS["2M"]),
+        optim=OptimConfig(lr=3e-4, min_lr=1e-6, batch_size=BATCH, warmup_fraction=0.1),
+        pretrain=PretrainConfig(steps=PRETRAIN_STEPS),
+        finetune=FinetuneConfig(steps=FINETUNE_STEPS),
+        log=LogConfig(log_every=10, eval_every=50, val_batches=2, checkpoint_every=100, keep_last=1),
     )
+    return Path(train(config, resume=(run / "pretrain").exists()))
+
+
+def stage_eval(out: Path, checkpoint: Path, tasks: list[str]) -> dict[str, dict]:
+    from midas.evaluate.runner import evaluate
+
+    results = {}
+    for label, spec in (("midas", str(checkpoint)), ("random", "random"), ("oracle", "oracle")):
+        folder = out / "eval" / label
+        if (folder / "results.json").exists():
+            results[label] = json.loads((folder / "results.json").read_text())
+            print(f"  reusing {folder}")
+            continue
+        print(f"  {label}:")
+        results[label] = evaluate(
+            spec, partition="L1", tasks=tasks, episodes_per_task=EVAL_EPISODES, workers=2, out=folder,
+            videos_per_task=2 if label == "midas" else 0,
+        )  # fmt: skip
+    return results
+
+
+def _curves_png(run: Path, out: Path) -> Path | None:
+    """Training curves from metrics.jsonl (train and validation loss per stage)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = run / "metrics.jsonl"
+    if not path.exists():
+        return None
+    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for stage in ("pretrain", "finetune"):
+        for key, style in (("train/loss", "-"), ("val/loss", "o--")):
+            pts = [(r["step"], r[key]) for r in rows if r.get("stage") == stage and key in r]
+            if pts:
+                xs, ys = zip(*pts)
+                ax.plot(xs, ys, style, label=f"{stage} {key.split('/')[0]}")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax.set_yscale("log")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    png = out / "training_curves.png"
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return png
+
+
+def _rate(results: dict, task: str) -> tuple[float, float, float] | None:
+    """(success %, CI low %, CI high %) of a task in a results document, None if it was not evaluated."""
+    for cell in results.get("tasks", []):
+        if cell.get("task") == task and cell.get("success_pct") is not None:
+            return cell["success_pct"], *cell["ci95_pct"]
+    return None
+
+
+def write_report(out: Path, tasks: list[str], results: dict[str, dict], minutes: float) -> Path:
+    labels = list(results)
+    head = "".join(f"<th>{html.escape(label)}</th>" for label in labels)
+    rows, md = [], ["| task | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
+    for task in tasks:
+        cells, mcells = [], []
+        for label in labels:
+            r = _rate(results[label], task)
+            text = "-" if r is None else f"{r[0]:.0f}% [{r[1]:.0f}, {r[2]:.0f}]"
+            cells.append(f"<td>{text}</td>")
+            mcells.append(text)
+        rows.append(f"<tr><td>{html.escape(task)}</td>{''.join(cells)}</tr>")
+        md.append(f"| {task} | " + " | ".join(mcells) + " |")
+    charts = sorted((out / "eval" / "midas").glob("*.png"))
+    gifs = sorted((out / "eval" / "midas" / "videos").glob("*.gif"))[:6]
+    curves = _curves_png(out / "run", out)
     page = f"""<!doctype html><html><head><meta charset='utf-8'><title>midas demo</title>
-<style>body{{font-family:sans-serif;margin:2em}} td,th{{padding:4px 10px;border-bottom:1px solid #ddd}}</style></head>
-<body><h1>midas demo</h1><p>Generated {time.strftime('%Y-%m-%d %H:%M')}.</p>
-<h2>Oracle rollouts (L1)</h2><table><tr><th>task</th><th>oracle success</th><th>ms / episode</th><th>rollout</th></tr>
-{cells}</table></body></html>"""
-    out.mkdir(parents=True, exist_ok=True)
+<style>body{{font-family:sans-serif;margin:2em;max-width:1100px}} td,th{{padding:4px 10px;border-bottom:1px solid #ddd}}</style>
+</head><body><h1>midas demo</h1>
+<p>{len(tasks)} tasks, {EPISODES_PER_TASK} oracle demonstrations each; 2M policy, {PRETRAIN_STEPS} inverse-dynamics
+pretraining + {FINETUNE_STEPS} fine-tuning steps (batch {BATCH}); evaluation on L1 with {EVAL_EPISODES} episodes per
+task (95% Wilson intervals). Total {minutes:.1f} min.</p>
+<h2>Success rate (L1)</h2><table><tr><th>task</th>{head}</tr>{''.join(rows)}</table>
+{''.join(f"<p><img src='{c.relative_to(out)}' width='600'></p>" for c in charts)}
+<h2>Training curves</h2>{f"<img src='{curves.name}' width='700'>" if curves else "<p>no metrics</p>"}
+<h2>Rollouts of the trained policy</h2>{''.join(f"<p><img src='{g.relative_to(out)}' width='640'></p>" for g in gifs)}
+</body></html>"""
     (out / "index.html").write_text(page)
-    (out / "oracle.json").write_text(json.dumps(rows, indent=1))
-    md = ["| task | oracle success | ms / episode |", "|---|---|---|"] + [
-        f"| {r['task']} | {100 * r['success_rate']:.1f}% | {r['ms_per_episode']:.1f} |" for r in rows
-    ]
     (out / "index.md").write_text("# midas demo\n\n" + "\n".join(md) + "\n")
     return out / "index.html"
 
 
 def run_demo(out: Path) -> int:
     t0 = time.time()
-    _heading("1/1 benchmark: oracle rollouts")
-    rows = oracle_rollouts(out)
-    report = write_report(out, rows)
-    print(f"\nreport: {report.resolve()}  ({time.time() - t0:.0f} s)")
+    out.mkdir(parents=True, exist_ok=True)
+    tasks = demo_tasks()
+    print(f"midas demo: tasks {', '.join(tasks)}; output in {out.resolve()}")
+    _heading(1, 4, "generate oracle demonstrations")
+    data = stage_data(out, tasks)
+    _heading(2, 4, "pretrain (inverse dynamics) and fine-tune the policy")
+    checkpoint = stage_train(out, data, tasks)
+    _heading(3, 4, "evaluate: trained policy, random floor, oracle ceiling")
+    results = stage_eval(out, checkpoint, tasks)
+    _heading(4, 4, "report")
+    report = write_report(out, tasks, results, (time.time() - t0) / 60)
+    print((out / "index.md").read_text())
+    print(f"report: {report.resolve()}  ({(time.time() - t0) / 60:.1f} min)")
     return 0

@@ -6,15 +6,13 @@ invisible (`midas.bench.primitives`); everything that touches objects is still r
 
 from __future__ import annotations
 
-import hashlib
-import os
 from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet as p
 
 from midas.bench import camera as cam
-from midas.bench.assets import ShapeSpec, TextureSpec, build_geometry, cache_dir, texture_file
+from midas.bench.assets import ShapeSpec, TextureSpec, build_geometry, texture_file
 from midas.bench.constants import (
     GRAVITY,
     NEUTRAL_GREY,
@@ -61,26 +59,6 @@ def yaw_quat(yaw: float) -> tuple[float, float, float, float]:
 def quat_yaw(q) -> float:
     x, y, z, w = (float(v) for v in q)
     return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
-
-
-def _collision_obj(parts: tuple[np.ndarray, ...]) -> str:
-    """One OBJ file with an `o` section per convex part: pybullet loads it as a compound of convex hulls."""
-    digest = hashlib.sha1(b"faces-v2" + b"".join(np.ascontiguousarray(a, np.float64).tobytes() for a in parts)).hexdigest()
-    path = cache_dir() / "collision" / f"{digest[:20]}.obj"
-    if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        lines: list[str] = []
-        base = 1
-        for k, verts in enumerate(parts):
-            lines.append(f"o part{k}")
-            lines.extend(f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in verts)
-            # pybullet hulls the vertices a section's faces reference; a fan over all of them is enough.
-            lines.extend(f"f {base} {base + i} {base + i + 1}" for i in range(1, len(verts) - 1))
-            base += len(verts)
-        tmp = path.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text("\n".join(lines) + "\n")
-        os.replace(tmp, path)
-    return str(path)
 
 
 class World:
@@ -145,9 +123,7 @@ class World:
         neutral grey (novel-concept prompt images); `scale` enlarges it uniformly (the 7x swept-block image)."""
         size = np.asarray(size, dtype=np.float64) * scale
         geom = build_geometry(shape.name, size)
-        col = p.createCollisionShape(
-            p.GEOM_MESH, fileName=_collision_obj(geom.collision_parts), physicsClientId=self.client
-        )
+        col = p.createCollisionShape(p.GEOM_MESH, fileName=geom.collision_path, physicsClientId=self.client)
         vis = p.createVisualShape(p.GEOM_MESH, fileName=geom.visual_path, physicsClientId=self.client)
         if z is None:
             z = geom.half_extents[2] + 1e-4

@@ -112,10 +112,11 @@ def _cached_geometry(name: str, key: tuple[int, ...], root: str) -> Geometry:
     if not (visual.exists() and collision.exists()):
         size = np.array(key, dtype=np.float64) * 1e-4
         triangles, parts = _centred(*_BUILDERS[name](size))
-        half = tuple(float(h) for h in (triangles.reshape(-1, 3).max(axis=0) - triangles.reshape(-1, 3).min(axis=0)) / 2)
-        # The visual file goes first: a collision file on disk therefore implies a complete pair.
-        _write_atomic(visual, _visual_obj(triangles, name))
-        _write_atomic(collision, _collision_obj(parts, half))
+        flat = triangles.reshape(-1, 3)
+        hx, hy, hz = (float(h) for h in (flat.max(axis=0) - flat.min(axis=0)) / 2)
+        write_atomic(visual, _visual_obj(triangles, name).encode())
+        write_atomic(collision, _collision_obj(parts, (hx, hy, hz)).encode())
+    # Read back even right after writing, so a fresh build and a cache hit return bit-identical parts.
     collision_parts, half_extents = _read_collision_obj(collision)
     return Geometry(str(visual), collision_parts, half_extents, str(collision))
 
@@ -596,11 +597,15 @@ _BUILDERS: dict[str, Callable[[np.ndarray], Built]] = {
 # Files
 
 
-def _write_atomic(path: Path, text: str) -> None:
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write through a temporary file in the same folder and ``os.replace`` it into place.
+
+    Readers in other processes then see either no file or a complete one, never a half-written one.
+    """
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 TWO_PI = 2.0 * math.pi
+Size = tuple[float, float, float]  # (x, y, z) in metres
 
 
 @dataclass(frozen=True)
@@ -40,8 +41,8 @@ class ShapeSpec:
 
     name: str
     kind: str  # "dragged" | "base" | "sweep"
-    size_low: tuple[float, float, float]
-    size_high: tuple[float, float, float]
+    size_low: Size
+    size_high: Size
     symmetry: float | None
     profile: str | None  # "square" | "circle" | None (T15)
     hollow: bool = False
@@ -55,46 +56,48 @@ class ShapeSpec:
         return low + rng.uniform() * (high - low)
 
 
-def _fixed(x: float, y: float, z: float) -> dict[str, tuple[float, float, float]]:
-    return {"size_low": (x, y, z), "size_high": (x, y, z)}
+
+def _spec(name: str, kind: str, low: Size, high: Size | None = None, *, symmetry: float | None = None,
+          profile: str | None = None, hollow: bool = False, alias: tuple[str, ...] = (),
+          novel_name: tuple[str, ...] = ()) -> ShapeSpec:  # fmt: skip
+    """Table-row helper: ``high`` defaults to ``low`` for the many fixed-size shapes."""
+    return ShapeSpec(name, kind, low, high or low, symmetry, profile, hollow, alias, novel_name)
 
 
-_LETTER = _fixed(0.144, 0.144, 0.036)
-_KIT = _fixed(0.128, 0.128, 0.032)
-_RANDOM_KIT = {"size_low": (0.128, 0.128, 0.032), "size_high": (0.144, 0.144, 0.036)}
+_LETTER: Size = (0.144, 0.144, 0.036)
+_KIT: Size = (0.128, 0.128, 0.032)
+_KIT_HIGH: Size = (0.144, 0.144, 0.036)  # upper end of the randomly sized kit shapes
 
 _TABLE: tuple[ShapeSpec, ...] = (
-    ShapeSpec("letter A", "dragged", **_LETTER, symmetry=TWO_PI, profile=None),
-    ShapeSpec("letter E", "dragged", **_LETTER, symmetry=TWO_PI, profile=None),
-    ShapeSpec("letter G", "dragged", **_LETTER, symmetry=TWO_PI, profile=None),
-    ShapeSpec("letter T", "dragged", **_LETTER, symmetry=TWO_PI, profile=None),
-    ShapeSpec("letter V", "dragged", **_LETTER, symmetry=TWO_PI, profile=None),
-    ShapeSpec("letter M", "dragged", **_fixed(0.136, 0.136, 0.034), symmetry=TWO_PI, profile=None),
-    ShapeSpec("letter R", "dragged", **_LETTER, symmetry=TWO_PI, profile=None),
-    ShapeSpec("block", "dragged", **_fixed(0.07, 0.07, 0.07), symmetry=math.pi / 4, profile="square", alias=("cube",)),
-    ShapeSpec("shorter block", "dragged", **_fixed(0.07, 0.07, 0.03), symmetry=math.pi / 4, profile="square"),
-    ShapeSpec("cross", "dragged", **_KIT, symmetry=math.pi, profile=None),
-    ShapeSpec("diamond", "dragged", **_KIT, symmetry=math.pi, profile=None),
-    ShapeSpec("triangle", "dragged", **_KIT, symmetry=TWO_PI / 3, profile=None),
-    ShapeSpec("flower", "dragged", **_LETTER, symmetry=math.pi / 2, profile=None),
-    ShapeSpec("heart", "dragged", **_LETTER, symmetry=TWO_PI, profile=None),
-    ShapeSpec("hexagon", "dragged", **_RANDOM_KIT, symmetry=math.pi / 3, profile=None),
-    ShapeSpec("pentagon", "dragged", **_RANDOM_KIT, symmetry=TWO_PI / 5, profile=None),
-    ShapeSpec("star", "dragged", **_RANDOM_KIT, symmetry=TWO_PI / 5, profile=None),
-    ShapeSpec("L-shaped block", "dragged", **_KIT, symmetry=TWO_PI, profile=None, alias=("L-shape",)),
-    ShapeSpec("ring", "dragged", **_KIT, symmetry=0.0, profile="circle"),
-    ShapeSpec("round", "dragged", **_KIT, symmetry=None, profile="circle"),
-    ShapeSpec("bowl", "base", **_fixed(0.17, 0.17, 0.05), symmetry=0.0, profile="circle"),
-    ShapeSpec(
-        "frame", "base", **_fixed(0.225, 0.225, 0.01), symmetry=None, profile="square", hollow=True, novel_name=("zone",)
-    ),
-    ShapeSpec("container", "base", size_low=(0.15, 0.15, 0.05), size_high=(0.17, 0.17, 0.05), symmetry=None, profile="square"),
-    ShapeSpec("square", "base", **_fixed(0.2, 0.2, 0.005), symmetry=None, profile="square", hollow=True),
-    ShapeSpec("pallet", "base", **_fixed(0.21, 0.175, 0.035), symmetry=None, profile="square"),
-    ShapeSpec("pan", "base", **_fixed(0.16, 0.24, 0.03), symmetry=0.0, profile="circle"),
-    ShapeSpec("small block", "sweep", **_fixed(0.03, 0.03, 0.03), symmetry=None, profile=None),
-    ShapeSpec("three-sided rectangle", "sweep", **_fixed(0.2, 0.2, 0.003), symmetry=None, profile=None),
-    ShapeSpec("line", "sweep", **_fixed(0.25, 0.04, 0.003), symmetry=None, profile=None),
+    _spec("letter A", "dragged", _LETTER, symmetry=TWO_PI),
+    _spec("letter E", "dragged", _LETTER, symmetry=TWO_PI),
+    _spec("letter G", "dragged", _LETTER, symmetry=TWO_PI),
+    _spec("letter T", "dragged", _LETTER, symmetry=TWO_PI),
+    _spec("letter V", "dragged", _LETTER, symmetry=TWO_PI),
+    _spec("letter M", "dragged", (0.136, 0.136, 0.034), symmetry=TWO_PI),
+    _spec("letter R", "dragged", _LETTER, symmetry=TWO_PI),
+    _spec("block", "dragged", (0.07, 0.07, 0.07), symmetry=math.pi / 4, profile="square", alias=("cube",)),
+    _spec("shorter block", "dragged", (0.07, 0.07, 0.03), symmetry=math.pi / 4, profile="square"),
+    _spec("cross", "dragged", _KIT, symmetry=math.pi),
+    _spec("diamond", "dragged", _KIT, symmetry=math.pi),
+    _spec("triangle", "dragged", _KIT, symmetry=TWO_PI / 3),
+    _spec("flower", "dragged", _LETTER, symmetry=math.pi / 2),
+    _spec("heart", "dragged", _LETTER, symmetry=TWO_PI),
+    _spec("hexagon", "dragged", _KIT, _KIT_HIGH, symmetry=math.pi / 3),
+    _spec("pentagon", "dragged", _KIT, _KIT_HIGH, symmetry=TWO_PI / 5),
+    _spec("star", "dragged", _KIT, _KIT_HIGH, symmetry=TWO_PI / 5),
+    _spec("L-shaped block", "dragged", _KIT, symmetry=TWO_PI, alias=("L-shape",)),
+    _spec("ring", "dragged", _KIT, symmetry=0.0, profile="circle"),
+    _spec("round", "dragged", _KIT, symmetry=None, profile="circle"),
+    _spec("bowl", "base", (0.17, 0.17, 0.05), symmetry=0.0, profile="circle"),
+    _spec("frame", "base", (0.225, 0.225, 0.01), profile="square", hollow=True, novel_name=("zone",)),
+    _spec("container", "base", (0.15, 0.15, 0.05), (0.17, 0.17, 0.05), profile="square"),
+    _spec("square", "base", (0.2, 0.2, 0.005), profile="square", hollow=True),
+    _spec("pallet", "base", (0.21, 0.175, 0.035), profile="square"),
+    _spec("pan", "base", (0.16, 0.24, 0.03), symmetry=0.0, profile="circle"),
+    _spec("small block", "sweep", (0.03, 0.03, 0.03)),
+    _spec("three-sided rectangle", "sweep", (0.2, 0.2, 0.003)),
+    _spec("line", "sweep", (0.25, 0.04, 0.003)),
 )
 
 SHAPES: dict[str, ShapeSpec] = {spec.name: spec for spec in _TABLE}

@@ -13,17 +13,15 @@ from __future__ import annotations
 
 import colorsys
 import functools
+import io
 import math
-import os
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
-from midas.bench.assets.meshes import cache_dir
+from midas.bench.assets.meshes import cache_dir, write_atomic
 
 _VERSION = 1  # bump when any generated image changes, so cached PNGs are redrawn
 _SIZE = 256
@@ -165,20 +163,16 @@ def texture_file(name: str) -> str | None:
     folder.mkdir(exist_ok=True)
     path = folder / f"{name.replace(' ', '_')}-v{_VERSION}.png"
     if not path.exists():
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=path.name + ".", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                Image.fromarray(image).save(fh, format="PNG")
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        png = io.BytesIO()
+        Image.fromarray(image).save(png, format="PNG")
+        write_atomic(path, png.getvalue())
     return str(path)
 
 
 # --------------------------------------------------------------------------------------------------------------
 # Drawing. Patterns produce a label map that a palette colours, so a dark variant is the same map with a dark
-# palette and both exact §4 colours appear in the pixels. Image textures paint continuous colour directly.
+# palette and both exact §4 colours appear in the pixels. Label maps are cached: each is shared by every colour
+# of its pattern. Image textures paint continuous colour directly.
 
 _Y, _X = np.mgrid[0:_SIZE, 0:_SIZE].astype(np.float64)
 
@@ -204,18 +198,22 @@ def _value_noise(rng: np.random.Generator, cells: int) -> np.ndarray:
 
 
 def _fractal(rng: np.random.Generator, octaves: int, cells: int = 4) -> np.ndarray:
-    total = sum(_value_noise(rng, cells * 2**o) * 0.5**o for o in range(octaves))
-    return total / sum(0.5**o for o in range(octaves))
+    """Octaves of value noise, each twice as fine and half as strong, normalised back to [0, 1]."""
+    weights = 0.5 ** np.arange(octaves)
+    layers = np.stack([_value_noise(rng, cells * 2**o) for o in range(octaves)])
+    return np.tensordot(weights, layers, axes=1) / weights.sum()
 
 
 def _mix(a: RGB, b: RGB, t: np.ndarray) -> np.ndarray:
     return np.asarray(a) * (1 - t[..., None]) + np.asarray(b) * t[..., None]
 
 
+@functools.cache
 def _stripe_labels() -> np.ndarray:
     return (((_X + _Y) // 45) % 2).astype(np.intp)  # diagonal bands about 32 px wide
 
 
+@functools.cache
 def _dot_labels(period: float = 64.0, radius: float = 14.0) -> np.ndarray:
     """Dots on two interleaved square lattices (the classic staggered polka-dot layout)."""
     hit = np.zeros(_X.shape, dtype=bool)
@@ -226,12 +224,14 @@ def _dot_labels(period: float = 64.0, radius: float = 14.0) -> np.ndarray:
     return hit.astype(np.intp)
 
 
+@functools.cache
 def _swirl_labels() -> np.ndarray:
     dx, dy = _X - _SIZE / 2 + 0.5, _Y - _SIZE / 2 + 0.5
     r, theta = np.hypot(dx, dy), np.arctan2(dy, dx)
     return (np.sin(3 * theta + r / 9.0) > 0).astype(np.intp)  # three arms winding out from the centre
 
 
+@functools.cache
 def _paisley_labels() -> np.ndarray:
     """Curled teardrops: a round head, a tapering tail bent into a hook, and an eye in the head."""
     rng = np.random.default_rng(7)
@@ -356,19 +356,21 @@ _IMAGES: dict[str, Callable[[], np.ndarray]] = {
 }
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _render(name: str) -> np.ndarray:
     spec = TEXTURES[name]
     if spec.kind == "image":
         image = _IMAGES[name]()
     else:
         colors = [_COLORS[c] for c in spec.colors]
-        labels, palette = {
-            "stripe": lambda: (_stripe_labels(), colors),
-            "polka dot": lambda: (_dot_labels(), colors),  # dots of the second colour on the first
-            "swirl": lambda: (_swirl_labels(), [_SWIRL_BACKGROUND, *colors]),
-            "paisley": lambda: (_paisley_labels(), [_PAISLEY_BACKGROUND, *colors]),
-        }[spec.kind]()
+        if spec.kind == "stripe":
+            labels, palette = _stripe_labels(), colors
+        elif spec.kind == "polka dot":
+            labels, palette = _dot_labels(), colors  # dots of the second colour on the first
+        elif spec.kind == "swirl":
+            labels, palette = _swirl_labels(), [_SWIRL_BACKGROUND, *colors]
+        else:
+            labels, palette = _paisley_labels(), [_PAISLEY_BACKGROUND, *colors]
         image = _paint(labels, [darken(c) for c in palette] if spec.dark else palette)
     image.setflags(write=False)
     return image
