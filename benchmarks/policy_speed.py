@@ -1,0 +1,107 @@
+"""Policy speed on this machine: training throughput (bf16 autocast) against a bf16 matmul peak measured in the
+same run, and closed-loop `act()` latency per step with and without the KV cache.
+
+    python benchmarks/policy_speed.py [--presets 2M 4M 20M] [--batch 16] [--threads 2]
+
+Synthetic trajectories (midas.policy.synthetic) stand in for data: 1-3 steps, 2-4 objects, two views,
+roughly VIMA-Bench's shape. FLOPs are counted by torch's FlopCounterMode on one real training step (so they
+include the frozen MiniLM's forward and its backward to the object tokens), not estimated by formula."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from midas.policy import PRESETS, ActionTokenizer, Policy, PolicyRunner, PromptTokenizer, collate, count_parameters
+from midas.policy.synthetic import SyntheticEpisode, synthetic_sample
+
+
+def matmul_peak(n: int = 2048, reps: int = 10) -> float:
+    """bf16 GEMM TFLOP/s: the ceiling the training numbers are compared with."""
+    a, b = torch.randn(n, n, dtype=torch.bfloat16), torch.randn(n, n, dtype=torch.bfloat16)
+    a @ b
+    start = time.perf_counter()
+    for _ in range(reps):
+        a @ b
+    return 2 * n**3 * reps / (time.perf_counter() - start) / 1e12
+
+
+def train_throughput(policy: Policy, batch, iters: int) -> tuple[float, float]:
+    """(trajectories/s, achieved TFLOP/s) of forward + backward + AdamW under bf16 autocast."""
+    policy.train()
+    opt = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=1e-4)
+
+    def step() -> None:
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            loss = policy(batch).loss
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    with FlopCounterMode(display=False) as counter:
+        step()
+    flops = counter.get_total_flops()
+    step()
+    times = []
+    for _ in range(iters):  # median, not mean: shared machines have bursts of contention
+        start = time.perf_counter()
+        step()
+        times.append(time.perf_counter() - start)
+    dt = float(np.median(times))
+    return batch.size / dt, flops / dt / 1e12
+
+
+def act_latency(policy: Policy, use_cache: bool, steps: int, seed: int = 0) -> list[float]:
+    """Seconds per `act()` at steps 1..steps of one episode (median over 5 episodes)."""
+    runs = []
+    for rep in range(5):
+        ep = SyntheticEpisode(np.random.default_rng(seed + rep), n_objects=4)
+        observations = [ep.observation() for _ in range(steps)]
+        runner = PolicyRunner(policy, use_cache=use_cache)
+        runner.reset(ep.prompt, ep.prompt_assets, ep.meta_info)
+        times = []
+        for obs in observations:
+            start = time.perf_counter()
+            runner.act(obs)
+            times.append(time.perf_counter() - start)
+        runs.append(times)
+    return list(np.median(np.array(runs), axis=0))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--presets", nargs="+", default=["2M", "4M", "20M"])
+    parser.add_argument("--batch", type=int, default=16)
+    parser.add_argument("--iters", type=int, default=10)
+    parser.add_argument("--steps", type=int, default=8)
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+
+    peak = max(matmul_peak() for _ in range(3))
+    print(f"threads={args.threads}  bf16 matmul peak (2048^3 GEMM): {peak:.2f} TFLOP/s")
+    rng = np.random.default_rng(0)
+    samples = [synthetic_sample(rng) for _ in range(args.batch)]
+    print(f"{'preset':>6} {'params w/o LM':>13} {'traj/s':>8} {'TFLOP/s':>8} {'% peak':>7}   act() ms at step "
+          f"1..{args.steps} (cache / no cache), speed-up at step 5")
+    for label in args.presets:
+        policy = Policy(PRESETS[label])
+        batch = collate(samples, ActionTokenizer(), PromptTokenizer.from_config(policy.config))
+        traj_s, tflops = train_throughput(policy, batch, args.iters)
+        policy.eval()
+        cached = act_latency(policy, True, args.steps)
+        uncached = act_latency(policy, False, args.steps)
+        print(f"{label:>6} {count_parameters(policy) / 1e6:>12.2f}M {traj_s:>8.1f} {tflops:>8.3f} "
+              f"{100 * tflops / peak:>6.1f}%")
+        print(f"{'':>40} cache    " + " ".join(f"{1e3 * t:6.1f}" for t in cached))
+        print(f"{'':>40} no cache " + " ".join(f"{1e3 * t:6.1f}" for t in uncached))
+        print(f"{'':>40} step-5 speed-up {uncached[4] / cached[4]:.1f}x")
+
+
+if __name__ == "__main__":
+    main()

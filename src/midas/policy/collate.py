@@ -1,0 +1,140 @@
+"""Samples -> one padded `Batch` of tensors, with masks for every kind of padding.
+
+Trajectories differ in steps, objects per step and prompt length. Everything is padded to the batch maximum
+and masked; the policy gives padding neither attention nor positions, so a sample's outputs do not depend on
+what it was batched with. The prompt is flattened to one row of tokens per sample, each either a word id or
+one (object, view) crop, which is exactly the interleaved sequence the prompt encoder reads."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+import torch
+
+from midas.data.objects import CROP_SIZE
+from midas.data.sample import PromptAssetObjects, Sample
+from midas.policy.actions import ActionTokenizer
+from midas.policy.prompt_encoder import PromptTokenizer
+
+
+@dataclass
+class Batch:
+    """B samples, P prompt tokens, T steps, N object slots, V views, D action dims."""
+
+    prompt_ids: torch.Tensor  # long (B, P): word ids (0 at object positions)
+    prompt_is_obj: torch.Tensor  # bool (B, P)
+    prompt_valid: torch.Tensor  # bool (B, P)
+    prompt_crops: torch.Tensor  # uint8 (B, P, 3, 32, 32), zeros at word positions
+    prompt_bboxes: torch.Tensor  # float32 (B, P, 4)
+    prompt_views: torch.Tensor  # long (B, P): which view each object token comes from
+    obs_crops: torch.Tensor  # uint8 (B, T, N, V, 3, 32, 32)
+    obs_bboxes: torch.Tensor  # float32 (B, T, N, V, 4)
+    obs_mask: torch.Tensor  # bool (B, T, N, V)
+    ee: torch.Tensor  # long (B,): 0 suction, 1 spatula
+    actions: torch.Tensor  # long (B, T, D) bins
+    step_valid: torch.Tensor  # bool (B, T)
+
+    def to(self, device: torch.device | str) -> "Batch":
+        return dataclasses.replace(self, **{f.name: getattr(self, f.name).to(device, non_blocking=True)
+                                            for f in dataclasses.fields(self)})
+
+    @property
+    def size(self) -> int:
+        return int(self.ee.shape[0])
+
+
+def prompt_arrays(prompt: str, assets: Mapping[str, PromptAssetObjects], tokenizer: PromptTokenizer,
+                  max_tokens: int) -> dict[str, np.ndarray]:
+    """One prompt as flat token rows. A placeholder expands to its valid (object, view) pairs, all front
+    tokens before all top tokens (VIMA's order); a scene expands to all of its objects."""
+    ids: list[int] = []
+    crops: list[np.ndarray] = []
+    bboxes: list[np.ndarray] = []
+    views: list[int] = []
+    is_obj: list[bool] = []
+
+    def add(token_id: int, crop: np.ndarray, bbox: np.ndarray, view: int, obj: bool) -> None:
+        ids.append(token_id)
+        crops.append(crop)
+        bboxes.append(bbox)
+        views.append(view)
+        is_obj.append(obj)
+
+    blank_crop = np.zeros((3, CROP_SIZE, CROP_SIZE), np.uint8)
+    blank_box = np.zeros(4, np.float32)
+    for seg in tokenizer.segments(prompt):
+        if isinstance(seg, int):
+            add(seg, blank_crop, blank_box, 0, False)
+            continue
+        if seg not in assets:
+            raise KeyError(f"prompt placeholder {{{seg}}} has no prompt asset (have {sorted(assets)})")
+        objects = assets[seg].objects
+        for v in range(objects.mask.shape[1]):
+            for i in np.flatnonzero(objects.mask[:, v]):
+                add(0, objects.crops[i, v], objects.bboxes[i, v], v, True)
+    if len(ids) > max_tokens:
+        raise ValueError(f"prompt has {len(ids)} tokens, more than max_prompt_tokens={max_tokens}: {prompt!r}")
+    return {"ids": np.array(ids, np.int64), "is_obj": np.array(is_obj, bool), "crops": np.stack(crops),
+            "bboxes": np.stack(bboxes).astype(np.float32), "views": np.array(views, np.int64)}
+
+
+def pad_prompts(rows: Sequence[dict[str, np.ndarray]]) -> dict[str, torch.Tensor]:
+    """Stack `prompt_arrays` outputs into (B, P, ...) tensors named as the Batch fields."""
+    b, p = len(rows), max(len(r["ids"]) for r in rows)
+    out = {
+        "prompt_ids": torch.zeros(b, p, dtype=torch.long),
+        "prompt_is_obj": torch.zeros(b, p, dtype=torch.bool),
+        "prompt_valid": torch.zeros(b, p, dtype=torch.bool),
+        "prompt_crops": torch.zeros(b, p, 3, CROP_SIZE, CROP_SIZE, dtype=torch.uint8),
+        "prompt_bboxes": torch.zeros(b, p, 4),
+        "prompt_views": torch.zeros(b, p, dtype=torch.long),
+    }
+    for j, r in enumerate(rows):
+        n = len(r["ids"])
+        out["prompt_ids"][j, :n] = torch.from_numpy(r["ids"])
+        out["prompt_is_obj"][j, :n] = torch.from_numpy(r["is_obj"])
+        out["prompt_valid"][j, :n] = True
+        out["prompt_crops"][j, :n] = torch.from_numpy(r["crops"])
+        out["prompt_bboxes"][j, :n] = torch.from_numpy(r["bboxes"])
+        out["prompt_views"][j, :n] = torch.from_numpy(r["views"])
+    return out
+
+
+def pad_objects(crops: Sequence[np.ndarray], bboxes: Sequence[np.ndarray], masks: Sequence[np.ndarray]
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per-sample (T_i, N_i, V, ...) object arrays -> (B, T, N, V, ...) tensors, padding masked out."""
+    b = len(crops)
+    t, n = max(c.shape[0] for c in crops), max(c.shape[1] for c in crops)
+    v = crops[0].shape[2]
+    out_c = torch.zeros(b, t, n, v, 3, CROP_SIZE, CROP_SIZE, dtype=torch.uint8)
+    out_b = torch.zeros(b, t, n, v, 4)
+    out_m = torch.zeros(b, t, n, v, dtype=torch.bool)
+    for j, (c, bb, m) in enumerate(zip(crops, bboxes, masks)):
+        ti, ni = c.shape[:2]
+        out_c[j, :ti, :ni] = torch.from_numpy(np.ascontiguousarray(c))
+        out_b[j, :ti, :ni] = torch.from_numpy(np.ascontiguousarray(bb, dtype=np.float32))
+        out_m[j, :ti, :ni] = torch.from_numpy(np.ascontiguousarray(m, dtype=bool))
+    return out_c, out_b, out_m
+
+
+def collate(samples: Sequence[Sample], action_tokenizer: ActionTokenizer, prompt_tokenizer: PromptTokenizer,
+            max_prompt_tokens: int = 256) -> Batch:
+    """The policy sees observations 0..T-1 (the final one follows the last action and has nothing to predict)
+    and the T actions as bins. Action bounds are the tokenizer's (VIMA-Bench has one workspace)."""
+    prompts = pad_prompts([prompt_arrays(s.prompt, s.prompt_assets, prompt_tokenizer, max_prompt_tokens)
+                           for s in samples])
+    steps = [s.n_steps for s in samples]
+    obs_c, obs_b, obs_m = pad_objects([s.obs_crops[:t] for s, t in zip(samples, steps)],
+                                      [s.obs_bboxes[:t] for s, t in zip(samples, steps)],
+                                      [s.obs_mask[:t] for s, t in zip(samples, steps)])
+    actions = torch.zeros(len(samples), max(steps), action_tokenizer.n_dims, dtype=torch.long)
+    step_valid = torch.zeros(len(samples), max(steps), dtype=torch.bool)
+    for j, (s, t) in enumerate(zip(samples, steps)):
+        actions[j, :t] = action_tokenizer.encode(s.actions)
+        step_valid[j, :t] = True
+    return Batch(**prompts, obs_crops=obs_c, obs_bboxes=obs_b, obs_mask=obs_m,
+                 ee=torch.tensor([int(s.ee) for s in samples], dtype=torch.long),
+                 actions=actions, step_valid=step_valid)

@@ -1,0 +1,367 @@
+"""The MIDAS policy and its baselines in one file: embeddings, a GPT-style decoder, action heads, loss,
+and safetensors checkpoints.
+
+Sequence (decoder-only variants "midas", "gato_obj"):
+
+    [prompt tokens] [obs tokens of step 0] [action tokens of step 0] [obs tokens of step 1] ...
+
+Encoder-decoder variants ("vima", "midas_encdec") drop the prompt prefix and read the prompt through
+cross-attention instead. Action tokens per step:
+  * autoregressive (MIDAS): one token per action dimension, token d = embedding of the bin of dimension d.
+    The logits of dimension d are read from the token before it (the last observation token for d = 0), so
+    a place coordinate is predicted knowing the pick already chosen (fixes mixed pick/place modes, Fig. 5).
+  * independent (VIMA, Gato OBJ): one token per step embedding the whole action; all dimensions are read
+    from the last observation token of the step, each by its own head.
+
+Padding (missing objects, short prompts, short trajectories) is masked out of attention and takes no
+position ids: position = running count of valid tokens, so outputs do not depend on batch composition."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from safetensors.torch import load_file, save_file
+
+from midas.policy.actions import DIMS_6, DIMS_12
+from midas.policy.collate import Batch
+from midas.policy.config import PolicyConfig
+from midas.policy.object_encoder import ObjectEncoder, encode_valid
+from midas.policy.prompt_encoder import PromptEncoder
+
+KIND_PROMPT, KIND_OBS, KIND_ACTION = 0, 1, 2
+LM_PREFIX = "prompt_encoder.lm."
+
+
+# ----------------------------------------------------------------------------------------------- decoder
+
+
+class Attention(nn.Module):
+    """Bias-free multi-head attention. Self-attention appends its new keys/values to `cache`; cross-attention
+    computes the prompt's keys/values once and keeps them in `cache` (the prompt does not change)."""
+
+    def __init__(self, dim: int, n_heads: int, dropout: float, cross: bool) -> None:
+        super().__init__()
+        self.n_heads, self.dropout, self.cross = n_heads, dropout, cross
+        self.q = nn.Linear(dim, dim, bias=False)
+        self.kv = nn.Linear(dim, 2 * dim, bias=False)
+        self.proj = nn.Linear(dim, dim, bias=False)
+        self.resid_drop = nn.Dropout(dropout)
+
+    def _heads(self, x: torch.Tensor) -> torch.Tensor:
+        b, n, d = x.shape
+        return x.view(b, n, self.n_heads, d // self.n_heads).transpose(1, 2)
+
+    def forward(self, x: torch.Tensor, source: torch.Tensor, mask: torch.Tensor,
+                cache: dict[str, torch.Tensor] | None) -> torch.Tensor:
+        """x (B, Lq, E) queries; source (B, Lk, E) keys/values input; mask bool (B, 1|Lq, Lk), True = attend."""
+        q = self._heads(self.q(x))
+        if self.cross and cache is not None and "k" in cache:
+            k, v = cache["k"], cache["v"]
+        else:
+            k, v = (self._heads(t) for t in self.kv(source).chunk(2, dim=-1))
+            if cache is not None:
+                if not self.cross and "k" in cache:
+                    k, v = torch.cat([cache["k"], k], dim=2), torch.cat([cache["v"], v], dim=2)
+                cache["k"], cache["v"] = k, v
+        y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask.unsqueeze(1),
+                                           dropout_p=self.dropout if self.training else 0.0)
+        return self.resid_drop(self.proj(y.transpose(1, 2).flatten(2)))
+
+
+class GEGLU(nn.Module):
+    """Bias-free gated-GELU feed-forward, 4x expansion (VIMA's decoder MLP)."""
+
+    def __init__(self, dim: int, dropout: float) -> None:
+        super().__init__()
+        self.up = nn.Linear(dim, 8 * dim, bias=False)
+        self.down = nn.Linear(4 * dim, dim, bias=False)
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        a, gate = self.up(x).chunk(2, dim=-1)
+        return self.drop(self.down(a * F.gelu(gate)))
+
+
+class Block(nn.Module):
+    """Pre-LN attention + feed-forward. A cross block attends to the prompt (`memory`), a self block to the
+    sequence itself."""
+
+    def __init__(self, dim: int, n_heads: int, dropout: float, cross: bool) -> None:
+        super().__init__()
+        self.cross = cross
+        self.ln_1 = nn.LayerNorm(dim)
+        self.attn = Attention(dim, n_heads, dropout, cross)
+        self.ln_2 = nn.LayerNorm(dim)
+        self.mlp = GEGLU(dim, dropout)
+
+    def forward(self, x: torch.Tensor, mask: torch.Tensor, memory: torch.Tensor | None,
+                memory_mask: torch.Tensor | None, cache: dict[str, torch.Tensor] | None) -> torch.Tensor:
+        h = self.ln_1(x)
+        if self.cross:
+            x = x + self.attn(h, memory, memory_mask, cache)
+        else:
+            x = x + self.attn(h, h, mask, cache)
+        return x + self.mlp(self.ln_2(x))
+
+
+class Decoder(nn.Module):
+    """2 * n_layers blocks; in the encoder-decoder variants every layer is (cross block, self block)."""
+
+    def __init__(self, config: PolicyConfig) -> None:
+        super().__init__()
+        e, h, p = config.embed_dim, config.n_heads, config.dropout
+        self.blocks = nn.ModuleList(Block(e, h, p, cross=config.cross_attention and i % 2 == 0)
+                                    for i in range(2 * config.n_layers))
+        self.ln_f = nn.LayerNorm(e)
+
+    def forward(self, x: torch.Tensor, mask: torch.Tensor, memory: torch.Tensor | None = None,
+                memory_mask: torch.Tensor | None = None,
+                cache: list[dict[str, torch.Tensor]] | None = None) -> torch.Tensor:
+        for i, block in enumerate(self.blocks):
+            x = block(x, mask, memory, memory_mask, None if cache is None else cache[i])
+        return self.ln_f(x)
+
+
+def causal_mask(key_valid: torch.Tensor, n_query: int) -> torch.Tensor:
+    """(B, K) key validity -> bool (B, n_query, K) for queries at the last n_query positions: attend to valid
+    keys at or before oneself. A token always sees itself, so a padding query (output unused) never has an
+    empty row, which would give NaN."""
+    k = key_valid.shape[1]
+    q_idx = torch.arange(k - n_query, k, device=key_valid.device)[:, None]
+    k_idx = torch.arange(k, device=key_valid.device)[None, :]
+    return (key_valid[:, None, :] & (k_idx <= q_idx)) | (k_idx == q_idx)
+
+
+def inverse_dynamics_mask(key_valid: torch.Tensor, kinds: torch.Tensor) -> torch.Tensor:
+    """BERT-style masked pretraining (the paper's "masked pretrain" ablation): every token sees all
+    observations, past and future, but action tokens are seen only causally and only by action tokens.
+    Observation tokens thus never mix in actions, so no target can leak to its own prediction through a
+    later observation. (The prompt is replaced by a learned mask token before this.)"""
+    k = key_valid.shape[1]
+    idx = torch.arange(k, device=key_valid.device)
+    causal = idx[None, :] <= idx[:, None]
+    key_is_action = (kinds == KIND_ACTION)[None, :]
+    query_is_action = (kinds == KIND_ACTION)[:, None]
+    allowed = ~key_is_action | (query_is_action & causal)
+    return (key_valid[:, None, :] & allowed) | (idx[None, :] == idx[:, None])
+
+
+def last_valid_index(valid: torch.Tensor) -> torch.Tensor:
+    """(B, K) -> (B, K): index of the last valid token at or before each position (0 if none)."""
+    idx = torch.arange(valid.shape[1], device=valid.device).expand_as(valid)
+    return torch.where(valid, idx, torch.full_like(idx, -1)).cummax(dim=1).values.clamp(min=0)
+
+
+# ------------------------------------------------------------------------------------------------ policy
+
+
+@dataclass
+class PolicyOutput:
+    loss: torch.Tensor  # mean cross-entropy over valid (step, dim) tokens
+    logits: list[torch.Tensor]  # per action dimension, (B, T, bins_d)
+    accuracy: torch.Tensor  # (D,) per-dimension argmax accuracy over valid steps
+
+
+class Policy(nn.Module):
+    """A multimodal-prompt policy; the variant and every ablation come from `PolicyConfig`."""
+
+    def __init__(self, config: PolicyConfig, load_lm: bool = True) -> None:
+        """`load_lm=False` builds the prompt LM's architecture without reading its pretrained weights (used
+        when a checkpoint carries them, and for parameter counts)."""
+        super().__init__()
+        self.config = config
+        e = config.embed_dim
+        self.dims = DIMS_6 if config.action_dims == 6 else DIMS_12
+        self.bins = [d.bins for d in self.dims]
+        self.object_encoder = ObjectEncoder(e, config.vit_width, config.vit_layers, config.vit_heads,
+                                            config.dropout)
+        self.prompt_encoder = PromptEncoder(config, pretrained=load_lm)
+        # Tool type (suction / spatula), appended to every observation token as VIMA does.
+        self.ee_embed = nn.Embedding(2, 2)
+        self.obs_fuse = nn.Linear(e + 2, e)
+        if config.autoregressive_actions:
+            self.action_embed = nn.ModuleList(nn.Embedding(n, e) for n in self.bins)
+        else:  # one token per step from the de-discretised action (bin / n), like VIMA's action encoder
+            self.action_mlp = nn.Sequential(nn.Linear(len(self.bins), e), nn.ReLU(), nn.Linear(e, e))
+        self.register_buffer("bin_counts", torch.tensor(self.bins, dtype=torch.float32), persistent=False)
+        self.prompt_pos = nn.Embedding(config.max_prompt_tokens, e)
+        self.stream_pos = nn.Embedding(config.max_stream_tokens, e)
+        self.mask_token = nn.Parameter(torch.zeros(e))  # stands in for the whole prompt in masked pretraining
+        self.drop = nn.Dropout(config.dropout)
+        self.decoder = Decoder(config)
+        self.heads = nn.ModuleList(
+            nn.Sequential(nn.Linear(e, config.head_hidden), nn.ReLU(), nn.Linear(config.head_hidden, n))
+            for n in self.bins)
+        self._init_weights()
+
+    def _init_weights(self) -> None:
+        """GPT-2 style: N(0, 0.02) for new linears/embeddings, residual projections scaled by depth. The
+        pretrained LM keeps its weights."""
+        lm = set(self.prompt_encoder.lm.modules())
+        n_blocks = len(self.decoder.blocks)
+        for name, module in self.named_modules():
+            if module in lm:
+                continue
+            if isinstance(module, (nn.Linear, nn.Embedding)):
+                std = 0.02 / math.sqrt(2 * n_blocks) if name.endswith(("attn.proj", "mlp.down")) else 0.02
+                nn.init.normal_(module.weight, 0.0, std)
+                if getattr(module, "bias", None) is not None:
+                    nn.init.zeros_(module.bias)
+
+    @property
+    def n_action_tokens(self) -> int:
+        """Action tokens per step in the sequence."""
+        return len(self.bins) if self.config.autoregressive_actions else 1
+
+    # -------------------------------------------------------------------------------------- embeddings
+
+    def embed_prompt(self, ids: torch.Tensor, is_obj: torch.Tensor, valid: torch.Tensor, crops: torch.Tensor,
+                     bboxes: torch.Tensor, views: torch.Tensor) -> torch.Tensor:
+        """Flat prompt rows (see collate.Batch) -> (B, P, E) prompt tokens with prompt positions added."""
+        obj = encode_valid(self.object_encoder, crops, bboxes, views, is_obj & valid)
+        tokens = self.prompt_encoder(ids, obj, is_obj, valid)
+        pos = (valid.long().cumsum(1) - 1).clamp(min=0)
+        return tokens + self.prompt_pos(pos)
+
+    def embed_observations(self, crops: torch.Tensor, bboxes: torch.Tensor, mask: torch.Tensor,
+                           ee: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, T, N, V, ...) object slots -> tokens (B, T, V*N, E) and validity (B, T, V*N), all front tokens
+        before all top tokens. The tool embedding is fused into every token."""
+        views = torch.arange(mask.shape[-1], device=mask.device)
+        tokens = encode_valid(self.object_encoder, crops, bboxes, views, mask)  # (B, T, N, V, E)
+        b, t, n, v, e = tokens.shape
+        tokens = tokens.transpose(2, 3).reshape(b, t, v * n, e)
+        valid = mask.transpose(2, 3).reshape(b, t, v * n)
+        tool = self.ee_embed(ee)[:, None, None, :].expand(b, t, v * n, 2)
+        return self.obs_fuse(torch.cat([tokens, tool.to(tokens.dtype)], dim=-1)), valid
+
+    def embed_actions(self, bins: torch.Tensor) -> torch.Tensor:
+        """(..., D) bins -> (..., A, E) action tokens, A = D (autoregressive) or 1."""
+        if self.config.autoregressive_actions:
+            return torch.stack([emb(bins[..., d]) for d, emb in enumerate(self.action_embed)], dim=-2)
+        return self.action_mlp(bins.float() / self.bin_counts).unsqueeze(-2)
+
+    def stream_positions(self, valid: torch.Tensor, offset: torch.Tensor | None = None) -> torch.Tensor:
+        """Position ids of observation/action tokens: the running count of valid ones (plus `offset`, the
+        count already consumed, during incremental inference)."""
+        pos = valid.long().cumsum(1) - 1
+        if offset is not None:
+            pos = pos + offset[:, None]
+        if int(pos.max()) >= self.config.max_stream_tokens:
+            raise ValueError(f"sequence needs {int(pos.max()) + 1} positions > max_stream_tokens="
+                             f"{self.config.max_stream_tokens}")
+        return pos.clamp(min=0)
+
+    def action_logits(self, h: torch.Tensor, dim: int) -> torch.Tensor:
+        return self.heads[dim](h)
+
+    # ---------------------------------------------------------------------------------------- training
+
+    def forward(self, batch: Batch, attention: str = "causal") -> PolicyOutput:
+        """Teacher-forced logits for every (step, dim), the loss and per-dim accuracies.
+
+        attention="causal" is imitation / inverse-dynamics training; "masked" is the BERT-style ablation: the
+        prompt is replaced by one learned mask token and `inverse_dynamics_mask` lets every position see all
+        observations while actions stay causal."""
+        if attention not in ("causal", "masked"):
+            raise ValueError(f"attention must be 'causal' or 'masked', got {attention!r}")
+        b, t = batch.step_valid.shape
+        if attention == "masked":
+            prompt = self.mask_token.expand(b, 1, -1)
+            prompt_valid = torch.ones(b, 1, dtype=torch.bool, device=prompt.device)
+        else:
+            prompt = self.embed_prompt(batch.prompt_ids, batch.prompt_is_obj, batch.prompt_valid,
+                                       batch.prompt_crops, batch.prompt_bboxes, batch.prompt_views)
+            prompt_valid = batch.prompt_valid
+
+        obs, obs_valid = self.embed_observations(batch.obs_crops, batch.obs_bboxes, batch.obs_mask, batch.ee)
+        obs_valid = obs_valid & batch.step_valid[..., None]
+        acts = self.embed_actions(batch.actions)
+        q, a = obs.shape[2], acts.shape[2]
+        stream = torch.cat([obs, acts.to(obs.dtype)], dim=2).flatten(1, 2)  # (B, T*(Q+A), E)
+        stream_valid = torch.cat([obs_valid, batch.step_valid[..., None].expand(b, t, a)], dim=2).flatten(1)
+        stream = stream + self.stream_pos(self.stream_positions(stream_valid))
+        kinds = torch.tensor([KIND_OBS] * q + [KIND_ACTION] * a, device=stream.device).repeat(t)
+
+        if self.config.cross_attention:  # prompt as memory; the sequence is the stream alone
+            x, valid, offset = stream, stream_valid, 0
+            memory, memory_mask = self.drop(prompt), prompt_valid[:, None]
+        else:  # prompt as a prefix of the sequence
+            x, valid = torch.cat([prompt, stream], dim=1), torch.cat([prompt_valid, stream_valid], dim=1)
+            offset = prompt.shape[1]
+            memory, memory_mask = None, None
+            kinds = torch.cat([torch.full((prompt.shape[1],), KIND_PROMPT, device=x.device), kinds])
+        mask = causal_mask(valid, x.shape[1]) if attention == "causal" else inverse_dynamics_mask(valid, kinds)
+        h = self.decoder(self.drop(x), mask, memory, memory_mask)
+
+        # Dimension d of step t is read from the last valid token before the step's action token d
+        # (autoregressive) or before its single action token (independent heads).
+        step_start = offset + torch.arange(t, device=x.device) * (q + a)
+        dims = torch.arange(len(self.bins), device=x.device)
+        per_dim = dims if self.config.autoregressive_actions else torch.zeros_like(dims)
+        before = step_start[:, None] + q - 1 + per_dim[None, :]
+        read = last_valid_index(valid)[:, before.flatten()]  # (B, T*D)
+        h_read = h.gather(1, read[..., None].expand(-1, -1, h.shape[-1])).view(b, t, len(self.bins), -1)
+        logits = [self.action_logits(h_read[:, :, d], d) for d in range(len(self.bins))]
+        return self._loss(logits, batch.actions, batch.step_valid)
+
+    def _loss(self, logits: list[torch.Tensor], targets: torch.Tensor, step_valid: torch.Tensor) -> PolicyOutput:
+        n_valid = step_valid.sum().clamp(min=1)
+        total = logits[0].new_zeros((), dtype=torch.float32)
+        accuracy = []
+        for d, lg in enumerate(logits):
+            lg_v, tg_v = lg[step_valid].float(), targets[..., d][step_valid]
+            total = total + F.cross_entropy(lg_v, tg_v, reduction="sum")
+            accuracy.append((lg_v.argmax(-1) == tg_v).float().sum() / n_valid)
+        return PolicyOutput(total / (n_valid * len(logits)), logits, torch.stack(accuracy).detach())
+
+    # ------------------------------------------------------------------------------------- checkpoints
+
+    def save_pretrained(self, directory: str | Path, include_prompt_lm: bool = True) -> None:
+        """config.json + model.safetensors. Without the LM the file is small and the LM reloads from its
+        package/path; with it (default) a reload is bit-identical even if the LM files change."""
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        state = {k: v.detach().cpu().clone().contiguous() for k, v in self.state_dict().items()
+                 if include_prompt_lm or not k.startswith(LM_PREFIX)}
+        save_file(state, directory / "model.safetensors",
+                  metadata={"format": "midas-policy", "include_prompt_lm": str(include_prompt_lm)})
+        self.config.save(directory / "config.json")
+
+    @classmethod
+    def from_pretrained(cls, directory: str | Path, config: PolicyConfig | None = None,
+                        map_location: str = "cpu") -> "Policy":
+        """Load a `save_pretrained` directory. Passing `config` loads the weights into that config instead
+        and fails, naming keys and shapes, if they do not fit."""
+        directory = Path(directory)
+        config = config or PolicyConfig.load(directory / "config.json")
+        state = load_file(directory / "model.safetensors", device=map_location)
+        has_lm = any(k.startswith(LM_PREFIX) for k in state)
+        policy = cls(config, load_lm=not has_lm)
+        policy.load_weights(state, allow_missing_lm=not has_lm)
+        return policy
+
+    def load_weights(self, state: dict[str, torch.Tensor], allow_missing_lm: bool = False) -> None:
+        own = self.state_dict()
+        missing = [k for k in own if k not in state and not (allow_missing_lm and k.startswith(LM_PREFIX))]
+        unexpected = [k for k in state if k not in own]
+        shapes = [f"{k}: checkpoint {tuple(state[k].shape)} vs model {tuple(own[k].shape)}"
+                  for k in state if k in own and state[k].shape != own[k].shape]
+        if missing or unexpected or shapes:
+            raise ValueError("checkpoint does not fit this PolicyConfig:\n"
+                             f"  missing keys: {missing}\n  unexpected keys: {unexpected}\n"
+                             f"  shape mismatches: {shapes}")
+        self.load_state_dict(state, strict=False)
+
+
+def count_parameters(module: nn.Module, exclude_prompt_lm: bool = True) -> int:
+    """Parameter count; by default without the pretrained prompt LM (VIMA's and the paper's practice)."""
+    return sum(p.numel() for name, p in module.named_parameters()
+               if not (exclude_prompt_lm and name.startswith(LM_PREFIX)))
+

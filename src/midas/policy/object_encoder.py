@@ -1,0 +1,90 @@
+"""Object encoder (VIMA Fig. 2a, spec/vima-bench.md §9): one token per object per view.
+
+A small ViT reads the 32x32 crop (appearance), an MLP reads the normalised bounding box (where it is and how
+big), and a fusion MLP merges the two. The same module encodes prompt images and observations, which is what
+lets the policy match "the object in the prompt" with "the object on the table".
+
+It works on a flat list of (crop, bbox, view) entries: callers gather only the valid entries of whatever
+(batch, steps, slots, views) layout they hold, so padding and invisible objects cost no compute."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+
+from midas.data.objects import CROP_SIZE, VIEWS
+
+PIXEL_MEAN = (0.3471, 0.3429, 0.3383)
+PIXEL_STD = (0.3011, 0.2961, 0.2956)
+BBOX_SCALE = (256.0, 128.0, 128.0, 256.0)  # VIMA's divisor for [x_centre, y_centre, h, w]
+PATCH = 16
+
+
+class CropViT(nn.Module):
+    """ViT over a 32x32 crop: 16x16 patches (4) plus a CLS token, pre-LN encoder, CLS output."""
+
+    def __init__(self, width: int, layers: int, heads: int, dropout: float) -> None:
+        super().__init__()
+        n_patches = (CROP_SIZE // PATCH) ** 2
+        self.register_buffer("mean", torch.tensor(PIXEL_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(PIXEL_STD).view(1, 3, 1, 1), persistent=False)
+        self.patchify = nn.Conv2d(3, width, kernel_size=PATCH, stride=PATCH, bias=False)
+        self.cls = nn.Parameter(torch.zeros(1, 1, width))
+        self.pos = nn.Parameter(torch.randn(1, n_patches + 1, width) * 0.02)
+        self.ln_pre = nn.LayerNorm(width)
+        layer = nn.TransformerEncoderLayer(width, heads, 4 * width, dropout, activation="gelu",
+                                           batch_first=True, norm_first=True)
+        self.encoder = nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
+        self.ln_post = nn.LayerNorm(width)
+
+    def forward(self, crops: torch.Tensor) -> torch.Tensor:
+        """crops uint8 (M, 3, 32, 32) -> (M, width)."""
+        x = (crops.float() / 255.0 - self.mean) / self.std
+        x = self.patchify(x).flatten(2).transpose(1, 2)  # (M, 4, width)
+        x = torch.cat([self.cls.expand(x.shape[0], -1, -1), x], dim=1) + self.pos
+        x = self.encoder(self.ln_pre(x))
+        return self.ln_post(x[:, 0])
+
+
+class ObjectEncoder(nn.Module):
+    """(crop, bbox, view) -> object token of width `embed_dim`. ViT shared across views; the bbox MLP and the
+    fusion MLP are per view (as VIMA), since the same pixel box means different places in front and top."""
+
+    def __init__(self, embed_dim: int, vit_width: int, vit_layers: int, vit_heads: int, dropout: float,
+                 n_views: int = len(VIEWS)) -> None:
+        super().__init__()
+        self.vit = CropViT(vit_width, vit_layers, vit_heads, dropout)
+        self.register_buffer("bbox_scale", torch.tensor(BBOX_SCALE), persistent=False)
+        self.bbox_mlp = nn.ModuleList(
+            nn.Sequential(nn.Linear(4, vit_width), nn.ReLU(), nn.Linear(vit_width, vit_width))
+            for _ in range(n_views))
+        self.fusion = nn.ModuleList(
+            nn.Sequential(nn.Linear(2 * vit_width, vit_width), nn.ReLU(), nn.Linear(vit_width, embed_dim))
+            for _ in range(n_views))
+        self.embed_dim = embed_dim
+
+    def forward(self, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor) -> torch.Tensor:
+        """crops uint8 (M, 3, 32, 32), bboxes (M, 4) pixels, views long (M,) -> (M, embed_dim)."""
+        appearance = self.vit(crops)
+        where = bboxes.float() / self.bbox_scale
+        parts, order = [], []
+        for v, (bbox_mlp, fusion) in enumerate(zip(self.bbox_mlp, self.fusion)):
+            idx = (views == v).nonzero(as_tuple=True)[0]
+            parts.append(fusion(torch.cat([appearance[idx], bbox_mlp(where[idx])], dim=-1)))
+            order.append(idx)
+        return torch.cat(parts)[torch.argsort(torch.cat(order))]
+
+
+def encode_valid(encoder: ObjectEncoder, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor,
+                 valid: torch.Tensor) -> torch.Tensor:
+    """Encode the entries of an arbitrary layout (*S, 3, 32, 32) where `valid` (*S) is True; zeros elsewhere.
+    Flattens once and runs the encoder a single time over just the valid entries."""
+    shape = valid.shape
+    idx = valid.reshape(-1).nonzero(as_tuple=True)[0]
+    flat_crops = crops.reshape(-1, *crops.shape[-3:])[idx]
+    flat_boxes = bboxes.reshape(-1, 4)[idx]
+    flat_views = views.expand(shape).reshape(-1)[idx]
+    tokens = encoder(flat_crops, flat_boxes, flat_views)
+    out = tokens.new_zeros(valid.numel(), encoder.embed_dim)
+    out = out.index_copy(0, idx, tokens)
+    return out.view(*shape, encoder.embed_dim)

@@ -1,0 +1,152 @@
+"""The policy's sequence model: causality, autoregressive conditioning, RC, padding, masked mode, overfitting."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from midas.policy import ActionTokenizer, Policy, PromptTokenizer, collate, count_parameters
+from midas.policy.synthetic import synthetic_sample, tiny_config
+
+torch.set_num_threads(2)
+VARIANTS = ("midas", "gato_obj", "vima", "midas_encdec")
+
+
+@pytest.fixture(scope="module")
+def samples():
+    rng = np.random.default_rng(0)
+    return [synthetic_sample(rng, n_steps=3, n_objects=3)] + [synthetic_sample(rng) for _ in range(3)]
+
+
+def _batch(samples, cfg):
+    return collate(samples, ActionTokenizer(action_dims=cfg.action_dims), PromptTokenizer.from_config(cfg))
+
+
+def _policy(seed=0, **kw):
+    torch.manual_seed(seed)
+    return Policy(tiny_config(**kw)).eval()
+
+
+def _logits(policy, batch, attention="causal"):
+    with torch.no_grad():
+        return torch.stack([lg for lg in _pad(policy(batch, attention).logits)], dim=2)  # (B, T, D, 100)
+
+
+def same(a, b):
+    """Masked-out tokens contribute exact zeros, so 'unaffected' logits are bit-identical."""
+    return torch.equal(a, b)
+
+
+def differ(a, b):
+    return (a - b).abs().max().item() > 1e-7
+
+
+def _pad(logits):
+    return [torch.nn.functional.pad(lg, (0, 100 - lg.shape[-1])) for lg in logits]
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_later_tokens_do_not_change_earlier_logits(samples, variant):
+    policy = _policy(variant=variant)
+    batch = _batch(samples, policy.config)
+    base = _logits(policy, batch)
+    changed = dataclasses.replace(batch, obs_crops=batch.obs_crops.clone(), actions=batch.actions.clone())
+    changed.obs_crops[0, 2] = 255 - changed.obs_crops[0, 2]  # last step's observation of sample 0
+    changed.actions[0, 1] = (changed.actions[0, 1] + 7) % 50  # step 1's actions
+    new = _logits(policy, changed)
+    assert same(base[0, :1], new[0, :1])  # step 0 untouched
+    assert differ(base[0, 2], new[0, 2])  # step 2 sees both changes
+    assert same(base[1:], new[1:])  # other samples untouched
+    if policy.config.autoregressive_actions:  # within step 1, dim d sees only dims < d
+        assert same(base[0, 1, 0], new[0, 1, 0])
+        assert differ(base[0, 1, 1], new[0, 1, 1])
+
+
+@pytest.mark.parametrize("variant,conditioned", [("midas", True), ("gato_obj", False),
+                                                  ("midas_encdec", True), ("vima", False)])
+def test_place_distribution_depends_on_decoded_pick(samples, variant, conditioned):
+    policy = _policy(variant=variant)
+    batch = _batch(samples, policy.config)
+    changed = dataclasses.replace(batch, actions=batch.actions.clone())
+    changed.actions[:, :, 0] = (changed.actions[:, :, 0] + 25) % 50  # the pick x token
+    base, new = _logits(policy, batch), _logits(policy, changed)
+    place_x_changed = differ(base[:, 0, 2], new[:, 0, 2])
+    assert place_x_changed == conditioned
+    assert same(base[:, 0, 0], new[:, 0, 0])  # pick x itself never sees its own token
+
+
+def test_residual_connection_changes_outputs(samples):
+    policy = _policy(residual_connection=True)
+    batch = _batch(samples, policy.config)
+    with_rc = _logits(policy, batch)
+    policy.prompt_encoder.residual = False
+    assert differ(with_rc, _logits(policy, batch))
+    assert not _policy(variant="gato_obj").prompt_encoder.residual  # baselines default to no RC
+
+
+def test_outputs_do_not_depend_on_batch_padding(samples):
+    policy = _policy()
+    together = _logits(policy, _batch(samples, policy.config))
+    alone = _logits(policy, _batch(samples[1:2], policy.config))
+    t = samples[1].n_steps
+    assert torch.allclose(together[1, :t], alone[0, :t], rtol=1e-4, atol=1e-7)
+
+
+@pytest.mark.parametrize("variant", ("midas", "midas_encdec"))
+def test_masked_mode_sees_future_observations_but_no_future_actions(samples, variant):
+    policy = _policy(variant=variant)
+    batch = _batch(samples, policy.config)
+    base = _logits(policy, batch, "masked")
+    future_obs = dataclasses.replace(batch, obs_crops=batch.obs_crops.clone())
+    future_obs.obs_crops[0, 2] = 255 - future_obs.obs_crops[0, 2]
+    assert differ(base[0, 0], _logits(policy, future_obs, "masked")[0, 0])
+    acts = dataclasses.replace(batch, actions=batch.actions.clone())
+    acts.actions[0, 1, 2:] = (acts.actions[0, 1, 2:] + 9) % 50  # step 1, dims >= 2, and step 2
+    acts.actions[0, 2] = (acts.actions[0, 2] + 9) % 50
+    new = _logits(policy, acts, "masked")
+    assert same(base[0, :1], new[0, :1])
+    assert same(base[0, 1, :3], new[0, 1, :3])
+    assert differ(base[0, 1, 3:], new[0, 1, 3:])
+    prompt_changed = dataclasses.replace(batch, prompt_crops=255 - batch.prompt_crops)
+    assert same(base, _logits(policy, prompt_changed, "masked"))  # prompt is masked
+
+
+def test_variants_have_equal_decoder_size():
+    sizes = {v: count_parameters(_policy(variant=v).decoder) for v in VARIANTS}
+    assert len(set(sizes.values())) == 1, sizes
+
+
+def test_twelve_action_dims(samples):
+    policy = _policy(action_dims=12)
+    out = policy(_batch(samples, policy.config))
+    assert len(out.logits) == 12 and out.accuracy.shape == (12,)
+
+
+def test_tiny_model_overfits_a_few_trajectories(samples):
+    policy = _policy(seed=1)
+    batch = _batch(samples, policy.config)
+    policy.train()
+    opt = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=3e-3)
+    for _ in range(150):
+        out = policy(batch)
+        opt.zero_grad()
+        out.loss.backward()
+        opt.step()
+    policy.eval()
+    with torch.no_grad():
+        out = policy(batch)
+    assert out.loss.item() < 0.05, out.loss.item()
+    assert (out.accuracy == 1).all(), out.accuracy
+
+
+@pytest.mark.parametrize("prompt_encoder,freeze", [("none", "frozen"), ("minilm", "trainable"),
+                                                   ("minilm", "last_k")])
+def test_prompt_encoder_options(samples, prompt_encoder, freeze):
+    policy = _policy(prompt_encoder=prompt_encoder, lm_freeze=freeze, lm_train_last_k=1)
+    policy.train()
+    policy(_batch(samples[:2], policy.config)).loss.backward()
+    trained = {n.split(".")[0] for n, p in policy.prompt_encoder.lm.named_parameters() if p.grad is not None}
+    expected = {"frozen": set(), "trainable": {"embeddings", "encoder"}, "last_k": {"encoder"}}[freeze]
+    assert trained == expected
+    assert policy.prompt_encoder.lm.training == (freeze != "frozen")
