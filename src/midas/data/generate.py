@@ -1,0 +1,202 @@
+"""Generate oracle demonstrations with the simulator, in parallel, resumable after `kill -9`.
+
+Work is cut into units (task, chunk c): unit c must collect its share of successful episodes from its own
+disjoint seed range (`midas.data.seeds`), trying seeds in order and skipping any that fail or raise, as VIMA's
+generator did. Because a unit's kept seeds depend only on the env, the seed set is the same however many
+workers run and however often the run is interrupted; resume continues each unit after its largest stored
+seed. Units are dealt round-robin to workers; every worker writes its own shards (`midas.data.parallel`)."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from midas.data.format import Episode
+from midas.data.parallel import WorkerContext, open_output, resolve, run_workers
+from midas.data.seeds import CHUNK_EPISODES, SEED_INFLATION, TRAIN_SEED_BASE, check_train_seed
+
+DEFAULT_ENV_FACTORY = "midas.bench.env:make_env"
+_RESUME_KEYS = ("kind", "partition", "seed_base", "chunk_episodes", "seed_inflation")
+
+
+class EnvSanityError(RuntimeError):
+    """The env produced observations no policy could learn from (e.g. no object visible in any view). Not a
+    per-seed failure: generation stops instead of silently filling a dataset with blank episodes."""
+
+
+@dataclass(frozen=True)
+class Unit:
+    task: str
+    chunk: int
+    target: int  # successful episodes this unit must hold in total
+    seed_start: int
+    seed_stop: int
+    done: int  # already stored
+    next_seed: int
+
+
+@dataclass
+class GenerateReport:
+    out: str
+    generated: int = 0
+    failed_attempts: int = 0
+    already_present: int = 0
+    seconds: float = 0.0
+    per_worker_episodes_per_s: list[float] = field(default_factory=list)
+    shortfalls: list[str] = field(default_factory=list)  # units whose seed range ran out
+
+    def __str__(self) -> str:
+        rate = self.generated / self.seconds if self.seconds else 0.0
+        lines = [f"{self.out}: {self.generated} new episodes ({self.already_present} already present), "
+                 f"{self.failed_attempts} failed attempts, {self.seconds:.0f} s, {rate:.2f} episodes/s"]
+        lines += [f"shortfall: {s}" for s in self.shortfalls]
+        return "\n".join(lines)
+
+
+def default_tasks(partition: str) -> list[str]:
+    """The partition's task list, from the simulator package."""
+    from midas.bench.partitions import LEVEL_TASKS, resolve_partition
+
+    return list(LEVEL_TASKS[resolve_partition(partition)])
+
+
+def plan_units(tasks: Sequence[str], episodes_per_task: int, seed_base: int, stored: dict[str, list[int]],
+               chunk_episodes: int = CHUNK_EPISODES) -> list[Unit]:
+    """All units with work left, in (task, chunk) order. `stored` maps task -> seeds already in the dataset."""
+    width = chunk_episodes * SEED_INFLATION
+    n_chunks = math.ceil(episodes_per_task / chunk_episodes)
+    check_train_seed(seed_base)
+    check_train_seed(seed_base + n_chunks * width - 1)
+    units = []
+    for task in tasks:
+        seeds = np.sort(np.asarray(stored.get(task, []), np.int64))
+        for c in range(n_chunks):
+            lo, hi = seed_base + c * width, seed_base + (c + 1) * width
+            target = min(chunk_episodes, episodes_per_task - c * chunk_episodes)
+            mine = seeds[(seeds >= lo) & (seeds < hi)]
+            if len(mine) < target:
+                units.append(Unit(task, c, target, lo, hi, len(mine), int(mine[-1]) + 1 if len(mine) else lo))
+    return units
+
+
+def _copy_obs(obs: dict) -> dict:
+    """Own copies: an env may reuse its observation buffers between steps."""
+    return {"rgb": {k: np.array(v, np.uint8) for k, v in obs["rgb"].items()},
+            "segm": {k: np.array(v, np.uint8) for k, v in obs["segm"].items()}, "ee": int(obs["ee"])}
+
+
+def run_episode(env: Any, task: str, partition: str, seed: int) -> Episode | None:
+    """One oracle episode; the Episode if it succeeded within env.max_steps (read after reset, as its value
+    can change at reset), else None. Exceptions from the env propagate: the caller bumps the seed."""
+    obs, _ = env.reset(seed=seed)
+    prompt, assets, meta = env.prompt, env.prompt_assets, dict(env.meta_info)
+    ids = [int(i) for i in meta["obj_id_to_info"]]
+    if not any(np.isin(np.asarray(obs["segm"][v]), ids).any() for v in obs["segm"]):
+        raise EnvSanityError(f"{task} seed {seed}: none of the objects {ids} appears in the segmentation of "
+                             "any view at reset (blank render?)")
+    observations, actions = [_copy_obs(obs)], []
+    for _ in range(int(env.max_steps)):
+        action = env.oracle_action()
+        if action is None:
+            return None
+        action = {k: np.array(v, np.float32) for k, v in action.items()}
+        obs, _, terminated, truncated, info = env.step(action)
+        actions.append(action)
+        observations.append(_copy_obs(obs))
+        if info.get("success"):
+            return Episode(prompt=prompt, prompt_assets=assets, meta_info=meta, observations=observations,
+                           actions=actions, success=True, task=task, partition=partition, seed=seed)
+        if terminated or truncated or info.get("failure"):
+            return None
+    return None
+
+
+def generate_worker(payload: dict, ctx: WorkerContext) -> dict:
+    """Worker body (runs in a spawned process): work through its units, one env per task, kept open."""
+    factory = resolve(payload["env_factory"])
+    envs: dict[str, Any] = {}
+    t0, made, failed, shortfalls = time.monotonic(), 0, 0, []
+    try:
+        for u in (Unit(**d) for d in payload["units"]):
+            done, seed = u.done, u.next_seed
+            while done < u.target and seed < u.seed_stop:
+                if ctx.orphaned():
+                    raise SystemExit("parent gone")
+                if u.task not in envs:
+                    envs[u.task] = factory(u.task, payload["partition"], **payload["env_kwargs"])
+                try:
+                    ep = run_episode(envs[u.task], u.task, payload["partition"], seed)
+                except EnvSanityError:
+                    raise
+                except Exception:  # a raising env (failed pose sampling, ...) costs the seed, as in VIMA
+                    ep = None
+                    envs.pop(u.task).close()
+                seed += 1
+                if ep is None:
+                    failed += 1
+                    ctx.progress(failed=1)
+                    continue
+                ctx.sink.add(ep)
+                done += 1
+                made += 1
+                ctx.progress(ok=1)
+            if done < u.target:
+                shortfalls.append(f"{u.task} chunk {u.chunk}: {done}/{u.target} after seeds "
+                                  f"[{u.seed_start}, {u.seed_stop})")
+    finally:
+        for env in envs.values():
+            env.close()
+    return {"episodes": made, "failed": failed, "seconds": time.monotonic() - t0, "shortfalls": shortfalls}
+
+
+def _compatible(old: dict, new: dict) -> str | None:
+    for k in _RESUME_KEYS:
+        if old.get(k) != new.get(k):
+            return f"origin {k} is {old.get(k)!r} in the folder, {new.get(k)!r} now"
+    return None
+
+
+def generate(out: str, partition: str = "train", tasks: Sequence[str] | None = None, episodes_per_task: int = 1000,
+             workers: int = 1, seed_offset: int = 0, shard_size: int = 256, env_factory: str = DEFAULT_ENV_FACTORY,
+             env_kwargs: dict | None = None, chunk_episodes: int = CHUNK_EPISODES) -> GenerateReport:
+    """Fill `out` until every task holds `episodes_per_task` successful oracle episodes; rerunning with the same
+    arguments after an interruption continues without duplicating a seed. Seeds are TRAIN_SEED_BASE +
+    seed_offset + (unit range); they must stay below EVAL_SEED_BASE. chunk_episodes sets the unit size (a
+    resume must use the same)."""
+    if episodes_per_task < 1 or workers < 1 or chunk_episodes < 1:
+        raise ValueError("episodes_per_task, workers and chunk_episodes must be >= 1")
+    task_list = list(tasks) if tasks is not None else default_tasks(partition)
+    seed_base = TRAIN_SEED_BASE + seed_offset
+    origin = {"kind": "generate", "partition": partition, "seed_base": seed_base, "chunk_episodes": chunk_episodes,
+              "seed_inflation": SEED_INFLATION, "env_factory": env_factory, "tasks": task_list,
+              "episodes_per_task": episodes_per_task}
+    output = open_output(out, origin, _compatible)
+    try:
+        stored: dict[str, list[int]] = {}
+        for s in output.manifest.shards:
+            for t in s.trajectories:
+                stored.setdefault(t.task, []).append(t.seed)
+        units = plan_units(task_list, episodes_per_task, seed_base, stored, chunk_episodes)
+        report = GenerateReport(out, already_present=output.manifest.total)
+        todo = sum(u.target - u.done for u in units)
+        if not units:
+            return report
+        n = min(workers, len(units))
+        payloads = [{"units": [asdict(u) for u in units[w::n]], "partition": partition, "env_factory": env_factory,
+                     "env_kwargs": env_kwargs or {}} for w in range(n)]
+        t0 = time.monotonic()
+        res = run_workers(output, "midas.data.generate:generate_worker", payloads, todo, f"generate {partition}",
+                          shard_size)
+        report.seconds = time.monotonic() - t0
+        for r in res.results.values():
+            report.generated += r["episodes"]
+            report.failed_attempts += r["failed"]
+            report.shortfalls += r["shortfalls"]
+            report.per_worker_episodes_per_s.append(r["episodes"] / r["seconds"] if r["seconds"] else 0.0)
+        return report
+    finally:
+        output.close()

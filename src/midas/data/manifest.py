@@ -1,0 +1,141 @@
+"""`manifest.json`: the dataset's table of contents, written last and atomically.
+
+Readers build their index from it without opening a shard, validation checks every shard against its size
+and sha256, and resume uses it to know which seeds (or source trajectories) are done. Each shard also carries
+its own index (root attribute `index`), so a shard that was published but not yet listed when a run died can
+be adopted instead of regenerated."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import h5py
+
+from midas.data.format import (
+    FORMAT_NAME,
+    MANIFEST_NAME,
+    SCHEMA_VERSION,
+    SHARD_RE,
+    TMP_SUFFIX,
+    DatasetError,
+    ShardInfo,
+    fsync_dir,
+)
+
+
+@dataclass
+class Manifest:
+    """origin: how the data was made, e.g. {"kind": "generate", "partition": "train", ...} or
+    {"kind": "import-vima", "src": "/abs/path"}; resume refuses to mix origins."""
+
+    origin: dict[str, Any]
+    shards: list[ShardInfo] = field(default_factory=list)
+    created: str = field(default_factory=lambda: time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+
+    @property
+    def counts(self) -> dict[str, int]:
+        c: Counter[str] = Counter()
+        for s in self.shards:
+            c.update(t.task for t in s.trajectories)
+        return dict(sorted(c.items()))
+
+    @property
+    def total(self) -> int:
+        return sum(s.n_trajectories for s in self.shards)
+
+    def to_json(self) -> dict[str, Any]:
+        counts = self.counts
+        return {
+            "format": FORMAT_NAME,
+            "schema_version": SCHEMA_VERSION,
+            "created": self.created,
+            "updated": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "origin": self.origin,
+            "tasks": list(counts),
+            "counts": counts,
+            "total": self.total,
+            "shards": [s.to_json() for s in self.shards],
+        }
+
+
+def manifest_path(root: str | os.PathLike) -> str:
+    return os.path.join(os.fspath(root), MANIFEST_NAME)
+
+
+def write_manifest(root: str | os.PathLike, manifest: Manifest) -> None:
+    """Temp file + fsync + os.replace: a reader sees the old or the new manifest, never half of one."""
+    path = manifest_path(root)
+    tmp = path + TMP_SUFFIX
+    with open(tmp, "w") as fh:
+        json.dump(manifest.to_json(), fh, separators=(",", ":"))
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    fsync_dir(os.fspath(root))
+
+
+def read_manifest(root: str | os.PathLike) -> Manifest:
+    path = manifest_path(root)
+    try:
+        with open(path) as fh:
+            d = json.load(fh)
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: no manifest (not a dataset folder, or nothing was completed yet)") from None
+    except (OSError, ValueError) as exc:
+        raise DatasetError(f"{path}: unreadable manifest: {exc}") from exc
+    if not isinstance(d, dict) or d.get("format") != FORMAT_NAME:
+        raise DatasetError(f"{path}: not a {FORMAT_NAME} manifest")
+    if d.get("schema_version") != SCHEMA_VERSION:
+        raise DatasetError(f"{path}: schema_version {d.get('schema_version')!r}, this code reads {SCHEMA_VERSION}")
+    try:
+        shards = [ShardInfo.from_json(s) for s in d["shards"]]
+        return Manifest(origin=dict(d["origin"]), shards=shards, created=str(d["created"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DatasetError(f"{path}: malformed manifest: {exc!r}") from exc
+
+
+def shard_index(path: str) -> ShardInfo:
+    """Read a published shard's own index (no checksum); raises DatasetError naming the shard if unreadable."""
+    from midas.data.writer import sha256_file
+
+    try:
+        with h5py.File(path, "r") as f:
+            index = json.loads(f.attrs["index"])
+    except (OSError, KeyError, ValueError) as exc:
+        raise DatasetError(f"shard {os.path.basename(path)}: cannot read its index: {exc}") from exc
+    index.update(name=os.path.basename(path), bytes=os.path.getsize(path), sha256=sha256_file(path))
+    return ShardInfo.from_json(index)
+
+
+def reconcile(root: str, manifest: Manifest, log: Any = print) -> Manifest:
+    """Bring the manifest in line with the folder after an interruption.
+
+    Deletes stray `*.h5.tmp` (unfinished shards: their trajectories will be produced again), adopts published
+    shards missing from the manifest (a run can die between rename and manifest update) and deletes published
+    shards that cannot be read. Listed shards are left alone; `validate_dataset` checks them."""
+    listed = {s.name for s in manifest.shards}
+    changed = False
+    for name in sorted(os.listdir(root)):
+        path = os.path.join(root, name)
+        if name.endswith(".h5" + TMP_SUFFIX) and SHARD_RE.match(name[: -len(TMP_SUFFIX)]):
+            log(f"resume: deleting unfinished shard {name}")
+            os.remove(path)
+        elif SHARD_RE.match(name) and name not in listed:
+            try:
+                info = shard_index(path)
+            except DatasetError as exc:
+                log(f"resume: deleting unreadable unlisted shard {name} ({exc})")
+                os.remove(path)
+                continue
+            log(f"resume: adopting published but unlisted shard {name} ({info.n_trajectories} trajectories)")
+            manifest.shards.append(info)
+            changed = True
+    if changed:
+        manifest.shards.sort(key=lambda s: s.name)
+        write_manifest(root, manifest)
+    return manifest

@@ -1,0 +1,241 @@
+"""Read untrusted pickles (the released VIMA data) without executing any code they reference.
+
+A pickle is a program: REDUCE calls whatever callable `find_class` returned. The released trajectories reference
+modules that are not installed (`vimasim`, `omegaconf`) and callables such as `functools.partial`, and a hostile
+file could reference `os.system`. So `find_class` here resolves only a short allow-list of constructors that
+build plain data (numpy arrays and dtypes, a few builtins), and maps every other global to an inert
+`Placeholder` subclass that only records what it was given. `to_plain` then turns the placeholders whose
+content is recoverable (OmegaConf containers, enums, named tuples) into plain Python values."""
+
+from __future__ import annotations
+
+import io
+import os
+import pickle
+from collections import OrderedDict
+from typing import Any, Callable
+
+import numpy as np
+from numpy._core import multiarray as _np_multiarray
+from numpy._core import numeric as _np_numeric
+
+MAX_PICKLE_BYTES = 1 << 30  # refuse anything larger before reading it into memory
+
+
+class UnsafePickleError(pickle.UnpicklingError):
+    """The pickle asked for something this loader refuses (persistent ids, a non-ndarray array class, ...)."""
+
+
+class Placeholder:
+    """An inert stand-in for an object of a class that is not on the allow-list.
+
+    It records the constructor arguments, the state and any appended items, and has no behaviour: nothing
+    the pickle names is ever imported or called. Subclasses are created per (module, name)."""
+
+    module: str = ""
+    name: str = ""
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> "Placeholder":
+        self = object.__new__(cls)
+        object.__setattr__(self, "_ph", {"args": args, "kwargs": kwargs, "state": None, "items": [], "dict": {}})
+        return self
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        """Accept and ignore: the arguments were already recorded by __new__."""
+
+    def __setstate__(self, state: Any) -> None:
+        self._ph["state"] = state
+
+    def append(self, item: Any) -> None:
+        self._ph["items"].append(item)
+
+    def extend(self, items: Any) -> None:
+        self._ph["items"].extend(items)
+
+    def __setitem__(self, key: Any, value: Any) -> None:
+        self._ph["dict"][key] = value
+
+    @property
+    def args(self) -> tuple:
+        return self._ph["args"]
+
+    @property
+    def kwargs(self) -> dict:
+        return self._ph["kwargs"]
+
+    @property
+    def state(self) -> Any:
+        return self._ph["state"]
+
+    @property
+    def items(self) -> list:
+        return self._ph["items"]
+
+    @property
+    def dict_items(self) -> dict:
+        return self._ph["dict"]
+
+    @classmethod
+    def qualname(cls) -> str:
+        return f"{cls.module}.{cls.name}"
+
+    def __repr__(self) -> str:
+        return f"<Placeholder {self.qualname()} args={self.args!r}>"
+
+
+_PLACEHOLDER_TYPES: dict[tuple[str, str], type[Placeholder]] = {}
+
+
+def placeholder_type(module: str, name: str) -> type[Placeholder]:
+    """One Placeholder subclass per global name, so `isinstance`/`qualname` tell placeholders apart."""
+    key = (module, name)
+    if key not in _PLACEHOLDER_TYPES:
+        _PLACEHOLDER_TYPES[key] = type(f"Placeholder[{module}.{name}]", (Placeholder,), {"module": module, "name": name})
+    return _PLACEHOLDER_TYPES[key]
+
+
+def _reconstruct(cls: Any, shape: Any, dtype: Any) -> np.ndarray:
+    """numpy's array-unpickling entry point, restricted to plain ndarrays (no subclass constructors)."""
+    if cls is not np.ndarray:
+        raise UnsafePickleError(f"array reconstruction for {cls!r} refused: only numpy.ndarray is allowed")
+    return _np_multiarray._reconstruct(cls, shape, dtype)
+
+
+def _frombuffer(buf: Any, dtype: Any, shape: Any, order: Any) -> np.ndarray:
+    """numpy's protocol-5 array entry point; the buffer must be plain bytes."""
+    if not isinstance(buf, (bytes, bytearray)) or not isinstance(dtype, np.dtype):
+        raise UnsafePickleError("numpy _frombuffer with a non-bytes buffer or non-dtype refused")
+    return _np_numeric._frombuffer(buf, dtype, shape, order)
+
+
+def _scalar(dtype: Any, *data: Any) -> Any:
+    """numpy scalar reconstruction; object-dtype scalars are refused since they carry arbitrary objects."""
+    if not isinstance(dtype, np.dtype) or dtype.hasobject:
+        raise UnsafePickleError(f"numpy scalar of dtype {dtype!r} refused")
+    return _np_multiarray.scalar(dtype, *data)
+
+
+def _defaultdict(*_factory: Any) -> dict:
+    """A defaultdict becomes a plain dict: the factory would be a callable taken from the file."""
+    return {}
+
+
+_NUMPY_FUNCS: dict[str, Callable[..., Any]] = {"_reconstruct": _reconstruct, "scalar": _scalar}
+_ALLOWED: dict[tuple[str, str], Any] = {
+    ("numpy", "ndarray"): np.ndarray,
+    ("numpy", "dtype"): np.dtype,
+    ("collections", "OrderedDict"): OrderedDict,
+    ("collections", "defaultdict"): _defaultdict,
+    ("builtins", "set"): set,
+    ("builtins", "frozenset"): frozenset,
+    ("builtins", "slice"): slice,
+    ("builtins", "complex"): complex,
+    ("builtins", "bytearray"): bytearray,
+    # Type objects appear as values (OmegaConf metadata `key_type`); calling them only builds plain values.
+    ("builtins", "list"): list,
+    ("builtins", "dict"): dict,
+    ("builtins", "int"): int,
+    ("builtins", "float"): float,
+    ("builtins", "str"): str,
+    ("builtins", "bool"): bool,
+    ("builtins", "tuple"): tuple,
+}
+for _mod in ("numpy.core.multiarray", "numpy._core.multiarray"):
+    for _name, _fn in _NUMPY_FUNCS.items():
+        _ALLOWED[(_mod, _name)] = _fn
+for _mod in ("numpy.core.numeric", "numpy._core.numeric"):
+    _ALLOWED[(_mod, "_frombuffer")] = _frombuffer
+
+
+class RestrictedUnpickler(pickle.Unpickler):
+    """Unpickler whose globals are the allow-list above or inert placeholders; persistent ids are refused."""
+
+    def find_class(self, module: str, name: str) -> Any:
+        allowed = _ALLOWED.get((module, name))
+        return allowed if allowed is not None else placeholder_type(module, name)
+
+    def persistent_load(self, pid: Any) -> Any:
+        raise UnsafePickleError(f"persistent id {pid!r} refused")
+
+
+def loads(data: bytes) -> Any:
+    """Unpickle bytes with the restricted unpickler. Any failure surfaces as pickle.UnpicklingError."""
+    try:
+        return RestrictedUnpickler(io.BytesIO(data)).load()
+    except pickle.UnpicklingError:
+        raise
+    except Exception as exc:  # EOFError, TypeError from a malformed REDUCE, ValueError from numpy, ...
+        raise pickle.UnpicklingError(f"{type(exc).__name__}: {exc}") from exc
+
+
+def load_file(path: str) -> Any:
+    """Unpickle a file with the restricted unpickler, refusing absurd sizes before reading."""
+    size = os.path.getsize(path)
+    if size > MAX_PICKLE_BYTES:
+        raise UnsafePickleError(f"{path}: {size} bytes exceeds the {MAX_PICKLE_BYTES}-byte limit")
+    with open(path, "rb") as fh:
+        return loads(fh.read())
+
+
+# Named tuples whose field names the released data relies on; other argument-only placeholders become lists.
+_KNOWN_FIELDS: dict[str, tuple[str, ...]] = {"SizeRange": ("low", "high")}
+_OMEGACONF_CONTAINERS = ("omegaconf.listconfig.ListConfig", "omegaconf.dictconfig.DictConfig")
+
+
+def to_plain(obj: Any) -> Any:
+    """Replace placeholders by the plain value their recorded state reveals, recursively.
+
+    - OmegaConf ListConfig / DictConfig -> list / dict of their `_content`; value nodes -> their `_val`
+      (the `_parent` back-links, which point at the whole generator config, are not followed);
+    - enum-like placeholders (one constructor argument, no state) -> that value;
+    - known named tuples -> dicts with their field names; other argument-only placeholders -> list of args;
+    - `functools.partial` -> {"callable": "module.name", "args": [...], "kwargs": {...}};
+    - placeholder classes and type objects used as values -> their qualified name;
+    - anything else -> {"placeholder": "module.name", "args": [...], "state": ...}.
+    Containers and numpy arrays are kept; cycles become the string "<cycle>"."""
+    return _plain(obj, set())
+
+
+def _plain(obj: Any, active: set[int]) -> Any:
+    if isinstance(obj, (str, bytes, int, float, bool, type(None), np.ndarray, np.generic)):
+        return obj
+    if isinstance(obj, type):
+        return obj.qualname() if issubclass(obj, Placeholder) else obj.__name__
+    if id(obj) in active:
+        return "<cycle>"
+    active.add(id(obj))
+    try:
+        if isinstance(obj, dict):
+            return {_plain(k, active): _plain(v, active) for k, v in obj.items()}
+        if isinstance(obj, list):
+            return [_plain(v, active) for v in obj]
+        if isinstance(obj, tuple):
+            return tuple(_plain(v, active) for v in obj)
+        if isinstance(obj, (set, frozenset)):
+            return type(obj)(_plain(v, active) for v in obj)
+        if isinstance(obj, Placeholder):
+            return _plain_placeholder(obj, active)
+        return obj
+    finally:
+        active.discard(id(obj))
+
+
+def _plain_placeholder(obj: Placeholder, active: set[int]) -> Any:
+    qual, state = obj.qualname(), obj.state
+    if qual.startswith("omegaconf."):
+        if isinstance(state, dict) and "_content" in state and qual in _OMEGACONF_CONTAINERS:
+            return _plain(state["_content"], active)
+        if isinstance(state, dict) and "_val" in state:
+            return _plain(state["_val"], active)
+    if qual == "functools.partial" and isinstance(state, tuple) and len(state) >= 3:
+        func, args, kwargs = state[0], state[1], state[2]
+        return {"callable": _plain(func, active), "args": _plain(list(args or ()), active),
+                "kwargs": _plain(dict(kwargs or {}), active)}
+    if state is None and not obj.items and not obj.dict_items and not obj.kwargs:
+        args = obj.args
+        if obj.name in _KNOWN_FIELDS and len(args) == len(_KNOWN_FIELDS[obj.name]):
+            return {k: _plain(v, active) for k, v in zip(_KNOWN_FIELDS[obj.name], args)}
+        if len(args) == 1:
+            return _plain(args[0], active)
+        return [_plain(a, active) for a in args]
+    return {"placeholder": qual, "args": _plain(list(obj.args), active), "state": _plain(state, active)}

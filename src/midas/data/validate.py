@@ -1,0 +1,111 @@
+"""Check a dataset folder before training: every shard present, of the listed size and checksum, and every
+trajectory group readable with consistent shapes. Problems name the shard so a bad file can be regenerated."""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+
+import h5py
+
+from midas.data.format import (
+    ACTION_DIMS,
+    FORMAT_NAME,
+    IMAGE_SHAPE,
+    SCHEMA_VERSION,
+    SHARD_RE,
+    TMP_SUFFIX,
+    DatasetError,
+    ShardInfo,
+)
+from midas.data.manifest import read_manifest
+from midas.data.objects import CROP_SIZE, VIEWS
+from midas.data.writer import sha256_file
+
+
+@dataclass(frozen=True)
+class Problem:
+    """severity "error" makes `midas data validate` fail; "warning" (e.g. a leftover .tmp) does not."""
+
+    shard: str | None
+    message: str
+    severity: str = "error"
+
+    def __str__(self) -> str:
+        where = f"shard {self.shard}: " if self.shard else ""
+        return f"{self.severity}: {where}{self.message}"
+
+
+def validate_dataset(root: str | os.PathLike, checksums: bool = True) -> list[Problem]:
+    """All problems found (empty list = valid). checksums=False skips the sha256 pass (fast schema check)."""
+    root = os.fspath(root)
+    try:
+        manifest = read_manifest(root)
+    except DatasetError as exc:
+        return [Problem(None, str(exc))]
+    problems: list[Problem] = []
+    listed = {s.name for s in manifest.shards}
+    for name in sorted(os.listdir(root)):
+        if name.endswith(".h5" + TMP_SUFFIX):
+            problems.append(Problem(name, "unfinished shard (interrupted run; resume deletes it)", "warning"))
+        elif SHARD_RE.match(name) and name not in listed:
+            problems.append(Problem(name, "shard not listed in the manifest (resume adopts it)", "warning"))
+    for shard in manifest.shards:
+        problems.extend(_check_shard(root, shard, checksums))
+    return problems
+
+
+def _check_shard(root: str, shard: ShardInfo, checksums: bool) -> list[Problem]:
+    path = os.path.join(root, shard.name)
+    if not os.path.exists(path):
+        return [Problem(shard.name, "missing")]
+    size = os.path.getsize(path)
+    if size != shard.bytes:
+        return [Problem(shard.name, f"{size} bytes on disk, manifest says {shard.bytes} (truncated or replaced)")]
+    if checksums and sha256_file(path) != shard.sha256:
+        return [Problem(shard.name, "sha256 does not match the manifest (corrupted)")]
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("format") != FORMAT_NAME or f.attrs.get("schema_version") != SCHEMA_VERSION:
+                return [Problem(shard.name, "not a shard of this format / schema version")]
+            groups = sorted(k for k in f.keys())
+            expected = [t.group for t in shard.trajectories]
+            if groups != expected:
+                return [Problem(shard.name, f"holds groups {groups[:3]}... ({len(groups)}), manifest lists "
+                                            f"{len(expected)}")]
+            out = []
+            for rec in shard.trajectories:
+                msg = _check_group(f[rec.group], rec.task, rec.seed, rec.n_steps)
+                if msg:
+                    out.append(Problem(shard.name, f"{rec.group}: {msg}"))
+            return out
+    except (OSError, KeyError, ValueError, RuntimeError) as exc:
+        return [Problem(shard.name, f"unreadable: {exc}")]
+
+
+def _check_group(g: h5py.Group, task: str, seed: int, t: int) -> str | None:
+    """Schema check from dataset shapes and attributes (no data decoded)."""
+    if g.attrs.get("task") != task or int(g.attrs.get("seed", -1)) != seed or int(g.attrs.get("n_steps", -1)) != t:
+        return "task / seed / n_steps differ from the manifest"
+    json.loads(g.attrs["meta"])
+    h, w = IMAGE_SHAPE
+    n = g["obs/objects/obj_ids"].shape[0]
+    want = {f"actions/{k}": (t, d) for k, d in ACTION_DIMS.items()}
+    want.update({"obs/ee": (t + 1,), "obs/objects/crops": (t + 1, n, len(VIEWS), 3, CROP_SIZE, CROP_SIZE),
+                 "obs/objects/bboxes": (t + 1, n, len(VIEWS), 4), "obs/objects/mask": (t + 1, n, len(VIEWS))})
+    for v in VIEWS:
+        want[f"obs/rgb/{v}"] = (t + 1, 3, h, w)
+        want[f"obs/segm/{v}"] = (t + 1, h, w)
+    for name, shape in want.items():
+        if name not in g:
+            return f"missing dataset {name}"
+        if g[name].shape != shape:
+            return f"{name} has shape {g[name].shape}, expected {shape}"
+    slots = g["prompt_objects/crops"].shape[0]
+    table = json.loads(g["prompt_objects"].attrs["assets"])
+    if sorted(a["name"] for a in table) != sorted(g["prompt_assets"].keys()):
+        return "prompt_objects asset table does not match the prompt_assets groups"
+    if [a["start"] for a in table] != [0] + [a["stop"] for a in table[:-1]] or (table and table[-1]["stop"] != slots):
+        return "prompt asset slot ranges do not tile prompt_objects"
+    return None

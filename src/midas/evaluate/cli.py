@@ -1,0 +1,79 @@
+"""`midas eval` and `midas compare`; the lead wires `add_eval_commands` into `midas/cli.py`.
+
+Handlers import the evaluator lazily so `midas --help` stays instant, and return an exit code."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from midas.evaluate.runner import EVAL_SEED_BASE, evaluate
+
+    spec = args.checkpoint if args.checkpoint else args.policy
+    try:
+        results = evaluate(
+            spec,
+            partition=args.partition,
+            tasks=args.tasks,
+            episodes_per_task=args.episodes_per_task,
+            workers=args.workers,
+            out=args.out,
+            seed_base=EVAL_SEED_BASE if args.seed_base is None else args.seed_base,
+            videos_per_task=args.videos,
+            pure_text=args.pure_text,
+            envs_per_worker=args.envs_per_worker,
+            backend=args.backend,
+            progress=not args.quiet,
+        )
+    except RuntimeError as err:  # a policy that cannot be built, a missing backend
+        print(f"midas eval: error: {err}", file=sys.stderr)
+        return 2
+    for g in results["groups"]:
+        mean = "n/a" if g["mean_success_pct"] is None else f"{g['mean_success_pct']:.1f}%"
+        paper = "" if g["paper_mean_pct"] is None else f"   (paper reference {g['paper_mean_pct']:.1f}%)"
+        missing = f"   not implemented: {' '.join(g['tasks_not_implemented'])}" if g["tasks_not_implemented"] else ""
+        print(f"{g['group']:<8s} {mean:>7s} over {g['tasks_evaluated']}/{g['tasks_planned']} tasks{paper}{missing}")
+    t = results["timing"]
+    print(f"{t['episodes']} episodes in {t['wall_seconds']} s; worker crashes: {t['worker_crashes']}; results in {args.out}")
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from midas.evaluate.compare import compare, compare_markdown
+
+    text = compare_markdown(compare(args.runs, test=args.test))
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text)
+    sys.stdout.write(text)
+    return 0
+
+
+def add_eval_commands(subparsers: argparse._SubParsersAction) -> None:
+    """Register `eval` and `compare` on the `midas` command's subparsers."""
+    p = subparsers.add_parser("eval", help="evaluate a policy on the benchmark's levels or suites")
+    who = p.add_mutually_exclusive_group(required=True)
+    who.add_argument("--checkpoint", help="a trained policy's checkpoint directory (midas.policy.load_policy)")
+    who.add_argument("--policy", choices=["oracle", "random"], help="a reference policy: the ceiling or floor row")
+    p.add_argument("--partition", default="all", help="L1|L2|L3|L4|all (the 42 task-levels) or a suite: icl|new|text")
+    p.add_argument("--tasks", default="all", help="all, or a comma list of names or T-numbers, e.g. T1,T3")
+    p.add_argument("--episodes-per-task", type=int, default=100, help="episodes per task and level (VIMA: 100; paper: 200)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (0 = in this process)")
+    p.add_argument("--envs-per-worker", type=int, default=4, help="envs each worker steps in lock-step (the policy batch)")
+    p.add_argument("--out", required=True, help="folder for results.json/.md/.csv, plots/ and videos/")
+    p.add_argument("--videos", type=int, default=2, help="GIFs of the first N episodes of each task")
+    p.add_argument("--seed-base", type=int, default=None, help="first evaluation seed (default 10,000,000)")
+    p.add_argument("--pure-text", action="store_true", help="replace object images in every prompt by text")
+    p.add_argument("--backend", choices=["midas", "vima"], default="midas", help="vima = the original VIMA-Bench, if installed")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_eval)
+
+    c = subparsers.add_parser("compare", help="compare result folders task by task")
+    c.add_argument("runs", nargs="+", help="result folders (the first is the baseline)")
+    c.add_argument("--test", choices=["ztest", "overlap"], default="ztest", help="how to call a difference beyond noise")
+    c.add_argument("--out", default=None, help="also write the table to this markdown file")
+    c.set_defaults(func=_compare)
+

@@ -1,0 +1,248 @@
+"""The policy interface the evaluator drives, its batched form, and the two reference policies.
+
+A policy sees what a VIMA agent sees: the prompt, its image assets and the meta info at reset, then one
+observation per step. The evaluator runs several envs of one task in lock-step, so it talks to the batched form;
+`as_batch_policy` turns any single-env policy into it by looping. The oracle (ceiling row) is the only policy that
+needs the env itself, which it receives through `bind_envs` before each batch."""
+
+from __future__ import annotations
+
+import copy
+import math
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Protocol, Sequence, runtime_checkable
+
+import numpy as np
+
+PromptContext = tuple[str, dict, dict]  # (prompt, prompt_assets, meta_info)
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """One env at a time. `act` returns an env action dict (pose0/pose1 position and rotation), or None to stop."""
+
+    def reset(self, prompt: str, prompt_assets: dict, meta_info: dict) -> None: ...
+
+    def act(self, obs: dict) -> dict | None: ...
+
+
+@runtime_checkable
+class BatchPolicy(Protocol):
+    """Several envs in lock-step. `reset_batch` starts one episode per slot; `act_batch` gets one entry per slot,
+    in the same order, with None for slots whose episode has already ended (return None there). A slot's entry in
+    the returned list may be an `ActionError` to fail that episode alone; raising fails every live slot."""
+
+    def reset_batch(self, contexts: Sequence[PromptContext]) -> None: ...
+
+    def act_batch(self, observations: Sequence[dict | None]) -> list[Any]: ...
+
+
+@dataclass(frozen=True)
+class ActionError:
+    """A per-slot failure inside a batch: the episode is recorded as failed with `reason`, the others go on."""
+
+    reason: str
+
+
+def error_summary(err: BaseException, frames: int = 3) -> str:
+    """`Type: message (at file:line in fn, ...)`: enough to find the bug without a full traceback per episode."""
+    tb = traceback.extract_tb(err.__traceback__)[-frames:]
+    where = " <- ".join(f"{Path(f.filename).name}:{f.lineno} in {f.name}" for f in reversed(tb))
+    msg = f"{type(err).__name__}: {err}"
+    return f"{msg} (at {where})" if where else msg
+
+
+class LoopedBatchPolicy:
+    """The batched interface over a single-env policy, by looping over the slots.
+
+    A single-env policy keeps one episode's state, so each slot gets its own copy: the given object serves slot 0
+    and slots 1.. get deep copies made before any episode starts (a loaded checkpoint is read from disk once)."""
+
+    def __init__(self, policy: Policy) -> None:
+        self._slots: list[Policy] = [policy]
+        self._errors: list[str | None] = []
+        self._envs: Sequence[Any] = ()
+
+    def bind_envs(self, envs: Sequence[Any]) -> None:
+        self._envs = envs
+
+    def reset_batch(self, contexts: Sequence[PromptContext]) -> None:
+        while len(self._slots) < len(contexts):
+            self._slots.append(copy.deepcopy(self._slots[0]))
+        self._errors = []
+        for k, (prompt, assets, meta) in enumerate(contexts):
+            policy = self._slots[k]
+            bind = getattr(policy, "bind_envs", None)
+            if callable(bind):
+                bind(list(self._envs[k : k + 1]))
+            try:
+                policy.reset(prompt, assets, meta)
+                self._errors.append(None)
+            except Exception as err:  # noqa: BLE001 - a broken episode must not stop the run
+                self._errors.append(f"policy.reset raised {error_summary(err)}")
+
+    def act_batch(self, observations: Sequence[dict | None]) -> list[Any]:
+        actions: list[Any] = []
+        for k, obs in enumerate(observations):
+            error = self._errors[k] if k < len(self._errors) else "act_batch called with more slots than reset_batch"
+            if obs is None:
+                actions.append(None)
+            elif error is not None:
+                actions.append(ActionError(error))
+            else:
+                try:
+                    actions.append(self._slots[k].act(obs))
+                except Exception as err:  # noqa: BLE001 - a broken episode must not stop the run
+                    actions.append(ActionError(f"policy.act raised {error_summary(err)}"))
+        return actions
+
+
+def as_batch_policy(policy: Any) -> Any:
+    """`policy` itself when it has reset_batch/act_batch; otherwise a `LoopedBatchPolicy` around it."""
+    if callable(getattr(policy, "reset_batch", None)) and callable(getattr(policy, "act_batch", None)):
+        return policy
+    if not (callable(getattr(policy, "reset", None)) and callable(getattr(policy, "act", None))):
+        raise TypeError(f"{type(policy).__name__} is not a policy: it needs reset()/act() or reset_batch()/act_batch()")
+    return LoopedBatchPolicy(policy)
+
+
+class OraclePolicy:
+    """The task oracle of each bound env: the ceiling row of every table. Its actions depend only on the env state,
+    so it needs `bind_envs` (the evaluator calls it) rather than the observation."""
+
+    def __init__(self) -> None:
+        self._envs: Sequence[Any] = ()
+
+    def bind_envs(self, envs: Sequence[Any]) -> None:
+        self._envs = envs
+
+    def reset_batch(self, contexts: Sequence[PromptContext]) -> None:
+        if len(self._envs) < len(contexts):
+            raise RuntimeError(f"OraclePolicy has {len(self._envs)} bound envs for {len(contexts)} episodes; call bind_envs first")
+
+    def act_batch(self, observations: Sequence[dict | None]) -> list[Any]:
+        actions: list[Any] = []
+        for k, obs in enumerate(observations):
+            if obs is None:
+                actions.append(None)
+                continue
+            try:
+                actions.append(self._envs[k].oracle_action())
+            except Exception as err:  # noqa: BLE001 - an oracle bug fails its episode only
+                actions.append(ActionError(f"oracle_action raised {error_summary(err)}"))
+        return actions
+
+    def reset(self, prompt: str, prompt_assets: dict, meta_info: dict) -> None:
+        self.reset_batch([(prompt, prompt_assets, meta_info)])
+
+    def act(self, obs: dict) -> dict | None:
+        action = self.act_batch([obs])[0]
+        if isinstance(action, ActionError):
+            raise RuntimeError(action.reason)
+        return action
+
+
+class RandomPolicy:
+    """Uniform pick and place points in the action bounds and a uniform place yaw: the floor row.
+
+    Each episode's generator is seeded from its own env seed (`meta_info["seed"]`), so results do not depend on
+    how episodes are batched or spread over workers."""
+
+    def __init__(self) -> None:
+        self._rngs: list[np.random.Generator] = []
+        self._bounds: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def reset_batch(self, contexts: Sequence[PromptContext]) -> None:
+        self._rngs, self._bounds = [], []
+        for _, _, meta in contexts:
+            if "seed" not in meta:
+                raise ValueError("RandomPolicy needs meta_info['seed'] to stay reproducible")
+            bounds = meta.get("action_bounds", {"low": [0.25, -0.5], "high": [0.75, 0.5]})
+            low = np.asarray(bounds["low"], np.float64)[:2]
+            high = np.asarray(bounds["high"], np.float64)[:2]
+            self._rngs.append(np.random.default_rng([int(meta["seed"]), 0x52414E44]))
+            self._bounds.append((low, high))
+
+    def act_batch(self, observations: Sequence[dict | None]) -> list[Any]:
+        actions: list[Any] = []
+        for k, obs in enumerate(observations):
+            if obs is None:
+                actions.append(None)
+                continue
+            rng, (low, high) = self._rngs[k], self._bounds[k]
+            yaw = rng.uniform(-math.pi, math.pi)
+            actions.append(
+                {
+                    "pose0_position": rng.uniform(low, high).astype(np.float32),
+                    "pose0_rotation": np.array([0.0, 0.0, 0.0, 1.0], np.float32),
+                    "pose1_position": rng.uniform(low, high).astype(np.float32),
+                    "pose1_rotation": np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)], np.float32),
+                }
+            )
+        return actions
+
+    def reset(self, prompt: str, prompt_assets: dict, meta_info: dict) -> None:
+        self.reset_batch([(prompt, prompt_assets, meta_info)])
+
+    def act(self, obs: dict) -> dict | None:
+        return self.act_batch([obs])[0]
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """How a worker process builds its policy: picklable, so each spawned worker loads the policy once itself.
+
+    kind "oracle" and "random" are the reference rows; "checkpoint" loads `midas.policy.load_policy(checkpoint)`;
+    "factory" calls a module-level zero-argument callable (tests and custom policies)."""
+
+    kind: str
+    checkpoint: str | None = None
+    factory: Callable[[], Any] | None = None
+
+    @property
+    def label(self) -> str:
+        if self.kind == "checkpoint":
+            return f"checkpoint:{self.checkpoint}"
+        if self.kind == "factory":
+            return f"factory:{getattr(self.factory, '__module__', '?')}.{getattr(self.factory, '__qualname__', '?')}"
+        return self.kind
+
+    def build(self) -> Any:
+        """The batched policy this spec names (called inside the worker)."""
+        if self.kind == "oracle":
+            return OraclePolicy()
+        if self.kind == "random":
+            return RandomPolicy()
+        if self.kind == "checkpoint":
+            return as_batch_policy(load_checkpoint_policy(self.checkpoint or ""))
+        if self.kind == "factory" and self.factory is not None:
+            return as_batch_policy(self.factory())
+        raise ValueError(f"unknown policy spec {self!r}")
+
+
+def parse_policy_spec(value: "PolicySpec | str | Callable[[], Any]") -> PolicySpec:
+    """"oracle", "random", a checkpoint directory, or a picklable zero-argument callable returning a policy."""
+    if isinstance(value, PolicySpec):
+        return value
+    if callable(value):
+        return PolicySpec("factory", factory=value)
+    if value in ("oracle", "random"):
+        return PolicySpec(value)
+    path = Path(value)
+    if not path.exists():
+        raise FileNotFoundError(f"policy {value!r} is neither 'oracle', 'random' nor an existing checkpoint directory")
+    return PolicySpec("checkpoint", checkpoint=str(path.resolve()))
+
+
+def load_checkpoint_policy(checkpoint_dir: str) -> Any:
+    """`midas.policy.load_policy(checkpoint_dir)`, imported late so evaluating oracle/random never needs torch."""
+    try:
+        from midas.policy import load_policy
+    except ImportError as err:
+        raise RuntimeError(
+            "cannot evaluate a checkpoint: midas.policy.load_policy is not available in this build "
+            f"({err}); use --policy oracle|random until the policy package provides it"
+        ) from err
+    return load_policy(checkpoint_dir)

@@ -1,0 +1,253 @@
+"""Aggregate episode rows into the paper's table shape and write results.json, results.md, results.csv and plots.
+
+Tables put tasks in rows (by T-number) and result groups (levels, suites) in columns, like the paper's appendix, so a
+row can be read against the paper's reference column. Every rate has a 95% Wilson interval, and the settings that
+make numbers differ between papers (episodes, seeds, step cap, segmentation, backend) are written next to them."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections import Counter
+from pathlib import Path
+from typing import Iterable, Sequence
+
+from midas.evaluate.paper_numbers import PAPER_LABEL, PAPER_SOURCES, paper_mean, paper_rate
+from midas.evaluate.stats import wilson_interval
+from midas.evaluate.suites import Cell
+
+SCHEMA = "midas-eval-results/1"
+MAX_REASONS = 5  # distinct error reasons kept per cell; the episode rows keep every one
+
+
+def _pct(x: float) -> float:
+    return round(100.0 * x, 2)
+
+
+def cell_summary(cell: Cell | dict, rows: Sequence[dict]) -> dict:
+    """One (group, task) cell: success rate and Wilson interval in percent, outcomes and the paper's number."""
+    c = cell if isinstance(cell, dict) else cell.__dict__
+    n = len(rows)
+    wins = sum(bool(r["success"]) for r in rows)
+    out = {
+        "group": c["group"], "level": c["level"], "task": c["task"], "task_number": c["task_number"],
+        "prompt_mode": c["prompt_mode"], "status": c["status"], "reason": c.get("reason", ""),
+        "episodes": n, "successes": wins, "success_pct": None, "ci95_pct": None, "mean_steps": None,
+        "step_limit": None, "outcomes": {}, "error_reasons": [], "paper_pct": paper_rate(c["group"], c["task_number"]),
+    }  # fmt: skip
+    if c["status"] != "ok" or n == 0:
+        return out
+    lo, hi = wilson_interval(wins, n)
+    limits = sorted({r["step_limit"] for r in rows if r.get("step_limit")})
+    reasons = Counter(r["reason"] for r in rows if r["outcome"] in ("error", "worker crashed"))
+    out.update(
+        success_pct=_pct(wins / n),
+        ci95_pct=[_pct(lo), _pct(hi)],
+        mean_steps=round(sum(r["steps"] for r in rows) / n, 3),
+        step_limit=limits[0] if len(limits) == 1 else limits or None,
+        outcomes=dict(sorted(Counter(r["outcome"] for r in rows).items())),
+        error_reasons=[{"reason": k, "episodes": v} for k, v in reasons.most_common(MAX_REASONS)],
+    )
+    return out
+
+
+def group_summary(group: str, cells: Sequence[dict]) -> dict:
+    """A level's score is the mean of its tasks' rates (how VIMA results are read); cells without episodes are
+    left out and counted, and the paper's mean over the same tasks is given for a like-for-like reference."""
+    done = [c for c in cells if c["success_pct"] is not None]
+    mean = round(sum(c["success_pct"] for c in done) / len(done), 2) if done else None
+    paper_same = [c["paper_pct"] for c in done if c["paper_pct"] is not None]
+    return {
+        "group": group,
+        "level": cells[0]["level"] if cells else group,
+        "mean_success_pct": mean,
+        "tasks_evaluated": len(done),
+        "tasks_planned": len(cells),
+        "tasks_not_implemented": [f"T{c['task_number']}" for c in cells if c["status"] != "ok"],
+        "episodes": sum(c["episodes"] for c in done),
+        "successes": sum(c["successes"] for c in done),
+        "paper_mean_pct": paper_mean(group),
+        "paper_mean_same_tasks_pct": round(sum(paper_same) / len(paper_same), 2) if paper_same and len(paper_same) == len(done) else None,
+    }
+
+
+def build_results(cells: Iterable[Cell | dict], rows: Sequence[dict], settings: dict, timing: dict) -> dict:
+    """The results.json document: settings, per-episode rows (sorted), per-cell and per-group summaries."""
+    cells = [c if isinstance(c, dict) else dict(c.__dict__) for c in cells]
+    order = {(c["group"], c["task"]): k for k, c in enumerate(cells)}
+    episodes = sorted(rows, key=lambda r: (order.get((r["group"], r["task"]), len(order)), r["index"]))
+    by_cell: dict[tuple[str, str], list[dict]] = {}
+    for r in episodes:
+        by_cell.setdefault((r["group"], r["task"]), []).append(r)
+    summaries = [cell_summary(c, by_cell.get((c["group"], c["task"]), [])) for c in cells]
+    groups: dict[str, list[dict]] = {}
+    for s in summaries:
+        groups.setdefault(s["group"], []).append(s)
+    return {
+        "schema": SCHEMA,
+        "settings": settings,
+        "timing": timing,
+        "paper_reference": {"label": PAPER_LABEL, "sources": {g: PAPER_SOURCES[g] for g in groups if g in PAPER_SOURCES}},
+        "groups": [group_summary(g, cs) for g, cs in groups.items()],
+        "tasks": summaries,
+        "episodes": episodes,
+    }
+
+
+def load_results(path: str | Path) -> dict:
+    """results.json from a run folder (or the file itself), checked for the schema this code reads."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "results.json"
+    if not p.is_file():
+        raise FileNotFoundError(f"no results.json at {path}")
+    data = json.loads(p.read_text())
+    if data.get("schema") != SCHEMA:
+        raise ValueError(f"{p} has schema {data.get('schema')!r}; this midas reads {SCHEMA!r}")
+    return data
+
+
+# -- tables ----------------------------------------------------------------------------------------------------------
+def _task_rows(results: dict) -> tuple[list[str], list[tuple[int, str]], dict[tuple[str, int], dict]]:
+    groups = [g["group"] for g in results["groups"]]
+    cells = {(c["group"], c["task_number"]): c for c in results["tasks"]}
+    tasks = sorted({(c["task_number"], c["task"]) for c in results["tasks"]})
+    return groups, tasks, cells
+
+
+def _fmt(x: float | None, digits: int = 1) -> str:
+    return "" if x is None else f"{x:.{digits}f}"
+
+
+def _cell_text(c: dict | None) -> str:
+    if c is None:
+        return ""
+    if c["status"] != "ok":
+        return "not implemented"
+    if c["success_pct"] is None:
+        return "no episodes"
+    lo, hi = c["ci95_pct"]
+    return f"{c['success_pct']:.1f} [{lo:.1f}, {hi:.1f}]"
+
+
+def markdown(results: dict) -> str:
+    """results.md: the task x group table with the paper column beside each group, then settings and failures."""
+    groups, tasks, cells = _task_rows(results)
+    s = results["settings"]
+    lines = [f"# Evaluation: {s['policy']} on {s['partition']} ({s['backend']} backend)", ""]
+    lines.append(f"Success % with 95% Wilson interval, {s['episodes_per_task']} episodes per task. "
+                 f"Reference columns: {PAPER_LABEL}; they are not results of this run.")  # fmt: skip
+    lines.append("")
+    header = ["Task"] + [h for g in groups for h in (g, f"{g} paper")]
+    lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for num, name in tasks:
+        row = [f"T{num} {name}"]
+        for g in groups:
+            c = cells.get((g, num))
+            row += [_cell_text(c), _fmt(c["paper_pct"]) if c else ""]
+        lines.append("| " + " | ".join(row) + " |")
+    mean_row = ["**mean over tasks**"]
+    for g in results["groups"]:
+        m = _fmt(g["mean_success_pct"])
+        if g["tasks_evaluated"] < g["tasks_planned"]:
+            m += f" ({g['tasks_evaluated']}/{g['tasks_planned']} tasks)"
+        paper = _fmt(g["paper_mean_pct"])
+        if g["paper_mean_same_tasks_pct"] is not None and g["tasks_evaluated"] < g["tasks_planned"]:
+            paper += f" (same tasks: {g['paper_mean_same_tasks_pct']:.1f})"
+        mean_row += [m, paper]
+    lines += ["| " + " | ".join(mean_row) + " |", ""]
+
+    lines += ["## Settings that change numbers between papers", ""]
+    for key in ("episodes_per_task", "seeds", "step_cap", "segmentation", "backend", "policy", "pure_text"):
+        lines.append(f"- **{key}**: {s[key]}")
+    limits = {f"T{c['task_number']}": c["step_limit"] for c in results["tasks"] if c["step_limit"] is not None}
+    if limits:
+        lines.append("- **step limit per task**: " + ", ".join(f"{k} {v}" for k, v in sorted(limits.items(), key=lambda kv: int(kv[0][1:]))))
+    t = results["timing"]
+    lines.append(f"- **run**: {t['episodes']} episodes in {t['wall_seconds']} s with {s['workers']} worker(s) × "
+                 f"{s['envs_per_worker']} envs; worker crashes: {t['worker_crashes']}; commit {s.get('git_commit')}")  # fmt: skip
+    lines += ["", "## Paper reference sources", ""]
+    lines += [f"- {g}: {src}" for g, src in results["paper_reference"]["sources"].items()]
+
+    lines += ["", "## Outcomes per task", "", "| Group | Task | Outcomes | Mean steps | Errors (first reasons) |", "|---|---|---|---|---|"]
+    for c in results["tasks"]:
+        if c["status"] != "ok":
+            lines.append(f"| {c['group']} | T{c['task_number']} {c['task']} | not implemented: {c['reason']} | | |")
+            continue
+        outcomes = ", ".join(f"{k} {v}" for k, v in c["outcomes"].items())
+        errors = "; ".join(f"{e['episodes']}× {e['reason']}" for e in c["error_reasons"]).replace("|", "/")
+        lines.append(f"| {c['group']} | T{c['task_number']} {c['task']} | {outcomes} | {_fmt(c['mean_steps'], 2)} | {errors} |")
+    return "\n".join(lines) + "\n"
+
+
+def csv_text(results: dict) -> str:
+    """results.csv: one row per task, per group its rate, interval, episodes and the paper's number; a mean row."""
+    groups, tasks, cells = _task_rows(results)
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["task_number", "task"] + [f"{g}_{k}" for g in groups for k in ("success_pct", "ci95_low", "ci95_high", "episodes", "status", "paper_pct")])
+    for num, name in tasks:
+        row: list = [num, name]
+        for g in groups:
+            c = cells.get((g, num))
+            if c is None:
+                row += ["", "", "", "", "", ""]
+                continue
+            lo, hi = c["ci95_pct"] or ("", "")
+            row += [_fmt(c["success_pct"], 2), _fmt(lo, 2) if lo != "" else "", _fmt(hi, 2) if hi != "" else "", c["episodes"], c["status"], _fmt(c["paper_pct"])]
+        w.writerow(row)
+    row = ["", "mean"]
+    for g in results["groups"]:
+        row += [_fmt(g["mean_success_pct"], 2), "", "", g["episodes"], f"{g['tasks_evaluated']}/{g['tasks_planned']} tasks", _fmt(g["paper_mean_pct"])]
+    w.writerow(row)
+    return buf.getvalue()
+
+
+def plot_groups(results: dict, out_dir: Path) -> list[Path]:
+    """One bar chart per group: our rates with Wilson error bars, the paper's number as a marker."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for g in results["groups"]:
+        cells = sorted((c for c in results["tasks"] if c["group"] == g["group"]), key=lambda c: c["task_number"])
+        labels = [f"T{c['task_number']}" for c in cells]
+        xs = list(range(len(cells)))
+        rates = [c["success_pct"] or 0.0 for c in cells]
+        err_lo = [c["success_pct"] - c["ci95_pct"][0] if c["ci95_pct"] else 0.0 for c in cells]
+        err_hi = [c["ci95_pct"][1] - c["success_pct"] if c["ci95_pct"] else 0.0 for c in cells]
+        fig, ax = plt.subplots(figsize=(max(4.0, 0.6 * len(cells) + 2), 3.4))
+        ax.bar(xs, rates, yerr=[err_lo, err_hi], capsize=3, color="#4C72B0", label="this run (95% Wilson)")
+        px = [x for x, c in zip(xs, cells) if c["paper_pct"] is not None]
+        py = [c["paper_pct"] for c in cells if c["paper_pct"] is not None]
+        if px:
+            ax.scatter(px, py, marker="_", s=300, color="black", linewidths=2, label="paper (reference)", zorder=3)
+        for x, c in zip(xs, cells):
+            if c["status"] != "ok":
+                ax.text(x, 2, "n/i", ha="center", va="bottom", fontsize=8, rotation=90)
+        ax.set_xticks(xs, labels)
+        ax.set_ylim(0, 105)
+        ax.set_ylabel("success %")
+        mean = _fmt(g["mean_success_pct"])
+        ax.set_title(f"{g['group']}: {results['settings']['policy']} — mean {mean}% ({g['tasks_evaluated']}/{g['tasks_planned']} tasks)", fontsize=9)
+        ax.legend(fontsize=7, loc="lower right")
+        fig.tight_layout()
+        path = out_dir / "plots" / f"{g['group']}.png"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def write_outputs(results: dict, out_dir: str | Path) -> list[Path]:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = [out / "results.json", out / "results.md", out / "results.csv"]
+    written[0].write_text(json.dumps(results, indent=1))
+    written[1].write_text(markdown(results))
+    written[2].write_text(csv_text(results))
+    return written + plot_groups(results, out)

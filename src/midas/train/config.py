@@ -1,0 +1,302 @@
+"""Typed training configuration, kept apart from the model (LeRobot style) and saved with every checkpoint.
+
+Defaults are the paper's recipe (spec/midas.md, Table 3): AdamW, LR 1e-4 -> 1e-7, warm-up then cosine, weight
+decay 0, clip 1.0, batch 128; pretrain 103,160 steps with a 7K warm-up, fine-tune 51,580 steps. The warm-up is a
+*fraction* of a stage's steps (7K / 103,160), so a 200-step laptop run keeps the paper's schedule shape.
+
+Configs load from YAML/JSON and take `--override key.sub=value`; every value is type-checked against the
+dataclass annotations and unknown keys are refused with the list of valid ones, because a typo that silently
+falls back to a default trains a different model than the one asked for."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import yaml
+
+from midas.policy.config import PRESETS, PolicyConfig
+
+OBJECTIVES = ("inverse_dynamics", "masked", "imitation")
+PRECISIONS = ("bf16", "fp32")
+PAPER_WARMUP_FRACTION = 7000 / 103160
+
+
+@dataclass
+class DataConfig:
+    """Which trajectories to read. `exclude_tasks` holds tasks out of *both* stages (the ICL suite holds out
+    twist and follow_order); the validation split is per trajectory, deterministic (midas.data.reader.is_val)."""
+
+    path: str = "data/train"
+    tasks: list[str] | None = None
+    exclude_tasks: list[str] = field(default_factory=list)
+    val_fraction: float = 0.05
+    workers: int = 2
+    max_trajectories: int | None = None  # data-size sweeps (10/50/100%): keep the first N train trajectories
+    validate_checksums: bool = False  # sha256 every shard before training (slow on 650K trajectories)
+
+
+@dataclass
+class OptimConfig:
+    """AdamW with linear warm-up then cosine decay to `min_lr`. `batch_size` is the *global* batch (all ranks,
+    all accumulation micro-steps together), so changing the GPU count does not change the recipe."""
+
+    lr: float = 1e-4
+    min_lr: float = 1e-7
+    warmup_fraction: float = PAPER_WARMUP_FRACTION
+    weight_decay: float = 0.0
+    betas: tuple[float, float] = (0.9, 0.999)
+    grad_clip: float = 1.0
+    batch_size: int = 128
+    grad_accum: int = 1
+
+
+@dataclass
+class PretrainConfig:
+    """Stage 1. objective: "inverse_dynamics" (the paper), "masked" (BERT-style ablation, same targets) or
+    "imitation" (pretrain on the original prompts: an extra-steps baseline). `augment` turns on the ICL tricks:
+    colour jitter / grayscale on prompt crops and one bounding-box shift per trajectory. `two_step`: after
+    `steps`, keep only the object encoder, re-initialise the rest and pretrain `two_step_steps` more."""
+
+    enabled: bool = True
+    objective: str = "inverse_dynamics"
+    steps: int = 103160
+    two_step: bool = False
+    two_step_steps: int = 25790  # 5 epochs of 5158 iterations
+    augment: bool = False
+    color_jitter: float = 0.3  # max relative change of brightness / contrast / saturation
+    grayscale_prob: float = 0.2
+    bbox_shift_px: float = 8.0  # max |shift| of all boxes of a trajectory, pixels
+    modified_ft_prob: float = 0.0  # the paper also applies Modified FT to pretraining-style prompts (ICL)
+
+
+@dataclass
+class FinetuneConfig:
+    """Stage 2: multi-task imitation on the original prompts. `modified_ft_prob`: chance that each *object*
+    placeholder is replaced by its text description (scene placeholders never are). `init`: a checkpoint to
+    start from when pretraining is skipped in this run (`midas finetune --init`)."""
+
+    enabled: bool = True
+    steps: int = 51580
+    modified_ft_prob: float = 0.0
+    init: str | None = None
+
+
+@dataclass
+class LogConfig:
+    log_every: int = 10
+    eval_every: int = 1000  # validation loss on held-out trajectories
+    val_batches: int = 8
+    checkpoint_every: int = 5000
+    keep_last: int = 2
+    tensorboard: bool = True
+    wandb: bool = False
+    wandb_project: str = "midas"
+    wandb_mode: str = "offline"
+    progress: bool = True
+
+
+@dataclass
+class TrainConfig:
+    """Everything a run needs. `policy` is a PolicyConfig; in files it may be a preset name ("20M") or a
+    mapping with an optional `preset` key plus field overrides (`{preset: 20M, variant: vima}`)."""
+
+    out: str = "runs/midas"
+    seed: int = 0
+    precision: str = "bf16"
+    device: str = "auto"  # "auto" | "cpu" | "cuda"
+    threads: int = 2  # torch intra-op threads on CPU
+    data: DataConfig = field(default_factory=DataConfig)
+    policy: PolicyConfig = field(default_factory=lambda: dataclasses.replace(PRESETS["2M"]))
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    pretrain: PretrainConfig = field(default_factory=PretrainConfig)
+    finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
+    log: LogConfig = field(default_factory=LogConfig)
+
+    def __post_init__(self) -> None:
+        _choice("precision", self.precision, PRECISIONS)
+        _choice("device", self.device, ("auto", "cpu", "cuda"))
+        _choice("pretrain.objective", self.pretrain.objective, OBJECTIVES)
+        if self.optim.batch_size < 1 or self.optim.grad_accum < 1:
+            raise ValueError("optim.batch_size and optim.grad_accum must be >= 1")
+        if self.optim.batch_size % self.optim.grad_accum:
+            raise ValueError(f"optim.batch_size={self.optim.batch_size} must divide by "
+                             f"optim.grad_accum={self.optim.grad_accum}")
+        for name, p in (("pretrain.modified_ft_prob", self.pretrain.modified_ft_prob),
+                        ("finetune.modified_ft_prob", self.finetune.modified_ft_prob),
+                        ("pretrain.grayscale_prob", self.pretrain.grayscale_prob),
+                        ("data.val_fraction", self.data.val_fraction)):
+            if not 0.0 <= p <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {p}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
+        return _build(cls, data, "")
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path, overrides: Sequence[str] = ()) -> "TrainConfig":
+        """A YAML or JSON file (by content: JSON is YAML), then `key.sub=value` overrides."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"config file {path} does not exist")
+        data = yaml.safe_load(path.read_text()) or {}
+        if not isinstance(data, dict):
+            raise ValueError(f"{path}: the top level must be a mapping, got {type(data).__name__}")
+        return cls.from_dict(apply_overrides(data, overrides))
+
+
+def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """Apply `a.b=value` strings to a raw config mapping; values parse as YAML scalars (`true`, `3`, `[a, b]`).
+    Type checking happens when the mapping is built into dataclasses."""
+    data = json.loads(json.dumps(data))  # deep copy of plain data
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"override {item!r} is not of the form key.sub=value")
+        value = yaml.safe_load(raw) if raw else ""
+        node = data
+        parts = key.split(".")
+        for p in parts[:-1]:
+            child = node.get(p)
+            if isinstance(child, str) and p == "policy":  # a preset name becomes a mapping to extend
+                child = {"preset": child}
+            if child is None:
+                child = {}
+            if not isinstance(child, dict):
+                raise ValueError(f"override {item!r}: {p} is not a section")
+            node[p] = child
+            node = child
+        node[parts[-1]] = value
+    return data
+
+
+def _choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {choices}, got {value!r}")
+
+
+def _policy(value: Any, where: str) -> PolicyConfig:
+    if isinstance(value, PolicyConfig):
+        return value
+    if isinstance(value, str):
+        value = {"preset": value}
+    if not isinstance(value, dict):
+        raise ValueError(f"{where}: expected a preset name or a mapping, got {value!r}")
+    value = dict(value)
+    name = value.pop("preset", None)
+    base = PolicyConfig().to_dict()
+    if name is not None:
+        if name not in PRESETS:
+            raise ValueError(f"{where}.preset: unknown preset {name!r}; choose from {list(PRESETS)}")
+        base = PRESETS[name].to_dict()
+        # Derived fields of the preset must re-derive if the variant changes (e.g. RC off for vima).
+        for derived in ("residual_connection", "autoregressive_actions"):
+            base[derived] = None
+    known = set(base)
+    unknown = sorted(set(value) - known)
+    if unknown:
+        raise ValueError(f"unknown key(s) {unknown} in {where}; valid keys: {sorted(known | {'preset'})}")
+    hints = typing.get_type_hints(PolicyConfig)
+    for k, v in value.items():
+        base[k] = _coerce(v, hints[k], f"{where}.{k}")
+    return PolicyConfig(**base)
+
+
+def _build(cls: type, data: Any, where: str) -> Any:
+    if isinstance(data, cls):
+        return data
+    if not isinstance(data, dict):
+        raise ValueError(f"{where or 'config'}: expected a mapping, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        raise ValueError(f"unknown key(s) {[f'{where}{k}' for k in unknown]}; valid keys"
+                         f"{' of ' + where.rstrip('.') if where else ''}: {names}")
+    kwargs = {}
+    for name, value in data.items():
+        tp, key = hints[name], f"{where}{name}"
+        if tp is PolicyConfig:
+            kwargs[name] = _policy(value, key)
+        elif dataclasses.is_dataclass(tp):
+            kwargs[name] = _build(tp, value, key + ".")
+        else:
+            kwargs[name] = _coerce(value, tp, key)
+    return cls(**kwargs)
+
+
+def _coerce(value: Any, tp: Any, key: str) -> Any:
+    """Check `value` against annotation `tp`; ints are accepted for floats, and strings that spell a number
+    for numbers (YAML 1.1 reads `1e-4` as a string)."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _coerce(value, a, key)
+            except ValueError as exc:
+                errors.append(str(exc))
+        raise ValueError(f"{key}: {value!r} does not fit {tp} ({'; '.join(errors)})")
+    if origin in (list, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"{key}: expected a list, got {value!r}")
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            if len(value) != len(args):
+                raise ValueError(f"{key}: expected {len(args)} items, got {value!r}")
+            return tuple(_coerce(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+        inner = args[0] if args else Any
+        items = [_coerce(v, inner, f"{key}[{i}]") for i, v in enumerate(value)]
+        return tuple(items) if origin is tuple else items
+    if tp is Any:
+        return value
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        raise ValueError(f"{key}: expected true/false, got {value!r}")
+    if tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        raise ValueError(f"{key}: expected an integer, got {value!r}")
+    if tp is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        if isinstance(value, str):
+            try:
+                return float(value)
+            except ValueError:
+                pass
+        raise ValueError(f"{key}: expected a number, got {value!r}")
+    if tp is str:
+        if isinstance(value, str):
+            return value
+        raise ValueError(f"{key}: expected a string, got {value!r}")
+    raise ValueError(f"{key}: unsupported type {tp}")
+
+
+def config_diff(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> list[str]:
+    """Dotted names of the fields whose values differ between two `to_dict()` results."""
+    out = []
+    for k in sorted(set(a) | set(b)):
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += config_diff(va, vb, f"{prefix}{k}.")
+        elif json.dumps(va) != json.dumps(vb):
+            out.append(f"{prefix}{k}: checkpoint {va!r} vs requested {vb!r}")
+    return out

@@ -1,0 +1,217 @@
+"""Writer -> manifest -> reader round trip, object views, checksums and damage detection."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import h5py
+import numpy as np
+import pytest
+from torch.utils.data import DataLoader
+from test_data_helpers import synthetic_episode
+
+from midas.data.describe import describe_asset, describe_object
+from midas.data.format import DatasetError, json_safe
+from midas.data.manifest import Manifest, read_manifest, reconcile, write_manifest
+from midas.data.objects import extract_objects, extract_prompt_asset
+from midas.data.reader import FramedSample, StreamingTrajectoryDataset, TrajectoryDataset, train_val_split
+from midas.data.sample import ACTION_KEYS
+from midas.data.validate import validate_dataset
+from midas.data.writer import ShardWriter, sha256_file
+
+
+def _write_dataset(root, episodes, shard_size=4) -> Manifest:
+    os.makedirs(root, exist_ok=True)
+    m = Manifest(origin={"kind": "test"})
+    for k in range(0, len(episodes), shard_size):
+        w = ShardWriter(os.path.join(root, f"shard-000-{k // shard_size:05d}.h5"), shard_size)
+        for ep in episodes[k : k + shard_size]:
+            w.add(ep)
+        m.shards.append(w.close())
+    write_manifest(root, m)
+    return m
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = str(tmp_path_factory.mktemp("ds"))
+    episodes = [synthetic_episode(s, task=("rotate" if s % 2 else "rearrange")) for s in range(10)]
+    _write_dataset(root, episodes)
+    return root, episodes
+
+
+def test_round_trip_arrays_equal(dataset):
+    root, episodes = dataset
+    ds = TrajectoryDataset(root, load_frames=True)
+    assert len(ds) == len(episodes)
+    for i, ep in enumerate(episodes):
+        s = ds[i]
+        assert isinstance(s, FramedSample)
+        assert (s.task, s.prompt, s.seed, s.partition, s.n_steps) == (ep.task, ep.prompt, ep.seed, "train", len(ep.actions))
+        for k in ACTION_KEYS:
+            np.testing.assert_array_equal(s.actions[k], np.stack([a[k] for a in ep.actions]).astype(np.float32))
+        for v in ("front", "top"):
+            np.testing.assert_array_equal(s.rgb[v], np.stack([o["rgb"][v] for o in ep.observations]))
+            np.testing.assert_array_equal(s.segm[v], np.stack([o["segm"][v] for o in ep.observations]))
+        np.testing.assert_array_equal(s.action_low, [0.25, -0.5])
+        assert list(s.prompt_assets) == list(ep.prompt_assets)
+
+
+def test_stored_object_views_equal_extract_objects(dataset):
+    root, episodes = dataset
+    ds = TrajectoryDataset(root)
+    hidden = 0
+    for i, ep in enumerate(episodes):
+        s = ds[i]
+        ids = list(ep.meta_info["obj_id_to_info"])
+        for t, obs in enumerate(ep.observations):
+            ref = extract_objects(obs["rgb"], obs["segm"], ids)
+            got = s.step_objects(t)
+            np.testing.assert_array_equal(got.crops, ref.crops)
+            np.testing.assert_array_equal(got.bboxes, ref.bboxes)
+            np.testing.assert_array_equal(got.mask, ref.mask)
+        assert s.obs_mask.dtype == bool
+        hidden += int((~s.obs_mask).sum())
+        for name, asset in ep.prompt_assets.items():
+            ref = extract_prompt_asset(asset)
+            got = s.prompt_assets[name]
+            np.testing.assert_array_equal(got.objects.crops, ref.crops)
+            np.testing.assert_array_equal(got.objects.bboxes, ref.bboxes)
+            np.testing.assert_array_equal(got.objects.mask, ref.mask)
+            assert got.kind == asset["placeholder_type"]
+        assert s.prompt_assets["dragged_obj"].description == "the red and blue stripe letter V"
+        assert s.prompt_assets["scene"].description is None
+        assert s.prompt_assets["scene"].objects.n_objects == 2
+    assert hidden > 0  # objects absent from a view really are masked out
+
+
+def test_manifest_counts_and_checksums(dataset):
+    root, episodes = dataset
+    m = read_manifest(root)
+    raw = json.load(open(os.path.join(root, "manifest.json")))
+    assert raw["counts"] == {"rearrange": 5, "rotate": 5} and raw["total"] == 10
+    assert raw["tasks"] == ["rearrange", "rotate"] and raw["schema_version"] == 1
+    for s in m.shards:
+        path = os.path.join(root, s.name)
+        assert s.sha256 == sha256_file(path) and s.bytes == os.path.getsize(path)
+    assert sorted(t.seed for s in m.shards for t in s.trajectories) == list(range(10))
+    assert validate_dataset(root) == []
+
+
+def test_meta_is_json_safe_and_keeps_object_order(dataset):
+    root, episodes = dataset
+    with h5py.File(os.path.join(root, "shard-000-00000.h5")) as f:
+        meta = json.loads(f["traj_000000"].attrs["meta"])
+        ids = f["traj_000000/obs/objects/obj_ids"][()]
+    assert list(meta["obj_id_to_info"]) == ["5", "6", "7"] and ids.tolist() == [5, 6, 7]
+    assert meta["obj_id_to_info"]["5"]["obj_replace_fn"] == "builtins.len"  # callables become names
+
+
+def test_task_filter_split_and_streaming(dataset):
+    root, _ = dataset
+    assert {TrajectoryDataset(root, tasks=["rotate"])[i].task for i in range(5)} == {"rotate"}
+    with pytest.raises(ValueError, match="not in dataset"):
+        TrajectoryDataset(root, tasks=["twist"])
+    full = TrajectoryDataset(root)
+    tr, va = train_val_split(full, 0.3, seed=1)
+    tr2, va2 = train_val_split(full, 0.3, seed=1)
+    assert tr.indices == tr2.indices and va.indices == va2.indices
+    assert sorted(tr.indices + va.indices) == list(range(10)) and 0 < len(va.indices) < 10
+    val_seeds = {full.record(i).seed for i in va.indices}
+    assert {TrajectoryDataset(root, split="val", val_fraction=0.3, split_seed=1)[i].seed
+            for i in range(len(va.indices))} == val_seeds
+    # Streaming: 2 ranks x 2 workers see every trajectory at most once, and both ranks the same number.
+    seen = []
+    for rank in range(2):
+        st = StreamingTrajectoryDataset(root, rank=rank, world_size=2, shuffle=True, seed=3)
+        got = [s.seed for s in DataLoader(st, batch_size=None, num_workers=2)]
+        assert len(got) == len(st) == 5
+        seen += got
+    assert sorted(seen) == list(range(10))
+
+
+def test_dataloader_workers_after_parent_opened_handles(dataset):
+    root, _ = dataset
+    ds = TrajectoryDataset(root)
+    direct = [ds[i].seed for i in range(len(ds))]  # opens handles in the parent before the fork
+    loader = DataLoader(ds, batch_size=3, num_workers=2, collate_fn=lambda b: [s.seed for s in b])
+    assert [x for batch in loader for x in batch] == direct
+
+
+def test_bad_episode_raises_and_loses_nothing(tmp_path):
+    w = ShardWriter(str(tmp_path / "shard-000-00000.h5"), 4)
+    w.add(synthetic_episode(0))
+    bad = synthetic_episode(1)
+    bad.observations[1]["rgb"]["top"] = bad.observations[1]["rgb"]["top"][:, :64]
+    with pytest.raises(ValueError, match=r"observations\[1\].rgb.top: shape"):
+        w.add(bad)
+    bad2 = synthetic_episode(2)
+    del bad2.actions[0]["pose1_rotation"]
+    with pytest.raises(ValueError, match="lacks 'pose1_rotation'"):
+        w.add(bad2)
+    w.add(synthetic_episode(3))
+    info = w.close()
+    assert not os.path.exists(w.tmp_path) and info.n_trajectories == 2
+    write_manifest(str(tmp_path), Manifest({"kind": "test"}, [info]))
+    assert [TrajectoryDataset(str(tmp_path))[i].seed for i in range(2)] == [0, 3]
+
+
+def _damaged_copy(src_root, dst_root):
+    os.makedirs(dst_root)
+    for name in os.listdir(src_root):
+        with open(os.path.join(src_root, name), "rb") as a, open(os.path.join(dst_root, name), "wb") as b:
+            b.write(a.read())
+
+
+def test_truncated_shard_is_named(dataset, tmp_path):
+    root = str(tmp_path / "d")
+    _damaged_copy(dataset[0], root)
+    path = os.path.join(root, "shard-000-00001.h5")
+    os.truncate(path, os.path.getsize(path) // 2)
+    problems = validate_dataset(root)
+    assert len(problems) == 1 and problems[0].shard == "shard-000-00001.h5" and "truncated" in problems[0].message
+    ds = TrajectoryDataset(root)
+    ds[0]  # other shards still read
+    with pytest.raises(DatasetError, match="shard-000-00001.h5"):
+        ds[4]
+
+
+def test_corrupted_shard_is_named(dataset, tmp_path):
+    root = str(tmp_path / "d")
+    _damaged_copy(dataset[0], root)
+    path = os.path.join(root, "shard-000-00002.h5")
+    with h5py.File(path, "r") as f:
+        offset = f["traj_000000/obs/objects/crops"].id.get_chunk_info(0).byte_offset
+    with open(path, "r+b") as fh:
+        fh.seek(offset + 10)
+        byte = fh.read(1)
+        fh.seek(offset + 10)
+        fh.write(bytes([byte[0] ^ 0xFF]))
+    problems = validate_dataset(root)
+    assert [(p.shard, "sha256" in p.message) for p in problems] == [("shard-000-00002.h5", True)]
+    with pytest.raises(DatasetError, match="shard-000-00002.h5, traj_000000"):
+        TrajectoryDataset(root)[8]
+
+
+def test_reconcile_deletes_tmp_and_adopts_unlisted(dataset, tmp_path):
+    root = str(tmp_path / "d")
+    _damaged_copy(dataset[0], root)
+    m = read_manifest(root)
+    dropped = m.shards.pop()  # as if the run died between rename and manifest update
+    write_manifest(root, m)
+    open(os.path.join(root, "shard-000-00009.h5.tmp"), "wb").write(b"half")
+    kinds = sorted(p.severity for p in validate_dataset(root))
+    assert kinds == ["warning", "warning"]
+    m2 = reconcile(root, read_manifest(root), log=lambda _: None)
+    assert [s.name for s in m2.shards][-1] == dropped.name and m2.total == 10
+    assert not os.path.exists(os.path.join(root, "shard-000-00009.h5.tmp"))
+    assert validate_dataset(root) == []
+
+
+def test_describe_and_json_safe():
+    assert describe_object("red and blue stripe", "letter V") == "the red and blue stripe letter V"
+    assert describe_asset({"obj_id": 0, "obj_name": "bowl", "obj_color": "gray"}) == "the gray bowl"
+    with pytest.raises(ValueError):
+        describe_object("", "bowl")
+    assert json_safe({1: np.float32(0.5), "a": (np.arange(2), float("nan"))}) == {"1": 0.5, "a": [[0, 1], "nan"]}

@@ -1,0 +1,143 @@
+"""`midas eval` / `midas compare` registration and handlers, the policy adapters, and the VIMA-Bench backend."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+
+from midas.evaluate.cli import add_eval_commands
+from midas.evaluate.policies import (
+    ActionError,
+    LoopedBatchPolicy,
+    OraclePolicy,
+    PolicySpec,
+    RandomPolicy,
+    as_batch_policy,
+    load_checkpoint_policy,
+    parse_policy_spec,
+)
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="midas")
+    add_eval_commands(parser.add_subparsers(dest="cmd", required=True))
+    return parser
+
+
+def test_eval_arguments() -> None:
+    args = _parser().parse_args(["eval", "--policy", "oracle", "--partition", "L1", "--tasks", "T1,T3",
+                                 "--episodes-per-task", "5", "--workers", "2", "--out", "x", "--videos", "1"])  # fmt: skip
+    assert (args.policy, args.checkpoint, args.partition, args.tasks, args.episodes_per_task, args.workers, args.videos) == (
+        "oracle", None, "L1", "T1,T3", 5, 2, 1)  # fmt: skip
+    with pytest.raises(SystemExit):
+        _parser().parse_args(["eval", "--policy", "oracle", "--checkpoint", "d", "--out", "x"])  # one policy only
+    with pytest.raises(SystemExit):
+        _parser().parse_args(["eval", "--out", "x"])  # a policy is required
+
+
+def test_eval_command_runs_and_returns_zero(tmp_path, capsys) -> None:
+    args = _parser().parse_args(["eval", "--policy", "oracle", "--partition", "L1", "--tasks", "T1", "--episodes-per-task", "2",
+                                 "--workers", "0", "--out", str(tmp_path / "run"), "--videos", "0", "--quiet"])  # fmt: skip
+    assert args.func(args) == 0
+    out = capsys.readouterr().out
+    assert "L1" in out and "1/1 tasks" in out and "(paper reference 97.8%)" in out
+    assert (tmp_path / "run" / "results.md").is_file()
+    args = _parser().parse_args(["compare", str(tmp_path / "run"), str(tmp_path / "run"), "--out", str(tmp_path / "cmp.md")])
+    assert args.func(args) == 0
+    assert "| L1 | T1 visual_manipulation |" in (tmp_path / "cmp.md").read_text()
+
+
+def test_policy_specs() -> None:
+    assert parse_policy_spec("oracle") == PolicySpec("oracle")
+    assert isinstance(parse_policy_spec("random").build(), RandomPolicy)
+    assert parse_policy_spec(RandomPolicy).kind == "factory"
+    with pytest.raises(FileNotFoundError):
+        parse_policy_spec("/definitely/not/a/checkpoint")
+
+
+def test_checkpoint_loading_is_clear_when_midas_policy_lacks_it(tmp_path, monkeypatch) -> None:
+    import sys
+    import types
+
+    monkeypatch.setitem(sys.modules, "midas.policy", types.ModuleType("midas.policy"))  # a build without load_policy
+    with pytest.raises(RuntimeError, match="load_policy is not available"):
+        load_checkpoint_policy(str(tmp_path))
+
+
+class _Single:
+    def __init__(self) -> None:
+        self.seed = None
+
+    def reset(self, prompt: str, prompt_assets: dict, meta_info: dict) -> None:
+        if meta_info["seed"] == 2:
+            raise KeyError("no such asset")
+        self.seed = meta_info["seed"]
+
+    def act(self, obs: dict) -> dict:
+        return {"seed": self.seed, "obs": obs["x"]}
+
+
+def test_looping_adapter_keeps_one_state_per_slot_and_contains_errors() -> None:
+    policy = as_batch_policy(_Single())
+    assert isinstance(policy, LoopedBatchPolicy)
+    policy.reset_batch([("p", {}, {"seed": 1}), ("p", {}, {"seed": 2}), ("p", {}, {"seed": 3})])
+    out = policy.act_batch([{"x": 10}, {"x": 20}, None])
+    assert out[0] == {"seed": 1, "obs": 10}
+    assert isinstance(out[1], ActionError) and "KeyError" in out[1].reason and "policy.reset raised" in out[1].reason
+    assert out[2] is None
+    assert policy.act_batch([None, None, {"x": 30}]) == [None, None, {"seed": 3, "obs": 30}]
+    assert as_batch_policy(RandomPolicy()).__class__ is RandomPolicy  # already batched: used as is
+    with pytest.raises(TypeError):
+        as_batch_policy(object())
+
+
+def test_random_policy_is_per_episode_reproducible_and_in_bounds() -> None:
+    meta = {"seed": 7, "action_bounds": {"low": [0.25, -0.5], "high": [0.75, 0.5]}}
+    a, b = RandomPolicy(), RandomPolicy()
+    a.reset_batch([("", {}, dict(meta, seed=5)), ("", {}, meta)])
+    b.reset("", {}, meta)  # the same episode alone, unbatched
+    act_a = a.act_batch([{}, {}])[1]
+    act_b = b.act({})
+    for key in act_a:
+        np.testing.assert_array_equal(act_a[key], act_b[key])
+    assert 0.25 <= act_a["pose0_position"][0] <= 0.75 and -0.5 <= act_a["pose1_position"][1] <= 0.5
+    assert np.linalg.norm(act_a["pose1_rotation"]) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_oracle_needs_bound_envs() -> None:
+    class Env:
+        def oracle_action(self) -> dict:
+            return {"ok": 1}
+
+    oracle = OraclePolicy()
+    with pytest.raises(RuntimeError, match="bind_envs"):
+        oracle.reset_batch([("", {}, {})])
+    oracle.bind_envs([Env(), Env()])
+    oracle.reset_batch([("", {}, {}), ("", {}, {})])
+    assert oracle.act_batch([{}, None]) == [{"ok": 1}, None]
+
+
+def test_vima_backend_is_a_clear_error_without_the_package() -> None:
+    from midas.evaluate.backends import get_backend
+
+    try:
+        import vima_bench  # noqa: F401
+    except ImportError:
+        with pytest.raises(RuntimeError, match="vima_bench"):
+            get_backend("vima")
+    else:
+        assert get_backend("vima").name == "vima"
+
+
+def test_vima_backend_runs_an_oracle_episode() -> None:
+    pytest.importorskip("vima_bench")
+    from midas.evaluate.backends import VimaBenchBackend
+
+    env = VimaBenchBackend().make("visual_manipulation", "L1")
+    obs, info = env.reset(seed=42)
+    assert set(obs["rgb"]) == {"front", "top"} and env.step_limit == 5 and "{" in env.prompt
+    _, _, terminated, truncated, info = env.step(env.oracle_action())
+    assert terminated and info["success"]
+    env.close()

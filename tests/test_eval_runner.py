@@ -1,0 +1,147 @@
+"""The evaluator end to end on the real simulator: error containment, crashed workers, reproducibility, and the
+oracle/random ceiling and floor. Workers are kept at <= 2 (the test machine has two cores)."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from midas.bench.runner import EVAL_SEED_BASE as BENCH_SEED_BASE
+from midas.evaluate.policies import RandomPolicy
+from midas.evaluate.runner import CRASHED, EVAL_SEED_BASE, evaluate, make_jobs
+from midas.evaluate.suites import plan
+
+TASKS = "T1,T3"  # visual_manipulation and rotate: one-step oracle tasks, the cheapest episodes
+
+
+class RaisesOnSomeSeeds:
+    """Single-env policy (no batch methods, so the looping adapter is exercised) that raises on every third seed."""
+
+    def __init__(self) -> None:
+        self.inner = RandomPolicy()
+        self.seed = -1
+
+    def reset(self, prompt: str, prompt_assets: dict, meta_info: dict) -> None:
+        self.seed = int(meta_info["seed"])
+        self.inner.reset(prompt, prompt_assets, meta_info)
+
+    def act(self, obs: dict) -> dict:
+        if self.seed % 3 == 0:
+            raise ValueError(f"boom on seed {self.seed}")
+        return self.inner.act(obs)
+
+
+class DiesOnOneSeed(RaisesOnSomeSeeds):
+    """Kills its worker process outright (no exception, no cleanup) on the second episode of T3; otherwise it stops
+    at once (returns no action), which keeps the test fast."""
+
+    def reset(self, prompt: str, prompt_assets: dict, meta_info: dict) -> None:
+        super().reset(prompt, prompt_assets, meta_info)
+        self.task = meta_info.get("task")
+
+    def act(self, obs: dict) -> dict | None:
+        if self.seed == EVAL_SEED_BASE + 1 and self.task == "rotate":
+            os._exit(3)
+        return None
+
+
+def _no_times(results: dict) -> list[dict]:
+    return [{k: v for k, v in r.items() if k != "seconds"} for r in results["episodes"]]
+
+
+def test_seed_base_matches_the_benchmark() -> None:
+    assert EVAL_SEED_BASE == BENCH_SEED_BASE
+
+
+def test_plan_seeds_jobs_and_missing_tasks() -> None:
+    from midas.bench.partitions import LEVEL_TASKS
+    from midas.bench.tasks import TASKS as IMPLEMENTED
+
+    cells, items = plan("L1", None, 3, 500, 1)
+    assert [c.task for c in cells] == sorted(LEVEL_TASKS["L1"], key=lambda t: next(c.task_number for c in cells if c.task == t))
+    missing = {c.task for c in cells if c.status == "not implemented"}
+    assert missing == set(LEVEL_TASKS["L1"]) - set(IMPLEMENTED)
+    assert {it.seed for it in items} == {500, 501, 502}
+    assert all(it.record_video == (it.index == 0) for it in items)
+    jobs = make_jobs(items, 2)
+    assert all(len({it.task for it in job}) == 1 and len(job) <= 2 for job in jobs)
+    assert sum(len(j) for j in jobs) == len(items)
+    with pytest.raises(ValueError, match="not evaluated"):
+        plan("L4", "T1", 1, 0, 0)
+    with pytest.raises(ValueError, match="unknown partition"):
+        plan("L9", None, 1, 0, 0)
+
+
+def test_exceptions_fail_their_episodes_and_the_run_goes_on() -> None:
+    res = evaluate(RaisesOnSomeSeeds, "L1", TASKS, episodes_per_task=3, workers=1, envs_per_worker=2, seed_base=29, progress=False)
+    eps = res["episodes"]
+    assert len(eps) == 6
+    for e in eps:
+        if e["seed"] % 3 == 0:
+            assert e["outcome"] == "error" and not e["success"]
+            assert "policy.act raised ValueError: boom on seed" in e["reason"] and "test_eval_runner.py" in e["reason"]
+        else:
+            assert e["outcome"] in {"step limit", "task failure", "success"}
+    assert sum(e["outcome"] == "error" for e in eps) == 2  # seed 30 of each task, the middle of its batch of two
+
+
+def test_a_dead_worker_fails_only_its_unfinished_episodes() -> None:
+    res = evaluate(DiesOnOneSeed, "L1", TASKS, episodes_per_task=3, workers=2, envs_per_worker=1, progress=False)
+    eps = res["episodes"]
+    assert len(eps) == 6
+    crashed = [e for e in eps if e["outcome"] == CRASHED]
+    assert [(e["task"], e["seed"]) for e in crashed] == [("rotate", EVAL_SEED_BASE + 1)]
+    assert crashed[0]["reason"].startswith(CRASHED)
+    assert res["timing"]["worker_crashes"] == 1
+    assert all(e["outcome"] == "no action" for e in eps if e not in crashed)
+
+
+def test_reruns_are_identical_whatever_the_worker_count() -> None:
+    kwargs = dict(partition="L1", tasks=TASKS, episodes_per_task=2, envs_per_worker=2, progress=False)
+    a = evaluate("random", workers=2, **kwargs)
+    b = evaluate("random", workers=0, **kwargs)
+    assert _no_times(a) == _no_times(b)
+    assert [e["seed"] for e in a["episodes"]] == [EVAL_SEED_BASE + i for _ in range(2) for i in range(2)]
+
+
+def test_oracle_is_the_ceiling_and_random_the_floor(tmp_path) -> None:
+    oracle = evaluate("oracle", "L1", TASKS, episodes_per_task=4, workers=2, out=tmp_path / "oracle", videos_per_task=1, progress=False)
+    for cell in oracle["tasks"]:
+        assert cell["success_pct"] >= 80.0, cell
+    assert sorted(p.name for p in (tmp_path / "oracle" / "videos").iterdir()) == [
+        f"L1_T01_visual_manipulation_{EVAL_SEED_BASE}.gif", f"L1_T03_rotate_{EVAL_SEED_BASE}.gif"]  # fmt: skip
+    assert {"results.json", "results.md", "results.csv", "plots"} <= {p.name for p in (tmp_path / "oracle").iterdir()}
+    floor = evaluate("random", "L1", TASKS, episodes_per_task=3, workers=0, progress=False)
+    assert sum(e["success"] for e in floor["episodes"]) <= 1
+    assert all(e["steps"] <= e["step_limit"] for e in floor["episodes"])
+
+
+@pytest.mark.parametrize("suite,attr", [("icl", "edit_for_icl"), ("text", "to_pure_text")])
+def test_suites_without_their_prompt_transform_are_not_implemented_rows(suite: str, attr: str) -> None:
+    try:
+        import midas.bench.prompts as prompts
+    except ImportError:
+        prompts = None
+    from midas.bench.tasks import TASKS as IMPLEMENTED
+
+    cells, items = plan(suite, None, 2, 0, 0)
+    assert cells and {c.prompt_mode for c in cells} == {"icl" if suite == "icl" else "pure_text"}
+    if getattr(prompts, attr, None) is None:
+        assert all(c.status == "not implemented" for c in cells) and items == []
+        assert all(attr in c.reason for c in cells if c.task in IMPLEMENTED)
+    else:
+        assert {c.task for c in cells if c.status == "ok"} == {c.task for c in cells} & set(IMPLEMENTED)
+
+
+def test_new_tasks_suite_reports_missing_tasks() -> None:
+    from midas.bench.tasks import TASKS as IMPLEMENTED
+
+    cells, _ = plan("new", None, 1, 0, 0)
+    assert [c.task_number for c in cells] == [18, 19, 20, 21] and {c.group for c in cells} == {"new"}
+    assert all((c.status == "ok") == (c.task in IMPLEMENTED) for c in cells)
+
+
+def test_unbuildable_policy_is_a_clear_error(tmp_path) -> None:
+    with pytest.raises(FileNotFoundError, match="neither 'oracle', 'random'"):
+        evaluate(str(tmp_path / "nope"), "L1", "T1", episodes_per_task=1, workers=0, progress=False)

@@ -1,0 +1,46 @@
+"""Shared fixtures for the training tests: a tiny on-disk dataset and a tiny TrainConfig. Holds no tests."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+
+from test_data_helpers import synthetic_episode
+
+from midas.data.manifest import Manifest, write_manifest
+from midas.data.writer import ShardWriter
+from midas.policy.synthetic import tiny_config
+from midas.train.config import DataConfig, FinetuneConfig, LogConfig, OptimConfig, PretrainConfig, TrainConfig
+
+
+def write_tiny_dataset(root: str | os.PathLike, n: int = 16, shard_size: int = 8) -> str:
+    root = os.fspath(root)
+    os.makedirs(root, exist_ok=True)
+    episodes = [synthetic_episode(s, task=("rotate" if s % 2 else "rearrange"), n_steps=2) for s in range(n)]
+    m = Manifest(origin={"kind": "test"})
+    for k in range(0, n, shard_size):
+        w = ShardWriter(os.path.join(root, f"shard-000-{k // shard_size:05d}.h5"), shard_size)
+        for ep in episodes[k:k + shard_size]:
+            w.add(ep)
+        m.shards.append(w.close())
+    write_manifest(root, m)
+    return root
+
+
+def tiny_train_config(data: str, out: str | Path, pretrain_steps: int = 4, finetune_steps: int = 4,
+                      **sections) -> TrainConfig:
+    """fp32, no workers, every step logged: the settings under which resume must be bit-exact."""
+    cfg = TrainConfig(
+        out=str(out), seed=0, precision="fp32", device="cpu", threads=1,
+        data=DataConfig(path=data, val_fraction=0.2, workers=0),
+        policy=tiny_config(prompt_encoder="none", dropout=0.1),
+        optim=OptimConfig(lr=3e-3, min_lr=1e-5, warmup_fraction=0.1, batch_size=4),
+        pretrain=PretrainConfig(steps=pretrain_steps, two_step_steps=2),
+        finetune=FinetuneConfig(steps=finetune_steps),
+        log=LogConfig(log_every=1, eval_every=2, val_batches=1, checkpoint_every=2, keep_last=2,
+                      tensorboard=False, progress=False),
+    )
+    for name, changes in sections.items():
+        cfg = dataclasses.replace(cfg, **{name: dataclasses.replace(getattr(cfg, name), **changes)})
+    return cfg

@@ -1,0 +1,108 @@
+"""End-to-end training on a tiny on-disk dataset: stages, falling loss, checkpoints, clear failures."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from test_train_helpers import tiny_train_config, write_tiny_dataset
+
+from midas.data.format import DatasetError
+from midas.policy.model import Policy
+from midas.train import TrainConfig, train
+from midas.train.checkpoint import CheckpointError
+from midas.train.loop import KILL_ENV, Trainer, plan_stages
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory) -> str:
+    return write_tiny_dataset(tmp_path_factory.mktemp("data"))
+
+
+def _records(out: Path) -> list[dict]:
+    return [json.loads(ln) for ln in (out / "metrics.jsonl").read_text().splitlines() if ln.strip()]
+
+
+def test_pretrain_then_finetune_loss_falls(data, tmp_path):
+    cfg = tiny_train_config(data, tmp_path / "run", pretrain_steps=12, finetune_steps=12,
+                            policy=dict(dropout=0.0), log=dict(eval_every=6, checkpoint_every=6))
+    final = train(cfg)
+    assert final == tmp_path / "run" / "finetune" / "final"
+    assert (final / "model.safetensors").is_file() and (final / "train_config.json").is_file()
+    assert TrainConfig.load(final / "train_config.json") == cfg
+    Policy.from_pretrained(final)
+    recs = _records(tmp_path / "run")
+    for stage in ("pretrain", "finetune"):
+        losses = [r["loss"] for r in recs if r["stage"] == stage and "loss" in r]
+        assert len(losses) == 12
+        assert sum(losses[-3:]) / 3 < sum(losses[:3]) / 3, (stage, losses)
+        assert any("val_loss" in r for r in recs if r["stage"] == stage)
+        assert (tmp_path / "run" / stage / "best" / "model.safetensors").is_file()
+
+
+def _run_cli(cfg: TrainConfig, tmp_path: Path, resume: bool, env: dict[str, str] | None = None) -> int:
+    path = tmp_path / "cfg.json"
+    cfg.save(path)
+    code = ("import sys, torch; torch.set_num_threads(1); from midas.train import TrainConfig, train; "
+            f"train(TrainConfig.load({str(path)!r}), resume={resume})")
+    proc = subprocess.run([sys.executable, "-c", code], env={**os.environ, **(env or {})}, capture_output=True,
+                          text=True, timeout=300)
+    return proc.returncode if proc.returncode == 0 or proc.returncode == -9 else pytest.fail(proc.stderr[-3000:])
+
+
+def test_resume_after_sigkill_reproduces_loss_curve(data, tmp_path):
+    """Dropout on, so the torch RNG state must be restored too; killed mid-way through pretraining."""
+    ref = tiny_train_config(data, tmp_path / "ref", pretrain_steps=6, finetune_steps=2)
+    train(ref)
+    cut = tiny_train_config(data, tmp_path / "cut", pretrain_steps=6, finetune_steps=2)
+    assert _run_cli(cut, tmp_path, False, {KILL_ENV: "3"}) == -9  # killed after step 3; checkpoint at 2
+    assert not (tmp_path / "cut" / "pretrain" / "final").exists()
+    train(cut, resume=True)
+    strip = lambda recs: [{k: v for k, v in r.items() if k not in ("samples_per_s", "data_wait_frac")} for r in recs]
+    assert strip(_records(tmp_path / "cut")) == strip(_records(tmp_path / "ref"))
+
+
+def test_mismatched_config_and_existing_run_refused(data, tmp_path):
+    cfg = tiny_train_config(data, tmp_path / "run", pretrain_steps=2, finetune_steps=0,
+                            finetune=dict(enabled=False))
+    train(cfg)
+    with pytest.raises(CheckpointError, match="--resume"):
+        train(cfg)
+    other = tiny_train_config(data, tmp_path / "run", pretrain_steps=2, finetune=dict(enabled=False),
+                              optim=dict(lr=1e-3, min_lr=1e-5, warmup_fraction=0.1, batch_size=4))
+    with pytest.raises(CheckpointError, match=r"optim\.lr: checkpoint 0\.003 vs requested 0\.001"):
+        train(other, resume=True)
+
+
+def test_missing_or_corrupted_dataset_is_clear(data, tmp_path):
+    with pytest.raises(DatasetError, match="does not exist"):
+        train(tiny_train_config(str(tmp_path / "nope"), tmp_path / "a"))
+    bad = tmp_path / "bad"
+    shutil.copytree(data, bad)
+    shard = sorted(bad.glob("shard-*.h5"))[0]
+    shard.write_bytes(shard.read_bytes()[:1000])
+    with pytest.raises(DatasetError, match=shard.name):
+        train(tiny_train_config(str(bad), tmp_path / "b"))
+    assert not (tmp_path / "b" / "pretrain").exists()
+
+
+def test_two_step_pretraining_keeps_only_object_encoder(data, tmp_path):
+    import torch
+
+    cfg = tiny_train_config(data, tmp_path / "run", pretrain_steps=2, finetune_steps=1,
+                            pretrain=dict(steps=2, two_step=True, two_step_steps=2, augment=True))
+    train(cfg)
+    first_dir = tmp_path / "run" / "pretrain" / "final"
+    assert (tmp_path / "run" / "pretrain2" / "final").is_dir() and (tmp_path / "run" / "finetune" / "final").is_dir()
+    first = Policy.from_pretrained(first_dir)
+    stage = next(s for s in plan_stages(cfg) if s.name == "pretrain2")
+    start = Trainer(cfg)._build_policy(stage, first_dir, 1)
+    for name, p in first.object_encoder.state_dict().items():
+        assert torch.equal(p, start.object_encoder.state_dict()[name]), name
+    assert not torch.equal(start.decoder.blocks[0].attn.q.weight, first.decoder.blocks[0].attn.q.weight)
+    assert not torch.equal(start.heads[0][0].weight, first.heads[0][0].weight)
