@@ -8,8 +8,10 @@
 speed does not depend on the weights); when midas.policy cannot build one the script times the random policy and
 says so.
 
-The projection uses each implemented task's measured seconds per episode, weighted by how many levels evaluate it;
-tasks the benchmark does not implement yet are charged the mean of the implemented ones (printed as an assumption)."""
+The projection uses each task's measured CPU seconds per episode (the worker's process time, env plus its share of
+each batched policy call), weighted by how many levels evaluate it, so other jobs on a shared machine do not
+inflate it; wall-clock figures are printed beside it. Tasks the benchmark does not implement yet are charged the
+mean of the implemented ones (printed as an assumption)."""
 
 from __future__ import annotations
 
@@ -68,8 +70,12 @@ def main() -> int:
     one = evaluate(spec, "all", episodes_per_task=args.episodes, workers=1, envs_per_worker=args.envs_per_worker, videos_per_task=0)
     two = evaluate(spec, "all", episodes_per_task=args.episodes, workers=2, envs_per_worker=args.envs_per_worker, videos_per_task=0)
     per_task: dict[str, list[float]] = {}
+    wall_task: dict[str, list[float]] = {}
+    steps_task: dict[str, list[int]] = {}
     for e in one["episodes"]:
-        per_task.setdefault(e["task"], []).append(e["seconds"])
+        per_task.setdefault(e["task"], []).append(e["cpu_seconds"])
+        wall_task.setdefault(e["task"], []).append(e["seconds"])
+        steps_task.setdefault(e["task"], []).append(e["steps"])
     sec = {t: statistics.mean(v) for t, v in per_task.items()}
     implemented_mean = statistics.mean(sec.values())
     full_levels = [(lvl, t) for lvl in ("L1", "L2", "L3", "L4") for t in LEVEL_TASKS[lvl]]
@@ -80,12 +86,14 @@ def main() -> int:
 
     print(f"\npolicy: {label}; {args.episodes} episodes per task-level; envs per worker {args.envs_per_worker}; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")  # fmt: skip
-    print(f"{'task':<28s}{'s/episode':>10s}{'episodes/s':>12s}")
+    print(f"{'task':<32s}{'steps':>6s}{'CPU s/ep':>9s}{'wall s/ep':>10s}{'episodes/s (CPU)':>18s}")
     for t in sorted(sec, key=TASK_NUMBERS.__getitem__):
-        print(f"T{TASK_NUMBERS[t]:<3d}{t:<24s}{sec[t]:>10.3f}{1 / sec[t]:>12.2f}")
-    print(f"1 worker : {one['timing']['episodes_per_second']:.2f} episodes/s wall (incl. worker start), "
-          f"{1 / statistics.mean(e['seconds'] for e in one['episodes']):.2f} episodes/s in-episode")  # fmt: skip
-    print(f"2 workers: {two['timing']['episodes_per_second']:.2f} episodes/s wall; scaling x{scaling:.2f}")
+        print(f"T{TASK_NUMBERS[t]:<3d}{t:<28s}{statistics.mean(steps_task[t]):>6.1f}{sec[t]:>9.3f}"
+              f"{statistics.mean(wall_task[t]):>10.3f}{1 / sec[t]:>18.2f}")  # fmt: skip
+    print(f"1 worker : {1 / statistics.mean(sec.values()):.2f} episodes/s per worker from CPU time (task mean); "
+          f"{one['timing']['episodes_per_second']:.2f} episodes/s wall including worker start")  # fmt: skip
+    print(f"2 workers: {two['timing']['episodes_per_second']:.2f} episodes/s wall; scaling x{scaling:.2f} "
+          "(wall figures include each worker's policy build and any other load on the machine)")  # fmt: skip
     if missing:
         print(f"assumption: {len(missing)} tasks not implemented yet ({', '.join(f'T{TASK_NUMBERS[t]}' for t in missing)}) "
               f"are charged the implemented mean {implemented_mean:.3f} s/episode")  # fmt: skip

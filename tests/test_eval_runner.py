@@ -47,7 +47,7 @@ class DiesOnOneSeed(RaisesOnSomeSeeds):
 
 
 def _no_times(results: dict) -> list[dict]:
-    return [{k: v for k, v in r.items() if k != "seconds"} for r in results["episodes"]]
+    return [{k: v for k, v in r.items() if k not in ("seconds", "cpu_seconds")} for r in results["episodes"]]
 
 
 def test_seed_base_matches_the_benchmark() -> None:

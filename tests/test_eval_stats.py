@@ -46,7 +46,7 @@ def _row(group: str, task: str, num: int, i: int, success: bool, outcome: str | 
     outcome = outcome or ("success" if success else "step limit")
     return {"group": group, "level": group, "task": task, "task_number": num, "index": i, "seed": 10_000_000 + i,
             "prompt_mode": "original", "success": success, "outcome": outcome, "reason": reason or outcome,
-            "steps": 1 if success else 5, "step_limit": 5, "seconds": 0.1, "video": ""}  # fmt: skip
+            "steps": 1 if success else 5, "step_limit": 5, "seconds": 0.1, "cpu_seconds": 0.1, "video": ""}  # fmt: skip
 
 
 def _cell(group: str, task: str, num: int, status: str = "ok") -> dict:

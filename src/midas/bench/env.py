@@ -83,7 +83,9 @@ class MidasEnv(gym.Env):
 
     @property
     def step_limit(self) -> int:
-        return self.task.max_steps + BONUS_STEPS
+        """VIMA's evaluation cap: max steps + 2, with max steps read when the task is *built* (so T10, whose
+        oracle budget drops from 4 to 2 at reset, is capped at 6, as in VIMA's TimeLimitWrapper; §8)."""
+        return type(self.task).oracle_max_steps + BONUS_STEPS
 
     # -- Gymnasium API -------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:

@@ -46,12 +46,29 @@ class _Slot:
     step_limit: int = 0
     steps: int = 0
     seconds: float = 0.0
+    cpu_seconds: float = 0.0
     frames: list[dict] = field(default_factory=list)
 
+    def charge(self, spent: tuple[float, float], share: int = 1) -> None:
+        """Add (wall, CPU) seconds, split evenly over the `share` episodes that were served together."""
+        self.seconds += spent[0] / share
+        self.cpu_seconds += spent[1] / share
 
-def episode_record(item: EvalItem, outcome: str, reason: str, steps: int = 0, step_limit: int = 0, seconds: float = 0.0, video: str = "") -> dict:
+
+def _now() -> tuple[float, float]:
+    return time.perf_counter(), time.process_time()
+
+
+def _elapsed(since: tuple[float, float]) -> tuple[float, float]:
+    return time.perf_counter() - since[0], time.process_time() - since[1]
+
+
+def episode_record(item: EvalItem, outcome: str, reason: str, steps: int = 0, step_limit: int = 0, seconds: float = 0.0,
+                   cpu_seconds: float = 0.0, video: str = "") -> dict:
     """The per-episode row of results.json. `outcome` is one of success, task failure, step limit, terminated,
-    no action, error, worker crashed; `reason` says more (the traceback summary for errors)."""
+    no action, error, worker crashed; `reason` says more (the traceback summary for errors). `seconds` is wall
+    time and `cpu_seconds` this worker's CPU time (env plus its share of each batched policy call): on a shared
+    machine the second is the one that predicts run time."""
     return {
         "group": item.group,
         "level": item.level,
@@ -66,6 +83,7 @@ def episode_record(item: EvalItem, outcome: str, reason: str, steps: int = 0, st
         "steps": steps,
         "step_limit": step_limit,
         "seconds": round(seconds, 4),
+        "cpu_seconds": round(cpu_seconds, 4),
         "video": video,
     }
 
@@ -117,7 +135,7 @@ def run_job(policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Pa
     envs = pool.get(first.task, first.level, len(items))
     slots: list[_Slot] = []
     for item, env in zip(items, envs):
-        t0 = time.perf_counter()
+        t0 = _now()
         try:
             obs, _ = env.reset(seed=item.seed)
             if transform is None:
@@ -125,9 +143,10 @@ def run_job(policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Pa
             prompt, assets = transform(item.task, env.prompt, env.prompt_assets)
             slot = _Slot(item, env, obs, prompt, assets, int(env.step_limit))
         except Exception as err:  # noqa: BLE001 - one bad scene must not stop the run
-            emit(episode_record(item, "error", f"env.reset raised {error_summary(err)}", seconds=time.perf_counter() - t0))
+            wall, cpu = _elapsed(t0)
+            emit(episode_record(item, "error", f"episode setup (env.reset, prompt transform) raised {error_summary(err)}", seconds=wall, cpu_seconds=cpu))
             continue
-        slot.seconds = time.perf_counter() - t0
+        slot.charge(_elapsed(t0))
         if item.record_video and video_dir is not None:
             slot.frames.append(obs)
         slots.append(slot)
@@ -141,7 +160,7 @@ def run_job(policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Pa
                 video = _write_video(slot, outcome, video_dir)
             except Exception as err:  # noqa: BLE001 - a broken GIF must not turn a result into an error
                 reason = f"{reason}; video not written: {error_summary(err)}"
-        emit(episode_record(slot.item, outcome, reason, slot.steps, slot.step_limit, slot.seconds, video))
+        emit(episode_record(slot.item, outcome, reason, slot.steps, slot.step_limit, slot.seconds, slot.cpu_seconds, video))
         slot.obs = None
 
     def fail_live(reason: str) -> None:
@@ -152,45 +171,46 @@ def run_job(policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Pa
     bind = getattr(policy, "bind_envs", None)
     if callable(bind):
         bind([s.env for s in slots])
-    t0 = time.perf_counter()
+    t0 = _now()
     try:
         policy.reset_batch([(s.prompt, s.assets, s.env.meta_info) for s in slots])
     except Exception as err:  # noqa: BLE001
         fail_live(f"policy.reset_batch raised {error_summary(err)}")
         return
+    spent = _elapsed(t0)
     for s in slots:
-        s.seconds += (time.perf_counter() - t0) / len(slots)
+        s.charge(spent, len(slots))
 
     while any(s.obs is not None for s in slots):
         live = [s for s in slots if s.obs is not None]
-        t0 = time.perf_counter()
+        t0 = _now()
         try:
             actions = list(policy.act_batch([s.obs for s in slots]))
         except Exception as err:  # noqa: BLE001
             fail_live(f"policy.act_batch raised {error_summary(err)}")
             return
+        spent = _elapsed(t0)
         if len(actions) != len(slots):
             fail_live(f"policy.act_batch returned {len(actions)} actions for {len(slots)} slots")
             return
-        share = (time.perf_counter() - t0) / len(live)
         for slot, action in zip(slots, actions):
             if slot.obs is None:
                 continue
-            slot.seconds += share
+            slot.charge(spent, len(live))
             if isinstance(action, ActionError):
                 finish(slot, "error", action.reason)
                 continue
             if action is None:
                 finish(slot, "no action", "the policy returned no action")
                 continue
-            t1 = time.perf_counter()
+            t1 = _now()
             try:
                 obs, _, terminated, truncated, info = slot.env.step(action)
             except Exception as err:  # noqa: BLE001 - e.g. an out-of-bounds action fails that episode only
-                slot.seconds += time.perf_counter() - t1
+                slot.charge(_elapsed(t1))
                 finish(slot, "error", f"env.step raised {error_summary(err)}")
                 continue
-            slot.seconds += time.perf_counter() - t1
+            slot.charge(_elapsed(t1))
             slot.steps += 1
             if slot.frames:
                 slot.frames.append(obs)
