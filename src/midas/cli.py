@@ -99,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("midas.data.cli", "add_data_commands"),
         ("midas.train.cli", "add_train_commands"),
         ("midas.evaluate.cli", "add_eval_commands"),
+        ("midas.experiment", "add_experiment_commands"),
     ):
         _add_commands(sub, module, hook)
     demo = sub.add_parser("demo", help="the main job: data, training, evaluation and a report")

@@ -1,0 +1,3 @@
+description: VIMA — encoder-decoder with cross-attention to the prompt, independent action heads
+paper_row: VIMA
+overrides: [pretrain.enabled=false, policy.variant=vima]
