@@ -3,9 +3,26 @@
 from __future__ import annotations
 
 from midas.bench.tasks.base import Scene, Task
+from midas.bench.tasks.follow_motion import FollowMotion
+from midas.bench.tasks.follow_order import FollowOrder
+from midas.bench.tasks.manipulate_old_neighbor import ManipulateOldNeighbor
+from midas.bench.tasks.move_then_rotate import MoveThenRotate
+from midas.bench.tasks.move_then_stack import MoveThenStack
+from midas.bench.tasks.novel_adj import NovelAdj
+from midas.bench.tasks.novel_adj_and_noun import NovelAdjAndNoun
+from midas.bench.tasks.novel_noun import NovelNoun
+from midas.bench.tasks.pick_in_order_then_restore import PickInOrderThenRestore
 from midas.bench.tasks.rearrange import Rearrange
+from midas.bench.tasks.rearrange_then_restore import RearrangeThenRestore
 from midas.bench.tasks.rotate import Rotate
+from midas.bench.tasks.rotate_then_move import RotateThenMove
+from midas.bench.tasks.same_shape import SameShape
+from midas.bench.tasks.same_texture import SameTexture
+from midas.bench.tasks.scene_understanding import SceneUnderstanding
+from midas.bench.tasks.stack_then_move import StackThenMove
 from midas.bench.tasks.sweep import SweepWithoutExceeding
+from midas.bench.tasks.sweep_without_touching import SweepWithoutTouching
+from midas.bench.tasks.twist import Twist
 from midas.bench.tasks.visual_manipulation import VisualManipulation
 
 TASK_NUMBERS = {
@@ -17,7 +34,14 @@ TASK_NUMBERS = {
 }  # fmt: skip
 
 TASKS: dict[str, type[Task]] = {
-    cls.name: cls for cls in (VisualManipulation, Rotate, Rearrange, SweepWithoutExceeding)
+    cls.name: cls
+    for cls in (
+        VisualManipulation, Rotate, Rearrange, SweepWithoutExceeding,
+        SceneUnderstanding, RearrangeThenRestore, NovelAdj, NovelNoun, NovelAdjAndNoun, SameTexture, SameShape,
+        ManipulateOldNeighbor, PickInOrderThenRestore,
+        Twist, FollowMotion, FollowOrder, SweepWithoutTouching, MoveThenRotate, RotateThenMove, MoveThenStack,
+        StackThenMove,
+    )  # fmt: skip
 }
 
 

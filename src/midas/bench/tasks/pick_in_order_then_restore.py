@@ -1,0 +1,88 @@
+"""T17 pick_in_order_then_restore: "Put {dragged_obj} into {base_obj_1} then {base_obj_2}. Finally restore it into
+its original container." (spec/vima-bench.md §2).
+
+Six containers of one shape (each its own texture) on a 2 × 3 grid; the object starts in one, must visit two
+target containers in order and return to where it started — "original container" is never shown, so the agent
+has to remember it. Goals are met in order; reaching a later goal first, or any other container, is a failure."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from midas.bench.assets import shapes as S
+from midas.bench.assets import textures as X
+from midas.bench.tasks.base import Action, ObjectDraw, SamplingError, Scene, Task, in_workspace, pick_place_action
+from midas.bench.tasks.novel_adj import without_block
+
+GRID = tuple((x, y) for x in (0.375, 0.625) for y in (-0.25, 0.0, 0.25))
+DROP_GAP = 0.005  # the object starts this far above its container and settles in at reset
+
+
+def quarter_turns(scene: Scene) -> float:
+    """A random multiple of 90°: a frame turned 45° would reach into the next cell (0.25 m apart)."""
+    return float(scene.rng.integers(4)) * np.pi / 2
+
+
+class PickInOrderThenRestore(Task):
+    name = "pick_in_order_then_restore"
+    oracle_max_steps = 4
+    pos_eps = 0.05
+    default_sets = {
+        "dragged_shapes": without_block(S.DEFAULT_DRAGGED),
+        "base_shapes": tuple(n for n in S.DEFAULT_BASE if n != "pan"),
+        "dragged_textures": X.DEFAULT_DRAGGED,
+        "base_textures": X.DEFAULT_BASE,
+    }
+
+    def reset(self, scene: Scene) -> None:
+        base_shape = scene.choice(self.shapes("base_shapes"))
+        base_tex = self.textures("base_textures")
+        if len(base_tex) < len(GRID):
+            raise SamplingError("T17 needs a different texture for each of its six containers")
+        size = base_shape.sample_size(scene.rng)
+        picks = scene.rng.choice(len(base_tex), size=len(GRID), replace=False)
+        self.containers = [
+            scene.spawn(base_shape, base_tex[int(k)], fixed=True, role="base", size=size, xy=xy, yaw=quarter_turns(scene))
+            for xy, k in zip(GRID, picks)
+        ]
+        start, first, second, *others = (self.containers[int(k)] for k in scene.rng.permutation(len(GRID)))
+        self.goals = [first, second, start]  # visit order; the last is the restore goal
+        self.empty = others
+        self.stage = 0
+        shape, texture = scene.choice(self.shapes("dragged_shapes")), scene.choice(self.textures("dragged_textures"))
+        obj_size = shape.sample_size(scene.rng)
+        top = scene.world.aabb(start.body_id)[1][2]
+        start_xy = tuple(scene.world.xy(start.body_id))
+        drop_z = top + obj_size[2] / 2 + DROP_GAP
+        self.obj = scene.world.spawn(shape, texture, obj_size, start_xy, scene.yaw(), role="dragged", z=drop_z)
+        self.prompt = (
+            "Put {dragged_obj} into {base_obj_1} then {base_obj_2}. Finally restore it into its original container."
+        )
+        self.prompt_assets = {
+            "dragged_obj": scene.object_asset(ObjectDraw(shape, texture, obj_size)),
+            "base_obj_1": scene.object_asset(ObjectDraw(base_shape, first.texture, size)),
+            "base_obj_2": scene.object_asset(ObjectDraw(base_shape, second.texture, size)),
+        }
+
+    def oracle(self, scene: Scene) -> Action | None:
+        if self.stage >= len(self.goals):
+            return None
+        return pick_place_action(scene.world, self.obj.body_id, scene.world.xy(self.goals[self.stage].body_id))
+
+    def check(self, scene: Scene) -> tuple[bool, bool]:
+        """Advance through the goals in order. Still sitting in the start container before the first move is
+        not "restored early"; any other out-of-order goal, or an empty container, fails the episode."""
+        world = scene.world
+        if not in_workspace(world.xy(self.obj.body_id)):
+            return False, True
+        if any(self.within(world, self.obj, world.xy(c.body_id), self.pos_eps) for c in self.empty):
+            return False, True
+        here = next(
+            (k for k, c in enumerate(self.goals) if self.within(world, self.obj, world.xy(c.body_id), self.pos_eps)), None
+        )
+        if here is not None:
+            if here == self.stage:
+                self.stage += 1
+            elif here > self.stage and not (self.stage == 0 and here == len(self.goals) - 1):
+                return False, True
+        return self.stage == len(self.goals), False
