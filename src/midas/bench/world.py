@@ -6,6 +6,7 @@ invisible (`midas.bench.primitives`); everything that touches objects is still r
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,6 +16,7 @@ from midas.bench import camera as cam
 from midas.bench.assets import ShapeSpec, TextureSpec, build_geometry, texture_file
 from midas.bench.constants import (
     GRAVITY,
+    PLANE_ID,
     NEUTRAL_GREY,
     SETTLE_MAX_STEPS,
     SETTLE_SPEED,
@@ -61,6 +63,24 @@ def quat_yaw(q) -> float:
     return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
 
 
+@functools.lru_cache(maxsize=None)
+def _background(view: str) -> tuple[np.ndarray, np.ndarray]:
+    """The empty table seen from `view`: light ground (id 0) around the dark workspace plate (id 1)."""
+    client = p.connect(p.DIRECT)
+    try:
+        ground = p.createVisualShape(p.GEOM_BOX, halfExtents=[0.6, 0.6, 0.0005], rgbaColor=PLANE_RGBA, physicsClientId=client)
+        p.createMultiBody(0, -1, ground, [0.5, 0, -0.001], physicsClientId=client)
+        plate = p.createVisualShape(p.GEOM_BOX, halfExtents=[0.25, 0.5, 0.0005], rgbaColor=WORKSPACE_RGBA, physicsClientId=client)
+        p.createMultiBody(0, -1, plate, [0.5, 0, 0.0], physicsClientId=client)
+        rgb, seg = cam.render(client, cam.CAMERAS[view])
+    finally:
+        p.disconnect(client)
+    rgb.setflags(write=False)
+    seg = np.where(seg < 0, PLANE_ID, seg).astype(np.int32)
+    seg.setflags(write=False)
+    return rgb, seg
+
+
 class World:
     """One pybullet client: the environment's world, or the studio in which prompt images are rendered."""
 
@@ -81,15 +101,16 @@ class World:
         self.objects = {}
         self._textures = {}
         self.sim_steps = 0
+        # Plane and plate are invisible bodies (ids 0 and 1); their pixels are composited from a once-per-process
+        # render of the empty table (`_background`). TinyRenderer shades every covered pixel, so drawing the plate
+        # under every scene cost a whole extra image fill, ~5 of ~7 ms per render (measured); the plate is flat,
+        # unshadowed and uniformly lit, so compositing gives the same image.
         plane_col = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=self.client)
-        plane_vis = p.createVisualShape(
-            p.GEOM_BOX, halfExtents=[3, 3, 0.0005], rgbaColor=PLANE_RGBA, physicsClientId=self.client
-        )
-        plane = p.createMultiBody(0, plane_col, plane_vis, [0, 0, -0.001], physicsClientId=self.client)
-        ws_vis = p.createVisualShape(
-            p.GEOM_BOX, halfExtents=[0.25, 0.5, 0.0005], rgbaColor=WORKSPACE_RGBA, physicsClientId=self.client
-        )
-        ws = p.createMultiBody(0, -1, ws_vis, [0.5, 0, 0.0], physicsClientId=self.client)
+        # A body without a visual shape is drawn from its collision shape (an infinite plane here); a
+        # transparent speck keeps the renderer from doing that.
+        hidden = p.createVisualShape(p.GEOM_SPHERE, radius=1e-4, rgbaColor=[0, 0, 0, 0], physicsClientId=self.client)
+        plane = p.createMultiBody(0, plane_col, hidden, [0, 0, -0.001], physicsClientId=self.client)
+        ws = p.createMultiBody(0, -1, -1, [0.5, 0, 0.0], physicsClientId=self.client)
         assert (plane, ws) == (0, 1), "plane and workspace must get ids 0 and 1"
 
     def close(self) -> None:
@@ -215,10 +236,12 @@ class World:
 
     # -- rendering -------------------------------------------------------------------------------------------
     def render(self, view: str) -> tuple[np.ndarray, np.ndarray]:
-        """RGB (3,128,256) uint8 and segmentation (128,256) uint8 with VIMA's ids (pixels showing nothing -> 0)."""
+        """RGB (3,128,256) uint8 and segmentation (128,256) uint8 with VIMA's ids: plane 0, workspace 1, objects."""
         rgb, seg = cam.render(self.client, cam.CAMERAS[view])
-        seg = np.where(seg < 0, 0, seg).astype(np.uint8)
-        return rgb, seg
+        bg_rgb, bg_seg = _background(view)
+        empty = seg < 0
+        rgb = np.where(empty[None], bg_rgb, rgb)
+        return np.ascontiguousarray(rgb), np.where(empty, bg_seg, seg).astype(np.uint8)
 
     def render_object_view(self, view: str) -> tuple[np.ndarray, np.ndarray]:
         """Studio rendering for object prompt assets: white background, object = 0, background = 255."""
