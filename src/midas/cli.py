@@ -26,11 +26,12 @@ def _bench_list(args: argparse.Namespace) -> int:
 
 
 def _bench_run(args: argparse.Namespace) -> int:
-    from midas.bench.partitions import resolve_partition
+    from midas.bench.partitions import resolve_suite
     from midas.bench.runner import EVAL_SEED_BASE, run_many
     from midas.bench.tasks import resolve_task
 
-    task, partition = resolve_task(args.task), resolve_partition(args.partition)
+    task = resolve_task(args.task)
+    partition, _ = resolve_suite(args.partition)  # a level, or a suite (icl, new) at its level's settings
     start = EVAL_SEED_BASE if args.seed is None else args.seed
     seeds = range(start, start + args.episodes)
 
@@ -57,7 +58,7 @@ def _bench_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_bench_list)
     p = bsub.add_parser("run", help="run episodes of one task with the oracle or a random policy")
     p.add_argument("--task", required=True, help="task name, alias or T-number (e.g. T1)")
-    p.add_argument("--partition", default="L1")
+    p.add_argument("--partition", default="L1", help="train, L1-L4 (or VIMA's long names), or a suite: icl, new")
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--policy", choices=["oracle", "random"], default="oracle")
     p.add_argument("--seed", type=int, default=None, help="first seed (default: the evaluation seed base)")

@@ -123,9 +123,7 @@ def prompt_transform(mode: str) -> tuple[PromptTransform | None, str]:
     fn = getattr(prompts, attr, None)
     if fn is None:
         return None, f"midas.bench.prompts.{attr} does not exist yet"
-    if mode == "icl":
-        return (lambda task, prompt, assets: _as_prompt_pair(fn(task, prompt, assets), assets)), ""
-    return (lambda task, prompt, assets: _as_prompt_pair(fn(prompt, assets), assets)), ""
+    return (lambda task, prompt, assets: _as_prompt_pair(fn(task, prompt, assets), assets)), ""
 
 
 def _as_prompt_pair(out: str | tuple[str, dict], assets: dict) -> tuple[str, dict]:
