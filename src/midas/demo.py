@@ -19,9 +19,9 @@ from midas.bench.tasks import TASKS
 # One task with motion in the prompt (follow_order: a video of stacking), the rest simple and fast.
 PREFERRED_TASKS = ("visual_manipulation", "rotate", "follow_order")
 FALLBACK_TASKS = ("visual_manipulation", "rotate", "rearrange")
-EPISODES_PER_TASK = 150
-PRETRAIN_STEPS = 150
-FINETUNE_STEPS = 250
+EPISODES_PER_TASK = 200
+PRETRAIN_STEPS = 300
+FINETUNE_STEPS = 600
 EVAL_EPISODES = 20
 BATCH = 16
 
