@@ -4,7 +4,7 @@
 data:
   partition: train
   tasks: [visual_manipulation, rotate, rearrange]
-  episodes_per_task: 300
+  episodes_per_task: 1000
   workers: 2
 train:
   seed: 0
@@ -12,9 +12,9 @@ train:
   policy: 2M
   data: {workers: 0, val_fraction: 0.05}
   optim: {batch_size: 16, lr: 3.0e-4, min_lr: 1.0e-6, warmup_fraction: 0.05}
-  pretrain: {steps: 300}
-  finetune: {steps: 500}
-  log: {log_every: 20, eval_every: 100, val_batches: 4, checkpoint_every: 200, keep_last: 1, progress: true}
+  pretrain: {steps: 1500}
+  finetune: {steps: 3000}
+  log: {log_every: 20, eval_every: 250, val_batches: 4, checkpoint_every: 500, keep_last: 1, progress: true}
 eval:
   partition: L1
   episodes_per_task: 100

@@ -1,3 +1,3 @@
 description: Data-size sweep — MIDAS w/ Pretrain on 10% of the training trajectories
 paper_row: null
-overrides: [data.max_trajectories=90]
+overrides: [data.max_trajectories=300]

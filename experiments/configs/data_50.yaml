@@ -1,3 +1,3 @@
 description: Data-size sweep — MIDAS w/ Pretrain on 50% of the training trajectories
 paper_row: null
-overrides: [data.max_trajectories=450]
+overrides: [data.max_trajectories=1500]
