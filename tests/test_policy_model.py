@@ -150,3 +150,23 @@ def test_prompt_encoder_options(samples, prompt_encoder, freeze):
     expected = {"frozen": set(), "trainable": {"embeddings", "encoder"}, "last_k": {"encoder"}}[freeze]
     assert trained == expected
     assert policy.prompt_encoder.lm.training == (freeze != "frozen")
+
+
+@pytest.mark.parametrize("autocast", [False, True])
+def test_object_tokens_carry_the_box_at_init(autocast):
+    """Through VIMA's bbox MLP alone a 3-pixel move changes an object token by ~3e-5 of its norm at init (and
+    bf16 rounds that away), so the policy never learns where objects are. The fp32 Fourier position path must
+    make the box a large part of the token, in bf16 too."""
+    def relative_change(bbox_fourier: int) -> float:
+        torch.manual_seed(0)
+        enc = Policy(tiny_config(bbox_fourier=bbox_fourier), load_lm=False).object_encoder.eval()
+        crops = torch.randint(0, 255, (8, 3, 32, 32), dtype=torch.uint8, generator=torch.Generator().manual_seed(1))
+        boxes = torch.tensor([[60.0, 40.0, 20.0, 24.0]]).repeat(8, 1)
+        views = torch.arange(8) % 2
+        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
+            a = enc(crops, boxes, views).float()
+            b = enc(crops, boxes + torch.tensor([3.0, 0.0, 0.0, 0.0]), views).float()
+        return float((a - b).norm() / a.norm())
+
+    assert relative_change(6) > 0.05
+    assert relative_change(6) > 20 * relative_change(0)

@@ -87,7 +87,7 @@ def stage_eval(out: Path, checkpoint: Path, tasks: list[str]) -> dict[str, dict]
 
 
 def _curves_png(run: Path, out: Path) -> Path | None:
-    """Training curves from metrics.jsonl (train and validation loss per stage)."""
+    """Training curves from metrics.jsonl (train and validation loss per stage); None when it holds no loss."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -98,12 +98,17 @@ def _curves_png(run: Path, out: Path) -> Path | None:
         return None
     rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
     fig, ax = plt.subplots(figsize=(7, 3.5))
+    plotted = 0
     for stage in ("pretrain", "finetune"):
-        for key, style in (("train/loss", "-"), ("val/loss", "o--")):
+        for key, style, name in (("loss", "-", "train"), ("val_loss", "o--", "validation")):
             pts = [(r["step"], r[key]) for r in rows if r.get("stage") == stage and key in r]
             if pts:
                 xs, ys = zip(*pts)
-                ax.plot(xs, ys, style, label=f"{stage} {key.split('/')[0]}")
+                ax.plot(xs, ys, style, label=f"{stage} {name}")
+                plotted += 1
+    if not plotted:
+        plt.close(fig)
+        return None
     ax.set_xlabel("step")
     ax.set_ylabel("loss")
     ax.set_yscale("log")

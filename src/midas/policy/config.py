@@ -58,6 +58,9 @@ class PolicyConfig:
     vit_layers: int = 1
     vit_heads: int = 4
     head_hidden: int = 256  # hidden width of each per-dimension action head MLP
+    # Octaves of the object encoder's fp32 Fourier position path (object_encoder.py says why); 0 = VIMA's
+    # encoder exactly (box only through the small bbox MLP).
+    bbox_fourier: int = 6
 
     def __post_init__(self) -> None:
         _check_choice("variant", self.variant, VARIANTS)
@@ -65,6 +68,8 @@ class PolicyConfig:
         _check_choice("lm_freeze", self.lm_freeze, LM_FREEZE)
         if self.action_dims not in (6, 12):
             raise ValueError(f"action_dims must be 6 or 12, got {self.action_dims}")
+        if self.bbox_fourier < 0:
+            raise ValueError(f"bbox_fourier must be >= 0, got {self.bbox_fourier}")
         if self.embed_dim % self.n_heads or self.vit_width % self.vit_heads:
             raise ValueError("embed_dim must divide by n_heads and vit_width by vit_heads")
         if self.residual_connection is None:

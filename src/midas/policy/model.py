@@ -180,7 +180,7 @@ class Policy(nn.Module):
         self.dims = DIMS_6 if config.action_dims == 6 else DIMS_12
         self.bins = [d.bins for d in self.dims]
         self.object_encoder = ObjectEncoder(e, config.vit_width, config.vit_layers, config.vit_heads,
-                                            config.dropout)
+                                            config.dropout, bbox_fourier=config.bbox_fourier)
         self.prompt_encoder = PromptEncoder(config, pretrained=load_lm)
         # Tool type (suction / spatula), appended to every observation token as VIMA does.
         self.ee_embed = nn.Embedding(2, 2)

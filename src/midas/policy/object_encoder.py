@@ -4,6 +4,15 @@ A small ViT reads the 32x32 crop (appearance), an MLP reads the normalised bound
 big), and a fusion MLP merges the two. The same module encodes prompt images and observations, which is what
 lets the policy match "the object in the prompt" with "the object on the table".
 
+On top of VIMA's design, a *position path* (`bbox_fourier` > 0) adds one linear map of Fourier features of the
+box straight onto the token, computed in fp32. Why: through VIMA's path the box reaches the token only after
+four 0.02-std layers, beside appearance features ~300x larger (moving a box by 3 px changes its token by 3e-5
+of its norm at init), and under bf16 autocast that contribution rounds away. The policy then never learns to
+locate anything: on rotate (1000 demonstrations, 2M, batch 16) the pick-x bin was within 2 bins 16-20% of the
+time even on *training* data after 1000 steps; with this path, 57% after 500 steps (a plain MLP on the box
+alone reaches ~50% on held-out data: the oracle's pick point varies by ~3 cm around the box centre). Fourier
+features make a sharp "which 1 cm bin" readout a linear function of the token.
+
 It works on a flat list of (crop, bbox, view) entries: callers gather only the valid entries of whatever
 (batch, steps, slots, views) layout they hold, so padding and invisible objects cost no compute."""
 
@@ -51,7 +60,7 @@ class ObjectEncoder(nn.Module):
     fusion MLP are per view (as VIMA), since the same pixel box means different places in front and top."""
 
     def __init__(self, embed_dim: int, vit_width: int, vit_layers: int, vit_heads: int, dropout: float,
-                 n_views: int = len(VIEWS)) -> None:
+                 n_views: int = len(VIEWS), bbox_fourier: int = 0) -> None:
         super().__init__()
         self.vit = CropViT(vit_width, vit_layers, vit_heads, dropout)
         self.register_buffer("bbox_scale", torch.tensor(BBOX_SCALE), persistent=False)
@@ -62,6 +71,10 @@ class ObjectEncoder(nn.Module):
             nn.Sequential(nn.Linear(2 * vit_width, vit_width), nn.ReLU(), nn.Linear(vit_width, embed_dim))
             for _ in range(n_views))
         self.embed_dim = embed_dim
+        # Octaves 1, 2, 4, ... of pi * box; the raw box is kept too. Empty when bbox_fourier == 0 (VIMA's design).
+        self.register_buffer("freqs", (2.0 ** torch.arange(bbox_fourier)) * torch.pi, persistent=False)
+        self.position = nn.ModuleList(nn.Linear(4 + 8 * bbox_fourier, embed_dim) for _ in range(n_views)) \
+            if bbox_fourier > 0 else None
 
     def forward(self, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor) -> torch.Tensor:
         """crops uint8 (M, 3, 32, 32), bboxes (M, 4) pixels, views long (M,) -> (M, embed_dim)."""
@@ -70,9 +83,19 @@ class ObjectEncoder(nn.Module):
         parts, order = [], []
         for v, (bbox_mlp, fusion) in enumerate(zip(self.bbox_mlp, self.fusion)):
             idx = (views == v).nonzero(as_tuple=True)[0]
-            parts.append(fusion(torch.cat([appearance[idx], bbox_mlp(where[idx])], dim=-1)))
+            token = fusion(torch.cat([appearance[idx], bbox_mlp(where[idx])], dim=-1))
+            if self.position is not None:
+                token = token.float() + self._position(v, where[idx])
+            parts.append(token)
             order.append(idx)
         return torch.cat(parts)[torch.argsort(torch.cat(order))]
+
+    def _position(self, view: int, where: torch.Tensor) -> torch.Tensor:
+        """Fourier features of the normalised box -> embed_dim, in fp32 even under bf16 autocast (the point of
+        this path is sub-percent precision of the box)."""
+        with torch.autocast(device_type=where.device.type, enabled=False):
+            z = where.float()[..., None] * self.freqs
+            return self.position[view](torch.cat([where.float(), z.sin().flatten(-2), z.cos().flatten(-2)], -1))
 
 
 def encode_valid(encoder: ObjectEncoder, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor,
