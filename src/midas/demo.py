@@ -19,10 +19,10 @@ from midas.bench.tasks import TASKS
 # One task with motion in the prompt (follow_order: a video of stacking), the rest simple and fast.
 PREFERRED_TASKS = ("visual_manipulation", "rotate", "follow_order")
 FALLBACK_TASKS = ("visual_manipulation", "rotate", "rearrange")
-EPISODES_PER_TASK = 200
+EPISODES_PER_TASK = 1000
 PRETRAIN_STEPS = 300
-FINETUNE_STEPS = 600
-EVAL_EPISODES = 20
+FINETUNE_STEPS = 1000
+EVAL_EPISODES = 50
 BATCH = 16
 
 
