@@ -26,11 +26,14 @@ def test_curves_without_losses_are_skipped(tmp_path: Path) -> None:
     assert _curves_png(tmp_path / "run", tmp_path) is None
 
 
-def test_report_tables_every_policy_and_links_the_curves(tmp_path: Path) -> None:
+def test_report_tables_every_policy_and_links_the_bar_chart_and_curves(tmp_path: Path) -> None:
     _metrics(tmp_path / "run", [{"stage": "finetune", "step": 1, "loss": 2.0}])
     cell = {"task": "rotate", "success_pct": 25.0, "ci95_pct": [11.2, 46.9]}
     results = {"midas": {"tasks": [cell]}, "random": {"tasks": [dict(cell, success_pct=0.0, ci95_pct=[0.0, 16.1])]}}
+    (tmp_path / "eval" / "midas" / "plots").mkdir(parents=True)
+    (tmp_path / "eval" / "midas" / "plots" / "L1.png").write_bytes(b"png")
     page = write_report(tmp_path, ["rotate"], results, 1.0).read_text()
     assert "training_curves.png" in page
+    assert "eval/midas/plots/L1.png" in page
     assert "25% [11, 47]" in page and "0% [0, 16]" in page
     assert "| rotate | 25% [11, 47] | 0% [0, 16] |" in (tmp_path / "index.md").read_text()

@@ -142,7 +142,7 @@ def write_report(out: Path, tasks: list[str], results: dict[str, dict], minutes:
             mcells.append(text)
         rows.append(f"<tr><td>{html.escape(task)}</td>{''.join(cells)}</tr>")
         md.append(f"| {task} | " + " | ".join(mcells) + " |")
-    charts = sorted((out / "eval" / "midas").glob("*.png"))
+    charts = sorted((out / "eval" / "midas").rglob("*.png"))  # the evaluator's per-level bar charts
     gifs = sorted((out / "eval" / "midas" / "videos").glob("*.gif"))[:6]
     curves = _curves_png(out / "run", out)
     page = f"""<!doctype html><html><head><meta charset='utf-8'><title>midas demo</title>
