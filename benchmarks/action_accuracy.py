@@ -1,0 +1,70 @@
+"""Per-task, per-action-dimension accuracy of a checkpoint on a dataset split (teacher-forced).
+
+    python benchmarks/action_accuracy.py CHECKPOINT DATASET [--split val] [--max 150]
+
+Success rates say *that* a policy fails; this says *where*: for each task and each action dimension (pick x, y;
+place x, y; place rotation z, w) the share of demonstration steps whose argmax bin is exact, within 2 and within 5
+bins. It is how the object-encoder position problem (docs/results.md) was found: pick x stuck at chance while
+place x, which can copy the teacher-forced pick token, looked fine. Note that exact-bin pick accuracy is capped
+near 14% by the oracle itself (its pick point varies by ~3 cm around the object's centre); within 5 bins is the
+column that tracks success."""
+
+from __future__ import annotations
+
+import argparse
+from collections import defaultdict
+
+import numpy as np
+import torch
+
+from midas.data.reader import TrajectoryDataset
+from midas.policy import ActionTokenizer, Policy, PromptTokenizer, collate
+
+TOLERANCES = (0, 2, 5)
+
+
+def accuracy(checkpoint: str, dataset: str, split: str, max_trajectories: int, val_fraction: float,
+             batch: int = 16) -> dict[str, np.ndarray]:
+    """task -> array (len(TOLERANCES) + 1, D): row 0 the step count, then the hit counts per tolerance."""
+    policy = Policy.from_pretrained(checkpoint).eval()
+    actions = ActionTokenizer(action_dims=policy.config.action_dims)
+    prompts = PromptTokenizer.from_config(policy.config)
+    data = TrajectoryDataset(dataset, split=split, val_fraction=val_fraction)
+    picked = list(range(len(data)))[:: max(1, len(data) // max_trajectories)]
+    counts: dict[str, np.ndarray] = defaultdict(lambda: np.zeros((len(TOLERANCES) + 1, actions.n_dims)))
+    with torch.no_grad():
+        for start in range(0, len(picked), batch):
+            idx = picked[start : start + batch]
+            samples = [data[i] for i in idx]
+            b = collate(samples, actions, prompts, policy.config.max_prompt_tokens)
+            logits = policy(b).logits
+            for d, lg in enumerate(logits):
+                err = (lg.argmax(-1) - b.actions[..., d]).abs()
+                for row, (i, s) in enumerate(zip(idx, samples)):
+                    c, e = counts[data.record(i).task], err[row, : s.n_steps]
+                    c[0, d] += s.n_steps
+                    for k, tol in enumerate(TOLERANCES):
+                        c[k + 1, d] += int((e <= tol).sum())
+    return dict(counts)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("checkpoint")
+    ap.add_argument("dataset")
+    ap.add_argument("--split", choices=["train", "val"], default="val")
+    ap.add_argument("--val-fraction", type=float, default=0.05, help="as in the training config")
+    ap.add_argument("--max", type=int, default=150, help="trajectories to read (evenly spaced)")
+    args = ap.parse_args()
+    torch.set_num_threads(2)
+    names = [d.name for d in ActionTokenizer(action_dims=Policy.from_pretrained(args.checkpoint).config.action_dims).dims]
+    for task, c in sorted(accuracy(args.checkpoint, args.dataset, args.split, args.max, args.val_fraction).items()):
+        print(f"{task}  ({int(c[0, 0])} steps, {args.split} split)")
+        print(f"  {'':>10}" + "".join(f"{n:>18}" for n in names))
+        for k, tol in enumerate(TOLERANCES):
+            label = "exact" if tol == 0 else f"within {tol}"
+            print(f"  {label:>10}" + "".join(f"{v:>17.0%} " for v in c[k + 1] / c[0]))
+
+
+if __name__ == "__main__":
+    main()
