@@ -23,10 +23,10 @@ from midas.policy import ActionTokenizer, Policy, PromptTokenizer, collate
 TOLERANCES = (0, 2, 5)
 
 
-def accuracy(checkpoint: str, dataset: str, split: str, max_trajectories: int, val_fraction: float,
+def accuracy(policy: Policy, dataset: str, split: str, max_trajectories: int, val_fraction: float,
              batch: int = 16) -> dict[str, np.ndarray]:
     """task -> array (len(TOLERANCES) + 1, D): row 0 the step count, then the hit counts per tolerance."""
-    policy = Policy.from_pretrained(checkpoint).eval()
+    policy.eval()
     actions = ActionTokenizer(action_dims=policy.config.action_dims)
     prompts = PromptTokenizer.from_config(policy.config)
     data = TrajectoryDataset(dataset, split=split, val_fraction=val_fraction)
@@ -57,8 +57,9 @@ def main() -> None:
     ap.add_argument("--max", type=int, default=150, help="trajectories to read (evenly spaced)")
     args = ap.parse_args()
     torch.set_num_threads(2)
-    names = [d.name for d in ActionTokenizer(action_dims=Policy.from_pretrained(args.checkpoint).config.action_dims).dims]
-    for task, c in sorted(accuracy(args.checkpoint, args.dataset, args.split, args.max, args.val_fraction).items()):
+    policy = Policy.from_pretrained(args.checkpoint)
+    names = [d.name for d in policy.dims]
+    for task, c in sorted(accuracy(policy, args.dataset, args.split, args.max, args.val_fraction).items()):
         print(f"{task}  ({int(c[0, 0])} steps, {args.split} split)")
         print(f"  {'':>10}" + "".join(f"{n:>18}" for n in names))
         for k, tol in enumerate(TOLERANCES):

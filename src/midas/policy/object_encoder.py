@@ -91,11 +91,11 @@ class ObjectEncoder(nn.Module):
         return torch.cat(parts)[torch.argsort(torch.cat(order))]
 
     def _position(self, view: int, where: torch.Tensor) -> torch.Tensor:
-        """Fourier features of the normalised box -> embed_dim, in fp32 even under bf16 autocast (the point of
+        """Fourier features of the normalised (fp32) box -> embed_dim, in fp32 even under bf16 autocast (the point of
         this path is sub-percent precision of the box)."""
         with torch.autocast(device_type=where.device.type, enabled=False):
-            z = where.float()[..., None] * self.freqs
-            return self.position[view](torch.cat([where.float(), z.sin().flatten(-2), z.cos().flatten(-2)], -1))
+            z = where[..., None] * self.freqs
+            return self.position[view](torch.cat([where, z.sin().flatten(-2), z.cos().flatten(-2)], -1))
 
 
 def encode_valid(encoder: ObjectEncoder, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor,
