@@ -1,7 +1,7 @@
 """Policy speed on this machine: training throughput (bf16 autocast) against a bf16 matmul peak measured in the
 same run, and closed-loop `act()` latency per step with and without the KV cache.
 
-    python benchmarks/policy_speed.py [--presets 2M 4M 20M] [--batch 16] [--threads 2]
+    python benchmarks/policy_speed.py [--presets 2M 4M 20M] [--batch 16] [--threads 2] [--envs 1 4]
 
 Synthetic trajectories (midas.policy.synthetic) stand in for data: 1-3 steps, 2-4 objects, two views,
 roughly VIMA-Bench's shape. FLOPs are counted by torch's FlopCounterMode on one real training step (so they
@@ -55,18 +55,19 @@ def train_throughput(policy: Policy, batch, iters: int) -> tuple[float, float]:
     return batch.size / dt, flops / dt / 1e12
 
 
-def act_latency(policy: Policy, use_cache: bool, steps: int, seed: int = 0) -> list[float]:
-    """Seconds per `act()` at steps 1..steps of one episode (median over 5 episodes)."""
+def act_latency(policy: Policy, use_cache: bool, steps: int, n_envs: int = 1, seed: int = 0) -> list[float]:
+    """Seconds per `act_batch()` over `n_envs` envs at steps 1..steps of one episode (median over 5 episodes).
+    n_envs = 1 is single-env latency; the evaluator steps 4 envs per worker in one batch."""
     runs = []
     for rep in range(5):
-        ep = SyntheticEpisode(np.random.default_rng(seed + rep), n_objects=4)
-        observations = [ep.observation() for _ in range(steps)]
+        eps = [SyntheticEpisode(np.random.default_rng(seed + 100 * rep + e), n_objects=4) for e in range(n_envs)]
+        observations = [[ep.observation() for ep in eps] for _ in range(steps)]
         runner = PolicyRunner(policy, use_cache=use_cache)
-        runner.reset(ep.prompt, ep.prompt_assets, ep.meta_info)
+        runner.reset_batch([(ep.prompt, ep.prompt_assets, ep.meta_info) for ep in eps])
         times = []
         for obs in observations:
             start = time.perf_counter()
-            runner.act(obs)
+            runner.act_batch(obs)
             times.append(time.perf_counter() - start)
         runs.append(times)
     return list(np.median(np.array(runs), axis=0))
@@ -79,6 +80,8 @@ def main() -> None:
     parser.add_argument("--iters", type=int, default=10)
     parser.add_argument("--steps", type=int, default=8)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--envs", type=int, nargs="+", default=[1, 4],
+                        help="act() batch sizes to time (1 = single-env latency; the evaluator batches 4)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -94,13 +97,14 @@ def main() -> None:
         batch = collate(samples, ActionTokenizer(), PromptTokenizer.from_config(policy.config))
         traj_s, tflops = train_throughput(policy, batch, args.iters)
         policy.eval()
-        cached = act_latency(policy, True, args.steps)
-        uncached = act_latency(policy, False, args.steps)
         print(f"{label:>6} {count_parameters(policy) / 1e6:>12.2f}M {traj_s:>8.1f} {tflops:>8.3f} "
               f"{100 * tflops / peak:>6.1f}%")
-        print(f"{'':>40} cache    " + " ".join(f"{1e3 * t:6.1f}" for t in cached))
-        print(f"{'':>40} no cache " + " ".join(f"{1e3 * t:6.1f}" for t in uncached))
-        print(f"{'':>40} step-5 speed-up {uncached[4] / cached[4]:.1f}x")
+        for n_envs in args.envs:
+            cached = act_latency(policy, True, args.steps, n_envs)
+            uncached = act_latency(policy, False, args.steps, n_envs)
+            print(f"{'':>40} {n_envs} env(s) cache    " + " ".join(f"{1e3 * t:6.1f}" for t in cached))
+            print(f"{'':>40} {n_envs} env(s) no cache " + " ".join(f"{1e3 * t:6.1f}" for t in uncached))
+            print(f"{'':>40} {n_envs} env(s) step-5 speed-up {uncached[4] / cached[4]:.1f}x", flush=True)
 
 
 if __name__ == "__main__":

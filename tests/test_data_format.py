@@ -215,3 +215,25 @@ def test_describe_and_json_safe():
     with pytest.raises(ValueError):
         describe_object("", "bowl")
     assert json_safe({1: np.float32(0.5), "a": (np.arange(2), float("nan"))}) == {"1": 0.5, "a": [[0, 1], "nan"]}
+
+
+def test_order_is_seed_major_whatever_the_shard_layout(tmp_path):
+    """Two workers may write the same episodes into shards in either order; the dataset order must not care,
+    and a prefix (what data.max_trajectories keeps) must mix the tasks."""
+    episodes = [synthetic_episode(s, task=t, n_steps=1) for t in ("rotate", "rearrange") for s in range(6)]
+    orders = []
+    for name, layout in (("a", episodes), ("b", episodes[::-1])):
+        root = tmp_path / name
+        root.mkdir()
+        m = Manifest(origin={"kind": "test"})
+        for k in range(0, len(layout), 4):
+            w = ShardWriter(str(root / f"shard-{k // 4:03d}-00000.h5"), 4)
+            for ep in layout[k:k + 4]:
+                w.add(ep)
+            m.shards.append(w.close())
+        write_manifest(str(root), m)
+        ds = TrajectoryDataset(root)
+        orders.append([(ds.record(i).seed, ds.record(i).task) for i in range(len(ds))])
+    assert orders[0] == orders[1]
+    assert orders[0] == sorted(orders[0])
+    assert {task for _, task in orders[0][:2]} == {"rotate", "rearrange"}

@@ -20,8 +20,8 @@ from midas.bench.tasks import TASKS
 PREFERRED_TASKS = ("visual_manipulation", "rotate", "follow_order")
 FALLBACK_TASKS = ("visual_manipulation", "rotate", "rearrange")
 EPISODES_PER_TASK = 1000
-PRETRAIN_STEPS = 100
-FINETUNE_STEPS = 1250
+PRETRAIN_STEPS = 150
+FINETUNE_STEPS = 2250
 EVAL_EPISODES = 50
 BATCH = 16
 

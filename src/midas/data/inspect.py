@@ -68,7 +68,7 @@ def render_frames(sample: FramedSample, width: int = 512) -> list[Image.Image]:
 
 
 def show_trajectory(root: str | os.PathLike, index: int, out: str | os.PathLike, seconds_per_frame: float = 1.0) -> str:
-    """Write trajectory `index` (manifest order) as an animated GIF; returns the path written."""
+    """Write trajectory `index` (TrajectoryDataset order) as an animated GIF; returns the path written."""
     ds = TrajectoryDataset(root, load_frames=True)
     if not 0 <= index < len(ds):
         raise IndexError(f"index {index} out of range: dataset has {len(ds)} trajectories")

@@ -160,11 +160,15 @@ def _entries(root: str, tasks: Sequence[str] | None, split: str | None, val_frac
             if split is not None and is_val(rec, val_fraction, split_seed) != (split == "val"):
                 continue
             entries.append(_Entry(s.name, rec))
+    # Seed-major order: independent of which generation worker happened to write which shard (so training is
+    # reproducible across regenerations of the same dataset), and any prefix mixes the tasks evenly (the
+    # data-size sweeps keep the first N trajectories).
+    entries.sort(key=lambda e: (e.record.seed, e.record.task, e.shard, e.record.group))
     return entries, {s.name: s.bytes for s in manifest.shards}
 
 
 class TrajectoryDataset(Dataset):
-    """Random access over the trajectories of a dataset folder, in manifest order.
+    """Random access over the trajectories of a dataset folder, ordered by (seed, task).
 
     tasks: keep only these tasks. split: "train" / "val" keeps one side of the deterministic per-trajectory
     split (`is_val` with val_fraction and split_seed); None keeps all."""

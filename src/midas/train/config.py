@@ -21,6 +21,7 @@ from typing import Any, Sequence
 import yaml
 
 from midas.policy.config import PRESETS, PolicyConfig
+from midas.train.batching import BATCH_GROUPINGS
 
 OBJECTIVES = ("inverse_dynamics", "masked", "imitation")
 PRECISIONS = ("bf16", "fp32")
@@ -38,6 +39,7 @@ class DataConfig:
     val_fraction: float = 0.05
     workers: int = 2
     max_trajectories: int | None = None  # data-size sweeps (10/50/100%): keep the first N train trajectories
+    batch_grouping: str = "task"  # "task": one task per batch (no cross-task padding, 2-3x faster); "none": mixed
     validate_checksums: bool = False  # sha256 every shard before training (slow on 650K trajectories)
 
 
@@ -122,6 +124,7 @@ class TrainConfig:
         _choice("precision", self.precision, PRECISIONS)
         _choice("device", self.device, ("auto", "cpu", "cuda"))
         _choice("pretrain.objective", self.pretrain.objective, OBJECTIVES)
+        _choice("data.batch_grouping", self.data.batch_grouping, BATCH_GROUPINGS)
         if self.optim.batch_size < 1 or self.optim.grad_accum < 1:
             raise ValueError("optim.batch_size and optim.grad_accum must be >= 1")
         if self.optim.batch_size % self.optim.grad_accum:

@@ -1,7 +1,7 @@
 """The step-based trainer: stages pretrain (-> pretrain2) -> finetune, each with its own schedule and checkpoints.
 
 Determinism is designed in, because `--resume` after kill -9 must reproduce the uninterrupted loss curve:
-* data order is a function of (seed, stage, epoch) only (DistributedSampler's permutation), and a resume skips
+* data order is a function of (seed, stage, epoch) only (midas.train.batching), and a resume skips
   the micro-batches already consumed in the current epoch;
 * per-sample randomness (Modified FT, augmentation) uses a Generator seeded by (seed, stage, epoch, index);
 * the DataLoader gets its own Generator so creating an iterator never advances the global torch RNG, whose
@@ -26,7 +26,7 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 import torch
 from torch.nn.parallel import DistributedDataParallel
-from torch.utils.data import DataLoader, Dataset, DistributedSampler
+from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
 from midas.data.format import DatasetError
@@ -40,6 +40,7 @@ from midas.policy.model import Policy
 from midas.policy.prompt_encoder import PromptTokenizer
 from midas.train import checkpoint as ckpt
 from midas.train import distributed
+from midas.train.batching import epoch_batches
 from midas.train.config import TrainConfig
 from midas.train.objectives import SampleTransform
 
@@ -226,11 +227,9 @@ class Trainer:
         return per
 
     def _batches(self, ds: StageDataset, seed: int, epoch: int, skip: int, micro: int) -> list[list[int]]:
-        sampler = DistributedSampler(ds, num_replicas=self.dist.world_size, rank=self.dist.rank, shuffle=True,
-                                     seed=seed, drop_last=True)
-        sampler.set_epoch(epoch)
-        idx = list(sampler)
-        batches = [idx[k:k + micro] for k in range(0, len(idx) - micro + 1, micro)]
+        keys = [ds.base.record(i).task for i in range(len(ds))]
+        batches = epoch_batches(keys, micro, self.dist.world_size, self.dist.rank, seed, epoch,
+                                self.config.data.batch_grouping)
         if not batches:
             raise DatasetError(f"{len(ds)} training trajectories cannot fill one micro-batch of {micro} per rank "
                                f"({self.dist.world_size} ranks); lower optim.batch_size")
