@@ -53,3 +53,9 @@ def test_none_is_the_distributed_sampler_order() -> None:
 def test_unknown_grouping_is_refused() -> None:
     with pytest.raises(ValueError, match="batch grouping"):
         epoch_batches(KEYS, 8, 1, 0, seed=0, epoch=0, grouping="length")
+
+
+def test_stage_and_epoch_do_not_alias() -> None:
+    """The trainer passes seed = config.seed + stage id: stage 0's epoch 1 must not replay stage 1's epoch 0."""
+    assert epoch_batches(KEYS, 8, 1, 0, seed=0, epoch=1, grouping="task") != \
+        epoch_batches(KEYS, 8, 1, 0, seed=1, epoch=0, grouping="task")

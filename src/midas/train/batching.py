@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
-import torch
+import numpy as np
 from torch.utils.data import DistributedSampler
 
 BATCH_GROUPINGS = ("task", "none")
@@ -35,7 +35,9 @@ def epoch_batches(keys: Sequence[str], micro: int, world_size: int, rank: int, s
         return [idx[k:k + micro] for k in range(0, len(idx) - micro + 1, micro)]
     if grouping != "task":
         raise ValueError(f"batch grouping must be one of {BATCH_GROUPINGS}, got {grouping!r}")
-    g = torch.Generator().manual_seed(seed + epoch)
+    # Seeded by the pair, not seed + epoch: the trainer passes seed = config.seed + stage id, and a sum would give
+    # stage s at epoch e+1 the same order as stage s+1 at epoch e.
+    rng = np.random.default_rng([seed, epoch])
     by_key: dict[str, list[int]] = {}
     for i, k in enumerate(keys):
         by_key.setdefault(k, []).append(i)
@@ -43,7 +45,7 @@ def epoch_batches(keys: Sequence[str], micro: int, world_size: int, rank: int, s
     global_batches = []
     for k in sorted(by_key):
         members = by_key[k]
-        order = [members[j] for j in torch.randperm(len(members), generator=g).tolist()]
+        order = [members[j] for j in rng.permutation(len(members)).tolist()]
         global_batches += [order[s:s + size] for s in range(0, len(order) - size + 1, size)]
-    shuffled = [global_batches[j] for j in torch.randperm(len(global_batches), generator=g).tolist()]
+    shuffled = [global_batches[j] for j in rng.permutation(len(global_batches)).tolist()]
     return [b[rank * micro:(rank + 1) * micro] for b in shuffled]
