@@ -11,11 +11,14 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections import defaultdict
+from typing import Any, Callable
 
 import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+import midas.policy.inference as inference
 from midas.policy import PRESETS, ActionTokenizer, Policy, PolicyRunner, PromptTokenizer, collate, count_parameters
 from midas.policy.synthetic import SyntheticEpisode, synthetic_sample
 
@@ -73,6 +76,63 @@ def act_latency(policy: Policy, use_cache: bool, steps: int, n_envs: int = 1, se
     return list(np.median(np.array(runs), axis=0))
 
 
+def _timed(fn: Callable, key: str, spent: dict[str, float]) -> Callable:
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        start = time.perf_counter()
+        out = fn(*args, **kwargs)
+        spent[key] += time.perf_counter() - start
+        return out
+    return wrapper
+
+
+def cached_act_breakdown(policy: Policy, step: int = 5, reps: int = 20) -> dict[str, float]:
+    """Mean seconds of one cached single-env act() at `step`, split into the object crops, the object encoder,
+    the decoder calls and the rest (heads, sampling, decoding to the env's action), plus the decoder's floor: its
+    one-token matmuls alone, run back to back in layer order (so weights stream as in a real call) once per
+    action token. That floor bounds what any cached implementation can reach on this CPU, whatever its per-op
+    overhead, since every action token needs one pass over the decoder's weights."""
+    extract = inference.extract_objects
+    totals: dict[str, float] = defaultdict(float)
+    for rep in range(reps):
+        ep = SyntheticEpisode(np.random.default_rng(rep), n_objects=4)
+        runner = PolicyRunner(policy, use_cache=True)
+        runner.reset(ep.prompt, ep.prompt_assets, ep.meta_info)
+        for _ in range(step - 1):
+            runner.act(ep.observation())
+        obs = ep.observation()
+        spent: dict[str, float] = defaultdict(float)
+        inference.extract_objects = _timed(extract, "object crops", spent)
+        policy.embed_observations = _timed(policy.embed_observations, "object encoder", spent)
+        runner._feed = _timed(runner._feed, "decoder calls", spent)
+        try:
+            start = time.perf_counter()
+            runner.act(obs)
+            spent["act"] = time.perf_counter() - start
+        finally:
+            inference.extract_objects = extract
+            del policy.embed_observations
+        for key, value in spent.items():
+            totals[key] += value
+    out = {key: value / reps for key, value in totals.items()}
+    out["rest"] = out["act"] - out["object crops"] - out["object encoder"] - out["decoder calls"]
+    weights = [m.weight for block in policy.decoder.blocks
+               for m in (block.attn.q, block.attn.kv, block.attn.proj, block.mlp.up, block.mlp.down)]
+    inputs = [torch.randn(1, w.shape[1]) for w in weights]
+    with torch.inference_mode():
+        def chain() -> None:
+            for x, w in zip(inputs, weights):
+                torch.nn.functional.linear(x, w)
+        for _ in range(5):
+            chain()
+        times = []
+        for _ in range(50):
+            start = time.perf_counter()
+            chain()
+            times.append(time.perf_counter() - start)
+    out["decoder matmul floor"] = float(np.median(times)) * policy.n_action_tokens
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--presets", nargs="+", default=["2M", "4M", "20M"])
@@ -105,6 +165,13 @@ def main() -> None:
             print(f"{'':>40} {n_envs} env(s) cache    " + " ".join(f"{1e3 * t:6.1f}" for t in cached))
             print(f"{'':>40} {n_envs} env(s) no cache " + " ".join(f"{1e3 * t:6.1f}" for t in uncached))
             print(f"{'':>40} {n_envs} env(s) step-5 speed-up {uncached[4] / cached[4]:.1f}x", flush=True)
+            if n_envs == 1 and args.steps >= 5:
+                parts = cached_act_breakdown(policy)
+                floor = parts["act"] - parts["decoder calls"] + parts["decoder matmul floor"]
+                print(f"{'':>40} 1 env cached act at step 5, ms: " + ", ".join(
+                    f"{k} {1e3 * v:.2f}" for k, v in parts.items()))
+                print(f"{'':>40} 1 env with decoder calls at their matmul floor: {1e3 * floor:.2f} ms, "
+                      f"step-5 speed-up at most {uncached[4] / floor:.1f}x", flush=True)
 
 
 if __name__ == "__main__":

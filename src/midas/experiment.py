@@ -2,8 +2,10 @@
 
 Every experiment is `experiments/scale.yaml` (the shared scale: data, steps, seeds, evaluation) plus the overrides
 in `experiments/configs/NAME.yaml`, so rows differ only in what the paper varies. Data is generated once per
-scale and shared; runs resume; results land in `experiments/results/NAME/` (results.json/.md, committed) and
-`experiments/report.md` puts them side by side with the paper's numbers as a labelled reference column."""
+distinct data section and shared; a row whose comparison needs other tasks (the in-context suite trains on
+Follow Motion, whose prompt format its edited test prompts use) changes the `data:` section in its own config
+and gets its own data directory. Runs resume; results land in `experiments/results/NAME/` (results.json/.md,
+committed) and `experiments/report.md` puts them side by side with the paper's numbers as a labelled reference column."""
 
 from __future__ import annotations
 
@@ -13,8 +15,12 @@ import json
 import shlex
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import yaml
+
+if TYPE_CHECKING:
+    from midas.train import TrainConfig
 
 ROOT = Path("experiments")
 
@@ -36,29 +42,44 @@ def load_experiment(name: str, root: Path = ROOT) -> tuple[dict, dict]:
     return _load(root / "scale.yaml"), _load(root / "configs" / f"{name}.yaml")
 
 
-def _data_dir(scale: dict, root: Path) -> Path:
-    key = json.dumps(scale["data"], sort_keys=True).encode()
+def data_section(scale: dict, exp: dict) -> dict:
+    """The row's data: the shared scale's, with the keys the row's own `data:` section changes."""
+    return {**scale["data"], **(exp.get("data") or {})}
+
+
+def data_dir(data: dict, root: Path = ROOT) -> Path:
+    """One directory per distinct data section, so rows with the same data share one generation."""
+    key = json.dumps(data, sort_keys=True).encode()
     return root / "data" / hashlib.sha1(key).hexdigest()[:10]
+
+
+def train_config(name: str, root: Path = ROOT) -> "TrainConfig":
+    """The row's full training config: the scale's `train` section, its data directory and run folder, then the
+    row's overrides (validated like `midas train` validates them)."""
+    from midas.train import TrainConfig
+    from midas.train.config import apply_overrides
+
+    scale, exp = load_experiment(name, root)
+    raw = json.loads(json.dumps(scale["train"]))
+    raw["out"] = str(root / "runs" / name)
+    raw.setdefault("data", {})["path"] = str(data_dir(data_section(scale, exp), root))
+    return TrainConfig.from_dict(apply_overrides(raw, exp.get("overrides", [])))
 
 
 def run_experiment(name: str, root: Path = ROOT) -> Path:
     """Generate (or reuse) the shared data, train with the row's overrides (resuming), evaluate, write results."""
     from midas.data.generate import generate
     from midas.evaluate.runner import evaluate
-    from midas.train import TrainConfig, train
-    from midas.train.config import apply_overrides
+    from midas.train import train
 
     scale, exp = load_experiment(name, root)
     t0 = time.time()
-    data = _data_dir(scale, root)
-    d = scale["data"]
+    d = data_section(scale, exp)
+    data = data_dir(d, root)
     print(f"=== {name}: data ({data}) ===", flush=True)
     generate(str(data), partition=d["partition"], tasks=d["tasks"], episodes_per_task=d["episodes_per_task"], workers=d["workers"])
-    run = root / "runs" / name
-    raw = json.loads(json.dumps(scale["train"]))
-    raw["out"] = str(run)
-    raw.setdefault("data", {})["path"] = str(data)
-    config = TrainConfig.from_dict(apply_overrides(raw, exp.get("overrides", [])))
+    config = train_config(name, root)
+    run = Path(config.out)
     print(f"=== {name}: train ({run}) ===", flush=True)
     last = "finetune" if config.finetune.enabled else ("pretrain2" if config.pretrain.two_step else "pretrain")
     final = run / last / "final"
@@ -72,36 +93,49 @@ def run_experiment(name: str, root: Path = ROOT) -> Path:
     command = f"midas experiment run {name}"
     (out / "command.txt").write_text(
         f"{command}\n# scale: experiments/scale.yaml, overrides: {shlex.join(exp.get('overrides', []))}\n"
-        f"# wall time {(time.time() - t0) / 60:.1f} min\n"
+        + (f"# data: {json.dumps(exp['data'])}\n" if exp.get("data") else "")
+        + f"# wall time {(time.time() - t0) / 60:.1f} min\n"
     )
     print(f"results: {out}")
     return out
 
 
 def report(root: Path = ROOT) -> Path:
-    """All finished experiments side by side: per task success with 95% intervals, and the paper's rows."""
+    """All finished experiments side by side: one table per result group (L1, the ICL suite, ...) since rows of
+    different suites are not comparable, per task success with 95% intervals, and the paper's number for the
+    row (`paper_row`) as a labelled reference column."""
+    from midas.evaluate.paper_numbers import PAPER_ROW_MEANS
     from midas.evaluate.results import load_results
 
-    rows, tasks = {}, []
+    groups: dict[str, dict[str, dict[int, dict]]] = {}  # group -> experiment -> task number -> cell
+    names: dict[int, str] = {}
     for name in experiment_names(root):
         path = root / "results" / name / "results.json"
-        if path.exists():
-            res = load_results(path)
-            rows[name] = {c["task"]: c for c in res["tasks"] if c["success_pct"] is not None}
-            tasks += [t for t in rows[name] if t not in tasks]
-    lines = ["# Experiments at the CPU scale", "", "Scale: `experiments/scale.yaml`. Success % on the evaluation level with 95% Wilson intervals.", ""]
-    lines.append("| experiment | " + " | ".join(tasks) + " | mean |")
-    lines.append("|---|" + "---|" * (len(tasks) + 1))
-    for name, cells in rows.items():
-        vals = [cells.get(t) for t in tasks]
-        text = [f"{c['success_pct']:.0f} [{c['ci95_pct'][0]:.0f}, {c['ci95_pct'][1]:.0f}]" if c else "-" for c in vals]
-        done = [c["success_pct"] for c in vals if c]
-        mean = f"{sum(done) / len(done):.1f}" if done else "-"
-        lines.append(f"| {name} | " + " | ".join(text) + f" | {mean} |")
-    lines += ["", "Paper reference (original VIMA-Bench, 650K demonstrations, 92M): see spec/midas.md; the per-task",
-              "reference column of each results.md lists MIDAS w/ Pretrain's per-task numbers."]  # fmt: skip
+        if not path.exists():
+            continue
+        for c in load_results(path)["tasks"]:
+            if c["success_pct"] is not None:
+                groups.setdefault(c["group"], {}).setdefault(name, {})[c["task_number"]] = c
+                names[c["task_number"]] = c["task"]
+    lines = ["# Experiments at the CPU scale", "",
+             "Scale: `experiments/scale.yaml` plus each row's `experiments/configs/NAME.yaml`. Success % with 95% "
+             "Wilson intervals; the paper column is the paper's own figure for the row (original VIMA-Bench, 650K "
+             "demonstrations, 92M policy), a reference, not a result of this project.", ""]
+    for group, rows in groups.items():
+        numbers = sorted({n for cells in rows.values() for n in cells})
+        lines += [f"## {group}", "", "| experiment | " + " | ".join(f"T{n} {names[n]}" for n in numbers)
+                  + " | mean | paper, all tasks of the group (reference) |", "|---|" + "---|" * (len(numbers) + 2)]
+        for name, cells in rows.items():
+            vals = [cells.get(n) for n in numbers]
+            text = [f"{c['success_pct']:.0f} [{c['ci95_pct'][0]:.0f}, {c['ci95_pct'][1]:.0f}]" if c else "-"
+                    for c in vals]
+            done = [c["success_pct"] for c in vals if c]
+            paper = PAPER_ROW_MEANS.get(load_experiment(name, root)[1].get("paper_row") or "", {}).get(group)
+            lines.append(f"| {name} | " + " | ".join(text) + f" | {sum(done) / len(done):.1f} | "
+                         + ("-" if paper is None else f"{paper:.1f}") + " |")
+        lines.append("")
     out = root / "report.md"
-    out.write_text("\n".join(lines) + "\n")
+    out.write_text("\n".join(lines))
     print(out.read_text())
     return out
 

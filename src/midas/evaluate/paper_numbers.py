@@ -31,6 +31,20 @@ PAPER_GROUP_MEANS: dict[str, float] = {
     "L1": 97.8, "L2": 97.9, "L3": 93.4, "L4": 59.1, "icl": 36.2, "new": 15.0,
 }  # fmt: skip
 
+# The paper's comparison rows (Table 1 per level, and the ICL table's overall), keyed by the `paper_row` names the
+# experiment configs use, for the side-by-side report of `midas experiment report`.
+PAPER_ROW_MEANS: dict[str, dict[str, float]] = {
+    "VIMA": {"L1": 87.2, "L2": 87.0, "L3": 84.0, "L4": 49.6},
+    "Gato OBJ": {"L1": 87.5, "L2": 87.5, "L3": 84.4, "L4": 49.6},
+    "MIDAS w/o Pretrain": {"L1": 91.6, "L2": 91.8, "L3": 88.3, "L4": 49.1},
+    "MIDAS w/ Pretrain": {"L1": 97.8, "L2": 97.9, "L3": 93.4, "L4": 59.1},
+    "MIDAS w/ Masked Pretrain": {"L1": 86.0, "L2": 86.3, "L3": 86.0, "L4": 48.5},
+    "MIDAS w/ Encoder-Decoder": {"L1": 91.0, "L2": 90.5, "L3": 87.2, "L4": 69.8},
+    "ICL MIDAS": {"icl": 36.2},
+    "ICL w/o Modified FT": {"icl": 23.3},
+    "ICL pretrain only": {"icl": 8.5},
+}  # fmt: skip
+
 PAPER_SOURCES: dict[str, str] = {
     "L1": "Table L1 (appendix), MIDAS w/ Pretrain, 92M",
     "L2": "Table L2 (appendix), MIDAS w/ Pretrain, 92M",
