@@ -86,13 +86,13 @@ def _timed(fn: Callable, key: str, spent: dict[str, float]) -> Callable:
 
 
 def cached_act_breakdown(policy: Policy, step: int = 5, reps: int = 20) -> dict[str, float]:
-    """Mean seconds of one cached single-env act() at `step`, split into the object crops, the object encoder,
+    """Median seconds of one cached single-env act() at `step`, split into the object crops, the object encoder,
     the decoder calls and the rest (heads, sampling, decoding to the env's action), plus the decoder's floor: its
     one-token matmuls alone, run back to back in layer order (so weights stream as in a real call) once per
     action token. That floor bounds what any cached implementation can reach on this CPU, whatever its per-op
     overhead, since every action token needs one pass over the decoder's weights."""
     extract = inference.extract_objects
-    totals: dict[str, float] = defaultdict(float)
+    samples: dict[str, list[float]] = defaultdict(list)
     for rep in range(reps):
         ep = SyntheticEpisode(np.random.default_rng(rep), n_objects=4)
         runner = PolicyRunner(policy, use_cache=True)
@@ -112,9 +112,9 @@ def cached_act_breakdown(policy: Policy, step: int = 5, reps: int = 20) -> dict[
             inference.extract_objects = extract
             del policy.embed_observations
         for key, value in spent.items():
-            totals[key] += value
-    out = {key: value / reps for key, value in totals.items()}
-    out["rest"] = out["act"] - out["object crops"] - out["object encoder"] - out["decoder calls"]
+            samples[key].append(value)
+    out = {key: float(np.median(values)) for key, values in samples.items()}
+    out["rest"] = out["act"] - out["object crops"] - out["object encoder"] - out["decoder calls"]  # of the medians
     weights = [m.weight for block in policy.decoder.blocks
                for m in (block.attn.q, block.attn.kv, block.attn.proj, block.mlp.up, block.mlp.down)]
     inputs = [torch.randn(1, w.shape[1]) for w in weights]
