@@ -85,14 +85,32 @@ def _timed(fn: Callable, key: str, spent: dict[str, float]) -> Callable:
     return wrapper
 
 
+def _matmul_chain(policy: Policy, tokens: int, reps: int = 30) -> float:
+    """Median seconds of the decoder's matmuls alone for one call on `tokens` new tokens, back to back in layer
+    order (so the weights stream as in a real call)."""
+    weights = [m.weight for block in policy.decoder.blocks
+               for m in (block.attn.q, block.attn.kv, block.attn.proj, block.mlp.up, block.mlp.down)]
+    inputs = [torch.randn(tokens, w.shape[1]) for w in weights]
+    times = []
+    with torch.inference_mode():
+        for rep in range(reps + 3):
+            start = time.perf_counter()
+            for x, w in zip(inputs, weights):
+                torch.nn.functional.linear(x, w)
+            if rep >= 3:
+                times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
 def cached_act_breakdown(policy: Policy, step: int = 5, reps: int = 20) -> dict[str, float]:
     """Median seconds of one cached single-env act() at `step`, split into the object crops, the object encoder,
-    the decoder calls and the rest (heads, sampling, decoding to the env's action), plus the decoder's floor: its
-    one-token matmuls alone, run back to back in layer order (so weights stream as in a real call) once per
-    action token. That floor bounds what any cached implementation can reach on this CPU, whatever its per-op
-    overhead, since every action token needs one pass over the decoder's weights."""
+    the decoder calls and the rest (heads, sampling, decoding to the env's action), plus the decoder calls'
+    floor: their matmuls alone at the same token counts (the observation chunk, then one token per remaining
+    action dimension). Every call must stream all decoder weights, so no cached implementation beats that floor
+    on this CPU, whatever its per-op overhead."""
     extract = inference.extract_objects
     samples: dict[str, list[float]] = defaultdict(list)
+    chunk_sizes: list[int] = []
     for rep in range(reps):
         ep = SyntheticEpisode(np.random.default_rng(rep), n_objects=4)
         runner = PolicyRunner(policy, use_cache=True)
@@ -101,9 +119,11 @@ def cached_act_breakdown(policy: Policy, step: int = 5, reps: int = 20) -> dict[
             runner.act(ep.observation())
         obs = ep.observation()
         spent: dict[str, float] = defaultdict(float)
+        feed = _timed(runner._feed, "decoder calls", spent)
+        chunk_sizes = []
+        runner._feed = lambda chunk, valid: (chunk_sizes.append(chunk.shape[1]), feed(chunk, valid))[1]
         inference.extract_objects = _timed(extract, "object crops", spent)
         policy.embed_observations = _timed(policy.embed_observations, "object encoder", spent)
-        runner._feed = _timed(runner._feed, "decoder calls", spent)
         try:
             start = time.perf_counter()
             runner.act(obs)
@@ -115,21 +135,7 @@ def cached_act_breakdown(policy: Policy, step: int = 5, reps: int = 20) -> dict[
             samples[key].append(value)
     out = {key: float(np.median(values)) for key, values in samples.items()}
     out["rest"] = out["act"] - out["object crops"] - out["object encoder"] - out["decoder calls"]  # of the medians
-    weights = [m.weight for block in policy.decoder.blocks
-               for m in (block.attn.q, block.attn.kv, block.attn.proj, block.mlp.up, block.mlp.down)]
-    inputs = [torch.randn(1, w.shape[1]) for w in weights]
-    with torch.inference_mode():
-        def chain() -> None:
-            for x, w in zip(inputs, weights):
-                torch.nn.functional.linear(x, w)
-        for _ in range(5):
-            chain()
-        times = []
-        for _ in range(50):
-            start = time.perf_counter()
-            chain()
-            times.append(time.perf_counter() - start)
-    out["decoder matmul floor"] = float(np.median(times)) * policy.n_action_tokens
+    out["decoder matmul floor"] = sum(_matmul_chain(policy, n) for n in chunk_sizes)
     return out
 
 
@@ -170,7 +176,7 @@ def main() -> None:
                 floor = parts["act"] - parts["decoder calls"] + parts["decoder matmul floor"]
                 print(f"{'':>40} 1 env cached act at step 5, ms: " + ", ".join(
                     f"{k} {1e3 * v:.2f}" for k, v in parts.items()))
-                print(f"{'':>40} 1 env with decoder calls at their matmul floor: {1e3 * floor:.2f} ms, "
+                print(f"{'':>40} 1 env with the decoder calls at their matmul floor: {1e3 * floor:.2f} ms, "
                       f"step-5 speed-up at most {uncached[4] / floor:.1f}x", flush=True)
 
 
