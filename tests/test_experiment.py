@@ -43,6 +43,12 @@ def test_rows_share_data_unless_their_data_section_differs() -> None:
     assert data_dir(icl_data) != data_dir(data_section(scale, pre))
 
 
+def test_a_misspelt_data_key_is_refused_not_ignored() -> None:
+    scale, _ = load_experiment("midas_pretrain", REPO_EXPERIMENTS)
+    with pytest.raises(ValueError, match=r"unknown data keys \['task'\]"):
+        data_section(scale, {"data": {"task": ["rotate"]}})
+
+
 def _results(group: str, cells: list[tuple[int, str, float]]) -> dict:
     return {"schema": SCHEMA, "tasks": [
         {"group": group, "task": task, "task_number": n, "success_pct": pct, "ci95_pct": [pct - 5, pct + 5]}

@@ -44,7 +44,11 @@ def load_experiment(name: str, root: Path = ROOT) -> tuple[dict, dict]:
 
 def data_section(scale: dict, exp: dict) -> dict:
     """The row's data: the shared scale's, with the keys the row's own `data:` section changes."""
-    return {**scale["data"], **(exp.get("data") or {})}
+    own = exp.get("data") or {}
+    unknown = sorted(set(own) - set(scale["data"]))
+    if unknown:
+        raise ValueError(f"unknown data keys {unknown} in an experiment config; the scale's are {sorted(scale['data'])}")
+    return {**scale["data"], **own}
 
 
 def data_dir(data: dict, root: Path = ROOT) -> Path:
