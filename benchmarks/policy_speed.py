@@ -121,7 +121,11 @@ def cached_act_breakdown(policy: Policy, step: int = 5, reps: int = 20) -> dict[
         spent: dict[str, float] = defaultdict(float)
         feed = _timed(runner._feed, "decoder calls", spent)
         chunk_sizes = []
-        runner._feed = lambda chunk, valid: (chunk_sizes.append(chunk.shape[1]), feed(chunk, valid))[1]
+
+        def counted_feed(chunk: torch.Tensor, valid: torch.Tensor, feed: Callable = feed) -> None:
+            chunk_sizes.append(chunk.shape[1])
+            feed(chunk, valid)
+        runner._feed = counted_feed  # type: ignore[method-assign]
         inference.extract_objects = _timed(extract, "object crops", spent)
         policy.embed_observations = _timed(policy.embed_observations, "object encoder", spent)
         try:

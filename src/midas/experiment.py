@@ -75,18 +75,17 @@ def run_experiment(name: str, root: Path = ROOT) -> Path:
     from midas.data.generate import generate
     from midas.evaluate.runner import evaluate
     from midas.train import train
+    from midas.train.loop import plan_stages
 
     scale, exp = load_experiment(name, root)
     t0 = time.time()
-    d = data_section(scale, exp)
-    data = data_dir(d, root)
-    print(f"=== {name}: data ({data}) ===", flush=True)
-    generate(str(data), partition=d["partition"], tasks=d["tasks"], episodes_per_task=d["episodes_per_task"], workers=d["workers"])
     config = train_config(name, root)
+    d = data_section(scale, exp)
+    print(f"=== {name}: data ({config.data.path}) ===", flush=True)
+    generate(config.data.path, partition=d["partition"], tasks=d["tasks"], episodes_per_task=d["episodes_per_task"], workers=d["workers"])
     run = Path(config.out)
     print(f"=== {name}: train ({run}) ===", flush=True)
-    last = "finetune" if config.finetune.enabled else ("pretrain2" if config.pretrain.two_step else "pretrain")
-    final = run / last / "final"
+    final = run / plan_stages(config)[-1].name / "final"
     if not (final / "model.safetensors").exists():
         final = Path(train(config, resume=run.exists() and any(run.iterdir())))
     e = scale["eval"]
@@ -113,10 +112,12 @@ def report(root: Path = ROOT) -> Path:
 
     groups: dict[str, dict[str, dict[int, dict]]] = {}  # group -> experiment -> task number -> cell
     names: dict[int, str] = {}
+    paper_rows: dict[str, str] = {}
     for name in experiment_names(root):
         path = root / "results" / name / "results.json"
         if not path.exists():
             continue
+        paper_rows[name] = load_experiment(name, root)[1].get("paper_row") or ""
         for c in load_results(path)["tasks"]:
             if c["success_pct"] is not None:
                 groups.setdefault(c["group"], {}).setdefault(name, {})[c["task_number"]] = c
@@ -134,7 +135,7 @@ def report(root: Path = ROOT) -> Path:
             text = [f"{c['success_pct']:.0f} [{c['ci95_pct'][0]:.0f}, {c['ci95_pct'][1]:.0f}]" if c else "-"
                     for c in vals]
             done = [c["success_pct"] for c in vals if c]
-            paper = PAPER_ROW_MEANS.get(load_experiment(name, root)[1].get("paper_row") or "", {}).get(group)
+            paper = PAPER_ROW_MEANS.get(paper_rows[name], {}).get(group)
             lines.append(f"| {name} | " + " | ".join(text) + f" | {sum(done) / len(done):.1f} | "
                          + ("-" if paper is None else f"{paper:.1f}") + " |")
         lines.append("")

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -87,6 +88,11 @@ class StageDataset(Dataset):
 
     def __len__(self) -> int:
         return len(self.base)  # type: ignore[arg-type]
+
+    @functools.cached_property
+    def tasks(self) -> list[str]:
+        """The task of every index: what task-grouped batching groups by, read once rather than every epoch."""
+        return [self.base.record(i).task for i in range(len(self))]  # type: ignore[attr-defined]
 
     def __getitem__(self, index: int) -> Sample:
         rng = np.random.default_rng([self.seed, self.stage_id, self.epoch, index])
@@ -227,8 +233,7 @@ class Trainer:
         return per
 
     def _batches(self, ds: StageDataset, seed: int, epoch: int, skip: int, micro: int) -> list[list[int]]:
-        keys = [ds.base.record(i).task for i in range(len(ds))]
-        batches = epoch_batches(keys, micro, self.dist.world_size, self.dist.rank, seed, epoch,
+        batches = epoch_batches(ds.tasks, micro, self.dist.world_size, self.dist.rank, seed, epoch,
                                 self.config.data.batch_grouping)
         if not batches:
             raise DatasetError(f"{len(ds)} training trajectories cannot fill one micro-batch of {micro} per rank "
