@@ -14,7 +14,7 @@ from test_data_helpers import synthetic_episode
 from midas.data.describe import describe_asset, describe_object
 from midas.data.format import DatasetError, json_safe
 from midas.data.manifest import Manifest, read_manifest, reconcile, write_manifest
-from midas.data.objects import extract_objects, extract_prompt_asset
+from midas.data.objects import MIN_PIXELS, crop_object, extract_objects, extract_prompt_asset
 from midas.data.reader import FramedSample, StreamingTrajectoryDataset, TrajectoryDataset, train_val_split
 from midas.data.sample import ACTION_KEYS
 from midas.data.validate import validate_dataset
@@ -56,6 +56,25 @@ def test_round_trip_arrays_equal(dataset):
             np.testing.assert_array_equal(s.segm[v], np.stack([o["segm"][v] for o in ep.observations]))
         np.testing.assert_array_equal(s.action_low, [0.25, -0.5])
         assert list(s.prompt_assets) == list(ep.prompt_assets)
+
+
+def test_crop_box_is_the_extent_of_the_mask_pixels():
+    """The box comes from row/column projections; it must be exactly the min/max of the mask's pixel
+    coordinates, for scattered and tiny masks too (stored datasets were cropped with those coordinates)."""
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, (3, 128, 256), dtype=np.uint8)
+    checked = 0
+    for _ in range(300):
+        mask = rng.random((128, 256)) < rng.choice([1e-4, 1e-3, 1e-2])
+        out = crop_object(rgb, mask)
+        ys, xs = np.nonzero(mask)
+        if ys.size < MIN_PIXELS:
+            assert out is None
+            continue
+        y0, y1, x0, x1 = ys.min(), ys.max(), xs.min(), xs.max()
+        np.testing.assert_array_equal(out[1], [(x0 + x1) // 2, (y0 + y1) // 2, y1 - y0, x1 - x0])
+        checked += 1
+    assert checked > 100
 
 
 def test_stored_object_views_equal_extract_objects(dataset):

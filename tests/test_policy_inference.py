@@ -100,3 +100,39 @@ def test_finished_envs_pass_none_and_load_policy(tmp_path):
     first = runner.act_batch([obs[0][0], obs[1][0]])
     second = runner.act_batch([None, obs[1][1]])
     assert first[0] is not None and second[0] is None and second[1]["pose1_rotation"].shape == (4,)
+
+
+def _hide(observation, obj_id, view):
+    """The observation with one object removed from one view's segmentation (as if occluded there)."""
+    segm = dict(observation["segm"])
+    segm[view] = np.where(segm[view] == obj_id, 0, segm[view]).astype(segm[view].dtype)
+    return {**observation, "segm": segm}
+
+
+def test_single_env_drops_invisible_objects_like_the_batched_mask():
+    """A single env feeds only its visible object tokens; a batch masks the invisible ones. Same actions, with
+    and without the cache."""
+    policy = _policy("midas")
+    eps, obs = _episodes(5, 2)
+    obs[0] = [_hide(o, eps[0].obj_ids[t % 2], ("front", "top")[t % 2]) for t, o in enumerate(obs[0])]
+    batched = _run(PolicyRunner(policy), eps, obs)
+    for use_cache in (True, False):
+        single = _run(PolicyRunner(policy, use_cache=use_cache), eps[:1], obs[:1])
+        assert _same_actions([[step[0]] for step in batched], single)
+
+
+def test_cache_grows_past_its_first_allocation():
+    """The preallocated key/value buffer starts at 64 slots; a longer episode must grow it without changing
+    any action."""
+    policy = _policy("midas")
+    rng = np.random.default_rng(6)
+    ep = SyntheticEpisode(rng, n_objects=4)
+    observations = [ep.observation() for _ in range(8)]
+    actions = {}
+    for use_cache in (True, False):
+        runner = PolicyRunner(policy, use_cache=use_cache)
+        runner.reset(ep.prompt, ep.prompt_assets, ep.meta_info)
+        actions[use_cache] = [[runner.act(o)] for o in observations]
+        if use_cache:
+            assert runner.cache[0]["length"] > 64
+    assert _same_actions(actions[True], actions[False])

@@ -49,10 +49,12 @@ def crop_object(rgb: np.ndarray, obj_mask: np.ndarray) -> tuple[np.ndarray, np.n
     `rgb` is (3, H, W) uint8. Returns (crop (3,32,32) uint8, bbox [xc, yc, h, w] float32) or None when the
     mask has fewer than MIN_PIXELS pixels. Pixels outside the object are kept (as VIMA does: the crop is a box
     of the image, not a masked cut-out)."""
-    ys, xs = np.nonzero(obj_mask)
-    if ys.size < MIN_PIXELS:
+    if np.count_nonzero(obj_mask) < MIN_PIXELS:
         return None
-    y0, y1, x0, x1 = int(ys.min()), int(ys.max()), int(xs.min()), int(xs.max())
+    # Row/column projections give the same box as np.nonzero's coordinates at a fraction of the cost (no index
+    # arrays); this runs for every object in every view at every policy step.
+    rows, cols = np.flatnonzero(obj_mask.any(axis=1)), np.flatnonzero(obj_mask.any(axis=0))
+    y0, y1, x0, x1 = int(rows[0]), int(rows[-1]), int(cols[0]), int(cols[-1])
     h, w = y1 - y0, x1 - x0
     bbox = np.array([(x0 + x1) // 2, (y0 + y1) // 2, h, w], dtype=np.float32)
     patch = rgb[:, y0 : y1 + 1, x0 : x1 + 1].transpose(1, 2, 0)

@@ -73,9 +73,10 @@ class PolicyRunner:
                                      t["prompt_crops"], t["prompt_bboxes"], t["prompt_views"])
         b = len(prompts)
         self.cache = [{} for _ in policy.decoder.blocks] if self.use_cache else None
-        self.history: list[tuple[torch.Tensor, torch.Tensor]] = []  # token chunks, for the uncached path
+        self.history: list[torch.Tensor] = []  # token chunks, for the uncached path
         self.key_valid = torch.zeros(b, 0, dtype=torch.bool, device=self.device)
         self.n_stream = torch.zeros(b, dtype=torch.long, device=self.device)
+        self.n_fed = 0
         self.last_hidden = prompt.new_zeros(b, cfg.embed_dim)
         self.pending: torch.Tensor | None = None  # action token(s) of the previous step, not yet fed
         if cfg.cross_attention:
@@ -109,7 +110,7 @@ class PolicyRunner:
                 bins.append(self._sample(policy.action_logits(self.last_hidden, d)))
                 token = policy.action_embed[d](bins[-1])[:, None]
                 if d < n_dims - 1:
-                    self._feed_stream(token, torch.ones_like(token[..., 0], dtype=torch.bool))
+                    self._feed_stream(token)
             self.pending = token
             tokens = torch.stack(bins, dim=-1)
         else:
@@ -128,26 +129,48 @@ class PolicyRunner:
         probs = torch.softmax(logits.float() / self.temperature, dim=-1)
         return torch.multinomial(probs, 1, generator=self.generator).squeeze(-1)
 
-    def _feed_stream(self, chunk: torch.Tensor, valid: torch.Tensor) -> None:
-        """Observation/action tokens: add their running-count positions, then feed."""
-        pos = self.policy.stream_positions(valid, offset=self.n_stream)
-        self.n_stream = self.n_stream + valid.sum(1)
+    def _feed_stream(self, chunk: torch.Tensor, valid: torch.Tensor | None = None) -> None:
+        """Observation/action tokens: add their running-count positions, then feed. `valid=None` means every
+        token is valid (action tokens); their positions then follow from the count alone."""
+        n = chunk.shape[1]
+        self.n_fed += n  # bounds every position fed so far, so the exact check is needed only near the limit
+        if valid is None and self.n_fed <= self.policy.config.max_stream_tokens:
+            pos = self.n_stream[:, None] + torch.arange(n, device=self.device)
+            self.n_stream = self.n_stream + n
+        else:
+            if valid is None:
+                valid = torch.ones(chunk.shape[:2], dtype=torch.bool, device=self.device)
+            pos = self.policy.stream_positions(valid, offset=self.n_stream)
+            self.n_stream = self.n_stream + valid.sum(1)
         self._feed(chunk + self.policy.stream_pos(pos), valid)
 
-    def _feed(self, chunk: torch.Tensor, valid: torch.Tensor) -> None:
+    def _feed(self, chunk: torch.Tensor, valid: torch.Tensor | None) -> None:
         """Run the decoder on a new chunk and remember, per env, the output at its last valid token (where the
-        next action dimension is read)."""
+        next action dimension is read). `valid=None`: every token is valid.
+
+        A single env drops its invalid tokens (objects not visible in a view) instead of masking them: nothing
+        ever attends to them, so the outputs are the same, and its sequence then has no padding at all, so a
+        one-token call needs no attention mask and its output is simply the last one."""
         decoder = self.policy.decoder
-        self.key_valid = torch.cat([self.key_valid, valid], dim=1)
+        if chunk.shape[0] == 1 and valid is not None:
+            chunk, valid = chunk[:, valid[0]], None
+            if chunk.shape[1] == 0:
+                return
+        b, n = chunk.shape[:2]
+        new_keys = torch.ones(b, n, dtype=torch.bool, device=self.device) if valid is None else valid
+        self.key_valid = torch.cat([self.key_valid, new_keys], dim=1)
         if self.use_cache:
-            h = decoder(chunk, causal_mask(self.key_valid, chunk.shape[1]), self.memory, self.memory_mask,
-                        self.cache)
+            mask = None if n == 1 and b == 1 else causal_mask(self.key_valid, n)
+            h = decoder(chunk, mask, self.memory, self.memory_mask, self.cache)
         else:
             self.history.append(chunk)
             full = torch.cat(self.history, dim=1)
             h = decoder(full, causal_mask(self.key_valid, full.shape[1]), self.memory, self.memory_mask)
-            h = h[:, -chunk.shape[1]:]
+            h = h[:, -n:]
+        if valid is None:
+            self.last_hidden = h[:, -1].to(self.last_hidden.dtype)
+            return
         has_valid = valid.any(1)
-        last = (valid.long() * torch.arange(1, valid.shape[1] + 1, device=valid.device)).argmax(1)
-        picked = h[torch.arange(h.shape[0], device=h.device), last]
+        last = (valid.long() * torch.arange(1, n + 1, device=valid.device)).argmax(1)
+        picked = h[torch.arange(b, device=h.device), last]
         self.last_hidden = torch.where(has_valid[:, None], picked.to(self.last_hidden.dtype), self.last_hidden)

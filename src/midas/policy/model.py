@@ -42,8 +42,12 @@ LM_PREFIX = "prompt_encoder.lm."
 
 
 class Attention(nn.Module):
-    """Bias-free multi-head attention. Self-attention appends its new keys/values to `cache`; cross-attention
-    computes the prompt's keys/values once and keeps them in `cache` (the prompt does not change)."""
+    """Bias-free multi-head attention. Self-attention writes its new keys/values into `cache`; cross-attention
+    computes the prompt's keys/values once and keeps them in `cache` (the prompt does not change).
+
+    The self-attention cache is one preallocated (2, B, H, capacity, head_dim) buffer that doubles when full, so
+    appending a token writes one slot: with torch.cat every cached call copied the whole history twice, which
+    was the largest cost after the matmuls of a one-token step."""
 
     def __init__(self, dim: int, n_heads: int, dropout: float, cross: bool) -> None:
         super().__init__()
@@ -51,27 +55,42 @@ class Attention(nn.Module):
         self.q = nn.Linear(dim, dim, bias=False)
         self.kv = nn.Linear(dim, 2 * dim, bias=False)
         self.proj = nn.Linear(dim, dim, bias=False)
-        self.resid_drop = nn.Dropout(dropout)
 
     def _heads(self, x: torch.Tensor) -> torch.Tensor:
         b, n, d = x.shape
         return x.view(b, n, self.n_heads, d // self.n_heads).transpose(1, 2)
 
-    def forward(self, x: torch.Tensor, source: torch.Tensor, mask: torch.Tensor,
-                cache: dict[str, torch.Tensor] | None) -> torch.Tensor:
-        """x (B, Lq, E) queries; source (B, Lk, E) keys/values input; mask bool (B, 1|Lq, Lk), True = attend."""
+    def forward(self, x: torch.Tensor, source: torch.Tensor, mask: torch.Tensor | None,
+                cache: dict | None) -> torch.Tensor:
+        """x (B, Lq, E) queries; source (B, Lk, E) keys/values input; mask bool (B, 1|Lq, Lk), True = attend,
+        or None when every query may see every key (one query after an all-valid sequence)."""
         q = self._heads(self.q(x))
-        if self.cross and cache is not None and "k" in cache:
+        if cache is None:
+            k, v = (self._heads(t) for t in self.kv(source).chunk(2, dim=-1))
+        elif self.cross:
+            if "k" not in cache:
+                cache["k"], cache["v"] = (self._heads(t) for t in self.kv(source).chunk(2, dim=-1))
             k, v = cache["k"], cache["v"]
         else:
-            k, v = (self._heads(t) for t in self.kv(source).chunk(2, dim=-1))
-            if cache is not None:
-                if not self.cross and "k" in cache:
-                    k, v = torch.cat([cache["k"], k], dim=2), torch.cat([cache["v"], v], dim=2)
-                cache["k"], cache["v"] = k, v
-        y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask.unsqueeze(1),
+            k, v = self._append(self.kv(source), cache)
+        y = F.scaled_dot_product_attention(q, k, v, attn_mask=None if mask is None else mask.unsqueeze(1),
                                            dropout_p=self.dropout if self.training else 0.0)
-        return self.resid_drop(self.proj(y.transpose(1, 2).flatten(2)))
+        return F.dropout(self.proj(y.transpose(1, 2).flatten(2)), self.dropout, self.training)
+
+    def _append(self, kv: torch.Tensor, cache: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """Write new (B, n, 2E) keys/values after the cached ones; return views of all keys and values so far."""
+        b, n, _ = kv.shape
+        start = cache.get("length", 0)
+        end = start + n
+        buffer = cache.get("buffer")
+        if buffer is None or buffer.shape[3] < end:
+            grown = kv.new_empty(2, b, self.n_heads, max(2 * end, 64), kv.shape[-1] // (2 * self.n_heads))
+            if buffer is not None:
+                grown[:, :, :, :start] = buffer[:, :, :, :start]
+            cache["buffer"] = buffer = grown
+        buffer[:, :, :, start:end] = kv.view(b, n, 2, self.n_heads, -1).permute(2, 0, 3, 1, 4)
+        cache["length"] = end
+        return buffer[0, :, :, :end], buffer[1, :, :, :end]
 
 
 class GEGLU(nn.Module):
@@ -81,11 +100,11 @@ class GEGLU(nn.Module):
         super().__init__()
         self.up = nn.Linear(dim, 8 * dim, bias=False)
         self.down = nn.Linear(4 * dim, dim, bias=False)
-        self.drop = nn.Dropout(dropout)
+        self.dropout = dropout
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         a, gate = self.up(x).chunk(2, dim=-1)
-        return self.drop(self.down(a * F.gelu(gate)))
+        return F.dropout(self.down(a * F.gelu(gate)), self.dropout, self.training)
 
 
 class Block(nn.Module):
@@ -100,8 +119,8 @@ class Block(nn.Module):
         self.ln_2 = nn.LayerNorm(dim)
         self.mlp = GEGLU(dim, dropout)
 
-    def forward(self, x: torch.Tensor, mask: torch.Tensor, memory: torch.Tensor | None,
-                memory_mask: torch.Tensor | None, cache: dict[str, torch.Tensor] | None) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, mask: torch.Tensor | None, memory: torch.Tensor | None,
+                memory_mask: torch.Tensor | None, cache: dict | None) -> torch.Tensor:
         h = self.ln_1(x)
         if self.cross:
             x = x + self.attn(h, memory, memory_mask, cache)
@@ -120,9 +139,8 @@ class Decoder(nn.Module):
                                     for i in range(2 * config.n_layers))
         self.ln_f = nn.LayerNorm(e)
 
-    def forward(self, x: torch.Tensor, mask: torch.Tensor, memory: torch.Tensor | None = None,
-                memory_mask: torch.Tensor | None = None,
-                cache: list[dict[str, torch.Tensor]] | None = None) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, mask: torch.Tensor | None, memory: torch.Tensor | None = None,
+                memory_mask: torch.Tensor | None = None, cache: list[dict] | None = None) -> torch.Tensor:
         for i, block in enumerate(self.blocks):
             x = block(x, mask, memory, memory_mask, None if cache is None else cache[i])
         return self.ln_f(x)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
 
 from midas.data.objects import CROP_SIZE, VIEWS
 
@@ -49,7 +50,11 @@ class CropViT(nn.Module):
     def forward(self, crops: torch.Tensor) -> torch.Tensor:
         """crops uint8 (M, 3, 32, 32) -> (M, width)."""
         x = (crops.float() / 255.0 - self.mean) / self.std
-        x = self.patchify(x).flatten(2).transpose(1, 2)  # (M, 4, width)
+        # The patch embedding is a stride-16 16x16 conv, i.e. one matmul over flattened 16x16 patches; written as
+        # that matmul because the conv kernel's fixed cost (~100 us on CPU) was a fifth of a policy step's ViT.
+        m, g = x.shape[0], CROP_SIZE // PATCH
+        patches = x.view(m, 3, g, PATCH, g, PATCH).permute(0, 2, 4, 1, 3, 5).reshape(m, g * g, 3 * PATCH * PATCH)
+        x = F.linear(patches, self.patchify.weight.flatten(1))  # (M, 4, width)
         x = torch.cat([self.cls.expand(x.shape[0], -1, -1), x], dim=1) + self.pos
         x = self.encoder(self.ln_pre(x))
         return self.ln_post(x[:, 0])
@@ -80,15 +85,17 @@ class ObjectEncoder(nn.Module):
         """crops uint8 (M, 3, 32, 32), bboxes (M, 4) pixels, views long (M,) -> (M, embed_dim)."""
         appearance = self.vit(crops)
         where = bboxes.float() / self.bbox_scale
-        parts, order = [], []
+        out: torch.Tensor | None = None
         for v, (bbox_mlp, fusion) in enumerate(zip(self.bbox_mlp, self.fusion)):
             idx = (views == v).nonzero(as_tuple=True)[0]
             token = fusion(torch.cat([appearance[idx], bbox_mlp(where[idx])], dim=-1))
             if self.position is not None:
                 token = token.float() + self._position(v, where[idx])
-            parts.append(token)
-            order.append(idx)
-        return torch.cat(parts)[torch.argsort(torch.cat(order))]
+            if out is None:
+                out = token.new_empty(views.shape[0], self.embed_dim)
+            out[idx] = token
+        assert out is not None
+        return out
 
     def _position(self, view: int, where: torch.Tensor) -> torch.Tensor:
         """Fourier features of the normalised (fp32) box -> embed_dim, in fp32 even under bf16 autocast (the point of
