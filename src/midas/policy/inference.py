@@ -160,7 +160,10 @@ class PolicyRunner:
         new_keys = torch.ones(b, n, dtype=torch.bool, device=self.device) if valid is None else valid
         self.key_valid = torch.cat([self.key_valid, new_keys], dim=1)
         if self.use_cache:
-            mask = None if n == 1 and b == 1 else causal_mask(self.key_valid, n)
+            if n == 1 and valid is None:  # a new valid last token may see every valid key: no causal part
+                mask = None if b == 1 else self.key_valid[:, None]
+            else:
+                mask = causal_mask(self.key_valid, n)
             h = decoder(chunk, mask, self.memory, self.memory_mask, self.cache)
         else:
             self.history.append(chunk)
