@@ -3,6 +3,9 @@ same run, and closed-loop `act()` latency per step with and without the KV cache
 
     python benchmarks/policy_speed.py [--presets 2M 4M 20M] [--batch 16] [--threads 2] [--envs 1 4]
 
+`--threads 1` with 4 envs is the setting `midas evaluate` runs a policy in (one thread per worker process, 4
+envs per act_batch); 1 env is single-env latency.
+
 Synthetic trajectories (midas.policy.synthetic) stand in for data: 1-3 steps, 2-4 objects, two views,
 roughly VIMA-Bench's shape. FLOPs are counted by torch's FlopCounterMode on one real training step (so they
 include the frozen MiniLM's forward and its backward to the object tokens), not estimated by formula."""
