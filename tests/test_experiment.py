@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from midas import experiment
 from midas.evaluate.results import SCHEMA
 from midas.experiment import ROOT, data_dir, data_section, experiment_names, load_experiment, report, train_config
 from midas.train.loop import plan_stages
@@ -73,3 +74,13 @@ def test_report_has_one_table_per_group_with_the_paper_row(tmp_path: Path) -> No
     assert "| b | 10 [5, 15] | - | 10.0 | 87.2 |" in l1
     assert "| c | 20 [15, 25] | 20.0 | 36.2 |" in icl and "| c |" not in l1
     assert "| d |" not in text
+
+
+def test_a_queue_checks_every_row_before_running_the_first(monkeypatch: pytest.MonkeyPatch) -> None:
+    ran: list[str] = []
+    monkeypatch.setattr(experiment, "run_experiment", lambda name, root: ran.append(name))
+    with pytest.raises(ValueError, match="unknown experiment 'midas_pretrian'"):
+        experiment.run_experiments(["midas_pretrain", "midas_pretrian"], REPO_EXPERIMENTS)
+    assert ran == []
+    experiment.run_experiments(["midas_pretrain", "vima"], REPO_EXPERIMENTS)
+    assert ran == ["midas_pretrain", "vima"]

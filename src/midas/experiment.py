@@ -1,4 +1,4 @@
-"""`midas experiment run NAME` / `list` / `report`: the paper's comparison rows as one-command experiments.
+"""`midas experiment run NAME [NAME ...]` / `list` / `report`: the paper's comparison rows as one-command experiments.
 
 Every experiment is `experiments/scale.yaml` (the shared scale: data, steps, seeds, evaluation) plus the overrides
 in `experiments/configs/NAME.yaml`, so rows differ only in what the paper varies. Data is generated once per
@@ -145,12 +145,20 @@ def report(root: Path = ROOT) -> Path:
     return out
 
 
+def run_experiments(names: list[str], root: Path = ROOT) -> list[Path]:
+    """Several rows in order, never in parallel (two CPU jobs at once slow each several-fold). Every row's config
+    is built first, so a misspelt last name or override fails now rather than an hour into the queue."""
+    for name in names:
+        train_config(name, root)
+    return [run_experiment(name, root) for name in names]
+
+
 def add_experiment_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("experiment", help="the paper's comparison rows as one-command experiments")
     esub = p.add_subparsers(dest="experiment_cmd", required=True)
-    r = esub.add_parser("run", help="data -> train -> evaluate one experiment (resumable)")
-    r.add_argument("name")
-    r.set_defaults(func=lambda a: (run_experiment(a.name), 0)[1])
+    r = esub.add_parser("run", help="data -> train -> evaluate experiments, one after another (resumable)")
+    r.add_argument("names", nargs="+", metavar="name", help="experiments to run, in this order")
+    r.set_defaults(func=lambda a: (run_experiments(a.names), 0)[1])
     ls = esub.add_parser("list", help="the available experiments")
     ls.set_defaults(func=lambda a: (print("\n".join(f"{n:<24s}{load_experiment(n)[1].get('description', '')}" for n in experiment_names())), 0)[1])
     rep = esub.add_parser("report", help="all finished experiments side by side")
