@@ -125,7 +125,7 @@ def cached_act_breakdown(policy: Policy, step: int = 5, reps: int = 20) -> dict[
         feed = _timed(runner._feed, "decoder calls", spent)
         chunk_sizes = []
 
-        def counted_feed(chunk: torch.Tensor, valid: torch.Tensor, feed: Callable = feed) -> None:
+        def counted_feed(chunk: torch.Tensor, valid: torch.Tensor | None, feed: Callable = feed) -> None:
             chunk_sizes.append(chunk.shape[1])
             feed(chunk, valid)
         runner._feed = counted_feed  # type: ignore[method-assign]

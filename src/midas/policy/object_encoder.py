@@ -52,6 +52,7 @@ class CropViT(nn.Module):
         x = (crops.float() / 255.0 - self.mean) / self.std
         # The patch embedding is a stride-16 16x16 conv, i.e. one matmul over flattened 16x16 patches; written as
         # that matmul because the conv kernel's fixed cost (~100 us on CPU) was a fifth of a policy step's ViT.
+        # `patchify` stays a Conv2d so checkpoints keep its key and weight shape; only its weight is used.
         m, g = x.shape[0], CROP_SIZE // PATCH
         patches = x.view(m, 3, g, PATCH, g, PATCH).permute(0, 2, 4, 1, 3, 5).reshape(m, g * g, 3 * PATCH * PATCH)
         x = F.linear(patches, self.patchify.weight.flatten(1))  # (M, 4, width)
@@ -85,16 +86,16 @@ class ObjectEncoder(nn.Module):
         """crops uint8 (M, 3, 32, 32), bboxes (M, 4) pixels, views long (M,) -> (M, embed_dim)."""
         appearance = self.vit(crops)
         where = bboxes.float() / self.bbox_scale
-        out: torch.Tensor | None = None
+        parts = []
         for v, (bbox_mlp, fusion) in enumerate(zip(self.bbox_mlp, self.fusion)):
             idx = (views == v).nonzero(as_tuple=True)[0]
             token = fusion(torch.cat([appearance[idx], bbox_mlp(where[idx])], dim=-1))
             if self.position is not None:
                 token = token.float() + self._position(v, where[idx])
-            if out is None:
-                out = token.new_empty(views.shape[0], self.embed_dim)
+            parts.append((idx, token))
+        out = parts[0][1].new_empty(views.shape[0], self.embed_dim)
+        for idx, token in parts:  # every entry has exactly one view, so every row is written
             out[idx] = token
-        assert out is not None
         return out
 
     def _position(self, view: int, where: torch.Tensor) -> torch.Tensor:
