@@ -9,10 +9,15 @@ Why this shape:
 - Inside a job the envs advance in lock-step so the policy sees one batch per step (`BatchPolicy`).
 - Episode i of every cell uses seed `seed_base + i`; jobs are cut from the episode list the same way whatever the
   number of workers, and the reference policies draw from per-episode generators, so a rerun reproduces every
-  episode (timings aside)."""
+  episode (timings aside).
+- With an `out` folder every finished episode is appended to `episodes.jsonl` at once, so a run killed after
+  hours resumes: a rerun skips the jobs whose episodes are all recorded and reruns a half-finished job whole
+  (its episodes then face the same lock-step batch as in an uninterrupted run)."""
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import subprocess
 import sys
@@ -32,6 +37,7 @@ from midas.evaluate.suites import EvalItem, plan, prompt_transform
 EVAL_SEED_BASE = 10_000_000  # = midas.bench.runner.EVAL_SEED_BASE; training seeds stay below it
 ENV_CACHE_KEYS = 2  # (task, level) env sets a worker keeps open; jobs arrive grouped by task, so 2 covers a switch
 CRASHED = "worker crashed"
+EPISODE_LOG = "episodes.jsonl"
 
 
 @dataclass
@@ -283,11 +289,12 @@ def make_jobs(items: Sequence[EvalItem], envs_per_worker: int) -> list[list[Eval
 class _Progress:
     """tqdm bar over episodes with the running success rate."""
 
-    def __init__(self, total: int, label: str, enabled: bool) -> None:
+    def __init__(self, total: int, label: str, enabled: bool, resumed: Sequence[dict] = ()) -> None:
         from tqdm import tqdm
 
-        self.bar = tqdm(total=total, desc=f"eval {label}", unit="ep", disable=not enabled, dynamic_ncols=True)
-        self.done = self.successes = 0
+        self.bar = tqdm(total=total, initial=len(resumed), desc=f"eval {label}", unit="ep", disable=not enabled,
+                        dynamic_ncols=True)
+        self.done, self.successes = len(resumed), sum(bool(r["success"]) for r in resumed)
 
     def add(self, row: dict) -> None:
         self.done += 1
@@ -300,6 +307,8 @@ class _Progress:
 
 
 def _run_in_process(spec: PolicySpec, backend: str, jobs: list[list[EvalItem]], video_dir: Path | None, emit: Callable[[dict], None]) -> None:
+    if not jobs:
+        return
     policy = spec.build()
     pool = EnvPool(backend)
     try:
@@ -394,12 +403,73 @@ def _run_workers(
     return crashes
 
 
-def _git_commit() -> str | None:
+def git_commit(short: bool = True) -> str | None:
+    """The commit of this source tree (None outside a git checkout): results and model cards record it."""
     try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).parent, capture_output=True, text=True, timeout=5)
+        out = subprocess.run(["git", "rev-parse", *(["--short"] if short else []), "HEAD"], check=False,
+                             cwd=Path(__file__).parent, capture_output=True, text=True, timeout=5)
     except (OSError, subprocess.SubprocessError):
         return None
     return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+def policy_fingerprint(spec: PolicySpec) -> str:
+    """What identifies the policy an evaluation measured: a checkpoint by the content of its weights and config
+    (retrained weights at the same path are another policy; the same files elsewhere are not), others by label."""
+    if spec.kind != "checkpoint":
+        return spec.label
+    digest = hashlib.sha1()
+    for name in ("config.json", "model.safetensors"):
+        path = Path(spec.checkpoint or "") / name
+        if path.is_file():
+            with path.open("rb") as f:
+                for block in iter(lambda: f.read(1 << 20), b""):
+                    digest.update(block)
+    return f"checkpoint sha1:{digest.hexdigest()}"
+
+
+class EpisodeLog:
+    """`out/episodes.jsonl`: a header line naming the evaluation, then one line per finished episode, flushed as
+    it is written. It is what lets a killed evaluation resume without rerunning finished work, so it refuses to
+    mix a changed plan or policy into it; after kill -9 a partial last line is dropped."""
+
+    def __init__(self, path: Path, header: dict) -> None:
+        self.path, self.header = path, header
+
+    def load(self) -> tuple[dict[tuple[str, str, int], dict], str | None]:
+        """The recorded episodes by key (a rerun job's later record wins) and when the log was started; an absent
+        log is started now."""
+        if not self.path.is_file():
+            self._start()
+            return {}, None
+        data = self.path.read_bytes()
+        complete = data[: data.rfind(b"\n") + 1]
+        if len(complete) < len(data):
+            with self.path.open("r+b") as f:
+                f.truncate(len(complete))
+        lines = complete.decode().splitlines()
+        if not lines:
+            self._start()
+            return {}, None
+        try:
+            head, rows = json.loads(lines[0]), [json.loads(ln) for ln in lines[1:]]
+        except json.JSONDecodeError as err:
+            raise ValueError(f"{self.path} is corrupt ({err}); delete it to evaluate from scratch") from None
+        differ = [f"{k} {head.get('plan', {}).get(k)!r} -> {v!r}" for k, v in self.header["plan"].items()
+                  if head.get("plan", {}).get(k) != v]
+        if differ:
+            raise ValueError(f"{self.path} holds episodes of another evaluation ({'; '.join(differ)}); "
+                             "use another out folder or delete it")
+        return {_key(r): r for r in rows}, head.get("started")
+
+    def _start(self) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path.write_text(json.dumps(self.header) + "\n")
+
+    def append(self, row: dict) -> None:
+        with self.path.open("a") as f:
+            f.write(json.dumps(row) + "\n")
+            f.flush()
 
 
 def evaluate(
@@ -422,43 +492,63 @@ def evaluate(
 
     `policy_spec`: "oracle", "random", a checkpoint directory, a `PolicySpec`, or a picklable zero-argument
     callable returning a policy. `workers=0` runs in this process (no crash isolation; for profiling). When `out`
-    is given, results.json/.md/.csv, plots and `videos_per_task` GIFs per cell are written there."""
+    is given, results.json/.md/.csv, plots and `videos_per_task` GIFs per cell are written there, and finished
+    episodes go to `out/episodes.jsonl` as they finish: calling again with the same out, policy and plan resumes
+    (same results, timings aside); a changed policy or plan is refused (`EpisodeLog`)."""
     from midas.evaluate.results import build_results, write_outputs
 
     spec = parse_policy_spec(policy_spec)
     if workers < 0 or envs_per_worker < 1:
         raise ValueError(f"need workers >= 0 and envs_per_worker >= 1, got {workers} and {envs_per_worker}")
     be = get_backend(backend)
-    cells, items = plan(partition, tasks, episodes_per_task, seed_base, videos_per_task if out else 0, pure_text, be.available_tasks())
+    videos = videos_per_task if out else 0
+    cells, items = plan(partition, tasks, episodes_per_task, seed_base, videos, pure_text, be.available_tasks())
     out_dir = Path(out) if out is not None else None
     video_dir = out_dir / "videos" if out_dir is not None and videos_per_task > 0 else None
     if video_dir is not None:
         video_dir.mkdir(parents=True, exist_ok=True)
     jobs = make_jobs(items, envs_per_worker)
-    rows: list[dict] = []
-    bar = _Progress(len(items), spec.label, progress)
+    started = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    fingerprint = policy_fingerprint(spec)
+    tasks_text = tasks if isinstance(tasks, str) or tasks is None else ",".join(tasks)
+    log = None
+    recorded: dict[tuple[str, str, int], dict] = {}
+    if out_dir is not None:
+        log = EpisodeLog(out_dir / EPISODE_LOG, {"plan": {
+            "policy": fingerprint, "backend": backend, "partition": partition, "tasks": tasks_text,
+            "episodes_per_task": episodes_per_task, "seed_base": seed_base, "videos_per_task": videos,
+            "pure_text": pure_text, "envs_per_worker": envs_per_worker}, "started": started})  # fmt: skip
+        recorded, first_started = log.load()
+        started = first_started or started
+    finished = [all(_key(it) in recorded for it in job) for job in jobs]
+    rows = [recorded[_key(it)] for job, done in zip(jobs, finished) if done for it in job]
+    todo = [job for job, done in zip(jobs, finished) if not done]
+    resumed = len(rows)
+    bar = _Progress(len(items), spec.label, progress, rows)
 
     def emit(row: dict) -> None:
         rows.append(row)
+        if log is not None:
+            log.append(row)
         bar.add(row)
 
-    started = datetime.now(timezone.utc)
     t0 = time.perf_counter()
     crashes = 0
     try:
         if workers == 0:
-            _run_in_process(spec, backend, jobs, video_dir, emit)
+            _run_in_process(spec, backend, todo, video_dir, emit)
         else:
             restarts = max_worker_restarts if max_worker_restarts is not None else 2 * workers + 2
-            crashes = _run_workers(spec, backend, jobs, workers, video_dir, emit, threads_per_worker, restarts)
+            crashes = _run_workers(spec, backend, todo, workers, video_dir, emit, threads_per_worker, restarts)
     finally:
         bar.close()
     wall = time.perf_counter() - t0
     settings = {
         "policy": spec.label,
+        "policy_fingerprint": fingerprint,
         "backend": backend,
         "partition": partition,
-        "tasks": tasks if isinstance(tasks, str) or tasks is None else ",".join(tasks),
+        "tasks": tasks_text,
         "episodes_per_task": episodes_per_task,
         "seed_base": seed_base,
         "seeds": f"episode i of every task uses seed {seed_base} + i (i = 0..{episodes_per_task - 1}); training seeds are below {EVAL_SEED_BASE}",
@@ -467,15 +557,17 @@ def evaluate(
         "pure_text": pure_text,
         "workers": workers,
         "envs_per_worker": envs_per_worker,
-        "videos_per_task": videos_per_task if out else 0,
-        "started": started.isoformat(timespec="seconds"),
-        "git_commit": _git_commit(),
+        "videos_per_task": videos,
+        "started": started,
+        "git_commit": git_commit(),
         "python": sys.version.split()[0],
     }
+    ran = len(rows) - resumed
     timing = {
         "wall_seconds": round(wall, 2),
         "episodes": len(rows),
-        "episodes_per_second": round(len(rows) / wall, 3) if wall > 0 else None,
+        "episodes_resumed": resumed,
+        "episodes_per_second": round(ran / wall, 3) if wall > 0 and ran else None,
         "worker_crashes": crashes,
     }
     results = build_results(cells, rows, settings, timing)
@@ -484,4 +576,5 @@ def evaluate(
     return results
 
 
-__all__ = ["CRASHED", "EVAL_SEED_BASE", "EnvPool", "episode_record", "evaluate", "make_jobs", "run_job"]
+__all__ = ["CRASHED", "EPISODE_LOG", "EVAL_SEED_BASE", "EnvPool", "EpisodeLog", "episode_record", "evaluate", "git_commit",
+           "make_jobs", "policy_fingerprint", "run_job"]
