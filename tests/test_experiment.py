@@ -1,20 +1,49 @@
-"""`midas experiment`: configs resolve to valid training configs at the CPU scale, data directories are shared
-exactly when the data is the same, and the report puts rows of one group side by side."""
+"""`midas experiment`: configs resolve to valid training configs at their scale (the CPU scale in the work tree,
+the full suite in a store outside it), data directories are shared exactly when the data is the same, a run
+resumes and sums its wall time per stage over sessions, and the reports put rows side by side (one table per
+group at the CPU scale, the paper's Table 1 layout at the full scale)."""
 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import pytest
 import yaml
 
 from midas import experiment
-from midas.evaluate.results import SCHEMA
-from midas.experiment import ROOT, data_dir, data_section, experiment_names, load_experiment, report, train_config
+from midas.bench.partitions import TRAIN_TASKS
+from midas.evaluate.results import SCHEMA, build_results
+from midas.evaluate.runner import EVAL_SEED_BASE, episode_record
+from midas.evaluate.suites import plan
+from midas.experiment import (
+    DEFAULT_SCALE,
+    ROOT,
+    STORE_ENV,
+    WALL_TIMES,
+    StageClock,
+    data_dir,
+    data_section,
+    experiment_names,
+    load_experiment,
+    report,
+    reports,
+    run_experiment,
+    scale_of,
+    train_config,
+)
 from midas.train.loop import plan_stages
 
 REPO_EXPERIMENTS = Path(__file__).resolve().parents[1] / ROOT
+ROWS = {n: scale_of(load_experiment(n, REPO_EXPERIMENTS)[1]) for n in experiment_names(REPO_EXPERIMENTS)}
+FULL_ROWS = sorted(n for n, scale in ROWS.items() if scale == "full")
+
+
+@pytest.fixture(autouse=True)
+def _no_store_env(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Results must not depend on the caller's MIDAS_EXPERIMENT_STORE."""
+    monkeypatch.delenv(STORE_ENV, raising=False)
 
 
 def test_unknown_experiment_names_the_valid_ones() -> None:
@@ -22,7 +51,7 @@ def test_unknown_experiment_names_the_valid_ones() -> None:
         load_experiment("midas_pretrian", REPO_EXPERIMENTS)
 
 
-@pytest.mark.parametrize("name", experiment_names(REPO_EXPERIMENTS))
+@pytest.mark.parametrize("name", sorted(n for n, scale in ROWS.items() if scale == DEFAULT_SCALE))
 def test_every_committed_experiment_fits_the_shared_scale(name: str) -> None:
     """Each row's overrides apply cleanly, and no stage runs longer than the scale's longest stage: a default
     left in place (e.g. the paper's 25790 two-step pretraining steps) would turn a 30-minute row into a day."""
@@ -84,3 +113,145 @@ def test_a_queue_checks_every_row_before_running_the_first(monkeypatch: pytest.M
     assert ran == []
     experiment.run_experiments(["midas_pretrain", "vima"], REPO_EXPERIMENTS)
     assert ran == ["midas_pretrain", "vima"]
+
+
+@pytest.mark.parametrize("name", FULL_ROWS)
+def test_every_full_suite_row_fits_the_full_scale(name: str) -> None:
+    """The same budget rule at the full scale; its data and run folders live in the store outside the work tree;
+    it trains on all 13 training tasks and is evaluated on every task-level."""
+    scale, exp = load_experiment(name, REPO_EXPERIMENTS)
+    config = train_config(name, REPO_EXPERIMENTS)
+    budget = max(scale["train"]["pretrain"]["steps"], scale["train"]["finetune"]["steps"])
+    assert all(stage.steps <= budget for stage in plan_stages(config)), [(s.name, s.steps) for s in plan_stages(config)]
+    store = Path("~/.cache/midas/experiments/full").expanduser()
+    assert config.out == str(store / "runs" / name)
+    assert Path(config.data.path) == data_dir(data_section(scale, exp), store)
+    assert tuple(data_section(scale, exp)["tasks"]) == TRAIN_TASKS and scale["data"]["partition"] == "train"
+    assert (scale["eval"]["partition"], scale["eval"]["tasks"], scale["eval"]["episodes_per_task"]) == ("all", "all", 100)
+
+
+def test_the_full_rows_are_the_papers_three_on_the_same_data_and_fine_tuning() -> None:
+    assert FULL_ROWS == ["full_midas_no_pretrain", "full_midas_pretrain", "full_vima"]
+    configs = {n: train_config(n, REPO_EXPERIMENTS) for n in FULL_ROWS}
+    assert len({c.data.path for c in configs.values()}) == 1
+    stages = {n: {s.name: s.steps for s in plan_stages(c)} for n, c in configs.items()}
+    assert len({st["finetune"] for st in stages.values()}) == 1
+    assert "pretrain" in stages["full_midas_pretrain"] and "pretrain" not in stages["full_vima"]
+    assert configs["full_vima"].policy.variant == "vima"
+
+
+def test_the_store_env_var_moves_full_rows_only(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setenv(STORE_ENV, str(tmp_path))
+    full = train_config("full_midas_pretrain", REPO_EXPERIMENTS)
+    assert full.out == str(tmp_path / "full" / "runs" / "full_midas_pretrain")
+    assert Path(full.data.path).parent == tmp_path / "full" / "data"
+    assert train_config("midas_pretrain", REPO_EXPERIMENTS).out == str(REPO_EXPERIMENTS / "runs" / "midas_pretrain")
+
+
+def test_a_row_naming_an_unknown_scale_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "scale.yaml").write_text("data: {}\n")
+    (tmp_path / "configs" / "x.yaml").write_text("scale: ful\n")
+    with pytest.raises(ValueError, match="experiment 'x' names scale 'ful'; valid scales: scale"):
+        load_experiment("x", tmp_path)
+
+
+def _tiny_root(root: Path, store: Path) -> None:
+    """A scale with a store, two stages of two steps, and a row on it."""
+    (root / "configs").mkdir(parents=True)
+    scale = {"store": str(store), "data": {"partition": "train", "tasks": ["rotate"], "episodes_per_task": 2, "workers": 1},
+             "train": {"policy": "2M", "pretrain": {"steps": 2}, "finetune": {"steps": 2}},
+             "eval": {"partition": "all", "tasks": "all", "episodes_per_task": 1, "workers": 1, "videos_per_task": 0}}
+    (root / "tiny.yaml").write_text(yaml.safe_dump(scale))
+    (root / "configs" / "row.yaml").write_text(yaml.safe_dump({"scale": "tiny", "paper_row": None, "overrides": []}))
+
+
+def test_a_run_resumes_from_its_store_and_sums_wall_time_over_sessions(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    root, store = tmp_path / "experiments", tmp_path / "store"
+    _tiny_root(root, store)
+    calls: dict[str, list] = {"generate": [], "train": [], "evaluate": []}
+
+    def fake_train(config, resume: bool) -> str:
+        calls["train"].append(resume)
+        for stage in plan_stages(config):
+            (Path(config.out) / stage.name / "final").mkdir(parents=True)
+            (Path(config.out) / stage.name / "final" / "model.safetensors").write_bytes(b"w")
+        return str(Path(config.out) / "finetune" / "final")
+
+    def fake_evaluate(policy: str, **kw) -> dict:
+        calls["evaluate"].append((policy, kw))
+        for name in ("results.json", "results.md", "results.csv"):
+            (Path(kw["out"]) / name).parent.mkdir(parents=True, exist_ok=True)
+            (Path(kw["out"]) / name).write_text(name)
+        return {}
+
+    monkeypatch.setattr("midas.data.generate.generate", lambda out, **kw: calls["generate"].append(out))
+    monkeypatch.setattr("midas.train.train", fake_train)
+    monkeypatch.setattr("midas.evaluate.runner.evaluate", fake_evaluate)
+    run = store / "tiny" / "runs" / "row"
+    run.mkdir(parents=True)
+    (run / WALL_TIMES).write_text(json.dumps({"sessions": 2, "seconds": {"data": 60.0, "pretrain": 600.0}}))
+
+    out = run_experiment("row", root)
+    assert out == root / "results" / "row" and (out / "results.json").read_text() == "results.json"
+    assert Path(calls["generate"][0]).parent == store / "tiny" / "data"
+    policy, kw = calls["evaluate"][0]
+    assert policy == str(run / "finetune" / "final") and kw["out"] == run / "eval" and kw["tasks"] == "all"
+    command = (out / "command.txt").read_text()
+    assert f"# scale: {root / 'tiny'}.yaml (store {store / 'tiny'})" in command
+    assert "# wall time 11.0 min in 3 session(s): data 1.0, pretrain 10.0, finetune 0.0, evaluate 0.0 min" in command
+
+    run_experiment("row", root)  # a later session: training is finished, only the (resumable) evaluation reruns
+    assert calls["train"] == [True] and len(calls["evaluate"]) == 2
+    assert json.loads((run / WALL_TIMES).read_text())["sessions"] == 4
+
+
+def test_the_stage_clock_charges_the_current_stage_and_saves_while_running(tmp_path: Path) -> None:
+    stage = ["pretrain"]
+    clock = StageClock(tmp_path / WALL_TIMES, tick=0.02)
+    with clock.timing(lambda: stage[0]):
+        time.sleep(0.15)
+        on_disk = json.loads((tmp_path / WALL_TIMES).read_text())["seconds"]
+        stage[0] = "finetune"
+        time.sleep(0.15)
+    seconds = clock.data["seconds"]
+    assert on_disk.get("pretrain", 0) > 0.05  # a kill -9 here would keep this much
+    assert seconds["pretrain"] > 0.1 and seconds["finetune"] > 0.1
+    assert json.loads((tmp_path / WALL_TIMES).read_text())["seconds"] == seconds
+
+
+def _full_results(partition: str, wins: int) -> dict:
+    """A results document from the real builder: every task of the partition, 2 episodes, `wins` of them won."""
+    cells, items = plan(partition, None, 2, EVAL_SEED_BASE, 0)
+    rows = [episode_record(it, "success" if it.index < wins else "step limit", "") for it in items]
+    return build_results(cells, rows, {"policy": "x"}, {})
+
+
+def test_the_full_scale_report_is_the_papers_table_1_layout(tmp_path: Path) -> None:
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "scale.yaml").write_text(yaml.safe_dump({"data": {"tasks": ["rotate"]}, "train": {}}))
+    (tmp_path / "full.yaml").write_text(yaml.safe_dump({"store": "x", "data": {}, "eval": {"episodes_per_task": 2}}))
+    rows = {"full_a": ("full", "MIDAS w/ Pretrain", _full_results("all", 1)),
+            "full_b": ("full", "VIMA", _full_results("L1", 2)),
+            "cpu": ("scale", "VIMA", _full_results("L1", 0))}
+    for name, (scale, paper_row, results) in rows.items():
+        (tmp_path / "configs" / f"{name}.yaml").write_text(yaml.safe_dump({"scale": scale, "paper_row": paper_row}))
+        (tmp_path / "results" / name).mkdir(parents=True)
+        (tmp_path / "results" / name / "results.json").write_text(json.dumps(results))
+    paths = reports(tmp_path)
+    assert paths == [tmp_path / "report.md", tmp_path / "report_full.md"]
+    assert "full_" not in paths[0].read_text() and "| cpu |" in paths[0].read_text()
+    text = paths[1].read_text()
+    assert "| cpu |" not in text
+    levels = dict(part.split("\n", 1) for part in text.split("## ")[1:])
+    assert list(levels) == ["L1 (placement_generalization)", "L2 (combinatorial_generalization)",
+                            "L3 (novel_object_generalization)", "L4 (novel_task_generalization)"]
+    l1, l2, l3, l4 = levels.values()
+    half = "50 [9, 91]"
+    assert "| policy | T1 | T2 | T3 | T4 | T5 | T6 | T7 | T9 | T11 | T12 | T15 | T16 | T17 | mean |" in l1
+    assert f"| full_a | {' | '.join([half] * 13)} | 50.0 |\n| paper (reference): MIDAS w/ Pretrain | 98.5 | 100.0 |" in l1
+    assert "| full_b | 100 [34, 100] |" in l1 and "| paper (reference): VIMA | - | - |" in l1 and "| 87.2 |" in l1
+    assert "full_b" not in l2 + l3 + l4  # evaluated on L1 only
+    assert "| policy | T1 | T2 | T3 | T4 | T5 | T6 | T7 | T9 | T11 | T15 | T16 | T17 | mean |" in l3  # no T12 at L3
+    assert f"| policy | T8 | T10 | T13 | T14 | mean |\n|---|---|---|---|---|---|\n| full_a | {' | '.join([half] * 4)} | 50.0 |" in l4
+    assert "| paper (reference): MIDAS w/ Pretrain | 97.5 | 41.0 | 1.0 | 97.0 | 59.1 |" in l4

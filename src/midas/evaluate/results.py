@@ -13,12 +13,20 @@ from collections import Counter
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from midas.evaluate.paper_numbers import PAPER_LABEL, PAPER_SOURCES, paper_mean, paper_rate
+from midas.evaluate.paper_numbers import (
+    PAPER_LABEL,
+    PAPER_ROW_MEANS,
+    PAPER_SOURCES,
+    PAPER_TASK_RATES,
+    paper_mean,
+    paper_rate,
+)
 from midas.evaluate.stats import wilson_interval
 from midas.evaluate.suites import Cell
 
 SCHEMA = "midas-eval-results/1"
 MAX_REASONS = 5  # distinct error reasons kept per cell; the episode rows keep every one
+PER_TASK_PAPER_ROW = "MIDAS w/ Pretrain"  # the row PAPER_TASK_RATES transcribes; the others have level means only
 
 
 def _pct(x: float) -> float:
@@ -120,7 +128,7 @@ def _fmt(x: float | None, digits: int = 1) -> str:
     return "" if x is None else f"{x:.{digits}f}"
 
 
-def _cell_text(c: dict | None) -> str:
+def _cell_text(c: dict | None, digits: int = 1) -> str:
     if c is None:
         return ""
     if c["status"] != "ok":
@@ -128,7 +136,34 @@ def _cell_text(c: dict | None) -> str:
     if c["success_pct"] is None:
         return "no episodes"
     lo, hi = c["ci95_pct"]
-    return f"{c['success_pct']:.1f} [{lo:.1f}, {hi:.1f}]"
+    return f"{c['success_pct']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def level_table(level: str, entries: Sequence[tuple[str, dict, str | None]]) -> list[list[str]]:
+    """One level of the paper's Table 1, widened to every task: a header row ("policy", "T1", ..., "mean"), then per
+    (label, results, paper row name) entry with any cell in this level its row, followed by the paper's line for
+    that method as a labelled reference (per task for the w/ Pretrain row, the level mean alone for the others).
+    Columns are the benchmark's task list for the level, so a task a run lacks shows as "-" rather than vanishing;
+    a mean over fewer tasks than the level has says how many."""
+    from midas.bench.partitions import LEVEL_TASKS
+    from midas.bench.tasks import TASK_NUMBERS
+
+    numbers = sorted(TASK_NUMBERS[t] for t in LEVEL_TASKS[level])
+    table = [["policy", *(f"T{n}" for n in numbers), "mean"]]
+    for label, results, paper_row in entries:
+        cells = {c["task_number"]: c for c in results["tasks"] if c["group"] == level}
+        if not cells:
+            continue
+        summary = next(g for g in results["groups"] if g["group"] == level)
+        mean = _fmt(summary["mean_success_pct"])
+        if summary["tasks_evaluated"] < len(numbers):
+            mean += f" ({summary['tasks_evaluated']}/{len(numbers)} tasks)"
+        table.append([label, *(_cell_text(cells[n], 0) if n in cells else "-" for n in numbers), mean])
+        if paper_row is not None:
+            rates = PAPER_TASK_RATES.get(level, {}) if paper_row == PER_TASK_PAPER_ROW else {}
+            table.append([f"paper (reference): {paper_row}", *(_fmt(rates.get(n)) or "-" for n in numbers),
+                          _fmt(PAPER_ROW_MEANS.get(paper_row, {}).get(level)) or "-"])
+    return table
 
 
 def markdown(results: dict) -> str:

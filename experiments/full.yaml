@@ -1,0 +1,28 @@
+# The full-suite scale: one policy per row on all 13 VIMA-Bench training tasks, measured on every task of every
+# level (L1-L4, 42 task-levels), as the paper's Table 1. Rows: experiments/configs/full_*.yaml (`scale: full`).
+# The numbers in `data:` and `train:` are TBD by the recipe sweep (placeholders until it has measured them).
+# Runs take hours, so data and run folders live outside the work tree, in <store>/full/ (data/<hash>/, runs/<name>/);
+# MIDAS_EXPERIMENT_STORE replaces the store base. `midas experiment run NAME` resumes data, training stages and
+# finished evaluation jobs from there; results still land in experiments/results/NAME/.
+store: ~/.cache/midas/experiments
+data:
+  partition: train
+  tasks: [visual_manipulation, scene_understanding, rotate, rearrange, rearrange_then_restore, novel_adj, novel_noun,
+          twist, follow_order, sweep_without_exceeding, same_shape, manipulate_old_neighbor, pick_in_order_then_restore]
+  episodes_per_task: 2000
+  workers: 2
+train:
+  seed: 0
+  precision: bf16
+  policy: 2M
+  data: {workers: 0, val_fraction: 0.02, batch_grouping: task}
+  optim: {batch_size: 16, lr: 3.0e-4, min_lr: 1.0e-6, warmup_fraction: 0.02}
+  pretrain: {steps: 10000}
+  finetune: {steps: 30000}
+  log: {log_every: 50, eval_every: 1000, val_batches: 8, checkpoint_every: 1000, keep_last: 2, progress: true}
+eval:
+  partition: all
+  tasks: all  # every task of every level, L4's held-out tasks included
+  episodes_per_task: 100
+  workers: 2
+  videos_per_task: 1
