@@ -1,0 +1,109 @@
+"""`midas experiment release`: a row's final checkpoint becomes config.json + model.safetensors without the prompt
+LM, plus a model card from the row's data, and reloads as the same policy; a run without a final checkpoint or
+results, or with results measured on another checkpoint, is refused in one line with a non-zero exit."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+from safetensors.torch import load_file
+
+from midas.cli import main
+from midas.evaluate.policies import PolicySpec
+from midas.evaluate.results import build_results
+from midas.evaluate.runner import EVAL_SEED_BASE, episode_record, policy_fingerprint
+from midas.evaluate.suites import plan
+from midas.experiment import STORE_ENV
+from midas.policy.config import PRESETS
+from midas.policy.model import LM_PREFIX, Policy
+
+NAME = "full_row"
+
+
+@pytest.fixture
+def layout(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """experiments/ with a stored scale and one row, run from `tmp_path` (the CLI reads ./experiments)."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv(STORE_ENV, raising=False)
+    root = tmp_path / "experiments"
+    (root / "configs").mkdir(parents=True)
+    scale = {"store": str(tmp_path / "store"),
+             "data": {"partition": "train", "tasks": ["visual_manipulation", "rotate"], "episodes_per_task": 7, "workers": 1},
+             "train": {"policy": "2M", "optim": {"batch_size": 4}, "pretrain": {"steps": 5}, "finetune": {"steps": 9}},
+             "eval": {"partition": "all", "tasks": "all", "episodes_per_task": 2, "workers": 1, "videos_per_task": 0}}  # fmt: skip
+    (root / "full.yaml").write_text(yaml.safe_dump(scale))
+    row = {"description": "a stand-in row", "scale": "full", "paper_row": "MIDAS w/ Pretrain", "overrides": []}
+    (root / "configs" / f"{NAME}.yaml").write_text(yaml.safe_dump(row))
+    return tmp_path
+
+
+def _final(base: Path) -> Path:
+    return base / "store" / "full" / "runs" / NAME / "finetune" / "final"
+
+
+def _train_stand_in(base: Path) -> Policy:
+    """A random-weights 2M policy where the trainer leaves a finished fine-tune stage (frozen LM not stored)."""
+    torch.manual_seed(0)
+    policy = Policy(replace(PRESETS["2M"]), load_lm=False)
+    policy.save_pretrained(_final(base), include_prompt_lm=False)
+    return policy
+
+
+def _write_results(base: Path, checkpoint: Path) -> None:
+    cells, items = plan("all", None, 2, EVAL_SEED_BASE, 0)
+    rows = [episode_record(it, "success" if it.index == 0 else "step limit", "") for it in items]
+    settings = {"policy": f"checkpoint:{checkpoint}", "policy_fingerprint": policy_fingerprint(PolicySpec("checkpoint", checkpoint=str(checkpoint))),
+                "partition": "all", "episodes_per_task": 2, "seed_base": EVAL_SEED_BASE, "git_commit": "abc1234"}  # fmt: skip
+    out = base / "experiments" / "results" / NAME
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(build_results(cells, rows, settings, {})))
+    (out / "command.txt").write_text(f"midas experiment run {NAME}\n# wall time 1.0 min in 1 session(s): data 1.0 min\n")
+
+
+def test_release_strips_the_lm_writes_a_card_and_reloads_as_the_same_policy(layout: Path) -> None:
+    policy = _train_stand_in(layout)
+    _write_results(layout, _final(layout))
+    out = layout / "checkpoints" / "midas-2M-full"
+    assert main(["experiment", "release", NAME, "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["README.md", "config.json", "model.safetensors"]
+    assert sum(p.stat().st_size for p in out.iterdir()) < 25 * 2**20
+    state = load_file(out / "model.safetensors")
+    assert not [k for k in state if k.startswith(LM_PREFIX)]
+    reloaded = Policy.from_pretrained(out)
+    assert reloaded.config == policy.config
+    own = {k: v for k, v in policy.state_dict().items() if not k.startswith(LM_PREFIX)}
+    assert state.keys() == own.keys() and all(torch.equal(state[k], own[k]) for k in own)
+    card = (out / "README.md").read_text()
+    assert "7 oracle demonstrations per task, `train` partition, 2 tasks: T1 visual_manipulation, T3 rotate." in card
+    assert "pretrain 5 steps, then finetune 9 steps; batch 4" in card
+    assert "evaluated at commit `abc1234`" in card and "wall time 1.0 min" in card
+    assert "| L1 | 50.0 | 13/13 | 26 | 97.8 |" in card and "| L4 | 50.0 | 4/4 | 8 | 59.1 |" in card
+    assert f"midas experiment release {NAME} --out {out}" in card
+
+
+def test_release_without_a_final_checkpoint_or_results_is_refused(layout: Path, capsys: pytest.CaptureFixture) -> None:
+    out = layout / "checkpoints" / "x"
+    assert main(["experiment", "release", NAME, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"experiment {NAME!r} has no final checkpoint at {_final(layout)}; run" in err
+    _final(layout).mkdir(parents=True)
+    (_final(layout) / "model.safetensors").write_bytes(b"weights")
+    assert main(["experiment", "release", NAME, "--out", str(out)]) == 2
+    assert f"experiment {NAME!r} has no results" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_results_of_another_checkpoint_are_refused(layout: Path, capsys: pytest.CaptureFixture) -> None:
+    _final(layout).mkdir(parents=True)
+    (_final(layout) / "model.safetensors").write_bytes(b"retrained weights")
+    other = layout / "other"
+    other.mkdir()
+    (other / "model.safetensors").write_bytes(b"weights")
+    _write_results(layout, other)
+    assert main(["experiment", "release", NAME, "--out", str(layout / "rel")]) == 2
+    assert "was not measured on" in capsys.readouterr().err and not (layout / "rel").exists()
