@@ -1,11 +1,20 @@
-"""The demo report: its training-curve plot reads the keys the trainer really writes, and the page links it."""
+"""The demo report: its training-curve plot reads the keys the trainer really writes, the page links it, and the
+released full-suite checkpoint gets its L1-L4 tables beside the demo's own policy (or one line when absent)."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from midas.demo import _curves_png, write_report
+import pytest
+
+from midas.demo import (
+    RELEASED,
+    RELEASED_EPISODES,
+    _curves_png,
+    stage_released,
+    write_report,
+)
 
 
 def _metrics(run: Path, rows: list[dict]) -> None:
@@ -37,3 +46,51 @@ def test_report_tables_every_policy_and_links_the_bar_chart_and_curves(tmp_path:
     assert "eval/midas/plots/L1.png" in page
     assert "25% [11, 47]" in page and "0% [0, 16]" in page
     assert "| rotate | 25% [11, 47] | 0% [0, 16] |" in (tmp_path / "index.md").read_text()
+
+
+def _results(partition: str, tasks: str | None, wins: int) -> dict:
+    """A results document from the real builder: 2 episodes per task, `wins` of them won."""
+    from midas.evaluate.results import build_results
+    from midas.evaluate.runner import EVAL_SEED_BASE, episode_record
+    from midas.evaluate.suites import plan
+
+    cells, items = plan(partition, tasks, 2, EVAL_SEED_BASE, 0)
+    return build_results(cells, [episode_record(it, "success" if it.index < wins else "step limit", "") for it in items], {}, {})
+
+
+def test_report_shows_the_released_checkpoint_on_every_level_beside_the_demo_policy(tmp_path: Path) -> None:
+    own = _results("L1", "visual_manipulation,rotate,follow_order", 2)
+    page = write_report(tmp_path, ["rotate"], {"midas": own}, 1.0, released=_results("all", None, 1)).read_text()
+    for level in ("L1", "L2", "L3", "L4"):
+        assert f"<h3>{level}</h3>" in page
+    released = f"<td>released midas-2M-full ({RELEASED_EPISODES} episodes per task)</td>"
+    assert page.count(released) == 4 and page.count("<td>paper (reference): MIDAS w/ Pretrain</td>") == 4
+    l1, rest = page.split("<h3>L1</h3>")[1].split("<h3>L2</h3>")
+    assert "<td>this demo&#x27;s policy (50 episodes per task)</td><td>100 [34, 100]</td><td>-</td>" in l1
+    assert "<td>100.0 (3/13 tasks)</td>" in l1 and "this demo" not in rest
+    assert "intervals are wide (5 of 10 is [24, 76])" in page
+    md = (tmp_path / "index.md").read_text()
+    assert f"| released midas-2M-full ({RELEASED_EPISODES} episodes per task) | 50 [9, 91] |" in md
+
+
+def test_without_a_released_checkpoint_the_demo_says_so_and_carries_on(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                 capsys: pytest.CaptureFixture) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert stage_released(tmp_path / "demo") is None
+    assert capsys.readouterr().out.strip() == "no released checkpoint at checkpoints/midas-2M-full; skipping its L1-L4 table"
+    page = write_report(tmp_path, ["rotate"], {"midas": _results("L1", "rotate", 1)}, 1.0).read_text()
+    assert "No released checkpoint at checkpoints/midas-2M-full." in page and "<h3>L1</h3>" not in page
+
+
+def test_a_new_release_is_evaluated_in_a_folder_of_its_own(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    calls: list[dict] = []
+    monkeypatch.setattr("midas.evaluate.runner.evaluate", lambda spec, **kw: calls.append({"spec": spec, **kw}) or {})
+    RELEASED.mkdir(parents=True)
+    (RELEASED / "config.json").write_text("{}")
+    for weights in (b"first", b"second", b"first"):
+        (RELEASED / "model.safetensors").write_bytes(weights)
+        stage_released(tmp_path / "demo")
+    assert [c["partition"] for c in calls] == ["all"] * 3 and calls[0]["episodes_per_task"] == RELEASED_EPISODES
+    outs = [c["out"] for c in calls]
+    assert outs[0] == outs[2] != outs[1] and outs[0].parent == tmp_path / "demo" / "eval"

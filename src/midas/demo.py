@@ -1,7 +1,8 @@
 """`midas demo` / `make demo`: the main job, end to end, on a laptop CPU.
 
 generate a small dataset -> inverse-dynamics pretraining -> multi-task fine-tuning -> evaluation (the trained
-policy beside the random floor and the oracle ceiling) -> reports/demo/index.html.
+policy beside the random floor and the oracle ceiling) -> the released full-suite checkpoint, when the checkout has
+one, on every task-level -> reports/demo/index.html.
 
 Every stage reuses what an earlier run left in the output folder (generation and training resume, evaluation
 results are kept), so a second run is quick. Each stage prints a heading; long ones show a progress bar."""
@@ -24,6 +25,13 @@ PRETRAIN_STEPS = 150
 FINETUNE_STEPS = 2250
 EVAL_EPISODES = 50
 BATCH = 16
+# The policy `midas experiment release full_midas_pretrain` publishes, measured on all 42 task-levels with few
+# episodes each so the demo stays within 15 minutes on 2 cores. A random-weights 2M policy (every episode runs to its
+# step cap) took 18 s for 8 task-levels x 4 episodes with 2 workers (0.13 s of CPU per episode; building each
+# task-level's envs costs more than its episodes): about 1.5 min for 42 x 10.
+RELEASED = Path("checkpoints/midas-2M-full")
+RELEASED_PAPER_ROW = "MIDAS w/ Pretrain"
+RELEASED_EPISODES = 10
 
 
 def demo_tasks() -> list[str]:
@@ -86,6 +94,47 @@ def stage_eval(out: Path, checkpoint: Path, tasks: list[str]) -> dict[str, dict]
     return results
 
 
+def stage_released(out: Path) -> dict | None:
+    """The released checkpoint on every task-level, or None (and one line) when this checkout has none. Its folder
+    is named by the checkpoint's content, so a new release is measured afresh and an interrupted run resumes."""
+    from midas.evaluate.policies import parse_policy_spec
+    from midas.evaluate.runner import evaluate, policy_fingerprint
+
+    if not (RELEASED / "model.safetensors").is_file():
+        print(f"  no released checkpoint at {RELEASED}; skipping its L1-L4 table")
+        return None
+    tag = policy_fingerprint(parse_policy_spec(str(RELEASED))).split(":")[-1][:10]
+    return evaluate(str(RELEASED), partition="all", episodes_per_task=RELEASED_EPISODES, workers=2,
+                    out=out / "eval" / f"released-{tag}", videos_per_task=0)
+
+
+def released_section(own: dict, released: dict | None) -> tuple[str, str]:
+    """(HTML, markdown) of the released checkpoint's part of the report: its L1-L4 tables with the paper's row,
+    and the demo's own policy where it was measured (L1, its tasks); one line when there is no release."""
+    from midas.evaluate.results import level_table, markdown_table
+    from midas.evaluate.stats import wilson_interval
+    from midas.evaluate.suites import LEVELS
+
+    if released is None:
+        return f"<p>No released checkpoint at {RELEASED}.</p>", f"No released checkpoint at {RELEASED}."
+    half = RELEASED_EPISODES // 2
+    lo, hi = (100 * x for x in wilson_interval(half, RELEASED_EPISODES))
+    note = (f"{RELEASED}: one policy trained on all 13 training tasks, here {RELEASED_EPISODES} episodes per "
+            f"task-level, so the 95% intervals are wide ({half} of {RELEASED_EPISODES} is [{lo:.0f}, {hi:.0f}]); its "
+            "model card gives the 100-episode figures. The paper's row is a reference (original VIMA-Bench, 650K "
+            "demonstrations, 92M). This demo's own policy is shown where it was measured.")
+    entries = [(f"released {RELEASED.name} ({RELEASED_EPISODES} episodes per task)", released, RELEASED_PAPER_ROW),
+               (f"this demo's policy ({EVAL_EPISODES} episodes per task)", own, None)]
+    page, md = [f"<p>{html.escape(note)}</p>"], [note, ""]
+    for level in LEVELS:
+        rows = level_table(level, entries)
+        head = "".join(f"<th>{html.escape(c)}</th>" for c in rows[0])
+        body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows[1:])
+        page.append(f"<h3>{level}</h3><table><tr>{head}</tr>{body}</table>")
+        md += [f"## {level}", "", *markdown_table(rows), ""]
+    return "".join(page), "\n".join(md)
+
+
 def _curves_png(run: Path, out: Path) -> Path | None:
     """Training curves from metrics.jsonl (train and validation loss per stage); None when it holds no loss."""
     import matplotlib
@@ -129,7 +178,7 @@ def _rate(results: dict, task: str) -> tuple[float, float, float] | None:
     return None
 
 
-def write_report(out: Path, tasks: list[str], results: dict[str, dict], minutes: float) -> Path:
+def write_report(out: Path, tasks: list[str], results: dict[str, dict], minutes: float, released: dict | None = None) -> Path:
     labels = list(results)
     head = "".join(f"<th>{html.escape(label)}</th>" for label in labels)
     rows, md = [], ["| task | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
@@ -145,6 +194,7 @@ def write_report(out: Path, tasks: list[str], results: dict[str, dict], minutes:
     charts = sorted((out / "eval" / "midas").rglob("*.png"))  # the evaluator's per-level bar charts
     gifs = sorted((out / "eval" / "midas" / "videos").glob("*.gif"))[:6]
     curves = _curves_png(out / "run", out)
+    full_html, full_md = released_section(results["midas"], released)
     page = f"""<!doctype html><html><head><meta charset='utf-8'><title>midas demo</title>
 <style>body{{font-family:sans-serif;margin:2em;max-width:1100px}} td,th{{padding:4px 10px;border-bottom:1px solid #ddd}}</style>
 </head><body><h1>midas demo</h1>
@@ -153,11 +203,13 @@ pretraining + {FINETUNE_STEPS} fine-tuning steps (batch {BATCH}); evaluation on 
 task (95% Wilson intervals). Total {minutes:.1f} min.</p>
 <h2>Success rate (L1)</h2><table><tr><th>task</th>{head}</tr>{''.join(rows)}</table>
 {''.join(f"<p><img src='{c.relative_to(out)}' width='600'></p>" for c in charts)}
+<h2>The released full-suite checkpoint on every level</h2>{full_html}
 <h2>Training curves</h2>{f"<img src='{curves.name}' width='700'>" if curves else "<p>no metrics</p>"}
 <h2>Rollouts of the trained policy</h2>{''.join(f"<p><img src='{g.relative_to(out)}' width='640'></p>" for g in gifs)}
 </body></html>"""
     (out / "index.html").write_text(page)
-    (out / "index.md").write_text("# midas demo\n\n" + "\n".join(md) + "\n")
+    (out / "index.md").write_text("# midas demo\n\n" + "\n".join(md) + "\n\n# The released checkpoint, every level\n\n"
+                                  + full_md + "\n")
     return out / "index.html"
 
 
@@ -166,14 +218,16 @@ def run_demo(out: Path) -> int:
     out.mkdir(parents=True, exist_ok=True)
     tasks = demo_tasks()
     print(f"midas demo: tasks {', '.join(tasks)}; output in {out.resolve()}")
-    _heading(1, 4, "generate oracle demonstrations")
+    _heading(1, 5, "generate oracle demonstrations")
     data = stage_data(out, tasks)
-    _heading(2, 4, "pretrain (inverse dynamics) and fine-tune the policy")
+    _heading(2, 5, "pretrain (inverse dynamics) and fine-tune the policy")
     checkpoint = stage_train(out, data, tasks)
-    _heading(3, 4, "evaluate: trained policy, random floor, oracle ceiling")
+    _heading(3, 5, "evaluate: trained policy, random floor, oracle ceiling")
     results = stage_eval(out, checkpoint, tasks)
-    _heading(4, 4, "report")
-    report = write_report(out, tasks, results, (time.time() - t0) / 60)
+    _heading(4, 5, f"evaluate the released checkpoint on every task-level ({RELEASED_EPISODES} episodes each)")
+    released = stage_released(out)
+    _heading(5, 5, "report")
+    report = write_report(out, tasks, results, (time.time() - t0) / 60, released)
     print((out / "index.md").read_text())
     print(f"report: {report.resolve()}  ({(time.time() - t0) / 60:.1f} min)")
     return 0

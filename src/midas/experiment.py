@@ -261,11 +261,6 @@ def report(root: Path = ROOT) -> Path:
     return out
 
 
-def _markdown_table(rows: list[list[str]]) -> list[str]:
-    return ["| " + " | ".join(rows[0]) + " |", "|---|" + "---|" * (len(rows[0]) - 1),
-            *("| " + " | ".join(r) + " |" for r in rows[1:])]
-
-
 def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
     """A full-suite scale's finished rows in the paper's Table 1 layout, in `report_<scale>.md` (not report.md,
     whose header states the CPU scale and whose rows would look comparable to these): one table per level with
@@ -273,7 +268,12 @@ def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
     None when no row of the scale has results."""
     from midas.bench.partitions import LONG_NAMES
     from midas.bench.tasks import TASK_NUMBERS
-    from midas.evaluate.results import PER_TASK_PAPER_ROW, level_table, load_results
+    from midas.evaluate.results import (
+        PER_TASK_PAPER_ROW,
+        level_table,
+        load_results,
+        markdown_table,
+    )
     from midas.evaluate.suites import LEVELS
 
     entries = []
@@ -296,7 +296,7 @@ def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
     lines = [f"# Experiments at the `{scale_name}` scale, in the paper's Table 1 layout", "", intro, "",
              f"Tasks: {names}.", ""]
     for level in LEVELS:
-        lines += [f"## {level} ({long.get(level, level)})", "", *_markdown_table(level_table(level, entries)), ""]
+        lines += [f"## {level} ({long.get(level, level)})", "", *markdown_table(level_table(level, entries)), ""]
     out = root / f"report_{scale_name}.md"
     out.write_text("\n".join(lines))
     print(out.read_text())
@@ -358,9 +358,8 @@ def model_card(name: str, config: TrainConfig, policy: Policy, results: dict, ou
     from midas.evaluate.paper_numbers import PAPER_ROW_MEANS
     from midas.evaluate.runner import git_commit
     from midas.policy.model import count_parameters
-    from midas.train.loop import plan_stages
-
     from midas.train.config import apply_overrides
+    from midas.train.loop import plan_stages
 
     scale, exp = load_experiment(name, root)
     d, c, o, s = data_section(scale, exp), config.policy, config.optim, results["settings"]

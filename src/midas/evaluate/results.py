@@ -166,6 +166,12 @@ def level_table(level: str, entries: Sequence[tuple[str, dict, str | None]]) -> 
     return table
 
 
+def markdown_table(rows: list[list[str]]) -> list[str]:
+    """Markdown lines of a table whose first row is the header."""
+    return ["| " + " | ".join(rows[0]) + " |", "|---|" + "---|" * (len(rows[0]) - 1),
+            *("| " + " | ".join(r) + " |" for r in rows[1:])]
+
+
 def markdown(results: dict) -> str:
     """results.md: the task x group table with the paper column beside each group, then settings and failures."""
     groups, tasks, cells = _task_rows(results)
