@@ -114,11 +114,11 @@ def train_config(name: str, root: Path = ROOT) -> "TrainConfig":
 
 class StageClock:
     """Wall seconds per stage in `<run>/wall_times.json`, added to by every session: a full-suite run is killed
-    and resumed several times and command.txt must still report its true total. A background thread rewrites
-    the file every `tick` seconds, so a kill -9 loses at most one tick, and charges each tick to the stage
-    current at that moment (training runs its stages in one call)."""
+    and resumed several times and command.txt must still report its true total. A background thread charges
+    each `tick` to the stage current at that moment (training runs its stages in one call, so a stage is known
+    only from the trainer's outputs) and rewrites the small file, so a kill -9 loses at most one tick."""
 
-    def __init__(self, path: Path, tick: float = 10.0) -> None:
+    def __init__(self, path: Path, tick: float = 1.0) -> None:
         self.path, self.tick = path, tick
         self.data = json.loads(path.read_text()) if path.is_file() else {"sessions": 0, "seconds": {}}
         self.data["sessions"] += 1
