@@ -107,3 +107,28 @@ def test_results_of_another_checkpoint_are_refused(layout: Path, capsys: pytest.
     _write_results(layout, other)
     assert main(["experiment", "release", NAME, "--out", str(layout / "rel")]) == 2
     assert "was not measured on" in capsys.readouterr().err and not (layout / "rel").exists()
+
+
+COMMITTED = Path(__file__).resolve().parents[1] / "checkpoints" / "midas-2M-full"
+
+
+@pytest.mark.skipif(not (COMMITTED / "model.safetensors").is_file(), reason="no released checkpoint in this checkout")
+def test_the_committed_release_loads_and_acts_on_a_fixed_observation() -> None:
+    """The clean-clone promise: the folder loads with the LM from its package and acts, the same way twice."""
+    from midas.evaluate.backends import get_backend
+    from midas.policy import load_policy
+
+    assert not [k for k in load_file(COMMITTED / "model.safetensors") if k.startswith(LM_PREFIX)]
+    runner = load_policy(str(COMMITTED))
+    assert runner.policy.config.variant == "midas"
+    env = get_backend("midas").make("visual_manipulation", "L1")
+    try:
+        actions = []
+        for _ in range(2):
+            obs, _ = env.reset(seed=EVAL_SEED_BASE)
+            runner.reset(env.prompt, env.prompt_assets, env.meta_info)
+            actions.append(runner.act(obs))
+    finally:
+        env.close()
+    assert set(actions[0]) >= {"pose0_position", "pose1_position"}
+    assert all(torch.equal(torch.as_tensor(actions[0][k]), torch.as_tensor(actions[1][k])) for k in actions[0])
