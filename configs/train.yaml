@@ -2,7 +2,7 @@
 # Generate its data first:  midas data generate --out data/train --partition train --tasks all --episodes-per-task 1000
 out: runs/laptop
 seed: 0
-precision: bf16
+precision: auto              # bf16 where it is fast (GPU, AMX CPUs), else fp32
 data: {path: data/train, workers: 1, val_fraction: 0.05}
 policy: 2M                    # a preset name, or {preset: 2M, variant: vima, ...}
 optim: {batch_size: 32, grad_accum: 1}

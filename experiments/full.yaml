@@ -1,6 +1,9 @@
 # The full-suite scale: one policy per row on all 13 VIMA-Bench training tasks, measured on every task of every
 # level (L1-L4, 42 task-levels), as the paper's Table 1. Rows: experiments/configs/full_*.yaml (`scale: full`).
-# The numbers in `data:` and `train:` are TBD by the recipe sweep (placeholders until it has measured them).
+# The recipe is sized by the CPU budget, not yet by a sweep: 2000 demonstrations per task (26K, ~20 min to
+# generate on 2 cores) and 2500 + 7500 steps at batch 16 (~6 epochs; the 3-task rows over-fitted at ~16 epochs of
+# 1000 per task), about 70 min of fp32 training on the 2-core AVX2 CPU (docs/training.md). A sweep of data and steps
+# is the next lever (docs/results.md).
 # Runs take hours, so data and run folders live outside the work tree, in <store>/full/ (data/<hash>/, runs/<name>/);
 # MIDAS_EXPERIMENT_STORE replaces the store base. `midas experiment run NAME` resumes data, training stages and
 # finished evaluation jobs from there; results still land in experiments/results/NAME/.
@@ -13,12 +16,12 @@ data:
   workers: 2
 train:
   seed: 0
-  precision: bf16
+  precision: auto  # bf16 on GPUs and AMX CPUs (where the committed rows were trained), fp32 on CPUs without fast bf16
   policy: 2M
   data: {workers: 0, val_fraction: 0.02, batch_grouping: task}
   optim: {batch_size: 16, lr: 3.0e-4, min_lr: 1.0e-6, warmup_fraction: 0.02}
-  pretrain: {steps: 10000}
-  finetune: {steps: 30000}
+  pretrain: {steps: 2500}
+  finetune: {steps: 7500}
   log: {log_every: 50, eval_every: 1000, val_batches: 8, checkpoint_every: 1000, keep_last: 2, progress: true}
 eval:
   partition: all

@@ -8,7 +8,7 @@ data:
   workers: 2
 train:
   seed: 0
-  precision: bf16
+  precision: auto  # bf16 on GPUs and AMX CPUs (where the committed rows were trained), fp32 on CPUs without fast bf16
   policy: 2M
   # Mixed-task batches: the rows committed under experiments/results were trained this way; keep it so every
   # row shares one recipe ("task" grouping, the library default, trains the same steps 2-3x faster).

@@ -1,8 +1,9 @@
 """Typed training configuration, kept apart from the model (LeRobot style) and saved with every checkpoint.
 
 Defaults are the paper's recipe (spec/midas.md, Table 3): AdamW, LR 1e-4 -> 1e-7, warm-up then cosine, weight
-decay 0, clip 1.0, batch 128; pretrain 103,160 steps with a 7K warm-up, fine-tune 51,580 steps. The warm-up is a
-*fraction* of a stage's steps (7K / 103,160), so a 200-step laptop run keeps the paper's schedule shape.
+decay 0, clip 1.0, batch 128; pretrain 103,160 steps with a 7K warm-up, fine-tune 51,580 steps; bf16 where the
+hardware runs it fast (`precision: auto`, midas.train.precision). The warm-up is a *fraction* of a stage's steps
+(7K / 103,160), so a 200-step laptop run keeps the paper's schedule shape.
 
 Configs load from YAML/JSON and take `--override key.sub=value`; every value is type-checked against the
 dataclass annotations and unknown keys are refused with the list of valid ones, because a typo that silently
@@ -22,9 +23,9 @@ import yaml
 
 from midas.policy.config import PRESETS, PolicyConfig
 from midas.train.batching import BATCH_GROUPINGS
+from midas.train.precision import PRECISIONS
 
 OBJECTIVES = ("inverse_dynamics", "masked", "imitation")
-PRECISIONS = ("bf16", "fp32")
 PAPER_WARMUP_FRACTION = 7000 / 103160
 
 
@@ -110,7 +111,7 @@ class TrainConfig:
 
     out: str = "runs/midas"
     seed: int = 0
-    precision: str = "bf16"
+    precision: str = "auto"  # "auto": bf16 where bf16 matmuls are fast (GPU, AMX CPUs), else fp32 (precision.py)
     device: str = "auto"  # "auto" | "cpu" | "cuda"
     threads: int = 2  # torch intra-op threads on CPU
     data: DataConfig = field(default_factory=DataConfig)

@@ -44,6 +44,7 @@ from midas.train import distributed
 from midas.train.batching import epoch_batches
 from midas.train.config import TrainConfig
 from midas.train.objectives import SampleTransform
+from midas.train.precision import autocast, describe, resolve_precision
 
 KILL_ENV = "MIDAS_TRAIN_KILL_AFTER_STEP"  # test hook: SIGKILL self after this global step (crash injection)
 STAGE_IDS = {"pretrain": 1, "pretrain2": 2, "finetune": 3}
@@ -125,6 +126,14 @@ def lr_lambda(steps: int, warmup_fraction: float, lr: float, min_lr: float):
     return f
 
 
+def make_optimizer(params: list[torch.nn.Parameter], config: TrainConfig, device: torch.device) -> torch.optim.AdamW:
+    """AdamW with the fused kernel (one pass over all parameters) on CPU and CUDA: the default for-loop kernel
+    cost 70 ms of a 2M step and 330 ms of a 20M step on a 2-core CPU, the fused one 15-20 and 71
+    (benchmarks/train_speed.py); the update is the same to float rounding (tests/test_train_loop.py)."""
+    return torch.optim.AdamW(params, lr=config.optim.lr, betas=config.optim.betas,
+                             weight_decay=config.optim.weight_decay, fused=device.type in ("cpu", "cuda"))
+
+
 def check_dataset(config: TrainConfig) -> list[str]:
     """Validate the dataset before the first step and resolve the task list (tasks minus exclude_tasks)."""
     root = config.data.path
@@ -146,11 +155,7 @@ def check_dataset(config: TrainConfig) -> list[str]:
 
 
 def _autocast(config: TrainConfig, device: torch.device) -> contextlib.AbstractContextManager:
-    if config.precision == "fp32":
-        return contextlib.nullcontext()
-    if device.type == "cuda" and not torch.cuda.is_bf16_supported():
-        raise ValueError("precision='bf16' but this GPU has no bf16 support; use precision=fp32")
-    return torch.autocast(device.type, dtype=torch.bfloat16)
+    return autocast(resolve_precision(config.precision, device), device)
 
 
 class Logger:
@@ -276,7 +281,9 @@ class Trainer:
         if self.dist.is_main:
             print(f"midas train: {len(tasks)} tasks, effective batch {o.batch_size} = {self._micro_batch()} per "
                   f"micro-batch x {o.grad_accum} accumulation x {self.dist.world_size} ranks, "
-                  f"device {self.dist.device}, precision {config.precision}", file=sys.stderr)
+                  f"device {self.dist.device}, "
+                  f"{describe(config.precision, resolve_precision(config.precision, self.dist.device), self.dist.device)}",
+                  file=sys.stderr)
         previous: Path | None = None
         try:
             for i, stage in enumerate(stages):
@@ -307,8 +314,7 @@ class Trainer:
 
         policy = self._build_policy(stage, previous, index).to(dist.device)
         params = [p for p in policy.parameters() if p.requires_grad]
-        opt = torch.optim.AdamW(params, lr=config.optim.lr, betas=config.optim.betas,
-                                weight_decay=config.optim.weight_decay)
+        opt = make_optimizer(params, config, dist.device)
         sched = torch.optim.lr_scheduler.LambdaLR(
             opt, lr_lambda(stage.steps, config.optim.warmup_fraction, config.optim.lr, config.optim.min_lr))
         progress = ckpt.Progress(stage.name)
