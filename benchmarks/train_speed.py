@@ -31,8 +31,8 @@ import statistics
 import sys
 import time
 from collections import defaultdict
-from pathlib import Path
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 
