@@ -14,10 +14,12 @@ from midas.policy.synthetic import tiny_config
 from midas.train.config import DataConfig, FinetuneConfig, LogConfig, OptimConfig, PretrainConfig, TrainConfig
 
 
-def write_tiny_dataset(root: str | os.PathLike, n: int = 16, shard_size: int = 8) -> str:
+def write_tiny_dataset(root: str | os.PathLike, n: int = 16, shard_size: int = 8,
+                       tasks: tuple[str, str] = ("rearrange", "rotate")) -> str:
+    """n episodes alternating between two task names (even seeds the first)."""
     root = os.fspath(root)
     os.makedirs(root, exist_ok=True)
-    episodes = [synthetic_episode(s, task=("rotate" if s % 2 else "rearrange"), n_steps=2) for s in range(n)]
+    episodes = [synthetic_episode(s, task=tasks[s % 2], n_steps=2) for s in range(n)]
     m = Manifest(origin={"kind": "test"})
     for k in range(0, n, shard_size):
         w = ShardWriter(os.path.join(root, f"shard-000-{k // shard_size:05d}.h5"), shard_size)

@@ -57,11 +57,34 @@ class GenerateReport:
         return "\n".join(lines)
 
 
+ALL = "all"
+
+
 def default_tasks(partition: str) -> list[str]:
-    """The partition's task list, from the simulator package."""
+    """The partition's task list, from the simulator package: for `train`, L1 and L2 the 13 training tasks, L3
+    12 of them, L4 its 4 held-out tasks."""
     from midas.bench.partitions import LEVEL_TASKS, resolve_partition
 
     return list(LEVEL_TASKS[resolve_partition(partition)])
+
+
+def resolve_tasks(partition: str, tasks: Sequence[str] | None) -> tuple[str, list[str]]:
+    """(canonical partition, canonical task names) for a generation request, checked before anything is written:
+    a bad name must fail in one line here, not in a worker after the output folder and its manifest exist, and
+    aliases (T1, old VIMA names) must not become task names in the data, where `data.exclude_tasks` would miss
+    them. `None` or "all" means the partition's tasks (`default_tasks`); duplicates are dropped, order kept."""
+    from midas.bench.partitions import resolve_partition
+    from midas.bench.tasks import resolve_task
+
+    level = resolve_partition(partition)
+    names = [t.strip() for t in tasks or [] if t.strip()]
+    if tasks is not None and not names:
+        raise ValueError("the task list is empty; give 'all' or names such as T1,T3")
+    if not names or any(t.lower() == ALL for t in names):
+        if len(names) > 1:
+            raise ValueError(f"'all' cannot be combined with other tasks (got {','.join(names)})")
+        return level, default_tasks(level)
+    return level, list(dict.fromkeys(resolve_task(t) for t in names))
 
 
 def plan_units(tasks: Sequence[str], episodes_per_task: int, seed_base: int, stored: dict[str, list[int]],
@@ -166,10 +189,11 @@ def generate(out: str, partition: str = "train", tasks: Sequence[str] | None = N
     """Fill `out` until every task holds `episodes_per_task` successful oracle episodes; rerunning with the same
     arguments after an interruption continues without duplicating a seed. Seeds are TRAIN_SEED_BASE +
     seed_offset + (unit range); they must stay below EVAL_SEED_BASE. chunk_episodes sets the unit size (a
-    resume must use the same)."""
+    resume must use the same). `tasks`: names, aliases or T-numbers, or None / ["all"] for the partition's
+    tasks; they are resolved (and a bad one refused) before the output folder is created."""
     if episodes_per_task < 1 or workers < 1 or chunk_episodes < 1:
         raise ValueError("episodes_per_task, workers and chunk_episodes must be >= 1")
-    task_list = list(tasks) if tasks is not None else default_tasks(partition)
+    partition, task_list = resolve_tasks(partition, tasks)
     seed_base = TRAIN_SEED_BASE + seed_offset
     origin = {"kind": "generate", "partition": partition, "seed_base": seed_base, "chunk_episodes": chunk_episodes,
               "seed_inflation": SEED_INFLATION, "env_factory": env_factory, "tasks": task_list,

@@ -230,6 +230,11 @@ def import_vima(src: str, out: str, workers: int = 1, shard_size: int = 256) -> 
         raise ValueError("workers must be >= 1")
     src = os.path.abspath(src)
     items = discover(src)
+    known = [rel for rel in items if TASK_ALIASES.get(rel.split("/")[0], rel.split("/")[0]) in TASKS]
+    if not known:  # a wrong or empty folder must not "succeed" with an empty dataset
+        found = f"only {', '.join(sorted({rel.split('/')[0] for rel in items}))}" if items else "nothing"
+        raise FileNotFoundError(f"{src}: no VIMA trajectory folders <task>/<index> with a known task name "
+                                f"(found {found}); point at the folder that holds visual_manipulation/, rotate/, ...")
     output = open_output(out, {"kind": "import-vima", "src": src}, _compatible)
     try:
         present = {t.source for s in output.manifest.shards for t in s.trajectories}

@@ -134,6 +134,17 @@ def make_optimizer(params: list[torch.nn.Parameter], config: TrainConfig, device
                              weight_decay=config.optim.weight_decay, fused=device.type in ("cpu", "cuda"))
 
 
+def _canonical_task(name: str) -> str:
+    """The benchmark's name for a task alias or T-number; a name it does not know (an imported dataset's
+    own task) stays as it is."""
+    from midas.bench.tasks import resolve_task
+
+    try:
+        return resolve_task(name)
+    except ValueError:
+        return name
+
+
 def check_dataset(config: TrainConfig) -> list[str]:
     """Validate the dataset before the first step and resolve the task list (tasks minus exclude_tasks)."""
     root = config.data.path
@@ -144,11 +155,17 @@ def check_dataset(config: TrainConfig) -> list[str]:
     if errors:
         raise DatasetError(f"dataset {root} is not usable:\n  " + "\n  ".join(errors[:20]))
     counts = read_manifest(root).counts
-    tasks = list(config.data.tasks) if config.data.tasks is not None else sorted(counts)
-    unknown = sorted(set(tasks) - set(counts))
+    # Names are compared canonically (T9 = twist), so an alias in the config, or in a dataset written before
+    # generation canonicalised its names, cannot let an excluded task leak into training.
+    stored: dict[str, list[str]] = {}
+    for t in sorted(counts):
+        stored.setdefault(_canonical_task(t), []).append(t)
+    wanted = [_canonical_task(t) for t in config.data.tasks] if config.data.tasks is not None else list(stored)
+    unknown = sorted(set(wanted) - set(stored))
     if unknown:
         raise DatasetError(f"data.tasks {unknown} not in dataset {root} (has {sorted(counts)})")
-    tasks = [t for t in tasks if t not in set(config.data.exclude_tasks)]
+    excluded = {_canonical_task(t) for t in config.data.exclude_tasks}
+    tasks = [name for t in dict.fromkeys(wanted) if t not in excluded for name in stored[t]]
     if not tasks:
         raise DatasetError(f"no tasks left after exclude_tasks={config.data.exclude_tasks}")
     return tasks
