@@ -30,7 +30,7 @@ def test_eval_arguments() -> None:
     args = _parser().parse_args(["eval", "--policy", "oracle", "--partition", "L1", "--tasks", "T1,T3",
                                  "--episodes-per-task", "5", "--workers", "2", "--out", "x", "--videos", "1"])  # fmt: skip
     assert (args.policy, args.checkpoint, args.partition, args.tasks, args.episodes_per_task, args.workers, args.videos) == (
-        "oracle", None, "L1", "T1,T3", 5, 2, 1)  # fmt: skip
+        "oracle", None, "L1", ["T1", "T3"], 5, 2, 1)  # fmt: skip
     with pytest.raises(SystemExit):
         _parser().parse_args(["eval", "--policy", "oracle", "--checkpoint", "d", "--out", "x"])  # one policy only
     with pytest.raises(SystemExit):

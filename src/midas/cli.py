@@ -1,6 +1,7 @@
 """The `midas` command: one verb per job (bench, data, train, eval, demo, ...).
 
-Subcommands import their modules lazily so `midas bench list` stays instant and never loads torch."""
+Subcommands import their modules lazily so `midas --help` and `midas bench list` stay instant and never load
+torch (tests/test_cli.py checks the imports). The shared flags and the error style are in `midas.cli_common`."""
 
 from __future__ import annotations
 
@@ -8,6 +9,18 @@ import argparse
 import json
 import sys
 from pathlib import Path
+
+from midas.cli_common import (
+    Formatter,
+    add_episodes,
+    add_quiet,
+    add_seed,
+    add_tasks,
+    add_verb,
+    add_videos,
+    deprecated,
+    fail,
+)
 
 
 def _bench_list(args: argparse.Namespace) -> int:
@@ -30,47 +43,68 @@ def _bench_run(args: argparse.Namespace) -> int:
     from midas.bench.runner import EVAL_SEED_BASE, run_many
     from midas.bench.tasks import resolve_task
 
-    task = resolve_task(args.task)
+    if not args.tasks:
+        return fail(args, "--tasks is required, e.g. --tasks T1,T3 (`midas bench list` shows them)")
+    tasks = list(dict.fromkeys(resolve_task(t) for t in args.tasks))  # every name checked before the first episode
     partition, _ = resolve_suite(args.partition)  # a level, or a suite (icl, new) at its level's settings
     start = EVAL_SEED_BASE if args.seed is None else args.seed
-    seeds = range(start, start + args.episodes)
+    seeds = range(start, start + args.episodes_per_task)
+    out = Path(args.out) if args.out else None
 
     def show(r) -> None:
-        print(f"seed {r.seed:>9d}  {'success' if r.success else 'FAIL   '}  steps {r.steps}  {1000 * r.seconds:7.1f} ms  {r.reason}")
+        if not args.quiet:
+            print(f"seed {r.seed:>9d}  {'success' if r.success else 'FAIL   '}  steps {r.steps}  {1000 * r.seconds:7.1f} ms  {r.reason}")
 
-    results = run_many(task, partition, seeds, args.policy, Path(args.video) if args.video else None, args.videos, show)
-    rate = sum(r.success for r in results) / max(len(results), 1)
-    ms = sorted(1000 * r.seconds for r in results)
-    print(f"{task} @ {partition} ({args.policy}): success {100 * rate:.1f}% over {len(results)} episodes, "
-          f"median {ms[len(ms) // 2]:.1f} ms/episode")  # fmt: skip
-    if args.json:
+    summary = {}
+    for task in tasks:
+        videos = out / "videos" / task if out and args.videos > 0 else None
+        results = run_many(task, partition, seeds, args.policy, videos, args.videos, show)
+        rate = sum(r.success for r in results) / max(len(results), 1)
+        ms = sorted(1000 * r.seconds for r in results)
+        print(f"{task} @ {partition} ({args.policy}): success {100 * rate:.1f}% over {len(results)} episodes, "
+              f"median {ms[len(ms) // 2]:.1f} ms/episode")  # fmt: skip
+        summary[task] = {"success_rate": rate, "episodes": [r.to_dict() for r in results]}
+    for path in [out / "results.json"] if out else []:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"partition": partition, "policy": args.policy, "tasks": summary}, indent=1))
+        print(f"results in {path}" + (f", videos in {out / 'videos'}" if args.videos > 0 else ""))
+    if args.json:  # the deprecated single-task file, kept in its old layout
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({"success_rate": rate, "episodes": [r.to_dict() for r in results]}, indent=1))
-    if args.video:
-        print(f"videos in {args.video}")
+        Path(args.json).write_text(json.dumps(next(iter(summary.values())), indent=1))
+    return 0
+
+
+def _gallery(args: argparse.Namespace) -> int:
+    from midas.bench.gallery import build_gallery
+    from midas.bench.tasks import resolve_task
+
+    tasks = None if args.tasks in (None, ["all"]) else [resolve_task(t) for t in args.tasks]
+    print(build_gallery(Path(args.out), seed=args.seed, tasks=tasks))
     return 0
 
 
 def _bench_parser(sub: argparse._SubParsersAction) -> None:
-    bench = sub.add_parser("bench", help="the benchmark: list tasks, run episodes")
+    bench = add_verb(sub, "bench", "the benchmark: list tasks, run episodes, an HTML gallery")
     bsub = bench.add_subparsers(dest="bench_cmd", required=True)
-    p = bsub.add_parser("list", help="tasks and partitions")
+    p = add_verb(bsub, "list", "tasks and partitions")
     p.set_defaults(func=_bench_list)
-    p = bsub.add_parser("run", help="run episodes of one task with the oracle or a random policy")
-    p.add_argument("--task", required=True, help="task name, alias or T-number (e.g. T1)")
+    p = add_verb(bsub, "run", "run episodes with the oracle or a random policy")
+    add_tasks(p, "comma list of task names, aliases or T-numbers, e.g. T1,T3 (required)", deprecated_flag="--task")
     p.add_argument("--partition", default="L1", help="train, L1-L4 (or VIMA's long names), or a suite: icl, new")
-    p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--policy", choices=["oracle", "random"], default="oracle")
-    p.add_argument("--seed", type=int, default=None, help="first seed (default: the evaluation seed base)")
-    p.add_argument("--video", default=None, help="folder for rollout GIFs")
-    p.add_argument("--videos", type=int, default=1, help="how many episodes to record")
-    p.add_argument("--json", default=None, help="write per-episode results here")
+    add_episodes(p, 10, "episodes per task")
+    p.add_argument("--policy", choices=["oracle", "random"], default="oracle", help="who acts")
+    add_seed(p, None, "first seed (default: the evaluation seed base, 10,000,000)")
+    p.add_argument("--out", default=None, help="folder for results.json and videos/<task>/*.gif (default: print only)")
+    add_videos(p, 1, "GIFs of the first N episodes of each task (with --out)")
+    add_quiet(p)
+    deprecated(p, "--video", "--out", "out")
+    p.add_argument("--json", default=None, help=argparse.SUPPRESS)  # deprecated: --out DIR writes DIR/results.json
     p.set_defaults(func=_bench_run)
-    try:
-        from midas.bench.gallery import add_gallery_command
-    except ImportError:
-        return
-    add_gallery_command(bsub)
+    g = add_verb(bsub, "gallery", "an HTML page with one oracle episode of every task and level")
+    g.add_argument("--out", required=True, help="folder for index.html (created if missing)")
+    add_seed(g, None, "one seed for all episodes (default: the first evaluation seed)")
+    add_tasks(g, "only these tasks, a comma list (default: all)")
+    g.set_defaults(func=_gallery)
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -93,8 +127,12 @@ def _add_commands(sub: argparse._SubParsersAction, module: str, hook: str) -> No
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="midas", description="MIDAS policies and the midas benchmark")
-    sub = parser.add_subparsers(dest="cmd", required=True)
+    from midas import __version__
+
+    parser = argparse.ArgumentParser(prog="midas", description="MIDAS policies and the midas benchmark",
+                                     formatter_class=Formatter)
+    parser.add_argument("--version", action="version", version=f"midas {__version__}")
+    sub = parser.add_subparsers(dest="cmd", required=True, metavar="VERB")
     _bench_parser(sub)
     for module, hook in (
         ("midas.data.cli", "add_data_commands"),
@@ -103,19 +141,31 @@ def build_parser() -> argparse.ArgumentParser:
         ("midas.experiment", "add_experiment_commands"),
     ):
         _add_commands(sub, module, hook)
-    demo = sub.add_parser("demo", help="the main job: data, training, evaluation and a report")
-    demo.add_argument("--out", default="reports/demo")
+    demo = add_verb(sub, "demo", "the main job: data, training, evaluation and a report")
+    demo.add_argument("--out", default="reports/demo", help="folder for the data, runs and index.html")
     demo.set_defaults(func=_demo)
     return parser
+
+
+def _user_error(err: BaseException) -> bool:
+    """Bad input (a wrong name, a missing folder, an unusable dataset or checkpoint), not a bug: one line, no
+    traceback. DatasetError is matched only if its module was loaded, so this costs no import."""
+    dataset_error = getattr(sys.modules.get("midas.data.format"), "DatasetError", None)
+    return isinstance(err, (ValueError, FileNotFoundError, NotADirectoryError)) or (
+        dataset_error is not None and isinstance(err, dataset_error))
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError) as err:
-        print(f"midas: error: {err}", file=sys.stderr)
-        return 2
+    except Exception as err:
+        if not _user_error(err):
+            raise
+        return fail(args, err)
+    except KeyboardInterrupt:
+        print(f"{getattr(args, 'prog', 'midas')}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -445,16 +445,18 @@ def _list_line(name: str) -> str:
 
 
 def add_experiment_commands(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("experiment", help="the paper's comparison rows as one-command experiments")
+    from midas.cli_common import add_verb
+
+    p = add_verb(sub, "experiment", "the paper's comparison rows as one-command experiments")
     esub = p.add_subparsers(dest="experiment_cmd", required=True)
-    r = esub.add_parser("run", help="data -> train -> evaluate experiments, one after another (resumable)")
+    r = add_verb(esub, "run", "data -> train -> evaluate experiments, one after another (resumable)")
     r.add_argument("names", nargs="+", metavar="name", help="experiments to run, in this order")
     r.set_defaults(func=lambda a: (run_experiments(a.names), 0)[1])
-    ls = esub.add_parser("list", help="the available experiments")
+    ls = add_verb(esub, "list", "the available experiments")
     ls.set_defaults(func=lambda a: (print("\n".join(_list_line(n) for n in experiment_names())), 0)[1])
-    rep = esub.add_parser("report", help="all finished experiments side by side (report.md, report_<scale>.md)")
+    rep = add_verb(esub, "report", "all finished experiments side by side (report.md, report_<scale>.md)")
     rep.set_defaults(func=lambda a: (reports(), 0)[1])
-    rel = esub.add_parser("release", help="publish a row's final checkpoint (no prompt LM) with a model card")
+    rel = add_verb(esub, "release", "publish a row's final checkpoint (no prompt LM) with a model card")
     rel.add_argument("name", help="the experiment whose checkpoint to release")
     rel.add_argument("--out", required=True, type=Path, help="the release folder, e.g. checkpoints/midas-2M-full")
     rel.set_defaults(func=lambda a: (release(a.name, a.out), 0)[1])

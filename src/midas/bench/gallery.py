@@ -7,7 +7,6 @@ pybullet): the CLI registers the verb at start-up."""
 
 from __future__ import annotations
 
-import argparse
 import base64
 import html
 import io
@@ -105,18 +104,3 @@ def build_gallery(out: Path, seed: int | None = None, tasks: Sequence[str] | Non
     page.write_text(f"<!doctype html><meta charset='utf-8'><title>midas bench gallery</title><style>{_STYLE}</style>"
                     + "\n".join(body) + "\n")
     return page
-
-
-def _gallery_command(args: argparse.Namespace) -> int:
-    page = build_gallery(args.out, seed=args.seed, tasks=args.tasks)
-    print(page)
-    return 0
-
-
-def add_gallery_command(bench_subparsers: argparse._SubParsersAction) -> None:
-    """Register `gallery` under `midas bench` (the handler is in `args.func`, returning an exit code)."""
-    p = bench_subparsers.add_parser("gallery", help="an HTML page with one oracle episode of every task and level")
-    p.add_argument("--out", type=Path, required=True, help="folder for index.html (created if missing)")
-    p.add_argument("--seed", type=int, default=None, help="one seed for all episodes (default: first evaluation seed)")
-    p.add_argument("--tasks", nargs="+", default=None, help="only these tasks (canonical names)")
-    p.set_defaults(func=_gallery_command)

@@ -1,22 +1,29 @@
-"""`midas data ...` sub-commands. `midas.cli` calls `add_data_commands`; each handler returns an exit code."""
+"""`midas data ...` sub-commands. `midas.cli` calls `add_data_commands`; each handler returns an exit code, and
+bad input (a wrong task, an unusable folder) reaches `midas.cli.main`, which prints it in one line on stderr."""
 
 from __future__ import annotations
 
 import argparse
-from typing import Callable
 
-from midas.data.format import DatasetError
-
-
-def _tasks(value: str) -> list[str]:
-    return [t for t in value.split(",") if t]
+from midas.cli_common import (
+    add_episodes,
+    add_quiet,
+    add_seed,
+    add_tasks,
+    add_verb,
+    add_workers,
+    quiet_progress_bars,
+)
 
 
 def _generate(args: argparse.Namespace) -> int:
     from midas.data.generate import generate
+    from midas.data.seeds import TRAIN_SEED_BASE
 
+    if args.quiet:
+        quiet_progress_bars()
     report = generate(args.out, partition=args.partition, tasks=args.tasks, episodes_per_task=args.episodes_per_task,
-                      workers=args.workers, seed_offset=args.seed_offset, shard_size=args.shard_size)
+                      workers=args.workers, seed_offset=args.seed - TRAIN_SEED_BASE, shard_size=args.shard_size)
     print(report)
     return 1 if report.shortfalls else 0
 
@@ -24,6 +31,8 @@ def _generate(args: argparse.Namespace) -> int:
 def _import_vima(args: argparse.Namespace) -> int:
     from midas.data.vima_import import import_vima
 
+    if args.quiet:
+        quiet_progress_bars()
     report = import_vima(args.src, args.out, workers=args.workers, shard_size=args.shard_size)
     print(report)
     return 0
@@ -50,60 +59,50 @@ def _validate(args: argparse.Namespace) -> int:
 def _show(args: argparse.Namespace) -> int:
     from midas.data.inspect import show_trajectory
 
-    print(show_trajectory(args.dir, args.index, args.out, args.seconds_per_frame))
+    try:
+        print(show_trajectory(args.dir, args.index, args.out, args.seconds_per_frame))
+    except IndexError as exc:  # an index past the dataset's end is bad input, not a bug
+        raise ValueError(str(exc)) from exc
     return 0
-
-
-Handler = Callable[[argparse.Namespace], int]
-
-
-def _guarded(func: Handler) -> Handler:
-    """Dataset problems are user errors: print them, exit 2, no traceback."""
-
-    def run(args: argparse.Namespace) -> int:
-        try:
-            return func(args)
-        except (DatasetError, FileNotFoundError, IndexError, ValueError) as exc:
-            print(f"error: {exc}")
-            return 2
-
-    return run
 
 
 def add_data_commands(subparsers: argparse._SubParsersAction) -> None:
     """Register `data` with its verbs generate, import-vima, info, validate, show."""
-    data = subparsers.add_parser("data", help="generate, import and inspect trajectory datasets")
+    data = add_verb(subparsers, "data", "generate, import and inspect trajectory datasets")
     verbs = data.add_subparsers(dest="data_command", required=True)
 
-    g = verbs.add_parser("generate", help="oracle demonstrations from the simulator (resumable)")
-    g.add_argument("--out", required=True)
-    g.add_argument("--partition", default="train")
-    g.add_argument("--tasks", type=_tasks, default=None, help="comma-separated; default: the partition's tasks")
-    g.add_argument("--episodes-per-task", type=int, default=1000)
-    g.add_argument("--workers", type=int, default=1)
-    g.add_argument("--seed-offset", type=int, default=0)
-    g.add_argument("--shard-size", type=int, default=256)
-    g.set_defaults(func=_guarded(_generate))
+    g = add_verb(verbs, "generate", "oracle demonstrations from the simulator (resumable)")
+    g.add_argument("--out", required=True, help="dataset folder (created; rerun the same command to resume)")
+    g.add_argument("--partition", default="train", help="train, L1-L4 or VIMA's long level names")
+    add_tasks(g, "comma list of names, aliases or T-numbers, or 'all' = the partition's tasks (train, L1, L2: the "
+              "13 training tasks; L3: 12; L4: its 4) (default: all)")
+    add_episodes(g, 1000, "successful episodes per task")
+    add_workers(g, 1)
+    add_seed(g, 0, "first training seed; seeds stay below the evaluation range (10,000,000)", old="--seed-offset")
+    g.add_argument("--shard-size", type=int, default=256, help="trajectories per HDF5 shard")
+    add_quiet(g)
+    g.set_defaults(func=_generate)
 
-    i = verbs.add_parser("import-vima", help="convert the released VIMA dataset (resumable)")
-    i.add_argument("src")
-    i.add_argument("--out", required=True)
-    i.add_argument("--workers", type=int, default=1)
-    i.add_argument("--shard-size", type=int, default=256)
-    i.set_defaults(func=_guarded(_import_vima))
+    i = add_verb(verbs, "import-vima", "convert the released VIMA dataset (resumable)")
+    i.add_argument("src", help="the unpacked VIMA data folder (holds visual_manipulation/, rotate/, ...)")
+    i.add_argument("--out", required=True, help="dataset folder")
+    add_workers(i, 1)
+    i.add_argument("--shard-size", type=int, default=256, help="trajectories per HDF5 shard")
+    add_quiet(i)
+    i.set_defaults(func=_import_vima)
 
-    n = verbs.add_parser("info", help="counts per task, steps histogram, size on disk")
-    n.add_argument("dir")
-    n.set_defaults(func=_guarded(_info))
+    n = add_verb(verbs, "info", "counts per task, steps histogram, size on disk")
+    n.add_argument("dir", help="dataset folder")
+    n.set_defaults(func=_info)
 
-    v = verbs.add_parser("validate", help="checksums, schema and readability; exit 1 if invalid")
-    v.add_argument("dir")
+    v = add_verb(verbs, "validate", "checksums, schema and readability; exit 1 if invalid")
+    v.add_argument("dir", help="dataset folder")
     v.add_argument("--no-checksums", action="store_true", help="skip the sha256 pass")
-    v.set_defaults(func=_guarded(_validate))
+    v.set_defaults(func=_validate)
 
-    s = verbs.add_parser("show", help="one trajectory as a GIF (front | top, prompt above)")
-    s.add_argument("dir")
-    s.add_argument("--index", type=int, default=0)
-    s.add_argument("--out", required=True)
-    s.add_argument("--seconds-per-frame", type=float, default=1.0)
-    s.set_defaults(func=_guarded(_show))
+    s = add_verb(verbs, "show", "one trajectory as a GIF (front | top, prompt above)")
+    s.add_argument("dir", help="dataset folder")
+    s.add_argument("--index", type=int, default=0, help="which trajectory, in manifest order")
+    s.add_argument("--out", required=True, help="the GIF file to write")
+    s.add_argument("--seconds-per-frame", type=float, default=1.0, help="GIF frame duration")
+    s.set_defaults(func=_show)

@@ -8,6 +8,17 @@ import argparse
 import sys
 from pathlib import Path
 
+from midas.cli_common import (
+    add_episodes,
+    add_quiet,
+    add_seed,
+    add_tasks,
+    add_verb,
+    add_videos,
+    add_workers,
+    fail,
+)
+
 
 def _eval(args: argparse.Namespace) -> int:
     from midas.evaluate.runner import EVAL_SEED_BASE, evaluate
@@ -17,11 +28,11 @@ def _eval(args: argparse.Namespace) -> int:
         results = evaluate(
             spec,
             partition=args.partition,
-            tasks=args.tasks,
+            tasks=",".join(args.tasks),  # the string the episode log of an earlier run recorded
             episodes_per_task=args.episodes_per_task,
             workers=args.workers,
             out=args.out,
-            seed_base=EVAL_SEED_BASE if args.seed_base is None else args.seed_base,
+            seed_base=EVAL_SEED_BASE if args.seed is None else args.seed,
             videos_per_task=args.videos,
             pure_text=args.pure_text,
             envs_per_worker=args.envs_per_worker,
@@ -29,8 +40,7 @@ def _eval(args: argparse.Namespace) -> int:
             progress=not args.quiet,
         )
     except RuntimeError as err:  # a policy that cannot be built, a missing backend
-        print(f"midas eval: error: {err}", file=sys.stderr)
-        return 2
+        return fail(args, err)
     for g in results["groups"]:
         mean = "n/a" if g["mean_success_pct"] is None else f"{g['mean_success_pct']:.1f}%"
         paper = "" if g["paper_mean_pct"] is None else f"   (paper reference {g['paper_mean_pct']:.1f}%)"
@@ -54,26 +64,25 @@ def _compare(args: argparse.Namespace) -> int:
 
 def add_eval_commands(subparsers: argparse._SubParsersAction) -> None:
     """Register `eval` and `compare` on the `midas` command's subparsers."""
-    p = subparsers.add_parser("eval", help="evaluate a policy on the benchmark's levels or suites")
+    p = add_verb(subparsers, "eval", "evaluate a policy on the benchmark's levels or suites")
     who = p.add_mutually_exclusive_group(required=True)
     who.add_argument("--checkpoint", help="a trained policy's checkpoint directory (midas.policy.load_policy)")
     who.add_argument("--policy", choices=["oracle", "random"], help="a reference policy: the ceiling or floor row")
     p.add_argument("--partition", default="all", help="L1|L2|L3|L4|all (the 42 task-levels) or a suite: icl|new|text")
-    p.add_argument("--tasks", default="all", help="all, or a comma list of names or T-numbers, e.g. T1,T3")
-    p.add_argument("--episodes-per-task", type=int, default=100, help="episodes per task and level (VIMA: 100; paper: 200)")
-    p.add_argument("--workers", type=int, default=2, help="worker processes (0 = in this process)")
+    add_tasks(p, "all (every task of the partition), or a comma list of names or T-numbers, e.g. T1,T3", default="all")
+    add_episodes(p, 100, "episodes per task and level (VIMA: 100; paper: 200); the defaults run 42 x 100 = 4,200")
+    add_workers(p, 2, "worker processes (0 = in this process)")
     p.add_argument("--envs-per-worker", type=int, default=4, help="envs each worker steps in lock-step (the policy batch)")
-    p.add_argument("--out", required=True, help="folder for results.json/.md/.csv, plots/ and videos/")
-    p.add_argument("--videos", type=int, default=2, help="GIFs of the first N episodes of each task")
-    p.add_argument("--seed-base", type=int, default=None, help="first evaluation seed (default 10,000,000)")
+    p.add_argument("--out", required=True, help="folder for results.json/.md/.csv, plots/ and videos/ (rerun to resume)")
+    add_videos(p, 2, "GIFs of the first N episodes of each task")
+    add_seed(p, None, "first evaluation seed (default: 10,000,000)", old="--seed-base")
     p.add_argument("--pure-text", action="store_true", help="replace object images in every prompt by text")
     p.add_argument("--backend", choices=["midas", "vima"], default="midas", help="vima = the original VIMA-Bench, if installed")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_quiet(p)
     p.set_defaults(func=_eval)
 
-    c = subparsers.add_parser("compare", help="compare result folders task by task")
+    c = add_verb(subparsers, "compare", "compare result folders task by task")
     c.add_argument("runs", nargs="+", help="result folders (the first is the baseline)")
     c.add_argument("--test", choices=["ztest", "overlap"], default="ztest", help="how to call a difference beyond noise")
     c.add_argument("--out", default=None, help="also write the table to this markdown file")
     c.set_defaults(func=_compare)
-

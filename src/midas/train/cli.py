@@ -1,69 +1,75 @@
 """`midas train | pretrain | finetune`: thin argparse front-ends over `midas.train.train`.
 
 `pretrain` and `finetune` are `train` with the other stage switched off, so all three share one config format
-and resume the same way."""
+and resume the same way. Torch is imported by the handlers only: building the `midas` parser stays instant."""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
 
-from midas.data.format import DatasetError
-from midas.train.checkpoint import CheckpointError
-from midas.train.config import TrainConfig
-from midas.train.loop import train
+from midas.cli_common import add_quiet, add_seed, add_verb, fail
+
+if TYPE_CHECKING:
+    from midas.train.config import TrainConfig
+
+CONFIG_HELP = ("Config fields: `midas train --print-config` prints every field with its default (as YAML, a valid "
+               "--config file); --override KEY=VALUE sets one, e.g. optim.lr=3e-4.")
 
 
 def _config(args: argparse.Namespace, extra: list[str]) -> TrainConfig:
-    return TrainConfig.load(args.config, [*extra, *args.override])
+    from midas.train.config import TrainConfig, apply_overrides
+
+    shortcuts = [f"{key}={value}" for key, value in (("out", args.out), ("seed", args.seed)) if value is not None]
+    shortcuts += ["log.progress=false"] if args.quiet else []
+    overrides = [*extra, *shortcuts, *args.override]
+    if args.config:
+        return TrainConfig.load(args.config, overrides)
+    return TrainConfig.from_dict(apply_overrides(TrainConfig().to_dict(), overrides))  # --print-config alone
 
 
-def _run(config: TrainConfig, resume: bool) -> int:
-    try:
-        final = train(config, resume=resume)
-    except (DatasetError, CheckpointError) as exc:
-        print(f"midas train: error: {exc}", file=sys.stderr)
-        return 2
-    print(f"final checkpoint: {final}")
+def _run(args: argparse.Namespace, extra: list[str]) -> int:
+    import json
+
+    import yaml
+
+    from midas.train.loop import train
+
+    config = _config(args, extra)
+    if args.print_config:
+        sys.stdout.write(yaml.safe_dump(json.loads(json.dumps(config.to_dict())), sort_keys=False))
+        return 0
+    if not args.config:
+        return fail(args, "--config FILE is required (`--print-config` shows the fields and their defaults)")
+    if config.finetune.enabled and not config.pretrain.enabled and config.finetune.init is None:
+        return fail(args, "--init CKPT (or finetune.init in the config) is required; use `midas train` to pretrain first")
+    print(f"final checkpoint: {train(config, resume=args.resume)}")
     return 0
 
 
-def _train(args: argparse.Namespace) -> int:
-    return _run(_config(args, []), args.resume)
-
-
-def _pretrain(args: argparse.Namespace) -> int:
-    return _run(_config(args, ["finetune.enabled=false", "pretrain.enabled=true"]), args.resume)
-
-
-def _finetune(args: argparse.Namespace) -> int:
-    extra = ["pretrain.enabled=false", "finetune.enabled=true"]
-    if args.init:
-        extra.append(f"finetune.init={args.init}")
-    config = _config(args, extra)
-    if config.finetune.init is None:
-        print("midas finetune: error: --init CKPT (or finetune.init in the config) is required; "
-              "use `midas train` to pretrain first", file=sys.stderr)
-        return 2
-    return _run(config, args.resume)
-
-
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", required=True, help="YAML or JSON TrainConfig")
+    p.add_argument("--config", default=None, help="YAML or JSON TrainConfig (required unless --print-config)")
     p.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
-                   help="e.g. optim.lr=3e-4, policy.variant=vima, data.exclude_tasks=[twist,follow_order]")
-    p.add_argument("--resume", action="store_true", help="continue the run in `out` from its latest checkpoint")
+                   help="e.g. optim.lr=3e-4, policy.variant=vima, data.exclude_tasks=[twist,follow_order]; repeatable")
+    p.add_argument("--out", default=None, help="run folder (the config's `out`)")
+    add_seed(p, None, "training seed (the config's `seed`)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in `out` from its latest checkpoint (also one saved on SIGTERM/Ctrl-C)")
+    p.add_argument("--print-config", action="store_true", help="print the resolved config as YAML and exit")
+    add_quiet(p)
 
 
 def add_train_commands(subparsers: argparse._SubParsersAction) -> None:
     """Register train / pretrain / finetune on the top-level `midas` parser."""
-    p = subparsers.add_parser("train", help="pretrain then fine-tune a policy (either stage can be disabled)")
+    p = add_verb(subparsers, "train", "pretrain then fine-tune a policy (either stage can be disabled)", epilog=CONFIG_HELP)
     _common(p)
-    p.set_defaults(func=_train)
-    p = subparsers.add_parser("pretrain", help="the pretraining stage only")
+    p.set_defaults(func=lambda a: _run(a, []))
+    p = add_verb(subparsers, "pretrain", "the pretraining stage only", epilog=CONFIG_HELP)
     _common(p)
-    p.set_defaults(func=_pretrain)
-    p = subparsers.add_parser("finetune", help="multi-task fine-tuning from a checkpoint")
+    p.set_defaults(func=lambda a: _run(a, ["finetune.enabled=false", "pretrain.enabled=true"]))
+    p = add_verb(subparsers, "finetune", "multi-task fine-tuning from a checkpoint", epilog=CONFIG_HELP)
     _common(p)
-    p.add_argument("--init", default=None, help="checkpoint directory to start from")
-    p.set_defaults(func=_finetune)
+    p.add_argument("--init", default=None, help="checkpoint directory to start from (the config's finetune.init)")
+    p.set_defaults(func=lambda a: _run(a, ["pretrain.enabled=false", "finetune.enabled=true",
+                                           *([f"finetune.init={a.init}"] if a.init else [])]))
