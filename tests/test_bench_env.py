@@ -119,7 +119,53 @@ def test_gymnasium_registration():
     env = gymnasium.make("midas/rotate-v0", partition="L1")
     obs, info = env.reset(seed=0)
     assert "rgb" in obs and "success" in info
+    assert env.spec is not None and not env.spec.disable_env_checker
     env.close()
+
+
+REGISTERED = sorted(i for i in gymnasium.registry if i.startswith("midas/"))
+
+
+@pytest.mark.parametrize("env_id", REGISTERED)
+def test_check_env_passes_for_every_registered_id(env_id):
+    """Gymnasium's own checker (reset determinism, spaces, step and render contracts); the only warning allowed
+    is its advice to normalise Box bounds, which VIMA's metre-valued action bounds deliberately ignore."""
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+
+    env = gymnasium.make(env_id, render_mode="rgb_array")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            warnings.filterwarnings("ignore", message=".*symmetric and normalized space")
+            check_env(env.unwrapped)
+    finally:
+        env.close()
+
+
+def test_render_mode_reward_and_fps():
+    assert len(REGISTERED) == 21
+    env = gymnasium.make("midas/visual_manipulation-v0", render_mode="rgb_array")
+    try:
+        env.reset(seed=EVAL_SEED_BASE)
+        frame = env.render()
+        obs = env.unwrapped._observe()
+        assert frame.shape == (obs["rgb"]["front"].shape[1], 2 * obs["rgb"]["front"].shape[2], 3)
+        assert (frame[:, frame.shape[1] // 2:] == obs["rgb"]["top"].transpose(1, 2, 0)).all()
+        assert env.metadata["render_fps"] > 0
+        rewards, success = [], False
+        while not success:
+            _, reward, terminated, truncated, info = env.step(env.unwrapped.oracle_action())
+            rewards.append(reward)
+            success = info["success"]
+            assert success or not (terminated or truncated)
+        assert rewards[-1] == 1.0 and all(r == 0.0 for r in rewards[:-1])
+    finally:
+        env.close()
+    assert MidasEnv("rotate").render() is None  # no render mode: nothing rendered, as Gymnasium specifies
+    with pytest.raises(ValueError, match="render_mode 'human' is not supported"):
+        MidasEnv("rotate", render_mode="human")
 
 
 def test_unknown_names_list_valid_ones():

@@ -1,8 +1,9 @@
 """midas.bench: a fast, pip-installable, VIMA-compatible tabletop benchmark in pybullet.
 
 Importing this package registers one Gymnasium id per task, `midas/<task>-v0`, e.g.
-`gymnasium.make("midas/visual_manipulation-v0", partition="L1")`. It imports nothing from the rest of midas
-and never imports torch."""
+`gymnasium.make("midas/visual_manipulation-v0", partition="L1", render_mode="rgb_array")`. It imports nothing
+from the rest of midas and never imports torch or pybullet; the specs leave `max_episode_steps` unset because the
+env truncates itself at VIMA's per-task limit (see `midas.bench.env`). Gymnasium's env checker is on."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ _REGISTERED_TASKS = (
 for _task in _REGISTERED_TASKS:
     _id = f"midas/{_task}-v0"
     if _id not in gymnasium.registry:
-        gymnasium.register(id=_id, entry_point="midas.bench.env:MidasEnv", kwargs={"task": _task}, disable_env_checker=True)
+        gymnasium.register(id=_id, entry_point="midas.bench.env:MidasEnv", kwargs={"task": _task})
 
 
 def make_env(task: str, partition: str = "L1", **kwargs):

@@ -1,8 +1,12 @@
 """The Gymnasium environment: VIMA-Bench's observation, prompt and action structures on the Gymnasium API.
 
 `reset(seed=...) -> (obs, info)` and `step(action) -> (obs, reward, terminated, truncated, info)`, with VIMA's
-`info["success"]` / `info["failure"]`, `env.prompt`, `env.prompt_assets` and `env.meta_info`. Episodes are capped
-at the oracle's max steps + 2, VIMA's evaluation limit (spec/vima-bench.md §8)."""
+`info["success"]` / `info["failure"]`, `env.prompt`, `env.prompt_assets` and `env.meta_info`. The reward is 1.0 on
+the step that succeeds and 0.0 otherwise (VIMA's tasks are judged by success alone). Episodes are truncated by the
+env itself at the oracle's max steps + 2, VIMA's evaluation limit (../shared/spec/vima-bench.md §8): the limit is
+a property of the task class, which `import midas.bench` must not load (it would pull in pybullet to register the
+ids), so the registered specs leave `max_episode_steps` unset and `env.unwrapped.step_limit` gives it.
+`render_mode="rgb_array"` makes `render()` return the front and top views side by side, (H, 2W, 3) uint8."""
 
 from __future__ import annotations
 
@@ -32,9 +36,13 @@ def _image_space(channels: int | None) -> spaces.Box:
 class MidasEnv(gym.Env):
     """One task at one partition. `clip_actions=True` clips out-of-bounds actions instead of raising."""
 
-    metadata = {"render_modes": ["rgb_array"]}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}  # one frame per action: a pick-and-place is ~0.5 s
 
-    def __init__(self, task: str, partition: str = "L1", *, clip_actions: bool = False, task_kwargs_override: dict | None = None) -> None:
+    def __init__(self, task: str, partition: str = "L1", *, clip_actions: bool = False, task_kwargs_override: dict | None = None,
+                 render_mode: str | None = None) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r} is not supported; valid: {self.metadata['render_modes']}")
+        self.render_mode = render_mode
         self.task_name = resolve_task(task)
         self.partition = resolve_partition(partition)
         kwargs = task_kwargs(self.partition, self.task_name)
@@ -139,7 +147,7 @@ class MidasEnv(gym.Env):
         success, failure = self.task.check(self.scene)
         truncated = not (success or failure) and self.elapsed_steps >= self.step_limit
         info = {"prompt": self.prompt, "success": success, "failure": failure, "sim_steps": result.sim_steps}
-        return self._observe(), 0.0, bool(success or failure), bool(truncated), info
+        return self._observe(), float(success), bool(success or failure), bool(truncated), info
 
     def oracle_action(self) -> dict | None:
         """The task oracle's next action for the current state (None when it has nothing left to do)."""
@@ -147,7 +155,11 @@ class MidasEnv(gym.Env):
             raise RuntimeError("call reset() before oracle_action()")
         return self.task.oracle(self.scene)
 
-    def render(self) -> np.ndarray:
+    def render(self) -> np.ndarray | None:
+        """The front | top views of the current state for render_mode "rgb_array"; None without a render mode,
+        as Gymnasium specifies."""
+        if self.render_mode is None:
+            return None
         obs = self._observe()
         return np.concatenate([obs["rgb"]["front"], obs["rgb"]["top"]], axis=2).transpose(1, 2, 0)
 
