@@ -42,7 +42,7 @@ def test_eval_command_runs_and_returns_zero(tmp_path, capsys) -> None:
                                  "--workers", "0", "--out", str(tmp_path / "run"), "--videos", "0", "--quiet"])  # fmt: skip
     assert args.func(args) == 0
     out = capsys.readouterr().out
-    assert "L1" in out and "1/1 tasks" in out and "(paper reference 97.8%)" in out
+    assert "L1" in out and "1/1 tasks" in out and "(paper reference over the same 1 tasks: 98.5%)" in out
     assert (tmp_path / "run" / "results.md").is_file()
     args = _parser().parse_args(["compare", str(tmp_path / "run"), str(tmp_path / "run"), "--out", str(tmp_path / "cmp.md")])
     assert args.func(args) == 0
@@ -141,3 +141,17 @@ def test_vima_backend_runs_an_oracle_episode() -> None:
     _, _, terminated, truncated, info = env.step(env.oracle_action())
     assert terminated and info["success"]
     env.close()
+
+
+def test_importing_the_policy_leaves_hf_hub_offline_alone() -> None:
+    """The LM loads with local_files_only; the process-wide switch would leak into the host program and its
+    subprocesses."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k not in ("HF_HUB_OFFLINE", "TRANSFORMERS_OFFLINE")}
+    code = ("import os; from midas.policy.prompt_encoder import PromptTokenizer, minilm_path; "
+            "PromptTokenizer(str(minilm_path())); print(os.environ.get('HF_HUB_OFFLINE'))")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "None"

@@ -43,7 +43,8 @@ def _eval(args: argparse.Namespace) -> int:
         return fail(args, err)
     for g in results["groups"]:
         mean = "n/a" if g["mean_success_pct"] is None else f"{g['mean_success_pct']:.1f}%"
-        paper = "" if g["paper_mean_pct"] is None else f"   (paper reference {g['paper_mean_pct']:.1f}%)"
+        same = g["paper_mean_same_tasks_pct"]  # never the paper's whole-level mean beside a mean over fewer tasks
+        paper = "" if same is None else f"   (paper reference over the same {g['tasks_evaluated']} tasks: {same:.1f}%)"
         missing = f"   not implemented: {' '.join(g['tasks_not_implemented'])}" if g["tasks_not_implemented"] else ""
         print(f"{g['group']:<8s} {mean:>7s} over {g['tasks_evaluated']}/{g['tasks_planned']} tasks{paper}{missing}")
     t = results["timing"]

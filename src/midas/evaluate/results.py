@@ -80,6 +80,13 @@ def group_summary(group: str, cells: Sequence[dict]) -> dict:
     }
 
 
+def paper_mean_text(group: dict) -> str:
+    """The paper's mean over the tasks this run's mean covers, labelled with how many, or "" when the paper lacks
+    one of them: a mean over 3 tasks beside the paper's 13-task level mean would compare unlike things."""
+    same = group["paper_mean_same_tasks_pct"]
+    return "" if same is None else f"{same:.1f} (same {group['tasks_evaluated']} tasks)"
+
+
 def build_results(cells: Iterable[Cell | dict], rows: Sequence[dict], settings: dict, timing: dict) -> dict:
     """The results.json document: settings, per-episode rows (sorted), per-cell and per-group summaries."""
     cells = [c if isinstance(c, dict) else dict(c.__dict__) for c in cells]
@@ -178,7 +185,8 @@ def markdown(results: dict) -> str:
     s = results["settings"]
     lines = [f"# Evaluation: {s['policy']} on {s['partition']} ({s['backend']} backend)", ""]
     lines.append(f"Success % with 95% Wilson interval, {s['episodes_per_task']} episodes per task. "
-                 f"Reference columns: {PAPER_LABEL}; they are not results of this run.")  # fmt: skip
+                 f"Reference columns: {PAPER_LABEL}; they are not results of this run. A paper mean is over the "
+                 "same tasks as the mean beside it (blank where the paper lacks one of them).")  # fmt: skip
     lines.append("")
     header = ["Task"] + [h for g in groups for h in (g, f"{g} paper")]
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -193,10 +201,7 @@ def markdown(results: dict) -> str:
         m = _fmt(g["mean_success_pct"])
         if g["tasks_evaluated"] < g["tasks_planned"]:
             m += f" ({g['tasks_evaluated']}/{g['tasks_planned']} tasks)"
-        paper = _fmt(g["paper_mean_pct"])
-        if g["paper_mean_same_tasks_pct"] is not None and g["tasks_evaluated"] < g["tasks_planned"]:
-            paper += f" (same tasks: {g['paper_mean_same_tasks_pct']:.1f})"
-        mean_row += [m, paper]
+        mean_row += [m, paper_mean_text(g)]
     lines += ["| " + " | ".join(mean_row) + " |", ""]
 
     lines += ["## Settings that change numbers between papers", ""]
@@ -240,7 +245,7 @@ def csv_text(results: dict) -> str:
         w.writerow(row)
     row = ["", "mean"]
     for g in results["groups"]:
-        row += [_fmt(g["mean_success_pct"], 2), "", "", g["episodes"], f"{g['tasks_evaluated']}/{g['tasks_planned']} tasks", _fmt(g["paper_mean_pct"])]
+        row += [_fmt(g["mean_success_pct"], 2), "", "", g["episodes"], f"{g['tasks_evaluated']}/{g['tasks_planned']} tasks", _fmt(g["paper_mean_same_tasks_pct"])]
     w.writerow(row)
     return buf.getvalue()
 
