@@ -19,10 +19,11 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any, Iterator, Self, Sequence
 
 import numpy as np
 import torch
@@ -57,6 +58,32 @@ class Stage:
     attention: str  # "causal" | "masked"
     transform: SampleTransform
     init: str | None = None  # "previous" (whole policy), "object_encoder" (two-step), a path, or None (fresh)
+
+
+class StopRequest:
+    """SIGTERM (a scheduler's pre-emption) or SIGINT (Ctrl-C) while training: the step under way finishes, a
+    checkpoint is saved and named, and the process exits with 128 + the signal number, so `--resume` continues
+    from that step instead of the last periodic checkpoint (or from nothing). A second Ctrl-C stops at once.
+    Handlers are installed only in the main thread (Python allows no other) and restored afterwards."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> Self:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.signum is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
 
 
 def plan_stages(config: TrainConfig) -> list[Stage]:
@@ -233,6 +260,7 @@ class Trainer:
         self.out = Path(config.out)
         self.dist = distributed.setup(config.device)
         self.policy: Policy | None = None
+        self.stop = StopRequest()
         if self.dist.device.type == "cpu":
             torch.set_num_threads(max(1, config.threads))
 
@@ -303,8 +331,9 @@ class Trainer:
                   file=sys.stderr)
         previous: Path | None = None
         try:
-            for i, stage in enumerate(stages):
-                previous = self._run_stage(stage, i, previous, tasks, logger, [s.name for s in stages[:i]])
+            with self.stop:
+                for i, stage in enumerate(stages):
+                    previous = self._run_stage(stage, i, previous, tasks, logger, [s.name for s in stages[:i]])
         finally:
             logger.close()
             distributed.teardown(self.dist)
@@ -430,6 +459,18 @@ class Trainer:
                 ckpt.prune(stage_dir, config.log.keep_last)
             if step == kill_at:
                 os.kill(os.getpid(), signal.SIGKILL)
+            if self.stop.signum is not None:
+                saved = step % config.log.checkpoint_every == 0 or last or improved
+                path = stage_dir / ckpt.FINAL if last else ckpt.step_dir(stage_dir, step)
+                if dist.is_main and not saved:
+                    ckpt.save_checkpoint(path, policy, config, opt, sched, progress)
+                    ckpt.prune(stage_dir, config.log.keep_last)
+                distributed.barrier(dist)
+                if dist.is_main:
+                    bar.close()
+                    print(f"midas train: {signal.Signals(self.stop.signum).name}: saved checkpoint {path} at {stage.name} "
+                          f"step {step}/{stage.steps}; continue with --resume", file=sys.stderr, flush=True)
+                raise SystemExit(128 + self.stop.signum)
         bar.close()
         self.policy = policy
         return stage_dir / ckpt.FINAL
