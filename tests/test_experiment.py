@@ -255,3 +255,24 @@ def test_the_full_scale_report_is_the_papers_table_1_layout(tmp_path: Path) -> N
     assert "| policy | T1 | T2 | T3 | T4 | T5 | T6 | T7 | T9 | T11 | T15 | T16 | T17 | mean |" in l3  # no T12 at L3
     assert f"| policy | T8 | T10 | T13 | T14 | mean |\n|---|---|---|---|---|---|\n| full_a | {' | '.join([half] * 4)} | 50.0 |" in l4
     assert "| paper (reference): MIDAS w/ Pretrain | 97.5 | 41.0 | 1.0 | 97.0 | 59.1 |" in l4
+
+
+def test_list_marks_rows_and_run_prints_its_plan_with_an_estimate(tmp_path: Path) -> None:
+    from midas.experiment import plan_text, row_status
+
+    root, store = tmp_path / "experiments", tmp_path / "store"
+    _tiny_root(root, store)
+    assert row_status("row", root) == "not run"
+    assert "estimate  none yet" in plan_text("row", root)
+    (store / "tiny" / "runs" / "row" / "pretrain").mkdir(parents=True)
+    assert row_status("row", root) == "partial"
+    text = plan_text("row", root)
+    assert "data      2 oracle episodes (2 x 1 tasks, partition train); 0 already in" in text
+    assert "pretrain  2 steps" in text and "finetune  2 steps" in text
+    assert "evaluate  " in text and "1 x " in text
+    (root / "configs" / "twice.yaml").write_text(yaml.safe_dump({"scale": "tiny", "overrides": ["finetune.steps=6"]}))
+    (root / "results" / "twice").mkdir(parents=True)
+    (root / "results" / "twice" / "results.json").write_text("{}")
+    (root / "results" / "twice" / "command.txt").write_text("midas experiment run twice\n# wall time 16.0 min in 1 session(s)\n")
+    assert row_status("twice", root) == "done"
+    assert "estimate  ~8 min from scratch (median of 1 timed rows" in plan_text("row", root)  # 16 min x 4 / 8 steps

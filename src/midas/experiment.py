@@ -179,6 +179,63 @@ def _publish(eval_dir: Path, out: Path) -> None:
             shutil.copytree(eval_dir / name, out / name, dirs_exist_ok=True)
 
 
+def _timed_minutes(name: str, root: Path) -> float | None:
+    """A finished row's total wall time from its committed command.txt, or None."""
+    import re
+
+    path = root / "results" / name / "command.txt"
+    found = re.search(r"# wall time ([\d.]+) min", path.read_text()) if path.is_file() else None
+    return float(found.group(1)) if found else None
+
+
+def estimate_minutes(name: str, root: Path = ROOT) -> tuple[float, int] | None:
+    """(minutes, rows it is based on): the median over finished rows of the same scale of their measured wall
+    time scaled by training steps (this row's / theirs), or None when no row of the scale has been timed. Rough:
+    evaluation and data time do not scale with steps, and a larger policy steps slower."""
+    from midas.train.loop import plan_stages
+
+    scale = scale_of(load_experiment(name, root)[1])
+    steps = sum(st.steps for st in plan_stages(train_config(name, root)))
+    scaled = []
+    for other in experiment_names(root):
+        minutes = _timed_minutes(other, root)
+        if minutes is not None and scale_of(load_experiment(other, root)[1]) == scale:
+            theirs = sum(st.steps for st in plan_stages(train_config(other, root)))
+            scaled.append(minutes * steps / max(theirs, 1))
+    if not scaled:
+        return None
+    scaled.sort()
+    return scaled[len(scaled) // 2], len(scaled)
+
+
+def plan_text(name: str, root: Path = ROOT) -> str:
+    """What `experiment run NAME` will do, printed before it starts: data, every training stage with its steps
+    and whether it is already finished, the evaluation episodes, and an estimate from measured rows."""
+    from midas.data.manifest import read_manifest
+    from midas.evaluate.suites import plan
+    from midas.train.loop import plan_stages
+
+    scale, exp = load_experiment(name, root)
+    config = train_config(name, root)
+    d, e, run = data_section(scale, exp), scale["eval"], Path(config.out)
+    need = d["episodes_per_task"] * len(d["tasks"])
+    have = read_manifest(config.data.path).total if (Path(config.data.path) / "manifest.json").is_file() else 0
+    lines = [f"plan for {name} ({root / scale_of(exp)}.yaml):",
+             (f"  data      {need} oracle episodes ({d['episodes_per_task']} x {len(d['tasks'])} tasks, partition "
+              f"{d['partition']}); {min(have, need)} already in {config.data.path}")]
+    for st in plan_stages(config):
+        done = " (finished)" if (run / st.name / "final" / "model.safetensors").exists() else ""
+        lines.append(f"  {st.name:<9s} {st.steps} steps at batch {config.optim.batch_size}{done}")
+    partition = exp.get("suite", e["partition"])
+    tasks = None if exp.get("suite") else e.get("tasks", d["tasks"])
+    cells, items = plan(partition, tasks, e["episodes_per_task"], 0, 0)
+    lines.append(f"  evaluate  {len(items)} episodes ({e['episodes_per_task']} x {len(cells)} task-levels, {partition})")
+    est = estimate_minutes(name, root)
+    lines.append(f"  estimate  ~{est[0]:.0f} min from scratch (median of {est[1]} timed rows of this scale, scaled by "
+                 "training steps)" if est else "  estimate  none yet: no row of this scale has a measured wall time")
+    return "\n".join(lines)
+
+
 def run_experiment(name: str, root: Path = ROOT) -> Path:
     """Generate (or reuse) the shared data, train with the row's overrides, evaluate, write results; each step
     resumes from what an earlier session left in the run folder (evaluation from its episode log)."""
@@ -192,6 +249,7 @@ def run_experiment(name: str, root: Path = ROOT) -> Path:
     d = data_section(scale, exp)
     run = Path(config.out)
     stages = plan_stages(config)
+    print(plan_text(name, root), flush=True)
     clock = StageClock(run / WALL_TIMES)
     print(f"=== {name}: data ({config.data.path}) ===", flush=True)
     with clock.timing(lambda: "data"):
@@ -438,10 +496,19 @@ def run_experiments(names: list[str], root: Path = ROOT) -> list[Path]:
     return [run_experiment(name, root) for name in names]
 
 
+def row_status(name: str, root: Path = ROOT) -> str:
+    """"done" (published results), "partial" (a run folder with something in it, e.g. an interrupted run that
+    `experiment run` resumes) or "not run"."""
+    if (root / "results" / name / "results.json").is_file():
+        return "done"
+    run = experiment_store(name, root) / "runs" / name
+    return "partial" if run.is_dir() and any(run.iterdir()) else "not run"
+
+
 def _list_line(name: str) -> str:
     exp = load_experiment(name)[1]
     scale = "" if scale_of(exp) == DEFAULT_SCALE else f"[{scale_of(exp)}] "
-    return f"{name:<24s}{scale}{exp.get('description', '')}"
+    return f"{name:<24s}{row_status(name):<9s}{scale}{exp.get('description', '')}"
 
 
 def add_experiment_commands(sub: argparse._SubParsersAction) -> None:
@@ -452,7 +519,7 @@ def add_experiment_commands(sub: argparse._SubParsersAction) -> None:
     r = add_verb(esub, "run", "data -> train -> evaluate experiments, one after another (resumable)")
     r.add_argument("names", nargs="+", metavar="name", help="experiments to run, in this order")
     r.set_defaults(func=lambda a: (run_experiments(a.names), 0)[1])
-    ls = add_verb(esub, "list", "the available experiments")
+    ls = add_verb(esub, "list", "the available experiments, each marked done / partial / not run")
     ls.set_defaults(func=lambda a: (print("\n".join(_list_line(n) for n in experiment_names())), 0)[1])
     rep = add_verb(esub, "report", "all finished experiments side by side (report.md, report_<scale>.md)")
     rep.set_defaults(func=lambda a: (reports(), 0)[1])
