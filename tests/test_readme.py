@@ -40,13 +40,13 @@ log: {tensorboard: false, progress: false, eval_every: 1, checkpoint_every: 1}
 
 def readme_commands() -> list[str]:
     text = (REPO / "README.md").read_text()
-    blocks = re.findall(r"```bash\n(.*?)```", text, re.S)
+    blocks = re.findall(r"```bash\n(.*?)```", text, re.DOTALL)
     lines = [ln.split("  #")[0].strip() for b in blocks for ln in b.splitlines()]
     return [ln.replace(".venv/bin/", "") for ln in lines if ln]
 
 
 def readme_python() -> list[str]:
-    return re.findall(r"```python\n(.*?)```", (REPO / "README.md").read_text(), re.S)
+    return re.findall(r"```python\n(.*?)```", (REPO / "README.md").read_text(), re.DOTALL)
 
 
 @pytest.mark.slow
