@@ -136,12 +136,7 @@ def run(args: argparse.Namespace) -> None:
             torch.manual_seed(0)
             policy = Policy(cfg.policy).to(device).train()
             params = [p for p in policy.parameters() if p.requires_grad]
-            try:  # the trainer's optimizer where this checkout has one (fused AdamW), else what it used
-                from midas.train.loop import make_optimizer
-
-                opt = make_optimizer(params, cfg, device)
-            except ImportError:
-                opt = torch.optim.AdamW(params, lr=cfg.optim.lr)
+            opt = torch.optim.AdamW(params, lr=cfg.optim.lr)
             resolved = "fp32" if isinstance(_autocast(cfg, device), contextlib.nullcontext) else "bf16"
             times: list[float] = []
             waits: list[float] = []

@@ -107,32 +107,3 @@ def test_two_step_pretraining_keeps_only_object_encoder(data, tmp_path):
     assert not torch.equal(start.decoder.blocks[0].attn.q.weight, first.decoder.blocks[0].attn.q.weight)
     assert not torch.equal(start.heads[0][0].weight, first.heads[0][0].weight)
 
-
-def test_fused_adamw_makes_the_same_update_as_the_reference_kernel():
-    """The trainer's fused AdamW is a speed choice only: after a few steps with a schedule-like lr change the
-    parameters match the for-loop kernel's to float rounding, so resumed runs and old results stay comparable."""
-    import torch
-
-    from midas.train.config import TrainConfig
-    from midas.train.loop import make_optimizer
-
-    config = TrainConfig()
-    config.optim.weight_decay = 0.01
-    torch.manual_seed(0)
-    ref = [torch.nn.Parameter(torch.randn(33, 17)), torch.nn.Parameter(torch.randn(5))]
-    fused = [torch.nn.Parameter(p.detach().clone()) for p in ref]
-    start = [p.detach().clone() for p in ref]
-    opt_ref = torch.optim.AdamW(ref, lr=config.optim.lr, betas=config.optim.betas, weight_decay=0.01)
-    opt_fused = make_optimizer(fused, config, torch.device("cpu"))
-    assert opt_fused.param_groups[0]["fused"]
-    for step in range(5):
-        grads = [torch.randn_like(p) for p in ref]
-        for opt, params in ((opt_ref, ref), (opt_fused, fused)):
-            for p, g in zip(params, grads):
-                p.grad = g.clone()
-            for group in opt.param_groups:
-                group["lr"] = config.optim.lr * (step + 1)
-            opt.step()
-    for a, b, a0 in zip(ref, fused, start):
-        assert (a - a0).abs().max() > 1e-3  # the parameters moved
-        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-7)

@@ -23,7 +23,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator, Self, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 import torch
@@ -70,7 +70,7 @@ class StopRequest:
         self.signum: int | None = None
         self._previous: dict[int, Any] = {}
 
-    def __enter__(self) -> Self:
+    def __enter__(self) -> "StopRequest":
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGTERM, signal.SIGINT):
                 self._previous[sig] = signal.signal(sig, self._handle)
@@ -151,14 +151,6 @@ def lr_lambda(steps: int, warmup_fraction: float, lr: float, min_lr: float):
         return floor + (1.0 - floor) * 0.5 * (1.0 + math.cos(math.pi * progress))
 
     return f
-
-
-def make_optimizer(params: list[torch.nn.Parameter], config: TrainConfig, device: torch.device) -> torch.optim.AdamW:
-    """AdamW with the fused kernel (one pass over all parameters) on CPU and CUDA: the default for-loop kernel
-    cost 70 ms of a 2M step and 330 ms of a 20M step on a 2-core CPU, the fused one 15-20 and 71
-    (benchmarks/train_speed.py); the update is the same to float rounding (tests/test_train_loop.py)."""
-    return torch.optim.AdamW(params, lr=config.optim.lr, betas=config.optim.betas,
-                             weight_decay=config.optim.weight_decay, fused=device.type in ("cpu", "cuda"))
 
 
 def _canonical_task(name: str) -> str:
@@ -360,7 +352,8 @@ class Trainer:
 
         policy = self._build_policy(stage, previous, index).to(dist.device)
         params = [p for p in policy.parameters() if p.requires_grad]
-        opt = make_optimizer(params, config, dist.device)
+        opt = torch.optim.AdamW(params, lr=config.optim.lr, betas=config.optim.betas,
+                                weight_decay=config.optim.weight_decay)
         sched = torch.optim.lr_scheduler.LambdaLR(
             opt, lr_lambda(stage.steps, config.optim.warmup_fraction, config.optim.lr, config.optim.min_lr))
         progress = ckpt.Progress(stage.name)
