@@ -1,11 +1,12 @@
 """Which floating-point precision a run trains in: `precision: auto` picks bf16 only where bf16 is fast.
 
-Why measure instead of assuming: bf16 autocast is a 2-3x win on CPUs with native bf16 matmuls (Intel AMX,
-AVX512-BF16) and on GPUs, but a CPU without them (e.g. an AVX2-only AMD EPYC) emulates every bf16 matmul: on
-such a 2-core VM a 320x384 @ 384x1536 product took 283 ms in bf16 against 2.6 ms in fp32, so the same 2M
-config trained 25x slower (1.6 vs 40 trajectories/s, `benchmarks/train_speed.py`, docs/training.md). The CPU capability string does not tell
-the two apart reliably, so `auto` times one small matmul in each precision, once per process, and keeps bf16
-only if it is faster. The choice never changes what is learned beyond rounding; it is printed at start."""
+Why measure instead of assuming: bf16 autocast helps on GPUs and on CPUs with native bf16 matmuls (Intel AMX,
+AVX512-BF16; 1.3x for a 20M step on the project's AMX machine), but a CPU without them (e.g. an AVX2-only AMD
+EPYC) emulates every bf16 matmul: on such a 2-core VM a 320x384 @ 384x1536 product took 283 ms in bf16 against
+2.6 ms in fp32, and the same 2M config trained 25x slower (1.6 vs 40 trajectories/s; benchmarks/train_speed.py,
+docs/training.md). The CPU capability string does not tell the two apart reliably, so `auto` times one small
+matmul in each precision, once per process, and keeps bf16 only if it is faster. The choice never changes what
+is learned beyond rounding; it is printed at start."""
 
 from __future__ import annotations
 
