@@ -8,6 +8,7 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 import yaml
@@ -110,6 +111,10 @@ def test_results_of_another_checkpoint_are_refused(layout: Path, capsys: pytest.
 
 
 COMMITTED = Path(__file__).resolve().parents[1] / "checkpoints" / "midas-2M-full"
+RELEASED_ACTION = {  # T1 visual_manipulation, L1, seed EVAL_SEED_BASE, first step
+    "pose0_position": [0.64, 0.09], "pose0_rotation": [0.0, 0.0, 0.0, 1.0],
+    "pose1_position": [0.49, -0.18], "pose1_rotation": [0.0, 0.0, 0.16, 0.96],
+}
 
 
 @pytest.mark.skipif(not (COMMITTED / "model.safetensors").is_file(), reason="no released checkpoint in this checkout")
@@ -132,3 +137,7 @@ def test_the_committed_release_loads_and_acts_on_a_fixed_observation() -> None:
         env.close()
     assert set(actions[0]) >= {"pose0_position", "pose1_position"}
     assert all(torch.equal(torch.as_tensor(actions[0][k]), torch.as_tensor(actions[1][k])) for k in actions[0])
+    # The action the released weights chose at release time (bins decode to exact grid values): a changed
+    # checkpoint, prompt LM package, observation pipeline or decoding shows up here.
+    for key, value in RELEASED_ACTION.items():
+        np.testing.assert_allclose(actions[0][key], value, atol=1e-6, err_msg=key)
