@@ -8,7 +8,8 @@
 speed does not depend on the weights); when midas.policy cannot build one the script times the random policy and
 says so.
 
-The projection uses each task's measured CPU seconds per episode (the worker's process time, env plus its share of
+It also prints how the worker's CPU time splits between the policy's calls and the simulator (the episode
+records' `policy_cpu_seconds`). The projection uses each task's measured CPU seconds per episode (the worker's process time, env plus its share of
 each batched policy call), weighted by how many levels evaluate it, so other jobs on a shared machine do not
 inflate it; wall-clock figures are printed beside it. Tasks the benchmark does not implement yet are charged the
 mean of the implemented ones (printed as an assumption)."""
@@ -90,6 +91,10 @@ def main() -> int:
     for t in sorted(sec, key=TASK_NUMBERS.__getitem__):
         print(f"T{TASK_NUMBERS[t]:<3d}{t:<28s}{statistics.mean(steps_task[t]):>6.1f}{sec[t]:>9.3f}"
               f"{statistics.mean(wall_task[t]):>10.3f}{1 / sec[t]:>18.2f}")  # fmt: skip
+    policy_cpu = sum(e.get("policy_cpu_seconds", 0.0) for e in one["episodes"])
+    total_cpu = sum(e["cpu_seconds"] for e in one["episodes"])
+    print(f"CPU time split (1 worker): policy {100 * policy_cpu / total_cpu:.0f}%, simulator and runner "
+          f"{100 * (1 - policy_cpu / total_cpu):.0f}%")
     print(f"1 worker : {1 / statistics.mean(sec.values()):.2f} episodes/s per worker from CPU time (task mean); "
           f"{one['timing']['episodes_per_second']:.2f} episodes/s wall including worker start")  # fmt: skip
     print(f"2 workers: {two['timing']['episodes_per_second']:.2f} episodes/s wall; scaling x{scaling:.2f} "

@@ -43,7 +43,7 @@ def _run(out: Path, stop_after: int | None = None, **kw: object) -> dict:
 
 
 def _no_times(results: dict) -> list[dict]:
-    return [{k: v for k, v in r.items() if k not in ("seconds", "cpu_seconds")} for r in results["episodes"]]
+    return [{k: v for k, v in r.items() if k not in ("seconds", "cpu_seconds", "policy_cpu_seconds")} for r in results["episodes"]]
 
 
 @pytest.fixture(scope="module")

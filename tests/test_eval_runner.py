@@ -4,6 +4,7 @@ oracle/random ceiling and floor. Workers are kept at <= 2 (the test machine has 
 from __future__ import annotations
 
 import os
+import time
 
 import pytest
 
@@ -47,7 +48,7 @@ class DiesOnOneSeed(RaisesOnSomeSeeds):
 
 
 def _no_times(results: dict) -> list[dict]:
-    return [{k: v for k, v in r.items() if k not in ("seconds", "cpu_seconds")} for r in results["episodes"]]
+    return [{k: v for k, v in r.items() if k not in ("seconds", "cpu_seconds", "policy_cpu_seconds")} for r in results["episodes"]]
 
 
 def test_seed_base_matches_the_benchmark() -> None:
@@ -145,3 +146,20 @@ def test_new_tasks_suite_reports_missing_tasks() -> None:
 def test_unbuildable_policy_is_a_clear_error(tmp_path) -> None:
     with pytest.raises(FileNotFoundError, match="neither 'oracle', 'random'"):
         evaluate(str(tmp_path / "nope"), "L1", "T1", episodes_per_task=1, workers=0, progress=False)
+
+
+class BurnsCpu(RaisesOnSomeSeeds):
+    """Spends ~20 ms of CPU in every act, so the policy's share of an episode's CPU time is known to be large."""
+
+    def act(self, obs: dict) -> dict:
+        end = time.process_time() + 0.02
+        while time.process_time() < end:
+            pass
+        return self.inner.act(obs)
+
+
+def test_episodes_record_the_policys_share_of_their_cpu_time() -> None:
+    res = evaluate(BurnsCpu, "L1", "T1", episodes_per_task=2, workers=0, envs_per_worker=1, seed_base=31, progress=False)
+    for e in res["episodes"]:
+        assert e["steps"] >= 1
+        assert 0.02 * e["steps"] <= e["policy_cpu_seconds"] <= e["cpu_seconds"]

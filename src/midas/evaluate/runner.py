@@ -53,12 +53,16 @@ class _Slot:
     steps: int = 0
     seconds: float = 0.0
     cpu_seconds: float = 0.0
+    policy_cpu_seconds: float = 0.0
     frames: list[dict] = field(default_factory=list)
 
-    def charge(self, spent: tuple[float, float], share: int = 1) -> None:
-        """Add (wall, CPU) seconds, split evenly over the `share` episodes that were served together."""
+    def charge(self, spent: tuple[float, float], share: int = 1, policy: bool = False) -> None:
+        """Add (wall, CPU) seconds, split evenly over the `share` episodes that were served together; `policy`
+        marks the policy's calls, so a run can say how its CPU time splits between policy and simulator."""
         self.seconds += spent[0] / share
         self.cpu_seconds += spent[1] / share
+        if policy:
+            self.policy_cpu_seconds += spent[1] / share
 
 
 def _now() -> tuple[float, float]:
@@ -70,11 +74,12 @@ def _elapsed(since: tuple[float, float]) -> tuple[float, float]:
 
 
 def episode_record(item: EvalItem, outcome: str, reason: str, steps: int = 0, step_limit: int = 0, seconds: float = 0.0,
-                   cpu_seconds: float = 0.0, video: str = "") -> dict:
+                   cpu_seconds: float = 0.0, video: str = "", policy_cpu_seconds: float = 0.0) -> dict:
     """The per-episode row of results.json. `outcome` is one of success, task failure, step limit, terminated,
     no action, error, worker crashed; `reason` says more (the traceback summary for errors). `seconds` is wall
     time and `cpu_seconds` this worker's CPU time (env plus its share of each batched policy call): on a shared
-    machine the second is the one that predicts run time."""
+    machine the second is the one that predicts run time; `policy_cpu_seconds` is the policy's part of it (the rest
+    is the simulator and the runner)."""
     return {
         "group": item.group,
         "level": item.level,
@@ -90,6 +95,7 @@ def episode_record(item: EvalItem, outcome: str, reason: str, steps: int = 0, st
         "step_limit": step_limit,
         "seconds": round(seconds, 4),
         "cpu_seconds": round(cpu_seconds, 4),
+        "policy_cpu_seconds": round(policy_cpu_seconds, 4),
         "video": video,
     }
 
@@ -166,7 +172,8 @@ def run_job(policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Pa
                 video = _write_video(slot, outcome, video_dir)
             except Exception as err:  # noqa: BLE001 - a broken GIF must not turn a result into an error
                 reason = f"{reason}; video not written: {error_summary(err)}"
-        emit(episode_record(slot.item, outcome, reason, slot.steps, slot.step_limit, slot.seconds, slot.cpu_seconds, video))
+        emit(episode_record(slot.item, outcome, reason, slot.steps, slot.step_limit, slot.seconds, slot.cpu_seconds, video,
+                            slot.policy_cpu_seconds))
         slot.obs = None
 
     def fail_live(reason: str) -> None:
@@ -185,7 +192,7 @@ def run_job(policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Pa
         return
     spent = _elapsed(t0)
     for s in slots:
-        s.charge(spent, len(slots))
+        s.charge(spent, len(slots), policy=True)
 
     while any(s.obs is not None for s in slots):
         live = [s for s in slots if s.obs is not None]
@@ -202,7 +209,7 @@ def run_job(policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Pa
         for slot, action in zip(slots, actions):
             if slot.obs is None:
                 continue
-            slot.charge(spent, len(live))
+            slot.charge(spent, len(live), policy=True)
             if isinstance(action, ActionError):
                 finish(slot, "error", action.reason)
                 continue
