@@ -26,9 +26,8 @@ FINETUNE_STEPS = 2250
 EVAL_EPISODES = 50
 BATCH = 16
 # The policy `midas experiment release full_midas_pretrain` publishes, measured on all 42 task-levels with few
-# episodes each so the demo stays within 15 minutes on 2 cores. A random-weights 2M policy (every episode runs to its
-# step cap) took 18 s for 8 task-levels x 4 episodes with 2 workers (0.13 s of CPU per episode; building each
-# task-level's envs costs more than its episodes): about 1.5 min for 42 x 10.
+# episodes each so the demo stays near 15 minutes on 2 cores: 42 x 10 episodes took 32 s of a clean-clone
+# `make demo` (2026-12-16, 2 workers).
 RELEASED = Path("checkpoints/midas-2M-full")
 RELEASED_PAPER_ROW = "MIDAS w/ Pretrain"
 RELEASED_EPISODES = 10

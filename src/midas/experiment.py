@@ -164,9 +164,22 @@ class StageClock:
         return f"wall time {sum(seconds.values()) / 60:.1f} min in {self.data['sessions']} session(s): {parts} min"
 
 
+def _stage_done(run: Path, stage: str) -> bool:
+    return (run / stage / "final" / "model.safetensors").exists()
+
+
 def _current_stage(run: Path, stages: list) -> str:
     """The training stage running now: the first without a final checkpoint."""
-    return next((s.name for s in stages if not (run / s.name / "final" / "model.safetensors").exists()), stages[-1].name)
+    return next((s.name for s in stages if not _stage_done(run, s.name)), stages[-1].name)
+
+
+def _eval_target(scale: dict, exp: dict) -> tuple[str, list[str] | str | None]:
+    """(partition, tasks) a row is evaluated on: its own suite if it names one, else the scale's evaluation
+    partition over the scale's `eval.tasks` (default: the tasks it trained on)."""
+    if exp.get("suite"):
+        return exp["suite"], None
+    e = scale["eval"]
+    return e["partition"], e.get("tasks", data_section(scale, exp)["tasks"])
 
 
 def _publish(eval_dir: Path, out: Path) -> None:
@@ -224,10 +237,9 @@ def plan_text(name: str, root: Path = ROOT) -> str:
              (f"  data      {need} oracle episodes ({d['episodes_per_task']} x {len(d['tasks'])} tasks, partition "
               f"{d['partition']}); {min(have, need)} already in {config.data.path}")]
     for st in plan_stages(config):
-        done = " (finished)" if (run / st.name / "final" / "model.safetensors").exists() else ""
+        done = " (finished)" if _stage_done(run, st.name) else ""
         lines.append(f"  {st.name:<9s} {st.steps} steps at batch {config.optim.batch_size}{done}")
-    partition = exp.get("suite", e["partition"])
-    tasks = None if exp.get("suite") else e.get("tasks", d["tasks"])
+    partition, tasks = _eval_target(scale, exp)
     cells, items = plan(partition, tasks, e["episodes_per_task"], 0, 0)
     lines.append(f"  evaluate  {len(items)} episodes ({e['episodes_per_task']} x {len(cells)} task-levels, {partition})")
     est = estimate_minutes(name, root)
@@ -256,14 +268,15 @@ def run_experiment(name: str, root: Path = ROOT) -> Path:
         generate(config.data.path, partition=d["partition"], tasks=d["tasks"], episodes_per_task=d["episodes_per_task"], workers=d["workers"])
     print(f"=== {name}: train ({run}) ===", flush=True)
     final = run / stages[-1].name / "final"
-    if not (final / "model.safetensors").exists():
+    if not _stage_done(run, stages[-1].name):
         with clock.timing(lambda: _current_stage(run, stages)):
             final = Path(train(config, resume=True))
     e = scale["eval"]
     print(f"=== {name}: evaluate ({run / 'eval'}) ===", flush=True)
     with clock.timing(lambda: "evaluate"):
-        evaluate(str(final), partition=exp.get("suite", e["partition"]), tasks=None if exp.get("suite") else e.get("tasks", d["tasks"]),
-                 episodes_per_task=e["episodes_per_task"], workers=e["workers"], out=run / "eval", videos_per_task=e["videos_per_task"])  # fmt: skip
+        partition, tasks = _eval_target(scale, exp)
+        evaluate(str(final), partition=partition, tasks=tasks, episodes_per_task=e["episodes_per_task"],
+                 workers=e["workers"], out=run / "eval", videos_per_task=e["videos_per_task"])
     out = root / "results" / name
     _publish(run / "eval", out)
     where = f" (store {store_dir(scale_of(exp), scale, root)})" if "store" in scale else ""

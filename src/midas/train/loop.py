@@ -12,7 +12,6 @@ Output layout: <out>/<stage>/{step_XXXXXXXX, best, final}/, <out>/metrics.jsonl,
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import functools
 import json
 import math
@@ -191,6 +190,7 @@ def check_dataset(config: TrainConfig) -> list[str]:
 
 
 def _autocast(config: TrainConfig, device: torch.device) -> contextlib.AbstractContextManager:
+    """The autocast context of `config.precision` on `device`, for callers outside a Trainer (benchmarks)."""
     return autocast(resolve_precision(config.precision, device), device)
 
 
@@ -255,6 +255,8 @@ class Trainer:
         self.stop = StopRequest()
         if self.dist.device.type == "cpu":
             torch.set_num_threads(max(1, config.threads))
+        # Resolved once: `auto` times a matmul on first use, and the choice must not change within a run.
+        self.precision = resolve_precision(config.precision, self.dist.device)
 
     # ------------------------------------------------------------------------------------------- setup
 
@@ -318,8 +320,7 @@ class Trainer:
         if self.dist.is_main:
             print(f"midas train: {len(tasks)} tasks, effective batch {o.batch_size} = {self._micro_batch()} per "
                   f"micro-batch x {o.grad_accum} accumulation x {self.dist.world_size} ranks, "
-                  f"device {self.dist.device}, "
-                  f"{describe(config.precision, resolve_precision(config.precision, self.dist.device), self.dist.device)}",
+                  f"device {self.dist.device}, {describe(config.precision, self.precision, self.dist.device)}",
                   file=sys.stderr)
         previous: Path | None = None
         try:
@@ -402,7 +403,7 @@ class Trainer:
                 wait_s += time.perf_counter() - t0
                 progress.batch_in_epoch += 1
                 sync = micro_i == accum - 1 or not dist.enabled
-                with (contextlib.nullcontext() if sync else model.no_sync()), _autocast(config, dist.device):
+                with (contextlib.nullcontext() if sync else model.no_sync()), autocast(self.precision, dist.device):
                     loss = model(batch, attention=stage.attention).loss / accum
                 loss.backward()
                 total += loss.detach()
@@ -481,7 +482,7 @@ class Trainer:
         total = torch.zeros((), device=self.dist.device)
         n = 0
         for batch in self._loader(ds, batches, collator):
-            with _autocast(self.config, self.dist.device):
+            with autocast(self.precision, self.dist.device):
                 total += model(batch.to(self.dist.device), attention=stage.attention).loss.float()
             n += 1
         return float(distributed.all_reduce_mean(total / max(n, 1), self.dist))
