@@ -79,15 +79,18 @@ def test_deprecated_spellings_still_parse_with_a_warning(capsys):
     assert "--seed-base is deprecated; use --seed" in err
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["data", "generate", "--out", "{tmp}/d", "--tasks", "T99"], "midas data generate: error: unknown task 'T99'"),
-    (["data", "info", "{tmp}/nothing"], "midas data info: error: "),
-    (["bench", "run", "--tasks", "T1,nope"], "midas bench run: error: unknown task 'nope'"),
-    (["eval", "--policy", "oracle", "--partition", "L7", "--out", "{tmp}/e"], "midas eval: error: unknown partition"),
-    (["train"], "midas train: error: --config FILE is required"),
+@pytest.mark.parametrize("argv, message, code", [
+    (["data", "generate", "--out", "{tmp}/d", "--tasks", "T99"], "midas data generate: error: unknown task 'T99'", 2),
+    (["data", "info", "{tmp}/nothing"], "midas data info: error: ", 3),
+    (["bench", "run", "--tasks", "T1,nope"], "midas bench run: error: unknown task 'nope'", 2),
+    (["eval", "--policy", "oracle", "--partition", "L7", "--out", "{tmp}/e"], "midas eval: error: unknown partition",
+     2),
+    (["train"], "midas train: error: --config FILE is required", 2),
 ])
-def test_bad_input_is_one_line_on_stderr_with_exit_2(tmp_path, capsys, argv, message):
-    assert main([a.format(tmp=tmp_path) for a in argv]) == 2
+def test_expected_failures_are_one_line_on_stderr_with_the_code_of_their_kind(tmp_path, capsys, argv, message,
+                                                                                code):
+    """2 = bad input, 3 = missing or damaged data (midas.errors)."""
+    assert main([a.format(tmp=tmp_path) for a in argv]) == code
     out, err = capsys.readouterr()
     assert err.strip().startswith(message) and len(err.strip().splitlines()) == 1, err
     assert "Traceback" not in out + err
@@ -109,3 +112,18 @@ def test_train_print_config_lists_every_field(capsys):
     printed = yaml.safe_load(capsys.readouterr().out)
     assert printed["seed"] == 3 and printed["optim"]["lr"] == 0.01
     assert {"data", "policy", "optim", "pretrain", "finetune", "log"} <= set(printed)
+
+
+def test_debug_shows_the_traceback_that_the_one_line_hides(tmp_path):
+    with pytest.raises(Exception, match="no manifest"):
+        main(["--debug", "data", "info", str(tmp_path / "nothing")])
+
+
+def test_a_full_disk_is_an_environment_failure_naming_the_file():
+    import errno
+
+    from midas.errors import describe, exit_code
+
+    err = OSError(errno.ENOSPC, "No space left on device", "/runs/x/metrics.jsonl")
+    assert exit_code(err) == 5 and "disk full writing /runs/x/metrics.jsonl" in describe(err)
+    assert exit_code(RuntimeError("a bug")) is None

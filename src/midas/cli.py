@@ -21,6 +21,7 @@ from midas.cli_common import (
     deprecated,
     fail,
 )
+from midas.errors import describe, exit_code
 
 
 def _bench_list(args: argparse.Namespace) -> int:
@@ -132,6 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="midas", description="MIDAS policies and the midas benchmark",
                                      formatter_class=Formatter)
     parser.add_argument("--version", action="version", version=f"midas {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of any error (exit codes: "
+                        "midas.errors)")
     sub = parser.add_subparsers(dest="cmd", required=True, metavar="VERB")
     _bench_parser(sub)
     for module, hook in (
@@ -147,22 +150,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _user_error(err: BaseException) -> bool:
-    """Bad input (a wrong name, a missing folder, an unusable dataset or checkpoint), not a bug: one line, no
-    traceback. DatasetError is matched only if its module was loaded, so this costs no import."""
-    dataset_error = getattr(sys.modules.get("midas.data.format"), "DatasetError", None)
-    return isinstance(err, (ValueError, FileNotFoundError, NotADirectoryError)) or (
-        dataset_error is not None and isinstance(err, dataset_error))
-
-
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except Exception as err:
-        if not _user_error(err):
+        code = exit_code(err)
+        if code is None or args.debug:
             raise
-        return fail(args, err)
+        print(f"{getattr(args, 'prog', 'midas')}: error: {describe(err)}", file=sys.stderr)
+        return code
     except KeyboardInterrupt:
         print(f"{getattr(args, 'prog', 'midas')}: interrupted", file=sys.stderr)
         return 130

@@ -3,8 +3,8 @@
 `--tasks` (a comma list, or `all`), `--episodes-per-task`, `--seed` (the first seed), `--out` (the output folder),
 `--videos N`, `--workers`, `--quiet`; help shows every default. Older spellings (`--episodes`, `--seed-base`,
 `--video DIR`, ...) still parse, hidden from the help, with a one-line warning, so existing scripts keep running.
-Errors a user can fix are printed as `midas <verb>: error: <what is wrong>` with exit code 2, the style argparse
-uses for a bad flag. Imports nothing heavy: building the parser must stay instant."""
+Errors a user can fix are printed as `midas <verb>: error: <what is wrong>`, with the exit code of their kind
+(midas.errors: 2 for bad input, the code argparse uses for a bad flag). Imports nothing heavy: building the parser must stay instant."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-BAD_INPUT = 2  # the exit code of argparse's own usage errors, used for every error a user can fix
+from midas.errors import BAD_INPUT
+
 
 
 class Formatter(argparse.ArgumentDefaultsHelpFormatter):

@@ -21,6 +21,7 @@ import numpy as np
 
 from midas.data.objects import VIEWS
 from midas.data.sample import ACTION_KEYS
+from midas.errors import DamagedError
 
 SCHEMA_VERSION = 1
 FORMAT_NAME = "midas-trajectories"
@@ -42,8 +43,9 @@ def group_name(i: int) -> str:
     return f"traj_{i:06d}"
 
 
-class DatasetError(RuntimeError):
-    """A dataset folder or shard is missing, truncated, corrupted or of another schema; the message names it."""
+class DatasetError(DamagedError, RuntimeError):
+    """A dataset folder or shard is missing, truncated, corrupted or of another schema; the message names it.
+    Exit code 3 (midas.errors)."""
 
 
 @dataclass

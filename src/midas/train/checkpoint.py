@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
+from midas.errors import DamagedError
 from midas.policy.model import Policy
 from midas.train.config import TrainConfig, config_diff
 
@@ -33,8 +34,9 @@ FINAL, BEST = "final", "best"
 STATE_JSON, STATE_TENSORS, CONFIG_JSON = "trainer_state.json", "trainer_state.safetensors", "train_config.json"
 
 
-class CheckpointError(ValueError):
-    """A checkpoint cannot be used for the requested run (other config, missing files); the message says why."""
+class CheckpointError(DamagedError, ValueError):
+    """A checkpoint cannot be used for the requested run (other config, missing or damaged files); the message
+    says why. Exit code 3 (midas.errors); a ValueError too for callers that already catch it."""
 
 
 @dataclass
