@@ -77,6 +77,18 @@ def test_bad_actions_raise_clear_errors(env):
         env.step(dict(good, pose1_position=np.array([np.nan, 0.0], np.float32)))
     with pytest.raises(ValueError, match="missing"):
         env.step({"pose0_position": good["pose0_position"]})
+    with pytest.raises(ValueError, match=r"pose1_rotation.*\[0\.0, 0\.0, 0\.0, 0\.0\] is not a rotation"):
+        env.step(dict(good, pose1_rotation=np.zeros(4, np.float32)))
+    with pytest.raises(ValueError, match=r"pose0_rotation.*is not a rotation"):
+        env.step(dict(good, pose0_rotation=np.array([0.0, 0.0, 0.0, 0.05], np.float32)))
+
+
+def test_a_non_unit_rotation_is_taken_as_its_direction(env):
+    """VIMA's decoded quaternions are not unit (w = 1 decodes to 0.96): they must run, and give finite poses."""
+    env.reset(seed=0)
+    action = dict(random_action(env, np.random.default_rng(1)), pose1_rotation=np.array([0, 0, 0.16, 0.96], np.float32))
+    obs, *_ = env.step(action)
+    assert env.observation_space.contains(obs)
 
 
 def test_clip_actions_clips_instead_of_raising():

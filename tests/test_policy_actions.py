@@ -54,10 +54,36 @@ def test_vima_grid_mismatch_is_reproduced():
 
 def test_decode_then_encode_returns_the_same_bins():
     tok = ActionTokenizer(action_dims=12)
-    bins = torch.stack([torch.randint(0, n, (300,)) for n in tok.bins], dim=-1)
-    bins[:, 5] = torch.randint(25, 50, (300,))  # keep w >= 0 so canonicalisation does not flip the sign
-    bins[:, 11] = torch.randint(25, 50, (300,))
+    gen = torch.Generator().manual_seed(0)  # fixed: a draw of only near-zero quaternion bins decodes to identity
+    bins = torch.stack([torch.randint(0, n, (300,), generator=gen) for n in tok.bins], dim=-1)
+    bins[:, 5] = torch.randint(25, 50, (300,), generator=gen)  # keep w >= 0 so canonicalisation does not flip
+    bins[:, 11] = torch.randint(25, 50, (300,), generator=gen)
     assert torch.equal(tok.encode(tok.decode(bins)), bins)
+
+
+def test_every_place_rotation_decode_is_a_rotation_and_only_degenerate_ones_change():
+    """All 50 x 50 (z, w) bin pairs: VIMA's value q = 2 * bin / 50 - 1 where that has a direction, identity where
+    it does not (bins 25, 25 -> (0, 0, 0, 0), which put NaN into pybullet)."""
+    tok = ActionTokenizer()
+    z, w = torch.meshgrid(torch.arange(50), torch.arange(50), indexing="ij")
+    bins = torch.zeros(2500, 6, dtype=torch.long)
+    bins[:, 4], bins[:, 5] = z.reshape(-1), w.reshape(-1)
+    rot = tok.decode(bins)["pose1_rotation"]
+    vima = np.zeros((2500, 4), np.float32)
+    vima[:, 2:] = 2.0 * (bins[:, 4:].numpy().astype(np.float32) / 50) - 1.0
+    short = np.linalg.norm(vima, axis=1) < 0.1
+    assert short.sum() == 21 and short[25 * 50 + 25]  # z, w in 0.04 * {-2..2} but not (+-2, +-2); (0, 0) is one
+    np.testing.assert_array_equal(rot[~short], vima[~short])
+    np.testing.assert_array_equal(rot[short], np.tile([0, 0, 0, 1], (21, 1)))
+    assert (np.linalg.norm(rot, axis=1) >= 0.1).all()
+
+
+def test_a_degenerate_pick_rotation_decodes_to_identity_in_12_dims():
+    tok = ActionTokenizer(action_dims=12)
+    bins = torch.tensor([[10, 20, 25, 25, 25, 25, 10, 20, 25, 25, 26, 49]])
+    out = tok.decode(bins)
+    np.testing.assert_array_equal(out["pose0_rotation"][0], [0, 0, 0, 1])
+    np.testing.assert_allclose(out["pose1_rotation"][0], [0, 0, 0.04, 0.96], atol=1e-6)
 
 
 def test_q_and_minus_q_give_the_same_tokens():

@@ -22,6 +22,7 @@ from midas.bench.partitions import resolve_partition, task_kwargs
 from midas.bench.tasks import Scene, make_task, resolve_task
 from midas.bench.tasks.base import SamplingError
 from midas.bench.world import World
+from midas.data.sample import MIN_QUATERNION_NORM, is_rotation
 
 ACTION_KEYS = ("pose0_position", "pose0_rotation", "pose1_position", "pose1_rotation")
 BONUS_STEPS = 2
@@ -175,7 +176,12 @@ class MidasEnv(gym.Env):
         return {"rgb": rgb, "segm": segm, "ee": END_EFFECTORS[self.task.end_effector]}
 
     def _validate(self, action: dict) -> dict[str, np.ndarray]:
-        """Shape, finiteness and bounds of every key; a clear ValueError (or clipping when asked)."""
+        """Shape, finiteness and bounds of every key; a clear ValueError (or clipping when asked).
+
+        Rotations are not normalised here but taken as q / |q|, as VIMA-Bench takes them (it hands them to
+        pybullet unchanged, and VIMA's decoded w = 1 is 0.96); so a valid action reaches the simulator exactly
+        as given. A quaternion too short to have a direction (`is_rotation`: norm below MIN_QUATERNION_NORM,
+        e.g. all zeros) would put NaN into pybullet, and is refused."""
         if not isinstance(action, dict):
             raise ValueError(f"action must be a dict with keys {ACTION_KEYS}, got {type(action).__name__}")
         missing = [k for k in ACTION_KEYS if k not in action]
@@ -197,6 +203,11 @@ class MidasEnv(gym.Env):
                         f"low={low.tolist()} high={high.tolist()} (pass clip_actions=True to clip)"
                     )
                 value = np.clip(value, low, high)
+            if key.endswith("rotation") and not is_rotation(value):
+                raise ValueError(
+                    f"action[{key!r}] = {np.round(value, 4).tolist()} is not a rotation: a quaternion (x, y, z, w) "
+                    f"needs a norm of at least {MIN_QUATERNION_NORM} (identity is [0, 0, 0, 1])"
+                )
             out[key] = value
         return out
 

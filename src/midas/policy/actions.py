@@ -17,7 +17,7 @@ from typing import Mapping, Sequence
 import numpy as np
 import torch
 
-from midas.data.sample import ACTION_KEYS
+from midas.data.sample import ACTION_KEYS, is_rotation
 
 POSITION_BINS = (50, 100)  # x, y
 ROTATION_BINS = 50  # per quaternion component
@@ -104,7 +104,12 @@ class ActionTokenizer:
 
     def decode(self, tokens: torch.Tensor | np.ndarray) -> dict[str, np.ndarray]:
         """tokens (..., D) -> ACTION_KEYS -> float32 (..., 2) / (..., 4). Untokenised numbers take their
-        constant VIMA-Bench values (pick rotation identity, place quaternion x, y = 0)."""
+        constant VIMA-Bench values (pick rotation identity, place quaternion x, y = 0).
+
+        Decoded quaternions are VIMA's grid values, not normalised (the env takes q as q / |q|). Bins that
+        decode to no rotation at all (`is_rotation`: e.g. z, w bins 25, 25 -> (0, 0, 0, 0), which the env
+        refuses) decode to the identity instead: "no turn" is the safe reading of "no direction", and an
+        action the env accepts keeps a rollout going. Every other decode is VIMA's value, unchanged."""
         tok = torch.as_tensor(tokens).long().cpu().numpy()
         lead = tok.shape[:-1]
         out = {
@@ -122,4 +127,6 @@ class ActionTokenizer:
             else:
                 value = np.clip(2.0 * u - 1.0, -1.0, 1.0)
             out[dim.key][..., dim.index] = value
+        for key in ("pose0_rotation", "pose1_rotation"):
+            out[key][~is_rotation(out[key])] = IDENTITY_QUATERNION
         return out
