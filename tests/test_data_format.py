@@ -187,13 +187,15 @@ def test_truncated_shard_is_named(dataset, tmp_path):
     root = str(tmp_path / "d")
     _damaged_copy(dataset[0], root)
     path = os.path.join(root, "shard-000-00001.h5")
+    ds = TrajectoryDataset(root)  # opened while intact ...
     os.truncate(path, os.path.getsize(path) // 2)
     problems = validate_dataset(root)
     assert len(problems) == 1 and problems[0].shard == "shard-000-00001.h5" and "truncated" in problems[0].message
-    ds = TrajectoryDataset(root)
-    ds[0]  # other shards still read
+    ds[0]  # ... other shards still read
     with pytest.raises(DatasetError, match="shard-000-00001.h5"):
         ds[4]
+    with pytest.raises(DatasetError, match=r"shard shard-000-00001.h5 is \d+ bytes on disk.*truncated.*rerun"):
+        TrajectoryDataset(root)  # opening a damaged dataset fails at once, before any epoch
 
 
 def test_corrupted_shard_is_named(dataset, tmp_path):

@@ -6,6 +6,7 @@ import glob
 import json
 import os
 import pickle
+import re
 import shutil
 
 import h5py
@@ -15,7 +16,14 @@ from PIL import Image
 
 from midas.data.objects import extract_objects
 from midas.data.reader import TrajectoryDataset
-from midas.data.safe_pickle import Placeholder, UnsafePickleError, load_file, loads, to_plain
+from midas.data.safe_pickle import (
+    BlockedCallError,
+    Placeholder,
+    UnsafePickleError,
+    load_file,
+    loads,
+    to_plain,
+)
 from midas.data.validate import validate_dataset
 from midas.data.vima_import import import_vima
 
@@ -109,12 +117,19 @@ def test_task_aliases_and_meta(imported):
 
 def test_restricted_unpickler_neutralises_reduce(tmp_path):
     marker = tmp_path / "pwned"
-    obj = loads(pickle.dumps({"a": _Evil(str(marker)), "b": [1, 2]}))
+    with pytest.raises(BlockedCallError, match=r"blocked callable (posix|os)\.system"):
+        loads(pickle.dumps({"a": _Evil(str(marker)), "b": [1, 2]}))  # refused wherever it appears
     assert not marker.exists()
-    assert isinstance(obj["a"], Placeholder) and obj["a"].qualname() in ("posix.system", "os.system")
-    assert obj["a"].args == (f"touch {marker}",)
-    for payload in (b"cbuiltins\neval\n(S'1+1'\ntR.", b"csubprocess\nPopen\n((S'true'\nltR."):
-        assert isinstance(loads(payload), Placeholder)
+    for payload, name in ((b"cbuiltins\neval\n(S'1+1'\ntR.", "builtins.eval"),
+                          (b"csubprocess\nPopen\n((S'true'\nltR.", "subprocess.Popen")):
+        with pytest.raises(BlockedCallError, match=f"blocked callable {name}"):
+            loads(payload)
+    path = tmp_path / "evil.pkl"
+    path.write_bytes(pickle.dumps([_Evil(str(marker))]))
+    with pytest.raises(BlockedCallError, match=f"{path}: blocked callable"):
+        load_file(str(path))  # the refusal names the file
+    ok = loads(b"cvimasim.tasks.X\nEnum\n(S'red'\ntR.")  # the released data's own classes are only recorded
+    assert isinstance(ok, Placeholder) and to_plain(ok) == "red"
     with pytest.raises(pickle.UnpicklingError):
         loads(b"\x80\x04\x95")  # truncated
     with pytest.raises(UnsafePickleError):
@@ -159,18 +174,19 @@ def test_malformed_trajectories_are_skipped_and_reported(tmp_path):
     report = import_vima(str(src), out)
     assert not marker.exists()
     reasons = {s.source: s.reason for s in report.skipped}
-    assert sorted(reasons) == ["rotate/000001", "rotate/000002", "rotate/000003", "rotate/000005",
+    assert sorted(reasons) == ["rotate/000001", "rotate/000002", "rotate/000003", "rotate/000004", "rotate/000005",
                                "stack_blocks/000000"]
     assert "action.pkl missing" in reasons["rotate/000001"]
     assert "trajectory.pkl unreadable" in reasons["rotate/000002"]
-    assert "does not hold a dict" in reasons["rotate/000003"]
+    assert re.search(r"trajectory.pkl refused: blocked callable (posix|os)\.system", reasons["rotate/000003"])
+    assert re.search(r"obs.pkl refused: blocked callable (posix|os)\.system", reasons["rotate/000004"])
     assert "1.jpg" in reasons["rotate/000005"] and "unknown task" in reasons["stack_blocks/000000"]
-    assert report.imported == 3
+    assert report.imported == 2
     ds = TrajectoryDataset(out)
-    assert sorted(ds.record(i).task for i in range(3)) == ["rotate", "rotate", "same_texture"]
+    assert sorted(ds.record(i).task for i in range(2)) == ["rotate", "same_texture"]
     # Resume: nothing imported twice; a repaired trajectory is picked up.
     shutil.rmtree(src / "rotate" / "000001")
     _copy_traj(src / "rotate" / "000001")
     again = import_vima(str(src), out)
-    assert again.imported == 1 and again.already_present == 3 and len(again.skipped) == 4
-    assert len(TrajectoryDataset(out)) == 4 and validate_dataset(out) == []
+    assert again.imported == 1 and again.already_present == 2 and len(again.skipped) == 5
+    assert len(TrajectoryDataset(out)) == 3 and validate_dataset(out) == []

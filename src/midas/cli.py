@@ -46,6 +46,10 @@ def _bench_run(args: argparse.Namespace) -> int:
 
     if not args.tasks:
         return fail(args, "--tasks is required, e.g. --tasks T1,T3 (`midas bench list` shows them)")
+    if args.episodes_per_task < 1:
+        return fail(args, f"--episodes-per-task must be >= 1, got {args.episodes_per_task}")
+    if args.videos < 0:
+        return fail(args, f"--videos must be >= 0, got {args.videos}")
     tasks = list(dict.fromkeys(resolve_task(t) for t in args.tasks))  # every name checked before the first episode
     partition, _ = resolve_suite(args.partition)  # a level, or a suite (icl, new) at its level's settings
     start = EVAL_SEED_BASE if args.seed is None else args.seed

@@ -30,11 +30,15 @@ def _generate(args: argparse.Namespace) -> int:
 
 def _import_vima(args: argparse.Namespace) -> int:
     from midas.data.vima_import import import_vima
+    from midas.errors import MidasError
 
     if args.quiet:
         quiet_progress_bars()
     report = import_vima(args.src, args.out, workers=args.workers, shard_size=args.shard_size)
     print(report)
+    if report.skipped:  # the per-trajectory reasons are in the report above; the exit code says "fell short"
+        raise MidasError(f"{len(report.skipped)} trajectories or folders skipped (reasons listed above); fix or "
+                         f"remove them and rerun: the {report.imported + report.already_present} imported are kept")
     return 0
 
 
@@ -48,7 +52,7 @@ def _info(args: argparse.Namespace) -> int:
 def _validate(args: argparse.Namespace) -> int:
     from midas.data.validate import validate_dataset
 
-    problems = validate_dataset(args.dir, checksums=not args.no_checksums)
+    problems = validate_dataset(args.dir, checksums=not args.no_checksums, deep=args.deep)
     for p in problems:
         print(p)
     errors = [p for p in problems if p.severity == "error"]
@@ -97,7 +101,10 @@ def add_data_commands(subparsers: argparse._SubParsersAction) -> None:
 
     v = add_verb(verbs, "validate", "checksums, schema and readability; exit 1 if invalid")
     v.add_argument("dir", help="dataset folder")
-    v.add_argument("--no-checksums", action="store_true", help="skip the sha256 pass")
+    depth = v.add_mutually_exclusive_group()
+    depth.add_argument("--no-checksums", action="store_true", help="skip the sha256 pass (sizes and schema only)")
+    depth.add_argument("--deep", action="store_true", help="also decode every dataset, verifying its fletcher32 "
+                       "chunk checksums (reads the whole dataset)")
     v.set_defaults(func=_validate)
 
     s = add_verb(verbs, "show", "one trajectory as a GIF (front | top, prompt above)")

@@ -16,8 +16,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from midas.data.format import Episode
+from midas.data.manifest import Manifest, write_manifest
 from midas.data.parallel import WorkerContext, open_output, resolve, run_workers
 from midas.data.seeds import CHUNK_EPISODES, SEED_INFLATION, TRAIN_SEED_BASE, check_train_seed
+from midas.errors import ConfigError
 
 DEFAULT_ENV_FACTORY = "midas.bench.env:make_env"
 _RESUME_KEYS = ("kind", "partition", "seed_base", "chunk_episodes", "seed_inflation")
@@ -37,6 +39,7 @@ class Unit:
     seed_stop: int
     done: int  # already stored
     next_seed: int
+    skip: tuple[int, ...] = ()  # stored seeds at or after next_seed (a repair restarts below them)
 
 
 @dataclass
@@ -48,11 +51,13 @@ class GenerateReport:
     seconds: float = 0.0
     per_worker_episodes_per_s: list[float] = field(default_factory=list)
     shortfalls: list[str] = field(default_factory=list)  # units whose seed range ran out
+    repaired: list[str] = field(default_factory=list)  # damaged shards dropped and made again
 
     def __str__(self) -> str:
         rate = self.generated / self.seconds if self.seconds else 0.0
         lines = [f"{self.out}: {self.generated} new episodes ({self.already_present} already present), "
                  f"{self.failed_attempts} failed attempts, {self.seconds:.0f} s, {rate:.2f} episodes/s"]
+        lines += [f"repaired: {r}" for r in self.repaired]
         lines += [f"shortfall: {s}" for s in self.shortfalls]
         return "\n".join(lines)
 
@@ -88,8 +93,12 @@ def resolve_tasks(partition: str, tasks: Sequence[str] | None) -> tuple[str, lis
 
 
 def plan_units(tasks: Sequence[str], episodes_per_task: int, seed_base: int, stored: dict[str, list[int]],
-               chunk_episodes: int = CHUNK_EPISODES) -> list[Unit]:
-    """All units with work left, in (task, chunk) order. `stored` maps task -> seeds already in the dataset."""
+               chunk_episodes: int = CHUNK_EPISODES, lost: dict[str, list[int]] | None = None) -> list[Unit]:
+    """All units with work left, in (task, chunk) order. `stored` maps task -> seeds already in the dataset,
+    `lost` task -> seeds of trajectories dropped with a damaged shard. A unit continues after its largest stored
+    seed, or, when it lost seeds, from the smallest of them, skipping the stored ones: the seeds before it
+    still fail or are stored, so the unit makes exactly the lost trajectories again (the env is deterministic)
+    and the repaired dataset equals one that was never damaged."""
     width = chunk_episodes * SEED_INFLATION
     n_chunks = math.ceil(episodes_per_task / chunk_episodes)
     check_train_seed(seed_base)
@@ -101,8 +110,11 @@ def plan_units(tasks: Sequence[str], episodes_per_task: int, seed_base: int, sto
             lo, hi = seed_base + c * width, seed_base + (c + 1) * width
             target = min(chunk_episodes, episodes_per_task - c * chunk_episodes)
             mine = seeds[(seeds >= lo) & (seeds < hi)]
+            gone = sorted(set(s for s in (lost or {}).get(task, []) if lo <= s < hi) - set(mine.tolist()))
             if len(mine) < target:
-                units.append(Unit(task, c, target, lo, hi, len(mine), int(mine[-1]) + 1 if len(mine) else lo))
+                start = gone[0] if gone else int(mine[-1]) + 1 if len(mine) else lo
+                units.append(Unit(task, c, target, lo, hi, len(mine), start,
+                                  tuple(int(s) for s in mine if s >= start)))
     return units
 
 
@@ -145,10 +157,13 @@ def generate_worker(payload: dict, ctx: WorkerContext) -> dict:
     t0, made, failed, shortfalls = time.monotonic(), 0, 0, []
     try:
         for u in (Unit(**d) for d in payload["units"]):
-            done, seed = u.done, u.next_seed
+            done, seed, skip = u.done, u.next_seed, set(u.skip)
             while done < u.target and seed < u.seed_stop:
                 if ctx.orphaned():
                     raise SystemExit("parent gone")
+                if seed in skip:
+                    seed += 1
+                    continue
                 if u.task not in envs:
                     envs[u.task] = factory(u.task, payload["partition"], **payload["env_kwargs"])
                 try:
@@ -183,6 +198,14 @@ def _compatible(old: dict, new: dict) -> str | None:
     return None
 
 
+def _merge(old: dict, new: dict) -> dict:
+    """The origin of a folder a rerun extends: every task asked so far (in first-asked order) and the largest
+    per-task target, so a rerun for fewer tasks or episodes (a no-op) does not rewrite what the folder holds.
+    The manifest's counts say how many each task has."""
+    tasks = list(dict.fromkeys([*old.get("tasks", []), *new["tasks"]]))
+    return dict(new, tasks=tasks, episodes_per_task=max(int(old.get("episodes_per_task", 0)), new["episodes_per_task"]))
+
+
 def generate(out: str, partition: str = "train", tasks: Sequence[str] | None = None, episodes_per_task: int = 1000,
              workers: int = 1, seed_offset: int = 0, shard_size: int = 256, env_factory: str = DEFAULT_ENV_FACTORY,
              env_kwargs: dict | None = None, chunk_episodes: int = CHUNK_EPISODES) -> GenerateReport:
@@ -191,21 +214,21 @@ def generate(out: str, partition: str = "train", tasks: Sequence[str] | None = N
     seed_offset + (unit range); they must stay below EVAL_SEED_BASE. chunk_episodes sets the unit size (a
     resume must use the same). `tasks`: names, aliases or T-numbers, or None / ["all"] for the partition's
     tasks; they are resolved (and a bad one refused) before the output folder is created."""
-    if episodes_per_task < 1 or workers < 1 or chunk_episodes < 1:
-        raise ValueError("episodes_per_task, workers and chunk_episodes must be >= 1")
+    for name, value in (("episodes_per_task", episodes_per_task), ("workers", workers), ("shard_size", shard_size),
+                        ("chunk_episodes", chunk_episodes)):
+        if value < 1:
+            raise ConfigError(f"{name} must be >= 1, got {value}")
     partition, task_list = resolve_tasks(partition, tasks)
     seed_base = TRAIN_SEED_BASE + seed_offset
     origin = {"kind": "generate", "partition": partition, "seed_base": seed_base, "chunk_episodes": chunk_episodes,
               "seed_inflation": SEED_INFLATION, "env_factory": env_factory, "tasks": task_list,
               "episodes_per_task": episodes_per_task}
-    output = open_output(out, origin, _compatible)
+    plan_units(task_list, episodes_per_task, seed_base, {}, chunk_episodes)  # the seed range, before a folder exists
+    output = open_output(out, origin, _compatible, _merge)
     try:
-        stored: dict[str, list[int]] = {}
-        for s in output.manifest.shards:
-            for t in s.trajectories:
-                stored.setdefault(t.task, []).append(t.seed)
-        units = plan_units(task_list, episodes_per_task, seed_base, stored, chunk_episodes)
-        report = GenerateReport(out, already_present=output.manifest.total)
+        units = plan_units(task_list, episodes_per_task, seed_base, _stored(output.manifest), chunk_episodes,
+                           output.manifest.lost)
+        report = GenerateReport(out, already_present=output.manifest.total, repaired=output.repaired)
         todo = sum(u.target - u.done for u in units)
         if not units:
             return report
@@ -221,6 +244,19 @@ def generate(out: str, partition: str = "train", tasks: Sequence[str] | None = N
             report.failed_attempts += r["failed"]
             report.shortfalls += r["shortfalls"]
             report.per_worker_episodes_per_s.append(r["episodes"] / r["seconds"] if r["seconds"] else 0.0)
+        if output.manifest.lost:  # lost seeds now stored again are repaired; the rest wait for the next run
+            stored = _stored(output.manifest)
+            output.manifest.lost = {t: left for t, seeds in output.manifest.lost.items()
+                                    if (left := sorted(set(seeds) - set(stored.get(t, []))))}
+            write_manifest(out, output.manifest)
         return report
     finally:
         output.close()
+
+
+def _stored(manifest: Manifest) -> dict[str, list[int]]:
+    stored: dict[str, list[int]] = {}
+    for s in manifest.shards:
+        for t in s.trajectories:
+            stored.setdefault(t.task, []).append(t.seed)
+    return stored

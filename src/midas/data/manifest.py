@@ -36,6 +36,10 @@ class Manifest:
     origin: dict[str, Any]
     shards: list[ShardInfo] = field(default_factory=list)
     created: str = field(default_factory=lambda: time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+    # task -> seeds of generated trajectories whose shard was found damaged and dropped (`drop_damaged`): kept
+    # in the manifest until generation has made them again, so a repair interrupted by a crash still restores
+    # exactly those seeds instead of new ones.
+    lost: dict[str, list[int]] = field(default_factory=dict)
 
     @property
     def counts(self) -> dict[str, int]:
@@ -60,6 +64,7 @@ class Manifest:
             "counts": counts,
             "total": self.total,
             "shards": [s.to_json() for s in self.shards],
+            **({"lost": self.lost} if self.lost else {}),
         }
 
 
@@ -94,7 +99,8 @@ def read_manifest(root: str | os.PathLike) -> Manifest:
         raise DatasetError(f"{path}: schema_version {d.get('schema_version')!r}, this code reads {SCHEMA_VERSION}")
     try:
         shards = [ShardInfo.from_json(s) for s in d["shards"]]
-        return Manifest(origin=dict(d["origin"]), shards=shards, created=str(d["created"]))
+        lost = {str(k): [int(x) for x in v] for k, v in (d.get("lost") or {}).items()}
+        return Manifest(origin=dict(d["origin"]), shards=shards, created=str(d["created"]), lost=lost)
     except (KeyError, TypeError, ValueError) as exc:
         raise DatasetError(f"{path}: malformed manifest: {exc!r}") from exc
 
@@ -139,3 +145,42 @@ def reconcile(root: str, manifest: Manifest, log: Any = print) -> Manifest:
         manifest.shards.sort(key=lambda s: s.name)
         write_manifest(root, manifest)
     return manifest
+
+
+# How to repair any damaged shard: generation (and import) drop damaged shards and make their trajectories again.
+REPAIR = "rerun the `midas data generate` (or `import-vima`) that made the folder to make its trajectories again"
+
+
+def shard_damage(root: str, shard: ShardInfo) -> str | None:
+    """Why a listed shard cannot be used, from the cheap checks (present, of the listed size), or None. One stat
+    per shard, so every writer and reader can afford it for the whole dataset; a flipped byte needs the sha256
+    (`midas data validate`)."""
+    try:
+        size = os.path.getsize(os.path.join(root, shard.name))
+    except FileNotFoundError:
+        return "missing"
+    if size != shard.bytes:
+        return f"{size} bytes on disk, manifest says {shard.bytes} (truncated or replaced)"
+    return None
+
+
+def drop_damaged(root: str, manifest: Manifest, log: Any = print) -> list[str]:
+    """Take the listed shards that fail `shard_damage` out of the manifest, delete what is left of them and
+    record their trajectories' seeds in `manifest.lost`, so that the rerun of the same generate (or import)
+    makes exactly them again. Returns one line per dropped shard; the caller writes the manifest."""
+    dropped, kept = [], []
+    for shard in manifest.shards:
+        why = shard_damage(root, shard)
+        if why is None:
+            kept.append(shard)
+            continue
+        path = os.path.join(root, shard.name)
+        if os.path.exists(path):
+            os.remove(path)
+        for t in shard.trajectories:
+            manifest.lost.setdefault(t.task, []).append(t.seed)
+        line = f"shard {shard.name} is {why}: its {shard.n_trajectories} trajectories are made again"
+        log(f"repair: {line}")
+        dropped.append(line)
+    manifest.shards = kept
+    return dropped

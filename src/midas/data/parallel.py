@@ -15,6 +15,7 @@ import importlib
 import multiprocessing as mp
 import os
 import queue
+import signal
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -22,9 +23,20 @@ from typing import Any, Callable, Iterator
 
 from tqdm import tqdm
 
-from midas.data.format import SHARD_RE, DatasetError, Episode, ShardInfo, shard_name
-from midas.data.manifest import Manifest, read_manifest, reconcile, write_manifest
+from midas.data.format import SHARD_RE, Episode, ShardInfo, shard_name
+from midas.data.manifest import Manifest, drop_damaged, read_manifest, reconcile, write_manifest
 from midas.data.writer import ShardWriter
+from midas.errors import (
+    BAD_INPUT,
+    DAMAGED,
+    ENVIRONMENT,
+    ConfigError,
+    DamagedError,
+    EnvironmentFault,
+    MidasError,
+    describe,
+    exit_code,
+)
 
 LOCK_NAME = ".lock"
 ORPHAN_WAIT_S = 300.0  # an orphaned worker finishes at most its current episode before it notices
@@ -62,36 +74,45 @@ class Output:
     root: str
     manifest: Manifest
     lock_fd: int
+    repaired: list[str] = field(default_factory=list)  # damaged shards dropped on opening (`drop_damaged`)
 
     def close(self) -> None:
         os.close(self.lock_fd)
 
 
-def open_output(root: str, origin: dict[str, Any], compatible: Callable[[dict, dict], str | None]) -> Output:
-    """Lock the folder, wait out orphaned workers, clean up after an interruption and load (or start) the
-    manifest. `compatible(old_origin, new_origin)` returns why a resume is refused, or None."""
+def open_output(root: str, origin: dict[str, Any], compatible: Callable[[dict, dict], str | None],
+                merge: Callable[[dict, dict], dict] = lambda old, new: new) -> Output:
+    """Lock the folder, wait out orphaned workers, clean up after an interruption, drop damaged shards (missing
+    or of the wrong size: the caller makes their trajectories again) and load (or start) the manifest.
+    `compatible(old_origin, new_origin)` returns why a resume is refused, or None (then ConfigError, exit 2);
+    `merge(old, new)` is the origin to record, so a rerun that asks for less does not rewrite what the folder
+    holds. Another run holding the lock, or a worker of an earlier run that stays alive, is EnvironmentFault."""
     os.makedirs(root, exist_ok=True)
     fd = _flock(os.path.join(root, LOCK_NAME), blocking=False)
     if fd is None:
-        raise RuntimeError(f"{root} is being written by another run (lock {LOCK_NAME} held)")
+        raise EnvironmentFault(f"{root} is being written by another run (it holds {os.path.join(root, LOCK_NAME)}); "
+                               "wait for it to finish, or stop it and rerun: finished shards are kept")
     try:
         for name in sorted(os.listdir(root)):
             if name.startswith(".worker-") and name.endswith(".lock"):
                 wfd = _flock(os.path.join(root, name), blocking=True, timeout=ORPHAN_WAIT_S)
                 if wfd is None:
-                    raise RuntimeError(f"{root}/{name}: a worker of an earlier run is still alive")
+                    raise EnvironmentFault(f"{os.path.join(root, name)}: a worker of an earlier run is still alive "
+                                           f"after {ORPHAN_WAIT_S:.0f} s; stop it and rerun")
                 os.close(wfd)
         if os.path.exists(os.path.join(root, "manifest.json")):
             manifest = read_manifest(root)
             why = compatible(manifest.origin, origin)
             if why:
-                raise DatasetError(f"{root}: cannot resume: {why}")
+                raise ConfigError(f"{root}: cannot resume: {why}; rerun with the folder's settings or use another "
+                                  "--out")
+            manifest.origin = merge(manifest.origin, origin)
         else:
             manifest = Manifest(origin=origin)
-        manifest.origin = origin
         reconcile(root, manifest, log=tqdm.write)
+        repaired = drop_damaged(root, manifest, log=tqdm.write)
         write_manifest(root, manifest)
-        return Output(root, manifest, fd)
+        return Output(root, manifest, fd, repaired)
     except BaseException:
         os.close(fd)
         raise
@@ -150,7 +171,8 @@ class WorkerContext:
 def _worker_main(root: str, worker: int, fn_ref: str, payload: Any, shard_size: int, q: Any, parent: int) -> None:
     lock = _flock(os.path.join(root, f".worker-{worker}.lock"), blocking=True, timeout=ORPHAN_WAIT_S)
     if lock is None:
-        q.put(("error", worker, "could not take the worker lock"))
+        q.put(("fault", worker, ENVIRONMENT, f"could not take {os.path.join(root, f'.worker-{worker}.lock')} within "
+                                             f"{ORPHAN_WAIT_S:.0f} s (a worker of an earlier run is still alive)"))
         return
     orphaned = lambda: os.getppid() != parent  # noqa: E731
     sink = ShardSink(root, worker, shard_size, q.put, orphaned)
@@ -160,9 +182,10 @@ def _worker_main(root: str, worker: int, fn_ref: str, payload: Any, shard_size: 
         q.put(("done", worker, result))
     except SystemExit:
         sink.abort()
-    except BaseException:
+    except BaseException as exc:
         sink.abort()
-        q.put(("error", worker, traceback.format_exc()))
+        code = exit_code(exc)  # an expected failure (a full disk, ...) goes up as its one line; a bug as traceback
+        q.put(("fault", worker, code, describe(exc)) if code is not None else ("error", worker, traceback.format_exc()))
     finally:
         os.close(lock)
 
@@ -176,18 +199,21 @@ class RunResult:
 
 def run_workers(out: Output, fn_ref: str, payloads: list[Any], total: int, desc: str, shard_size: int) -> RunResult:
     """Run `fn_ref(payload, ctx)` in one spawned process per payload; returns their results once all are done.
-    Raises RuntimeError listing failed workers (their published shards stay in the manifest)."""
+    A worker that raised an expected failure (disk full, ...) or died without reporting (SIGKILL, the OOM
+    killer) makes this raise that failure in one line (EnvironmentFault for a dead worker); a worker that hit a
+    bug, RuntimeError with its traceback. Either way the others finish first and every published shard stays in
+    the manifest, so rerunning the same command resumes."""
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
     procs = {w: ctx.Process(target=_worker_main, args=(out.root, w, fn_ref, p, shard_size, q, os.getpid()),
                             daemon=True) for w, p in enumerate(payloads)}
     for p in procs.values():
         p.start()
-    res, errors, pending, last_write = RunResult(), {}, set(procs), 0.0
+    res, errors, faults, pending, last_write = RunResult(), {}, {}, set(procs), 0.0
     dirty = False
     bar = tqdm(total=total, desc=desc, unit="ep", smoothing=0.05, dynamic_ncols=True)
     try:
-        for msg in _messages(q, procs, pending, errors):
+        for msg in _messages(q, procs, pending, faults):
             kind = msg[0]
             if kind == "shard":
                 out.manifest.shards.append(ShardInfo.from_json(msg[1]))
@@ -203,6 +229,9 @@ def run_workers(out: Output, fn_ref: str, payloads: list[Any], total: int, desc:
             elif kind == "error":
                 errors[msg[1]] = msg[2]
                 pending.discard(msg[1])
+            elif kind == "fault":
+                faults[msg[1]] = (msg[2], msg[3])
+                pending.discard(msg[1])
             else:
                 res.messages.append(msg)
             if dirty and time.monotonic() - last_write > MANIFEST_INTERVAL_S:
@@ -217,12 +246,30 @@ def run_workers(out: Output, fn_ref: str, payloads: list[Any], total: int, desc:
         write_manifest(out.root, out.manifest)
     if errors:
         raise RuntimeError("; ".join(f"worker {w} failed:\n{tb}" for w, tb in sorted(errors.items())))
+    if faults:
+        code = max(c for c, _ in faults.values())
+        what = "; ".join(f"worker {w}: {line}" for w, (_, line) in sorted(faults.items()))
+        raise _FAULTS.get(code, MidasError)(f"{what} (in {out.root}; finished shards are kept, rerun the same "
+                                            "command to resume)")
     return res
 
 
-def _messages(q: Any, procs: dict[int, Any], pending: set[int], errors: dict[int, str]) -> Iterator[tuple]:
+_FAULTS: dict[int, type[MidasError]] = {ENVIRONMENT: EnvironmentFault, BAD_INPUT: ConfigError, DAMAGED: DamagedError}
+
+
+def _death(exitcode: int) -> str:
+    if exitcode < 0:
+        try:
+            return f"killed by {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"killed by signal {-exitcode}"
+    return f"exited with code {exitcode}"
+
+
+def _messages(q: Any, procs: dict[int, Any], pending: set[int],
+              faults: dict[int, tuple[int, str]]) -> Iterator[tuple]:
     """Yield worker messages until every worker reported done or error; a worker that died silently (killed,
-    segfault) becomes an error once its queued messages are drained."""
+    segfault) becomes an environment fault once its queued messages are drained."""
     dead_since: dict[int, float] = {}
     while pending:
         try:
@@ -234,5 +281,6 @@ def _messages(q: Any, procs: dict[int, Any], pending: set[int], errors: dict[int
             if procs[w].exitcode is not None:
                 dead_since.setdefault(w, time.monotonic())
                 if time.monotonic() - dead_since[w] > 2.0:
-                    errors[w] = f"exited with code {procs[w].exitcode} without reporting"
+                    faults[w] = (ENVIRONMENT, f"process {procs[w].pid} {_death(procs[w].exitcode)} without reporting "
+                                              "(out of memory? killed by hand?)")
                     pending.discard(w)

@@ -19,7 +19,7 @@ import torch
 from torch.utils.data import Dataset, IterableDataset, Subset, get_worker_info
 
 from midas.data.format import ACTION_DIMS, DatasetError, TrajectoryRecord
-from midas.data.manifest import read_manifest
+from midas.data.manifest import REPAIR, read_manifest, shard_damage
 from midas.data.objects import VIEWS, ObjectView
 from midas.data.sample import ACTION_KEYS, PromptAssetObjects, Sample
 
@@ -146,6 +146,10 @@ def _entries(root: str, tasks: Sequence[str] | None, split: str | None, val_frac
     if split is not None and split not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS} or None, not {split!r}")
     manifest = read_manifest(root)
+    for s in manifest.shards:  # the cheap checks, one stat per shard: damage shows now, not mid-epoch
+        damage = shard_damage(root, s)
+        if damage:
+            raise DatasetError(f"{root}: shard {s.name} is {damage}; {REPAIR}")
     known = set(manifest.counts)
     if tasks is not None:
         unknown = sorted(set(tasks) - known)

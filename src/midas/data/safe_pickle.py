@@ -3,9 +3,12 @@
 A pickle is a program: REDUCE calls whatever callable `find_class` returned. The released trajectories reference
 modules that are not installed (`vimasim`, `omegaconf`) and callables such as `functools.partial`, and a hostile
 file could reference `os.system`. So `find_class` here resolves only a short allow-list of constructors that
-build plain data (numpy arrays and dtypes, a few builtins), and maps every other global to an inert
-`Placeholder` subclass that only records what it was given. `to_plain` then turns the placeholders whose
-content is recoverable (OmegaConf containers, enums, named tuples) into plain Python values."""
+build plain data (numpy arrays and dtypes, a few builtins), maps the globals of the packages the released data
+is made of (`RECORDABLE`: OmegaConf, VIMA's simulator, `functools.partial`, `typing`) to an inert `Placeholder`
+subclass that only records what it was given, and refuses every other global wherever it appears (`os.system`,
+`builtins.eval`, ...): such a reference has no business in trajectory data, and recording it would let its
+argument pass for data (a one-argument placeholder reads back as that argument). `to_plain` then turns the
+placeholders whose content is recoverable (OmegaConf containers, enums, named tuples) into plain Python values."""
 
 from __future__ import annotations
 
@@ -147,12 +150,28 @@ for _mod in ("numpy.core.numeric", "numpy._core.numeric"):
     _ALLOWED[(_mod, "_frombuffer")] = _frombuffer
 
 
+# Globals recorded as placeholders: module prefixes (with the dot) and exact names. Everything else is blocked.
+RECORDABLE_PREFIXES = ("omegaconf.", "vimasim.", "vima_bench.", "vima.")
+RECORDABLE_NAMES = frozenset({"functools.partial", "typing.Any"})
+
+
+class BlockedCallError(UnsafePickleError):
+    """The pickle references a global outside the allow-list and the recordable packages (e.g. os.system)."""
+
+
 class RestrictedUnpickler(pickle.Unpickler):
-    """Unpickler whose globals are the allow-list above or inert placeholders; persistent ids are refused."""
+    """Unpickler whose globals are the allow-list above or inert placeholders of the recordable packages; any
+    other global, and persistent ids, are refused."""
 
     def find_class(self, module: str, name: str) -> Any:
         allowed = _ALLOWED.get((module, name))
-        return allowed if allowed is not None else placeholder_type(module, name)
+        if allowed is not None:
+            return allowed
+        qual = f"{module}.{name}"
+        if qual in RECORDABLE_NAMES or qual.startswith(RECORDABLE_PREFIXES):
+            return placeholder_type(module, name)
+        raise BlockedCallError(f"blocked callable {qual} (only numpy, builtin containers, OmegaConf and VIMA's "
+                               "own classes may appear in VIMA data)")
 
     def persistent_load(self, pid: Any) -> Any:
         raise UnsafePickleError(f"persistent id {pid!r} refused")
@@ -169,12 +188,17 @@ def loads(data: bytes) -> Any:
 
 
 def load_file(path: str) -> Any:
-    """Unpickle a file with the restricted unpickler, refusing absurd sizes before reading."""
+    """Unpickle a file with the restricted unpickler, refusing absurd sizes before reading. A refusal names
+    the file: UnsafePickleError (BlockedCallError for a blocked global) with the path in front."""
     size = os.path.getsize(path)
     if size > MAX_PICKLE_BYTES:
         raise UnsafePickleError(f"{path}: {size} bytes exceeds the {MAX_PICKLE_BYTES}-byte limit")
     with open(path, "rb") as fh:
-        return loads(fh.read())
+        data = fh.read()
+    try:
+        return loads(data)
+    except UnsafePickleError as exc:
+        raise type(exc)(f"{path}: {exc}") from exc
 
 
 # Named tuples whose field names the released data relies on; other argument-only placeholders become lists.

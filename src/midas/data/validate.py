@@ -1,5 +1,12 @@
 """Check a dataset folder before training: every shard present, of the listed size and checksum, and every
-trajectory group readable with consistent shapes. Problems name the shard so a bad file can be regenerated."""
+trajectory group readable with consistent shapes. Problems name the shard so a bad file can be regenerated.
+
+Three depths, each including the one before: the cheap checks (`checksums=False`: shards present, of the listed
+size, holding the listed groups with the listed shapes; what training runs by default), the shard sha256
+against the manifest (default of `midas data validate`; the only check that sees a flipped byte in an HDF5
+attribute such as a prompt, which has no checksum of its own), and `deep=True`, which also decodes every
+dataset so gzip and the fletcher32 checksum of every chunk are verified (it also catches a shard whose manifest
+sha256 was taken after the damage, e.g. one adopted by resume)."""
 
 from __future__ import annotations
 
@@ -19,7 +26,7 @@ from midas.data.format import (
     DatasetError,
     ShardInfo,
 )
-from midas.data.manifest import read_manifest
+from midas.data.manifest import REPAIR, read_manifest, shard_damage
 from midas.data.objects import CROP_SIZE, VIEWS
 from midas.data.writer import sha256_file
 
@@ -37,8 +44,10 @@ class Problem:
         return f"{self.severity}: {where}{self.message}"
 
 
-def validate_dataset(root: str | os.PathLike, checksums: bool = True) -> list[Problem]:
-    """All problems found (empty list = valid). checksums=False skips the sha256 pass (fast schema check)."""
+def validate_dataset(root: str | os.PathLike, checksums: bool = True, deep: bool = False) -> list[Problem]:
+    """All problems found (empty list = valid). checksums=False skips the sha256 pass (fast schema check);
+    deep=True (implies checksums) decodes every dataset, verifying its fletcher32 chunk checksums."""
+    checksums = checksums or deep
     root = os.fspath(root)
     try:
         manifest = read_manifest(root)
@@ -52,19 +61,17 @@ def validate_dataset(root: str | os.PathLike, checksums: bool = True) -> list[Pr
         elif SHARD_RE.match(name) and name not in listed:
             problems.append(Problem(name, "shard not listed in the manifest (resume adopts it)", "warning"))
     for shard in manifest.shards:
-        problems.extend(_check_shard(root, shard, checksums))
+        problems.extend(_check_shard(root, shard, checksums, deep))
     return problems
 
 
-def _check_shard(root: str, shard: ShardInfo, checksums: bool) -> list[Problem]:
+def _check_shard(root: str, shard: ShardInfo, checksums: bool, deep: bool) -> list[Problem]:
     path = os.path.join(root, shard.name)
-    if not os.path.exists(path):
-        return [Problem(shard.name, "missing")]
-    size = os.path.getsize(path)
-    if size != shard.bytes:
-        return [Problem(shard.name, f"{size} bytes on disk, manifest says {shard.bytes} (truncated or replaced)")]
+    damage = shard_damage(root, shard)
+    if damage:
+        return [Problem(shard.name, f"{damage}; {REPAIR}")]
     if checksums and sha256_file(path) != shard.sha256:
-        return [Problem(shard.name, "sha256 does not match the manifest (corrupted)")]
+        return [Problem(shard.name, f"sha256 does not match the manifest (corrupted); delete the shard, then {REPAIR}")]
     try:
         with h5py.File(path, "r") as f:
             if f.attrs.get("format") != FORMAT_NAME or f.attrs.get("schema_version") != SCHEMA_VERSION:
@@ -77,6 +84,8 @@ def _check_shard(root: str, shard: ShardInfo, checksums: bool) -> list[Problem]:
             out = []
             for rec in shard.trajectories:
                 msg = _check_group(f[rec.group], rec.task, rec.seed, rec.n_steps)
+                if msg is None and deep:
+                    msg = _decode_all(f[rec.group])
                 if msg:
                     out.append(Problem(shard.name, f"{rec.group}: {msg}"))
             return out
@@ -108,4 +117,16 @@ def _check_group(g: h5py.Group, task: str, seed: int, t: int) -> str | None:
         return "prompt_objects asset table does not match the prompt_assets groups"
     if [a["start"] for a in table] != [0] + [a["stop"] for a in table[:-1]] or (table and table[-1]["stop"] != slots):
         return "prompt asset slot ranges do not tile prompt_objects"
+    return None
+
+
+def _decode_all(g: h5py.Group) -> str | None:
+    """Read every dataset of a trajectory group: a failed gzip or fletcher32 check names the dataset."""
+    names: list[str] = []
+    g.visit(lambda n: names.append(n) if isinstance(g[n], h5py.Dataset) else None)
+    for name in names:
+        try:
+            g[name][()]
+        except OSError as exc:
+            return f"dataset {name} does not decode (corrupted: {exc}); delete the shard, then {REPAIR}"
     return None

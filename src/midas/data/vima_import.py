@@ -21,8 +21,9 @@ from PIL import Image
 from midas.data.format import IMAGE_SHAPE, Episode, json_safe
 from midas.data.objects import VIEWS
 from midas.data.parallel import WorkerContext, open_output, run_workers
-from midas.data.safe_pickle import Placeholder, load_file, to_plain
+from midas.data.safe_pickle import Placeholder, UnsafePickleError, load_file, to_plain
 from midas.data.sample import ACTION_KEYS
+from midas.errors import ConfigError
 
 TASK_ALIASES = {
     "same_color": "same_texture",
@@ -71,26 +72,35 @@ def canonical_task(name: str) -> str:
     return task
 
 
-def discover(src: str) -> list[str]:
-    """Trajectory folders `<task>/<index>` under src, sorted (task folders' metadata.pkl is ignored)."""
+def discover(src: str) -> tuple[list[str], list[Skipped]]:
+    """Trajectory folders `<task>/<index>` under src, sorted, and the folders inside a task folder that are not
+    one (a non-digit name): those are reported, not silently dropped (files, e.g. metadata.pkl, are ignored)."""
     if not os.path.isdir(src):
         raise FileNotFoundError(f"{src}: not a directory")
-    found = []
+    found, odd = [], []
     for task in sorted(os.listdir(src)):
         tdir = os.path.join(src, task)
         if os.path.isdir(tdir):
-            found += [f"{task}/{i}" for i in sorted(os.listdir(tdir))
-                      if _INDEX_RE.match(i) and os.path.isdir(os.path.join(tdir, i))]
-    return found
+            for i in sorted(os.listdir(tdir)):
+                if not os.path.isdir(os.path.join(tdir, i)):
+                    continue
+                if _INDEX_RE.match(i):
+                    found.append(f"{task}/{i}")
+                else:
+                    odd.append(Skipped(f"{task}/{i}", "not a trajectory folder: its name is not an index (digits)"))
+    return found, odd
 
 
 def _load(path: str) -> Any:
+    name = os.path.basename(path)
     if not os.path.isfile(path):
-        raise TrajectoryImportError(f"{os.path.basename(path)} missing")
+        raise TrajectoryImportError(f"{name} missing")
     try:
         return load_file(path)
+    except UnsafePickleError as exc:  # its message starts with the path; the report names the folder already
+        raise TrajectoryImportError(f"{name} refused: {str(exc).removeprefix(f'{path}: ')}") from exc
     except Exception as exc:
-        raise TrajectoryImportError(f"{os.path.basename(path)} unreadable: {exc}") from exc
+        raise TrajectoryImportError(f"{name} unreadable: {exc}") from exc
 
 
 def _frames(folder: str, n: int) -> list[np.ndarray]:
@@ -226,10 +236,10 @@ def _compatible(old: dict, new: dict) -> str | None:
 
 def import_vima(src: str, out: str, workers: int = 1, shard_size: int = 256) -> ImportReport:
     """Import every trajectory under `src` into the dataset folder `out` (resumable; see module docstring)."""
-    if workers < 1:
-        raise ValueError("workers must be >= 1")
+    if workers < 1 or shard_size < 1:
+        raise ConfigError(f"workers and shard_size must be >= 1, got {workers} and {shard_size}")
     src = os.path.abspath(src)
-    items = discover(src)
+    items, odd = discover(src)
     known = [rel for rel in items if TASK_ALIASES.get(rel.split("/")[0], rel.split("/")[0]) in TASKS]
     if not known:  # a wrong or empty folder must not "succeed" with an empty dataset
         found = f"only {', '.join(sorted({rel.split('/')[0] for rel in items}))}" if items else "nothing"
@@ -239,7 +249,7 @@ def import_vima(src: str, out: str, workers: int = 1, shard_size: int = 256) -> 
     try:
         present = {t.source for s in output.manifest.shards for t in s.trajectories}
         todo = [rel for rel in items if rel not in present]
-        report = ImportReport(out, already_present=len(items) - len(todo))
+        report = ImportReport(out, already_present=len(items) - len(todo), skipped=odd)
         if not todo:
             return report
         n = min(workers, len(todo))
@@ -249,7 +259,7 @@ def import_vima(src: str, out: str, workers: int = 1, shard_size: int = 256) -> 
                           shard_size)
         report.seconds = time.monotonic() - t0
         report.imported = sum(res.results.values())
-        report.skipped = sorted((Skipped(m[1], m[2]) for m in res.messages if m[0] == "skip"),
+        report.skipped = sorted([*odd, *(Skipped(m[1], m[2]) for m in res.messages if m[0] == "skip")],
                                 key=lambda s: s.source)
         return report
     finally:
