@@ -30,12 +30,12 @@ def write_tiny_dataset(root: str | os.PathLike, n: int = 16, shard_size: int = 8
     return root
 
 
-def tiny_train_config(data: str, out: str | Path, pretrain_steps: int = 4, finetune_steps: int = 4,
+def tiny_train_config(data_path: str, out: str | Path, pretrain_steps: int = 4, finetune_steps: int = 4,
                       **sections) -> TrainConfig:
-    """fp32, no workers, every step logged: the settings under which resume must be bit-exact."""
-    cfg = TrainConfig(
-        out=str(out), seed=0, precision="fp32", device="cpu", threads=1,
-        data=DataConfig(path=data, val_fraction=0.2, workers=0),
+    """fp32, no workers, every step logged: the settings under which resume must be bit-exact. `sections` change
+    fields of one section each (`optim=dict(lr=1e-3)`), applied before the config is built and validated."""
+    parts = dict(
+        data=DataConfig(path=data_path, val_fraction=0.2, workers=0),
         policy=tiny_config(prompt_encoder="none", dropout=0.1),
         optim=OptimConfig(lr=3e-3, min_lr=1e-5, warmup_fraction=0.1, batch_size=4),
         pretrain=PretrainConfig(steps=pretrain_steps, two_step_steps=2),
@@ -44,5 +44,5 @@ def tiny_train_config(data: str, out: str | Path, pretrain_steps: int = 4, finet
                       tensorboard=False, progress=False),
     )
     for name, changes in sections.items():
-        cfg = dataclasses.replace(cfg, **{name: dataclasses.replace(getattr(cfg, name), **changes)})
-    return cfg
+        parts[name] = dataclasses.replace(parts[name], **changes)
+    return TrainConfig(out=str(out), seed=0, precision="fp32", device="cpu", threads=1, **parts)

@@ -17,16 +17,36 @@ import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Collection, Sequence
 
 import yaml
 
+from midas.errors import ConfigError
 from midas.policy.config import PRESETS, PolicyConfig
 from midas.train.batching import BATCH_GROUPINGS
 from midas.train.precision import PRECISIONS
 
 OBJECTIVES = ("inverse_dynamics", "masked", "imitation")
 PAPER_WARMUP_FRACTION = 7000 / 103160
+
+# The fields `--resume` lets differ from the checkpoint's config, each with why the resumed run still reproduces
+# the uninterrupted one bit for bit: they steer logging, speed or where files go, never the weights, the data
+# order or which checkpoint counts as best. Kept out on purpose: `threads` (CPU kernels may round differently with
+# another thread count), `device` and `precision` (other numerics), `log.eval_every` and `log.val_batches` (they
+# decide which step becomes `best`), `data.path` (the data may differ).
+RESUME_MAY_CHANGE = {
+    "out": "the run folder may be moved; a resume continues the folder it is given",
+    "data.workers": "batches and per-sample seeds do not depend on the loader processes",
+    "data.validate_checksums": "a check of the shards before the first step",
+    "log.log_every": "how often metrics.jsonl gets a record, not what is trained",
+    "log.checkpoint_every": "which steps are saved; saving reads the RNG states without advancing them",
+    "log.keep_last": "how many step checkpoints stay on disk",
+    "log.tensorboard": "a logging sink",
+    "log.wandb": "a logging sink",
+    "log.wandb_project": "a logging sink",
+    "log.wandb_mode": "a logging sink",
+    "log.progress": "the progress bar",
+}
 
 
 @dataclass
@@ -122,21 +142,49 @@ class TrainConfig:
     log: LogConfig = field(default_factory=LogConfig)
 
     def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Refuse values that would train nothing, crash later inside torch, or quietly train something else,
+        naming the dotted key, so a bad config fails before the dataset is read. Runs on construction and again
+        when a run starts (the dataclasses are mutable)."""
         _choice("precision", self.precision, PRECISIONS)
         _choice("device", self.device, ("auto", "cpu", "cuda"))
         _choice("pretrain.objective", self.pretrain.objective, OBJECTIVES)
         _choice("data.batch_grouping", self.data.batch_grouping, BATCH_GROUPINGS)
-        if self.optim.batch_size < 1 or self.optim.grad_accum < 1:
-            raise ValueError("optim.batch_size and optim.grad_accum must be >= 1")
-        if self.optim.batch_size % self.optim.grad_accum:
-            raise ValueError(f"optim.batch_size={self.optim.batch_size} must divide by "
-                             f"optim.grad_accum={self.optim.grad_accum}")
-        for name, p in (("pretrain.modified_ft_prob", self.pretrain.modified_ft_prob),
-                        ("finetune.modified_ft_prob", self.finetune.modified_ft_prob),
-                        ("pretrain.grayscale_prob", self.pretrain.grayscale_prob),
-                        ("data.val_fraction", self.data.val_fraction)):
-            if not 0.0 <= p <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {p}")
+        d, o, p, f, log = self.data, self.optim, self.pretrain, self.finetune, self.log
+        if not (p.enabled or f.enabled):
+            raise ConfigError("pretrain.enabled and finetune.enabled are both false: nothing to train")
+        if d.tasks is not None and not d.tasks:
+            raise ConfigError("data.tasks is an empty list; leave it out (null) to train on every task")
+        at_least_one = [("threads", self.threads), ("optim.batch_size", o.batch_size),
+                        ("optim.grad_accum", o.grad_accum), ("log.log_every", log.log_every),
+                        ("log.eval_every", log.eval_every), ("log.val_batches", log.val_batches),
+                        ("log.checkpoint_every", log.checkpoint_every), ("log.keep_last", log.keep_last)]
+        at_least_one += [("pretrain.steps", p.steps)] if p.enabled else []
+        at_least_one += [("pretrain.two_step_steps", p.two_step_steps)] if p.enabled and p.two_step else []
+        at_least_one += [("finetune.steps", f.steps)] if f.enabled else []
+        at_least_one += [("data.max_trajectories", d.max_trajectories)] if d.max_trajectories is not None else []
+        for key, value in at_least_one:
+            _check(key, value, value >= 1, ">= 1")
+        _check("data.workers", d.workers, d.workers >= 0, ">= 0")
+        _check("optim.lr", o.lr, o.lr > 0, "> 0")
+        _check("optim.min_lr", o.min_lr, 0 <= o.min_lr <= o.lr, f"in [0, optim.lr={o.lr:g}]")
+        _check("optim.weight_decay", o.weight_decay, o.weight_decay >= 0, ">= 0")
+        _check("optim.grad_clip", o.grad_clip, o.grad_clip > 0, "> 0 (a very large value turns clipping off)")
+        for i, beta in enumerate(o.betas):
+            _check(f"optim.betas[{i}]", beta, 0 <= beta < 1, "in [0, 1)")
+        # Fractions of a whole: 1 would leave no training data / no decay after the warm-up.
+        for key, value in (("data.val_fraction", d.val_fraction), ("optim.warmup_fraction", o.warmup_fraction)):
+            _check(key, value, 0 <= value < 1, "in [0, 1)")
+        for key, value in (("pretrain.modified_ft_prob", p.modified_ft_prob),
+                           ("finetune.modified_ft_prob", f.modified_ft_prob),
+                           ("pretrain.grayscale_prob", p.grayscale_prob),
+                           ("pretrain.color_jitter", p.color_jitter)):  # > 1 would invert colours
+            _check(key, value, 0 <= value <= 1, "in [0, 1]")
+        _check("pretrain.bbox_shift_px", p.bbox_shift_px, p.bbox_shift_px >= 0, ">= 0")
+        if o.batch_size % o.grad_accum:
+            raise ConfigError(f"optim.batch_size={o.batch_size} must divide by optim.grad_accum={o.grad_accum}")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -153,10 +201,18 @@ class TrainConfig:
         """A YAML or JSON file (by content: JSON is YAML), then `key.sub=value` overrides."""
         path = Path(path)
         if not path.is_file():
-            raise FileNotFoundError(f"config file {path} does not exist")
-        data = yaml.safe_load(path.read_text()) or {}
+            raise FileNotFoundError(f"config file {path} does not exist" if not path.exists() else
+                                    f"config file {path} is not a file")
+        try:
+            data = yaml.safe_load(path.read_text()) or {}
+        except UnicodeDecodeError as err:
+            raise ConfigError(f"{path}: not a text file ({err.reason} at byte {err.start})") from err
+        except yaml.YAMLError as err:
+            mark = getattr(err, "problem_mark", None)
+            where = f" at line {mark.line + 1}" if mark is not None else ""
+            raise ConfigError(f"{path}: YAML syntax error{where}: {getattr(err, 'problem', None) or err}") from err
         if not isinstance(data, dict):
-            raise ValueError(f"{path}: the top level must be a mapping, got {type(data).__name__}")
+            raise ConfigError(f"{path}: the top level must be a mapping, got {type(data).__name__}")
         return cls.from_dict(apply_overrides(data, overrides))
 
 
@@ -167,7 +223,7 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str,
     for item in overrides:
         key, sep, raw = item.partition("=")
         if not sep or not key:
-            raise ValueError(f"override {item!r} is not of the form key.sub=value")
+            raise ConfigError(f"override {item!r} is not of the form key.sub=value")
         value = yaml.safe_load(raw) if raw else ""
         node = data
         parts = key.split(".")
@@ -178,7 +234,7 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str,
             if child is None:
                 child = {}
             if not isinstance(child, dict):
-                raise ValueError(f"override {item!r}: {p} is not a section")
+                raise ConfigError(f"override {item!r}: {p} is not a section")
             node[p] = child
             node = child
         node[parts[-1]] = value
@@ -187,7 +243,12 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str,
 
 def _choice(name: str, value: str, choices: tuple[str, ...]) -> None:
     if value not in choices:
-        raise ValueError(f"{name} must be one of {choices}, got {value!r}")
+        raise ConfigError(f"{name} must be one of {choices}, got {value!r}")
+
+
+def _check(key: str, value: float, ok: bool, rule: str) -> None:
+    if not ok:
+        raise ConfigError(f"{key} must be {rule}, got {value:g}")
 
 
 def _policy(value: Any, where: str) -> PolicyConfig:
@@ -196,13 +257,13 @@ def _policy(value: Any, where: str) -> PolicyConfig:
     if isinstance(value, str):
         value = {"preset": value}
     if not isinstance(value, dict):
-        raise ValueError(f"{where}: expected a preset name or a mapping, got {value!r}")
+        raise ConfigError(f"{where}: expected a preset name or a mapping, got {value!r}")
     value = dict(value)
     name = value.pop("preset", None)
     base = PolicyConfig().to_dict()
     if name is not None:
         if name not in PRESETS:
-            raise ValueError(f"{where}.preset: unknown preset {name!r}; choose from {list(PRESETS)}")
+            raise ConfigError(f"{where}.preset: unknown preset {name!r}; choose from {list(PRESETS)}")
         base = PRESETS[name].to_dict()
         # Derived fields of the preset must re-derive if the variant changes (e.g. RC off for vima).
         for derived in ("residual_connection", "autoregressive_actions"):
@@ -210,7 +271,7 @@ def _policy(value: Any, where: str) -> PolicyConfig:
     known = set(base)
     unknown = sorted(set(value) - known)
     if unknown:
-        raise ValueError(f"unknown key(s) {unknown} in {where}; valid keys: {sorted(known | {'preset'})}")
+        raise ConfigError(f"unknown key(s) {unknown} in {where}; valid keys: {sorted(known | {'preset'})}")
     hints = typing.get_type_hints(PolicyConfig)
     for k, v in value.items():
         base[k] = _coerce(v, hints[k], f"{where}.{k}")
@@ -221,12 +282,12 @@ def _build(cls: type, data: Any, where: str) -> Any:
     if isinstance(data, cls):
         return data
     if not isinstance(data, dict):
-        raise ValueError(f"{where or 'config'}: expected a mapping, got {data!r}")
+        raise ConfigError(f"{where or 'config'}: expected a mapping, got {data!r}")
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     unknown = sorted(set(data) - set(names))
     if unknown:
-        raise ValueError(f"unknown key(s) {[f'{where}{k}' for k in unknown]}; valid keys"
+        raise ConfigError(f"unknown key(s) {[f'{where}{k}' for k in unknown]}; valid keys"
                          f"{' of ' + where.rstrip('.') if where else ''}: {names}")
     kwargs = {}
     for name, value in data.items():
@@ -255,13 +316,13 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
                 return _coerce(value, a, key)
             except ValueError as exc:
                 errors.append(str(exc))
-        raise ValueError(f"{key}: {value!r} does not fit {tp} ({'; '.join(errors)})")
+        raise ConfigError(f"{key}: {value!r} does not fit {tp} ({'; '.join(errors)})")
     if origin in (list, tuple):
         if not isinstance(value, (list, tuple)):
-            raise ValueError(f"{key}: expected a list, got {value!r}")
+            raise ConfigError(f"{key}: expected a list, got {value!r}")
         if origin is tuple and args and args[-1] is not Ellipsis:
             if len(value) != len(args):
-                raise ValueError(f"{key}: expected {len(args)} items, got {value!r}")
+                raise ConfigError(f"{key}: expected {len(args)} items, got {value!r}")
             return tuple(_coerce(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
         inner = args[0] if args else Any
         items = [_coerce(v, inner, f"{key}[{i}]") for i, v in enumerate(value)]
@@ -271,13 +332,13 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
     if tp is bool:
         if isinstance(value, bool):
             return value
-        raise ValueError(f"{key}: expected true/false, got {value!r}")
+        raise ConfigError(f"{key}: expected true/false, got {value!r}")
     if tp is int:
         if isinstance(value, int) and not isinstance(value, bool):
             return value
         if isinstance(value, float) and value.is_integer():
             return int(value)
-        raise ValueError(f"{key}: expected an integer, got {value!r}")
+        raise ConfigError(f"{key}: expected an integer, got {value!r}")
     if tp is float:
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             return float(value)
@@ -286,21 +347,24 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
                 return float(value)
             except ValueError:
                 pass
-        raise ValueError(f"{key}: expected a number, got {value!r}")
+        raise ConfigError(f"{key}: expected a number, got {value!r}")
     if tp is str:
         if isinstance(value, str):
             return value
-        raise ValueError(f"{key}: expected a string, got {value!r}")
-    raise ValueError(f"{key}: unsupported type {tp}")
+        raise ConfigError(f"{key}: expected a string, got {value!r}")
+    raise ConfigError(f"{key}: unsupported type {tp}")
 
 
-def config_diff(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> list[str]:
-    """Dotted names of the fields whose values differ between two `to_dict()` results."""
+def config_diff(a: dict[str, Any], b: dict[str, Any], prefix: str = "", ignore: Collection[str] = ()) -> list[str]:
+    """The fields whose values differ between two `to_dict()` results, as `dotted.name: checkpoint A vs
+    requested B`, leaving out the dotted names in `ignore`."""
     out = []
     for k in sorted(set(a) | set(b)):
-        va, vb = a.get(k), b.get(k)
+        va, vb, key = a.get(k), b.get(k), f"{prefix}{k}"
+        if key in ignore:
+            continue
         if isinstance(va, dict) and isinstance(vb, dict):
-            out += config_diff(va, vb, f"{prefix}{k}.")
+            out += config_diff(va, vb, key + ".", ignore)
         elif json.dumps(va) != json.dumps(vb):
-            out.append(f"{prefix}{k}: checkpoint {va!r} vs requested {vb!r}")
+            out.append(f"{key}: checkpoint {va!r} vs requested {vb!r}")
     return out
