@@ -13,9 +13,9 @@ import pytest
 from test_train_helpers import tiny_train_config, write_tiny_dataset
 
 from midas.data.format import DatasetError
+from midas.errors import ConfigError
 from midas.policy.model import Policy
 from midas.train import TrainConfig, train
-from midas.train.checkpoint import CheckpointError
 from midas.train.loop import KILL_ENV, Trainer, plan_stages
 
 
@@ -71,11 +71,11 @@ def test_mismatched_config_and_existing_run_refused(data, tmp_path):
     cfg = tiny_train_config(data, tmp_path / "run", pretrain_steps=2, finetune_steps=0,
                             finetune=dict(enabled=False))
     train(cfg)
-    with pytest.raises(CheckpointError, match="--resume"):
+    with pytest.raises(ConfigError, match="--resume"):
         train(cfg)
     other = tiny_train_config(data, tmp_path / "run", pretrain_steps=2, finetune=dict(enabled=False),
                               optim=dict(lr=1e-3, min_lr=1e-5, warmup_fraction=0.1, batch_size=4))
-    with pytest.raises(CheckpointError, match=r"optim\.lr: checkpoint 0\.003 vs requested 0\.001"):
+    with pytest.raises(ConfigError, match=r"optim\.lr: checkpoint 0\.003 vs requested 0\.001"):
         train(other, resume=True)
 
 

@@ -15,7 +15,10 @@ if TYPE_CHECKING:
     from midas.train.config import TrainConfig
 
 CONFIG_HELP = ("Config fields: `midas train --print-config` prints every field with its default (as YAML, a valid "
-               "--config file); --override KEY=VALUE sets one, e.g. optim.lr=3e-4.")
+               "--config file); --override KEY=VALUE sets one, e.g. optim.lr=3e-4. Exit codes (midas.errors): 2 a bad "
+               "config or flag; 3 no usable checkpoint to resume (a damaged newest one is skipped by itself); 5 the "
+               "out folder locked by another run, a full disk or GPU memory exhausted; 128+N stopped by signal N, "
+               "continue with --resume.")
 
 
 def _config(args: argparse.Namespace, extra: list[str]) -> TrainConfig:

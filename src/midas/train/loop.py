@@ -7,11 +7,13 @@ Determinism is designed in, because `--resume` after kill -9 must reproduce the 
 * the DataLoader gets its own Generator so creating an iterator never advances the global torch RNG, whose
   state (dropout) is saved in every checkpoint with the python and numpy ones.
 
-Output layout: <out>/<stage>/{step_XXXXXXXX, best, final}/, <out>/metrics.jsonl, <out>/tb/<stage>/."""
+Output layout: <out>/<stage>/{step_XXXXXXXX, best, final}/, <out>/metrics.jsonl, <out>/tb/<stage>/, and
+<out>/.lock while a run writes there."""
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import functools
 import json
 import math
@@ -35,6 +37,7 @@ from midas.data.manifest import read_manifest
 from midas.data.reader import TrajectoryDataset
 from midas.data.sample import Sample
 from midas.data.validate import validate_dataset
+from midas.errors import ConfigError, EnvironmentFault
 from midas.policy.actions import ActionTokenizer
 from midas.policy.collate import Batch, collate
 from midas.policy.model import Policy
@@ -47,6 +50,7 @@ from midas.train.objectives import SampleTransform
 from midas.train.precision import autocast, describe, resolve_precision
 
 KILL_ENV = "MIDAS_TRAIN_KILL_AFTER_STEP"  # test hook: SIGKILL self after this global step (crash injection)
+LOCK_NAME = ".lock"
 STAGE_IDS = {"pretrain": 1, "pretrain2": 2, "finetune": 3}
 
 
@@ -85,6 +89,36 @@ class StopRequest:
             signal.signal(sig, handler)
 
 
+class RunLock:
+    """`<out>/.lock`, held by rank 0 for the whole run: two runs writing one folder would interleave their
+    checkpoints and metrics. The OS drops a flock when its holder dies (kill -9 too), so a stale file never
+    blocks; the pid written into it only names the holder in the message."""
+
+    def __init__(self, out: Path) -> None:
+        self.path = out / LOCK_NAME
+        self.fd: int | None = None
+
+    def __enter__(self) -> "RunLock":
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode(errors="replace").strip()
+            os.close(fd)
+            raise EnvironmentFault(f"{self.path} is held by another training run{f' (pid {holder})' if holder else ''}"
+                                   "; wait for it to finish, or choose another `out`") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self.fd = fd
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+
 def plan_stages(config: TrainConfig) -> list[Stage]:
     """The stages this config runs, in order."""
     stages: list[Stage] = []
@@ -101,9 +135,7 @@ def plan_stages(config: TrainConfig) -> list[Stage]:
     if f.enabled:
         init = "previous" if stages else f.init
         stages.append(Stage("finetune", f.steps, "causal", SampleTransform(False, f.modified_ft_prob), init=init))
-    if not stages:
-        raise ValueError("both pretrain.enabled and finetune.enabled are false: nothing to train")
-    return stages
+    return stages  # never empty: TrainConfig.validate refuses a config with both stages off
 
 
 class StageDataset(Dataset):
@@ -214,18 +246,34 @@ class Logger:
                                         dir=str(out), config=config.to_dict())
 
     def truncate(self, keep: set[str], stage: str, step: int) -> None:
-        """After a resume: drop records written after the checkpoint (the run is about to redo them)."""
+        """After a resume: drop records written after the checkpoint (the run is about to redo them), and lines
+        that are not records: the torn last line of a run stopped by a full disk or a power loss, with a warning
+        naming them. Rewritten through a temp file, so a failure here cannot cut the log short."""
         if not self.active or not self.path.exists():
             return
-        lines = [ln for ln in self.path.read_text().splitlines() if ln.strip()]
-        kept = [ln for ln in lines if (r := json.loads(ln))["stage"] in keep
-                or (r["stage"] == stage and r["step"] <= step)]
-        self.path.write_text("".join(ln + "\n" for ln in kept))
+        kept, torn = [], []
+        for number, line in enumerate(self.path.read_text(errors="replace").splitlines(), 1):
+            record = _record(line)
+            if record is None:
+                torn += [number] if line.strip() else []
+            elif record["stage"] in keep or (record["stage"] == stage and record["step"] <= step):
+                kept.append(line)
+        if torn:
+            print(f"midas train: {self.path}: dropped line(s) {', '.join(map(str, torn))}, not a complete record "
+                  "(a write cut short)", file=sys.stderr)
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        try:
+            with ckpt.writing(tmp):
+                tmp.write_text("".join(ln + "\n" for ln in kept))
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        tmp.replace(self.path)
 
     def log(self, stage: str, step: int, values: dict[str, float]) -> None:
         if not self.active:
             return
-        with self.path.open("a") as f:
+        with ckpt.writing(self.path), self.path.open("a") as f:
             f.write(json.dumps({"stage": stage, "step": step, **values}) + "\n")
         if self.config.log.tensorboard:
             if stage not in self.tb:
@@ -242,6 +290,16 @@ class Logger:
             w.close()
         if self.wandb is not None:
             self.wandb.finish()
+
+
+def _record(line: str) -> dict[str, Any] | None:
+    """A metrics.jsonl line as its record, or None for one that is not a whole record."""
+    try:
+        record = json.loads(line)
+    except json.JSONDecodeError:
+        return None
+    ok = isinstance(record, dict) and isinstance(record.get("stage"), str) and isinstance(record.get("step"), int)
+    return record if ok else None
 
 
 class Trainer:
@@ -272,8 +330,8 @@ class Trainer:
         o = self.config.optim
         per = o.batch_size // (o.grad_accum * self.dist.world_size)
         if per < 1 or per * o.grad_accum * self.dist.world_size != o.batch_size:
-            raise ValueError(f"optim.batch_size={o.batch_size} does not split into grad_accum={o.grad_accum} x "
-                             f"world_size={self.dist.world_size} equal micro-batches")
+            raise ConfigError(f"optim.batch_size={o.batch_size} does not split into grad_accum={o.grad_accum} x "
+                              f"world_size={self.dist.world_size} equal micro-batches")
         return per
 
     def _batches(self, ds: StageDataset, seed: int, epoch: int, skip: int, micro: int) -> list[list[int]]:
@@ -296,56 +354,78 @@ class Trainer:
             policy = Policy(self.config.policy)
             if stage.init == "object_encoder":
                 assert previous is not None
-                prev = Policy.from_pretrained(previous)
+                prev = ckpt.load_policy(previous)
                 policy.object_encoder.load_state_dict(prev.object_encoder.state_dict())
             return policy
         path = previous if stage.init == "previous" else Path(stage.init)
-        if path is None or not (path / "model.safetensors").is_file():
-            raise FileNotFoundError(f"initial checkpoint {path} has no model.safetensors")
-        return Policy.from_pretrained(path, config=self.config.policy)
+        assert path is not None  # "previous" is planned only after another stage
+        return ckpt.load_policy(path, config=self.config.policy)
 
     # --------------------------------------------------------------------------------------------- run
 
     def run(self) -> Path:
         config, out = self.config, self.out
+        config.validate()
         tasks = check_dataset(config)
         stages = plan_stages(config)
-        if self.dist.is_main:
-            self._check_out_dir(stages)
-            out.mkdir(parents=True, exist_ok=True)
-            config.save(out / "train_config.json")
-        distributed.barrier(self.dist)
-        logger = Logger(config, out, self.dist.is_main)
-        o = config.optim
-        if self.dist.is_main:
-            print(f"midas train: {len(tasks)} tasks, effective batch {o.batch_size} = {self._micro_batch()} per "
-                  f"micro-batch x {o.grad_accum} accumulation x {self.dist.world_size} ranks, "
-                  f"device {self.dist.device}, {describe(config.precision, self.precision, self.dist.device)}",
-                  file=sys.stderr)
-        previous: Path | None = None
-        try:
-            with self.stop:
-                for i, stage in enumerate(stages):
-                    previous = self._run_stage(stage, i, previous, tasks, logger, [s.name for s in stages[:i]])
-        finally:
-            logger.close()
-            distributed.teardown(self.dist)
+        with contextlib.ExitStack() as held:
+            if self.dist.is_main:
+                held.enter_context(RunLock(out))
+            starts = self._resume_points(stages)
+            if self.dist.is_main:
+                with ckpt.writing(out / "train_config.json"):
+                    config.save(out / "train_config.json")
+            distributed.barrier(self.dist)
+            logger = Logger(config, out, self.dist.is_main)
+            held.callback(distributed.teardown, self.dist)
+            held.callback(logger.close)
+            o = config.optim
+            if self.dist.is_main:
+                print(f"midas train: {len(tasks)} tasks, effective batch {o.batch_size} = {self._micro_batch()} "
+                      f"per micro-batch x {o.grad_accum} accumulation x {self.dist.world_size} ranks, "
+                      f"device {self.dist.device}, {describe(config.precision, self.precision, self.dist.device)}",
+                      file=sys.stderr)
+            held.enter_context(self.stop)
+            previous: Path | None = None
+            for i, stage in enumerate(stages):
+                try:
+                    previous = self._run_stage(stage, i, previous, starts.get(stage.name), tasks, logger,
+                                               [s.name for s in stages[:i]])
+                except torch.cuda.OutOfMemoryError as err:
+                    raise EnvironmentFault(f"out of GPU memory in {stage.name} with micro-batches of "
+                                           f"{self._micro_batch()}: raise optim.grad_accum (the same recipe in "
+                                           "smaller micro-batches) or lower optim.batch_size") from err
         assert previous is not None
         return previous
 
-    def _check_out_dir(self, stages: list[Stage]) -> None:
-        existing = [p for s in stages for p in [ckpt.latest_checkpoint(self.out / s.name)] if p is not None]
-        if existing and not self.resume:
-            raise ckpt.CheckpointError(f"{self.out} already holds checkpoints ({existing[0]}); pass --resume to "
-                                       "continue that run or choose another `out`")
-        for p in existing:
-            ckpt.check_config(p, self.config)
+    def _resume_points(self, stages: list[Stage]) -> dict[str, Path]:
+        """Each stage's checkpoint to continue from. Without --resume, existing checkpoints are refused rather
+        than overwritten; with it, a damaged newest checkpoint is reported and the one before it used, and a
+        checkpoint made with another config is refused."""
+        if not self.resume:
+            existing = [p for s in stages for p in ckpt.checkpoints(self.out / s.name)]
+            if existing:
+                raise ConfigError(f"{self.out} already holds checkpoints ({existing[0]}); pass --resume to continue "
+                                  "that run or choose another `out`")
+            return {}
+        points = {}
+        for s in stages:
+            path, damaged = ckpt.resume_point(self.out / s.name)
+            if path is None:
+                continue
+            for err in damaged if self.dist.is_main else []:
+                print(f"midas train: {err}; resuming from {path.name}", file=sys.stderr)
+            ckpt.check_config(path, self.config)
+            points[s.name] = path
+        if not points and self.dist.is_main:
+            print(f"midas train: --resume: no checkpoint in {self.out} yet, starting from the beginning",
+                  file=sys.stderr)
+        return points
 
-    def _run_stage(self, stage: Stage, index: int, previous: Path | None, tasks: list[str], logger: Logger,
-                   earlier: list[str]) -> Path:
+    def _run_stage(self, stage: Stage, index: int, previous: Path | None, resume_from: Path | None,
+                   tasks: list[str], logger: Logger, earlier: list[str]) -> Path:
         config, dist = self.config, self.dist
         stage_dir = self.out / stage.name
-        resume_from = ckpt.latest_checkpoint(stage_dir) if self.resume else None
         if resume_from is not None and ckpt.read_progress(resume_from).done:
             if dist.is_main:
                 print(f"midas train: stage {stage.name} already finished ({resume_from})", file=sys.stderr)
