@@ -140,6 +140,7 @@ def _curves_png(run: Path, out: Path) -> Path | None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     path = run / "metrics.jsonl"
     if not path.exists():
@@ -147,24 +148,28 @@ def _curves_png(run: Path, out: Path) -> Path | None:
     rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
     fig, ax = plt.subplots(figsize=(7, 3.5))
     plotted = 0
-    for stage in ("pretrain", "finetune"):
+    for stage, colour in (("pretrain", "#4C72B0"), ("finetune", "#DD8452")):  # one colour per stage, train | val
         for key, style, name in (("loss", "-", "train"), ("val_loss", "o--", "validation")):
             pts = [(r["step"], r[key]) for r in rows if r.get("stage") == stage and key in r]
             if pts:
                 xs, ys = zip(*pts)
-                ax.plot(xs, ys, style, label=f"{stage} {name}")
+                ax.plot(xs, ys, style, color=colour, label=f"{stage} {name}")
                 plotted += 1
     if not plotted:
         plt.close(fig)
         return None
-    ax.set_xlabel("step")
-    ax.set_ylabel("loss")
+    ax.set_title("Training curves of the demo's 2M policy: inverse-dynamics pretraining, then fine-tuning",
+                 fontsize=10, loc="left")
+    ax.set_xlabel("optimizer step")
+    ax.set_ylabel("loss (log scale)")
     ax.set_yscale("log")
-    ax.legend()
+    ax.yaxis.set_major_locator(matplotlib.ticker.LogLocator(subs=(1.0, 2.0, 5.0)))  # 0.2 0.5 1 2, not 2 x 10^-1
+    ax.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+    ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)  # outside: never over a curve
     ax.grid(alpha=0.3)
-    fig.tight_layout()
     png = out / "training_curves.png"
-    fig.savefig(png, dpi=110)
+    fig.savefig(png, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return png
 
@@ -204,7 +209,8 @@ task (95% Wilson intervals). Total {minutes:.1f} min.</p>
 {''.join(f"<p><img src='{c.relative_to(out)}' width='600'></p>" for c in charts)}
 <h2>The released full-suite checkpoint on every level</h2>{full_html}
 <h2>Training curves</h2>{f"<img src='{curves.name}' width='700'>" if curves else "<p>no metrics</p>"}
-<h2>Rollouts of the trained policy</h2>{''.join(f"<p><img src='{g.relative_to(out)}' width='640'></p>" for g in gifs)}
+<h2>Rollouts of the trained policy</h2>{''.join(f"<p><img src='{g.relative_to(out)}' style='max-width:100%'></p>"
+                                               for g in gifs)}
 </body></html>"""
     (out / "index.html").write_text(page)
     (out / "index.md").write_text("# midas demo\n\n" + "\n".join(md) + "\n\n# The released checkpoint, every level\n\n"

@@ -76,3 +76,13 @@ def render(client: int, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
 def world_to_top_pixel(x: float, y: float) -> tuple[float, float]:
     """(row, col) of a table point in the top view."""
     return (x - 0.25) * PIXELS_PER_METRE, (y + 0.5) * PIXELS_PER_METRE
+
+
+def project(camera: Camera, xyz: tuple[float, float, float]) -> tuple[float, float]:
+    """(row, col) of a world point in `camera`'s image, through the same matrices the renderer uses, so a mark
+    drawn there lands on the rendered point in either view (the front view has no closed form like the top's)."""
+    view = np.asarray(camera.view_matrix, np.float64).reshape(4, 4).T  # pybullet matrices are column-major
+    proj = np.asarray(camera.projection_matrix, np.float64).reshape(4, 4).T
+    clip = proj @ view @ np.array([*xyz, 1.0])
+    ndc_x, ndc_y = clip[0] / clip[3], clip[1] / clip[3]
+    return float((1.0 - ndc_y) / 2 * IMAGE_HEIGHT), float((ndc_x + 1.0) / 2 * IMAGE_WIDTH)

@@ -10,6 +10,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from midas.bench.env import MidasEnv
+from midas.bench.video import Recorder
 from midas.bench.world import yaw_quat
 
 EVAL_SEED_BASE = 10_000_000  # training data uses seeds below this; evaluation starts here
@@ -42,12 +43,15 @@ def random_action(env: MidasEnv, rng: np.random.Generator) -> dict:
 
 
 def run_episode(
-    env: MidasEnv, seed: int, policy: str = "oracle", record: bool = False
+    env: MidasEnv, seed: int, policy: str = "oracle", record: bool = False, recorder: Recorder | None = None
 ) -> tuple[EpisodeResult, list[dict]]:
-    """One episode until success, failure or the step limit (oracle max steps + 2)."""
+    """One episode until success, failure or the step limit (oracle max steps + 2). `record` returns every
+    observation; a `recorder` is stepped through instead of the env, so its GIF shows each action's motion."""
     t0 = time.perf_counter()
     obs, _ = env.reset(seed=seed)
     frames = [obs] if record else []
+    if recorder is not None:
+        recorder.start(obs)
     rng = np.random.default_rng(seed)
     success = failure = False
     steps = 0
@@ -57,7 +61,7 @@ def run_episode(
         if action is None:
             reason = "oracle had nothing left to do"
             break
-        obs, _, terminated, truncated, info = env.step(action)
+        obs, _, terminated, truncated, info = (recorder or env).step(action)
         steps += 1
         if record:
             frames.append(obs)
@@ -78,17 +82,16 @@ def run_many(
     videos: int = 1,
     on_result: Callable[[EpisodeResult], None] | None = None,
 ) -> list[EpisodeResult]:
-    from midas.bench.video import episode_gif
-
     env = MidasEnv(task, partition)
     results = []
     try:
         for k, seed in enumerate(seeds):
-            record = video_dir is not None and k < videos
-            result, frames = run_episode(env, seed, policy, record)
-            if record:
-                caps = [f"step {i}" for i in range(len(frames) - 1)] + [f"step {len(frames) - 1}: {result.reason}"]
-                episode_gif(frames, env.prompt, env.prompt_assets, Path(video_dir) / f"{env.task_name}_{partition}_{seed}.gif", caps)
+            recorder = Recorder(env) if video_dir is not None and k < videos else None
+            result, _ = run_episode(env, seed, policy, recorder=recorder)
+            if recorder is not None:
+                path = Path(video_dir) / f"{env.task_name}_{partition}_{seed}.gif"
+                recorder.write(path, env.prompt, env.prompt_assets, f"{partition} {env.task_name} seed {seed} ({policy})",
+                               result.reason)
             results.append(result)
             if on_result:
                 on_result(result)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 import pybullet as p
@@ -89,6 +90,9 @@ class World:
         self.objects: dict[int, WorldObject] = {}
         self._textures: dict[str, int] = {}
         self.sim_steps = 0
+        # Called after every simulated step. It must only read the world (render it), never change it: the rollout
+        # recorder uses it to draw frames in the middle of an action without the primitives knowing about video.
+        self.frame_hook: Callable[[], None] | None = None
         self.reset()
 
     # -- scene -----------------------------------------------------------------------------------------------
@@ -190,7 +194,9 @@ class World:
     def step(self, n: int = 1) -> None:
         for _ in range(n):
             p.stepSimulation(physicsClientId=self.client)
-        self.sim_steps += n
+            self.sim_steps += 1
+            if self.frame_hook is not None:
+                self.frame_hook()
 
     def is_static(self) -> bool:
         for body, obj in self.objects.items():

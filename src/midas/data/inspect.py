@@ -1,17 +1,19 @@
 """What `midas data info` and `midas data show` print and draw: a dataset's contents at a glance, and one
-trajectory as a GIF (front and top side by side, the prompt above) to check by eye that frames, prompt and
-actions belong together."""
+trajectory as a GIF (the prompt with its images above, front and top side by side, each action's pick and place
+points marked) to check by eye that frames, prompt and actions belong together. The pictures are drawn by
+`midas.bench.video`, so a stored demonstration looks like a recorded rollout."""
 
 from __future__ import annotations
 
 import os
-import textwrap
 from collections import Counter
 from dataclasses import dataclass, field
 
-import numpy as np
-from PIL import Image, ImageDraw, ImageFont
+import h5py
+from PIL import Image
 
+from midas.bench.constants import SPATULA, VIEWS
+from midas.bench.video import OBSERVATION_MS, action_marks, episode_frames, write_gif
 from midas.data.manifest import read_manifest
 from midas.data.reader import FramedSample, TrajectoryDataset
 
@@ -49,22 +51,26 @@ def dataset_info(root: str | os.PathLike) -> DatasetInfo:
                        steps)
 
 
-def render_frames(sample: FramedSample, width: int = 512) -> list[Image.Image]:
-    """One image per observation: a text band with task, step and wrapped prompt over [front | top]."""
-    font = ImageFont.load_default()
-    chars = max(20, width // 7)
-    header = [f"{sample.task}  seed {sample.seed}"] + textwrap.wrap(sample.prompt, chars)
-    band = 14 * (len(header) + 1) + 6
-    frames = []
-    for t in range(sample.n_steps + 1):
-        row = np.concatenate([sample.rgb["front"][t], sample.rgb["top"][t]], axis=2).transpose(1, 2, 0)
-        canvas = Image.new("RGB", (row.shape[1], row.shape[0] + band), "white")
-        canvas.paste(Image.fromarray(row), (0, band))
-        draw = ImageDraw.Draw(canvas)
-        for i, line in enumerate(header + [f"observation {t}/{sample.n_steps}   front | top"]):
-            draw.text((4, 3 + 14 * i), line, fill="black", font=font)
-        frames.append(canvas)
-    return frames
+def prompt_images(root: str | os.PathLike, shard: str, group: str) -> dict[str, dict]:
+    """The prompt's full images as the env gives them (`rgb`/`segm` per view, `placeholder_type`): the reader
+    leaves them out, since training reads only their object crops, but a person checks the prompt by its pictures."""
+    with h5py.File(os.path.join(os.fspath(root), shard), "r") as f:
+        stored = f[group].get("prompt_assets") or {}
+        return {name: {"rgb": {v: a[f"rgb/{v}"][()] for v in a["rgb"]},
+                       "segm": {v: a[f"segm/{v}"][()] for v in a["segm"]},
+                       "placeholder_type": str(a.attrs.get("kind", "object"))} for name, a in stored.items()}
+
+
+def render_frames(sample: FramedSample, assets: dict[str, dict],
+                  hold_ms: int = OBSERVATION_MS) -> tuple[list[Image.Image], list[int]]:
+    """GIF frames and durations: the prompt with its images above [front | top] of each observation, each step's
+    pick and place points marked where the stored action puts them (on the table: the data keeps no heights)."""
+    observations = [{v: sample.rgb[v][t] for v in VIEWS} for t in range(sample.n_steps + 1)]
+    marks = [action_marks(sample.actions["pose0_position"][t], sample.actions["pose1_position"][t])
+             for t in range(sample.n_steps)]
+    return episode_frames(observations, marks, [[] for _ in marks], sample.prompt, assets,
+                          f"{sample.task} seed {sample.seed} ({sample.partition})", "end of the demonstration",
+                          spatula=sample.ee == SPATULA, hold_ms=hold_ms)
 
 
 def show_trajectory(root: str | os.PathLike, index: int, out: str | os.PathLike, seconds_per_frame: float = 1.0) -> str:
@@ -73,9 +79,9 @@ def show_trajectory(root: str | os.PathLike, index: int, out: str | os.PathLike,
     if not 0 <= index < len(ds):
         raise IndexError(f"index {index} out of range: dataset has {len(ds)} trajectories")
     sample = ds[index]
+    entry = ds.entries[index]
     ds.close()
     assert isinstance(sample, FramedSample)
-    frames = render_frames(sample)
-    out = os.fspath(out)
-    frames[0].save(out, save_all=True, append_images=frames[1:], duration=int(seconds_per_frame * 1000), loop=0)
-    return out
+    frames, durations = render_frames(sample, prompt_images(root, entry.shard, entry.record.group),
+                                      int(seconds_per_frame * 1000))
+    return os.fspath(write_gif(frames, durations, out))

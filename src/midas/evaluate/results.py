@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import textwrap
 from collections import Counter
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -250,40 +251,60 @@ def csv_text(results: dict) -> str:
     return buf.getvalue()
 
 
+def _task_label(number: int, task: str) -> str:
+    """'T12' over the task's name wrapped to short lines: a number alone makes the reader look the task up."""
+    return f"T{number}\n" + "\n".join(textwrap.wrap(task.replace("_", " "), 14))
+
+
 def plot_groups(results: dict, out_dir: Path) -> list[Path]:
-    """One bar chart per group: our rates with Wilson error bars, the paper's number as a marker."""
+    """One bar chart per group: our rates with Wilson error bars, the paper's number as a marker. The title says
+    what was run (level and its long name, policy, episodes per task, mean); the legend sits outside the axes so
+    it never hides a bar."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from midas.evaluate.backends import LEVEL_LONG_NAMES
+
+    settings = results["settings"]
     paths = []
     for g in results["groups"]:
         cells = sorted((c for c in results["tasks"] if c["group"] == g["group"]), key=lambda c: c["task_number"])
-        labels = [f"T{c['task_number']}" for c in cells]
         xs = list(range(len(cells)))
         rates = [c["success_pct"] or 0.0 for c in cells]
         err_lo = [c["success_pct"] - c["ci95_pct"][0] if c["ci95_pct"] else 0.0 for c in cells]
         err_hi = [c["ci95_pct"][1] - c["success_pct"] if c["ci95_pct"] else 0.0 for c in cells]
-        fig, ax = plt.subplots(figsize=(max(4.0, 0.6 * len(cells) + 2), 3.4))
-        ax.bar(xs, rates, yerr=[err_lo, err_hi], capsize=3, color="#4C72B0", label="this run (95% Wilson)")
+        fig, ax = plt.subplots(figsize=(max(6.0, 0.75 * len(cells) + 3.5), 4.6))
+        ax.bar(xs, rates, color="#4C72B0", label="this run")
+        ax.errorbar(xs, rates, yerr=[err_lo, err_hi], fmt="none", capsize=3, ecolor="#444444",
+                    label="95% Wilson\ninterval")
         px = [x for x, c in zip(xs, cells) if c["paper_pct"] is not None]
         py = [c["paper_pct"] for c in cells if c["paper_pct"] is not None]
         if px:
-            ax.scatter(px, py, marker="_", s=300, color="black", linewidths=2, label="paper (reference)", zorder=3)
+            ax.scatter(px, py, marker="_", s=300, color="black", linewidths=2, label="paper\n(reference)", zorder=3)
         for x, c in zip(xs, cells):
             if c["status"] != "ok":
-                ax.text(x, 2, "n/i", ha="center", va="bottom", fontsize=8, rotation=90)
-        ax.set_xticks(xs, labels)
+                ax.text(x, 2, "not run", ha="center", va="bottom", fontsize=8, rotation=90)
+        ax.set_xticks(xs, [_task_label(c["task_number"], c["task"]) for c in cells], fontsize=7)
+        ax.set_xlim(-0.6, len(cells) - 0.4)
         ax.set_ylim(0, 105)
-        ax.set_ylabel("success %")
-        mean = _fmt(g["mean_success_pct"])
-        ax.set_title(f"{g['group']}: {results['settings']['policy']} — mean {mean}% ({g['tasks_evaluated']}/{g['tasks_planned']} tasks)", fontsize=9)
-        ax.legend(fontsize=7, loc="lower right")
-        fig.tight_layout()
+        ax.set_ylabel("success rate (%)")
+        ax.set_xlabel("task")
+        ax.grid(axis="y", alpha=0.3)
+        ax.set_axisbelow(True)
+        level = g.get("level", g["group"])
+        name = LEVEL_LONG_NAMES.get(level, "").replace("_", " ")
+        head = f"{g['group']}" + (f" ({level})" if level != g["group"] else "") + (f": {name}" if name else "")
+        paper = g.get("paper_mean_same_tasks_pct")
+        detail = (f"policy {settings['policy']}, {settings['episodes_per_task']} episodes per task; mean "
+                  f"{_fmt(g['mean_success_pct'])}% over {g['tasks_evaluated']}/{g['tasks_planned']} tasks"
+                  + (f" (paper {_fmt(paper)}% on the same tasks)" if paper is not None else ""))
+        ax.set_title(f"{head}\n{detail}", fontsize=10, loc="left")
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
         path = out_dir / "plots" / f"{g['group']}.png"
         path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=110)
+        fig.savefig(path, dpi=110, bbox_inches="tight")
         plt.close(fig)
         paths.append(path)
     return paths

@@ -28,11 +28,14 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from multiprocessing import connection, get_context
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 from midas.evaluate.backends import EvalEnv, get_backend
 from midas.evaluate.policies import ActionError, PolicySpec, error_summary, parse_policy_spec
 from midas.evaluate.suites import EvalItem, plan, prompt_transform
+
+if TYPE_CHECKING:
+    from midas.bench.video import Recorder  # imported when a video is recorded: it loads pybullet
 
 EVAL_SEED_BASE = 10_000_000  # = midas.bench.runner.EVAL_SEED_BASE; training seeds stay below it
 ENV_CACHE_KEYS = 2  # (task, level) env sets a worker keeps open; jobs arrive grouped by task, so 2 covers a switch
@@ -54,7 +57,7 @@ class _Slot:
     seconds: float = 0.0
     cpu_seconds: float = 0.0
     policy_cpu_seconds: float = 0.0
-    frames: list[dict] = field(default_factory=list)
+    recorder: Recorder | None = None  # only for an episode whose video is recorded
 
     def charge(self, spent: tuple[float, float], share: int = 1, policy: bool = False) -> None:
         """Add (wall, CPU) seconds, split evenly over the `share` episodes that were served together; `policy`
@@ -71,6 +74,15 @@ def _now() -> tuple[float, float]:
 
 def _elapsed(since: tuple[float, float]) -> tuple[float, float]:
     return time.perf_counter() - since[0], time.process_time() - since[1]
+
+
+def _env_seconds(slot: _Slot, since: tuple[float, float]) -> tuple[float, float]:
+    """(wall, CPU) of an env step without the recorder's rendering, so a recorded episode is timed like the rest."""
+    wall, cpu = _elapsed(since)
+    if slot.recorder is None:
+        return wall, cpu
+    video_wall, video_cpu = slot.recorder.take_overhead()
+    return max(wall - video_wall, 0.0), max(cpu - video_cpu, 0.0)
 
 
 def episode_record(item: EvalItem, outcome: str, reason: str, steps: int = 0, step_limit: int = 0, seconds: float = 0.0,
@@ -126,14 +138,11 @@ class EnvPool:
         self._sets.clear()
 
 
-def _write_video(slot: _Slot, outcome: str, video_dir: Path) -> str:
-    from midas.bench.video import episode_gif
-
+def _write_video(recorder: Recorder, slot: _Slot, outcome: str, video_dir: Path) -> str:
     item = slot.item
     name = f"{item.group}_T{item.task_number:02d}_{item.task}_{item.seed}.gif"
-    captions = [f"{item.group} T{item.task_number} seed {item.seed}: step {i}" for i in range(len(slot.frames) - 1)]
-    captions.append(f"{item.group} T{item.task_number} seed {item.seed}: step {len(slot.frames) - 1}, {outcome}")
-    episode_gif(slot.frames, slot.prompt, slot.assets, video_dir / name, captions)
+    title = f"{item.group} T{item.task_number} {item.task} seed {item.seed}"
+    recorder.write(video_dir / name, slot.prompt, slot.assets, title, outcome)
     return f"videos/{name}"
 
 
@@ -160,16 +169,19 @@ def run_job(policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Pa
             continue
         slot.charge(_elapsed(t0))
         if item.record_video and video_dir is not None:
-            slot.frames.append(obs)
+            from midas.bench.video import Recorder
+
+            slot.recorder = Recorder(env)
+            slot.recorder.start(obs)
         slots.append(slot)
     if not slots:
         return
 
     def finish(slot: _Slot, outcome: str, reason: str) -> None:
         video = ""
-        if slot.frames and video_dir is not None:
+        if slot.recorder is not None and video_dir is not None:
             try:
-                video = _write_video(slot, outcome, video_dir)
+                video = _write_video(slot.recorder, slot, outcome, video_dir)
             except Exception as err:  # noqa: BLE001 - a broken GIF must not turn a result into an error
                 reason = f"{reason}; video not written: {error_summary(err)}"
         emit(episode_record(slot.item, outcome, reason, slot.steps, slot.step_limit, slot.seconds, slot.cpu_seconds, video,
@@ -218,15 +230,13 @@ def run_job(policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Pa
                 continue
             t1 = _now()
             try:
-                obs, _, terminated, truncated, info = slot.env.step(action)
+                obs, _, terminated, truncated, info = (slot.recorder or slot.env).step(action)
             except Exception as err:  # noqa: BLE001 - e.g. an out-of-bounds action fails that episode only
-                slot.charge(_elapsed(t1))
+                slot.charge(_env_seconds(slot, t1))
                 finish(slot, "error", f"env.step raised {error_summary(err)}")
                 continue
-            slot.charge(_elapsed(t1))
+            slot.charge(_env_seconds(slot, t1))
             slot.steps += 1
-            if slot.frames:
-                slot.frames.append(obs)
             slot.obs = obs
             if info.get("success"):
                 finish(slot, "success", "success")
