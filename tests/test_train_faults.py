@@ -217,6 +217,7 @@ def test_a_torn_last_metrics_line_is_dropped_with_a_warning(finished, tmp_path, 
     (["pretrain.color_jitter=2"], r"pretrain.color_jitter must be in \[0, 1\], got 2"),
     (["data.tasks=[]"], "data.tasks is an empty list"),
     (["pretrain.enabled=false", "finetune.enabled=false"], "nothing to train"),
+    (["finetune.init=runs/x/pretrain/final"], "finetune.init is used only when pretraining is off"),
 ])
 def test_nonsense_values_are_refused_naming_the_key(overrides, message):
     with pytest.raises(ConfigError, match=message):
@@ -237,6 +238,16 @@ def test_cli_refuses_a_bad_value_before_any_work(data, tmp_path, capsys, overrid
     assert main(_cli(_config(data, out), tmp_path, "--override", override)) == 2
     assert _one_error_line(capsys, alone=True) == message
     assert not out.exists()
+
+
+@pytest.mark.parametrize("override, message", [
+    ("data.tasks=[nope]", "midas train: error: data.tasks ['nope'] not in dataset"),
+    ("data.exclude_tasks=[rearrange,rotate]", "midas train: error: no tasks left after data.exclude_tasks="),
+    ("optim.batch_size=64", "midas train: error: 11 training trajectories cannot fill one micro-batch of 64"),
+])
+def test_a_config_that_does_not_fit_the_dataset_is_bad_input(data, tmp_path, capsys, override, message):
+    assert main(_cli(_config(data, tmp_path / "run"), tmp_path, "--override", override)) == 2
+    assert _one_error_line(capsys).startswith(message)
 
 
 def test_a_config_changed_after_construction_is_checked_when_the_run_starts(data, tmp_path):

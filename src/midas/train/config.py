@@ -155,6 +155,9 @@ class TrainConfig:
         d, o, p, f, log = self.data, self.optim, self.pretrain, self.finetune, self.log
         if not (p.enabled or f.enabled):
             raise ConfigError("pretrain.enabled and finetune.enabled are both false: nothing to train")
+        if p.enabled and f.enabled and f.init is not None:
+            raise ConfigError("finetune.init is used only when pretraining is off (pretrain.enabled=false, as in "
+                              "`midas finetune --init`); with it on, fine-tuning starts from the pretrained policy")
         if d.tasks is not None and not d.tasks:
             raise ConfigError("data.tasks is an empty list; leave it out (null) to train on every task")
         at_least_one = [("threads", self.threads), ("optim.batch_size", o.batch_size),

@@ -213,11 +213,11 @@ def check_dataset(config: TrainConfig) -> list[str]:
     wanted = [_canonical_task(t) for t in config.data.tasks] if config.data.tasks is not None else list(stored)
     unknown = sorted(set(wanted) - set(stored))
     if unknown:
-        raise DatasetError(f"data.tasks {unknown} not in dataset {root} (has {sorted(counts)})")
+        raise ConfigError(f"data.tasks {unknown} not in dataset {root} (has {sorted(counts)})")
     excluded = {_canonical_task(t) for t in config.data.exclude_tasks}
     tasks = [name for t in dict.fromkeys(wanted) if t not in excluded for name in stored[t]]
     if not tasks:
-        raise DatasetError(f"no tasks left after exclude_tasks={config.data.exclude_tasks}")
+        raise ConfigError(f"no tasks left after data.exclude_tasks={config.data.exclude_tasks}")
     return tasks
 
 
@@ -338,8 +338,8 @@ class Trainer:
         batches = epoch_batches(ds.tasks, micro, self.dist.world_size, self.dist.rank, seed, epoch,
                                 self.config.data.batch_grouping)
         if not batches:
-            raise DatasetError(f"{len(ds)} training trajectories cannot fill one micro-batch of {micro} per rank "
-                               f"({self.dist.world_size} ranks); lower optim.batch_size")
+            raise ConfigError(f"{len(ds)} training trajectories cannot fill one micro-batch of {micro} per rank "
+                              f"({self.dist.world_size} ranks); lower optim.batch_size")
         return batches[skip:]
 
     def _loader(self, ds: Dataset, batches: list[list[int]], collator: Collator) -> DataLoader:
