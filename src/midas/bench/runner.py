@@ -69,7 +69,8 @@ def run_episode(
         if terminated or truncated:
             reason = "success" if success else ("failure" if failure else "step limit")
             break
-    result = EpisodeResult(env.task_name, env.partition, seed, success, failure, steps, time.perf_counter() - t0, reason)
+    seconds = time.perf_counter() - t0 - (recorder.take_overhead()[0] if recorder is not None else 0.0)  # sim only
+    result = EpisodeResult(env.task_name, env.partition, seed, success, failure, steps, seconds, reason)
     return result, frames
 
 

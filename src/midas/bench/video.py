@@ -251,6 +251,7 @@ class Recorder:
         """Begin a new episode at the observation `env.reset` returned."""
         self.spatula = int(obs.get("ee", 0)) == SPATULA
         self.observations, self.marks, self.motion = [obs["rgb"]], [], []
+        self.clock = _Clock()
 
     def step(self, action: dict) -> tuple[dict, float, bool, bool, dict]:
         """`env.step(action)`, recording it; an action the env refuses raises as it would unrecorded."""
