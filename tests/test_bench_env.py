@@ -91,28 +91,35 @@ def test_a_non_unit_rotation_is_taken_as_its_direction(env):
     assert env.observation_space.contains(obs)
 
 
-def test_clip_actions_clips_instead_of_raising():
-    env = MidasEnv("visual_manipulation", "L1", clip_actions=True)
-    try:
-        env.reset(seed=0)
-        action = random_action(env, np.random.default_rng(0))
-        action["pose1_position"] = np.array([5.0, -5.0], np.float32)
-        env.step(action)  # no error
-    finally:
-        env.close()
+def test_clip_actions_clips_to_the_bounds_where_the_default_refuses():
+    action = None
+    for clip in (False, True):
+        env = MidasEnv("visual_manipulation", "L1", clip_actions=clip)
+        try:
+            env.reset(seed=0)
+            action = random_action(env, np.random.default_rng(0))
+            action["pose1_position"] = np.array([5.0, -5.0], np.float32)
+            if not clip:
+                with pytest.raises(ValueError, match="outside the bounds"):
+                    env.step(action)
+                continue
+            low, high = env.action_space["pose1_position"].low, env.action_space["pose1_position"].high
+            assert env._validate(action)["pose1_position"].tolist() == [high[0], low[1]]
+            obs, _, _, _, info = env.step(action)  # executes the clipped place
+            assert env.observation_space.contains(obs) and info["sim_steps"] > 0
+        finally:
+            env.close()
 
 
 def test_random_actions_never_crash_or_hang(env):
     rng = np.random.default_rng(1)
     env.reset(seed=1)
-    steps = 0
     for _ in range(60):
-        _, _, terminated, truncated, info = env.step(random_action(env, rng))
-        steps += 1
+        obs, _, terminated, truncated, info = env.step(random_action(env, rng))
         assert info["sim_steps"] < 5000  # the simulated-step cap holds
+        assert env.observation_space.contains(obs)
         if terminated or truncated:
             env.reset(seed=int(rng.integers(1000)))
-    assert steps == 60
 
 
 def test_truncation_at_max_steps_plus_two():
