@@ -4,16 +4,19 @@ oracle/random ceiling and floor. Workers are kept at <= 2 (the test machine has 
 from __future__ import annotations
 
 import os
+import signal
 import time
+from pathlib import Path
 
 import pytest
 
-from midas.bench.runner import EVAL_SEED_BASE as BENCH_SEED_BASE
 from midas.evaluate.policies import RandomPolicy
+from midas.evaluate.results import lost_text
 from midas.evaluate.runner import CRASHED, EVAL_SEED_BASE, evaluate, make_jobs
 from midas.evaluate.suites import plan
 
 TASKS = "T1,T3"  # visual_manipulation and rotate: one-step oracle tasks, the cheapest episodes
+MARKER_ENV = "MIDAS_TEST_KILLED_MARKER"
 
 
 class RaisesOnSomeSeeds:
@@ -51,10 +54,6 @@ def _no_times(results: dict) -> list[dict]:
     return [{k: v for k, v in r.items() if k not in ("seconds", "cpu_seconds", "policy_cpu_seconds")} for r in results["episodes"]]
 
 
-def test_seed_base_matches_the_benchmark() -> None:
-    assert EVAL_SEED_BASE == BENCH_SEED_BASE
-
-
 def test_plan_seeds_jobs_and_missing_tasks() -> None:
     from midas.bench.partitions import LEVEL_TASKS
     from midas.bench.tasks import TASKS as IMPLEMENTED
@@ -87,15 +86,61 @@ def test_exceptions_fail_their_episodes_and_the_run_goes_on() -> None:
     assert sum(e["outcome"] == "error" for e in eps) == 2  # seed 30 of each task, the middle of its batch of two
 
 
-def test_a_dead_worker_fails_only_its_unfinished_episodes() -> None:
-    res = evaluate(DiesOnOneSeed, "L1", TASKS, episodes_per_task=3, workers=2, envs_per_worker=1, progress=False)
+class KilledOnceOnOneSeed(DiesOnOneSeed):
+    """SIGKILLs its worker on the second episode of T3 the first time only (a marker file, named by MARKER_ENV,
+    remembers it across workers): a crash that a rerun gets past."""
+
+    def act(self, obs: dict) -> dict | None:
+        marker = Path(os.environ[MARKER_ENV])
+        if self.seed == EVAL_SEED_BASE + 1 and self.task == "rotate" and not marker.exists():
+            marker.touch()
+            os.kill(os.getpid(), signal.SIGKILL)
+        return None
+
+
+def test_an_episode_that_kills_its_worker_every_time_is_lost_not_failed(tmp_path: Path, capsys) -> None:
+    """Rerun once alone, it kills its worker again: it is reported as lost, outside the rate, and the summary
+    says so; a rerun of the same out runs it again (and loses it again here)."""
+    res = evaluate(DiesOnOneSeed, "L1", TASKS, episodes_per_task=3, workers=2, envs_per_worker=2, progress=False,
+                   out=tmp_path, videos_per_task=0)
     eps = res["episodes"]
     assert len(eps) == 6
     crashed = [e for e in eps if e["outcome"] == CRASHED]
     assert [(e["task"], e["seed"]) for e in crashed] == [("rotate", EVAL_SEED_BASE + 1)]
-    assert crashed[0]["reason"].startswith(CRASHED)
-    assert res["timing"]["worker_crashes"] == 1
+    assert crashed[0]["reason"].startswith(f"{CRASHED} (exit code 3) twice")
+    t = res["timing"]
+    # episodes 0 and 1 of rotate shared a job: both rerun alone; episode 0 finishes, episode 1 kills again
+    assert (t["worker_crashes"], t["episodes_rerun_after_crash"], t["episodes_lost"]) == (2, 2, 1)
     assert all(e["outcome"] == "no action" for e in eps if e not in crashed)
+    rotate = next(c for c in res["tasks"] if c["task"] == "rotate")
+    assert (rotate["episodes"], rotate["lost"], rotate["successes"], rotate["outcomes"]) == (
+        2, 1, 0, {"no action": 2, CRASHED: 1})
+    group = res["groups"][0]
+    assert (group["episodes"], group["lost"]) == (5, 1)
+    assert lost_text(res).startswith("1 episode(s) lost to crashed evaluation workers (L1 T3 1)")
+    assert "(1 lost)" in (tmp_path / "results.md").read_text() and lost_text(res) in (tmp_path / "results.md").read_text()
+    header = (tmp_path / "results.csv").read_text().splitlines()[0].split(",")
+    assert header[-1] == "L1_lost" and header[2:8] == ["L1_success_pct", "L1_ci95_low", "L1_ci95_high", "L1_episodes",
+                                                       "L1_status", "L1_paper_pct"]
+    again = evaluate(DiesOnOneSeed, "L1", TASKS, episodes_per_task=3, workers=1, envs_per_worker=2, progress=False,
+                     out=tmp_path, videos_per_task=0)
+    # jobs T1 [0, 1], T1 [2], T3 [0, 1], T3 [2]: all but the one holding the lost episode are taken from the log
+    assert again["timing"]["episodes_resumed"] == 4
+    assert again["timing"]["episodes_lost"] == 1
+
+
+def test_a_worker_killed_once_costs_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """SIGKILL on one seed, then the rerun gets through: every episode is counted and the episode rows equal an
+    uninterrupted run's."""
+    monkeypatch.setenv(MARKER_ENV, str(tmp_path / "killed"))
+    res = evaluate(KilledOnceOnOneSeed, "L1", TASKS, episodes_per_task=3, workers=2, envs_per_worker=2, progress=False)
+    assert (tmp_path / "killed").exists()
+    t = res["timing"]
+    assert (t["worker_crashes"], t["episodes_rerun_after_crash"], t["episodes_lost"]) == (1, 2, 0)
+    assert all(c["lost"] == 0 and c["episodes"] == 3 for c in res["tasks"])
+    assert lost_text(res) == ""
+    clean = evaluate(KilledOnceOnOneSeed, "L1", TASKS, episodes_per_task=3, workers=2, envs_per_worker=2, progress=False)
+    assert clean["timing"]["worker_crashes"] == 0 and _no_times(clean) == _no_times(res)
 
 
 def test_reruns_are_identical_whatever_the_worker_count() -> None:

@@ -21,6 +21,7 @@ from midas.cli_common import (
 
 
 def _eval(args: argparse.Namespace) -> int:
+    from midas.evaluate.results import lost_text
     from midas.evaluate.runner import EVAL_SEED_BASE, evaluate
 
     spec = args.checkpoint if args.checkpoint else args.policy
@@ -46,9 +47,13 @@ def _eval(args: argparse.Namespace) -> int:
         same = g["paper_mean_same_tasks_pct"]  # never the paper's whole-level mean beside a mean over fewer tasks
         paper = "" if same is None else f"   (paper reference over the same {g['tasks_evaluated']} tasks: {same:.1f}%)"
         missing = f"   not implemented: {' '.join(g['tasks_not_implemented'])}" if g["tasks_not_implemented"] else ""
-        print(f"{g['group']:<8s} {mean:>7s} over {g['tasks_evaluated']}/{g['tasks_planned']} tasks{paper}{missing}")
+        lost = f"   lost: {g['lost']} episodes (not in the rate)" if g.get("lost") else ""
+        print(f"{g['group']:<8s} {mean:>7s} over {g['tasks_evaluated']}/{g['tasks_planned']} tasks{paper}{missing}{lost}")
     t = results["timing"]
-    print(f"{t['episodes']} episodes in {t['wall_seconds']} s; worker crashes: {t['worker_crashes']}; results in {args.out}")
+    print(f"{t['episodes']} episodes in {t['wall_seconds']} s; worker crashes: {t['worker_crashes']} "
+          f"({t['episodes_rerun_after_crash']} episodes rerun, {t['episodes_lost']} lost); results in {args.out}")
+    if lost_text(results):
+        print(lost_text(results))
     return 0
 
 

@@ -2,7 +2,11 @@
 
 Tables put tasks in rows (by T-number) and result groups (levels, suites) in columns, like the paper's appendix, so a
 row can be read against the paper's reference column. Every rate has a 95% Wilson interval, and the settings that
-make numbers differ between papers (episodes, seeds, step cap, segmentation, backend) are written next to them."""
+make numbers differ between papers (episodes, seeds, step cap, segmentation, backend) are written next to them.
+
+An episode lost to a crashed evaluation worker (outcome CRASHED, after its one rerun crashed too) says nothing
+about the policy, so it is counted apart as `lost`, per task, per group and in the run line, and left out of
+every rate and interval; `episodes` counts only the episodes that ran to an outcome."""
 
 from __future__ import annotations
 
@@ -26,6 +30,8 @@ from midas.evaluate.stats import wilson_interval
 from midas.evaluate.suites import Cell
 
 SCHEMA = "midas-eval-results/1"
+CRASHED = "worker crashed"  # the outcome of an episode lost to a crashed worker (see runner.py)
+RERUN_HINT = "rerun the same command with the same --out to run them again"
 MAX_REASONS = 5  # distinct error reasons kept per cell; the episode rows keep every one
 PER_TASK_PAPER_ROW = "MIDAS w/ Pretrain"  # the row PAPER_TASK_RATES transcribes; the others have level means only
 
@@ -35,8 +41,14 @@ def _pct(x: float) -> float:
 
 
 def cell_summary(cell: Cell | dict, rows: Sequence[dict]) -> dict:
-    """One (group, task) cell: success rate and Wilson interval in percent, outcomes and the paper's number."""
+    """One (group, task) cell: success rate and Wilson interval in percent over the episodes that ran to an
+    outcome, the episodes lost to crashed workers (`lost`, outside the rate), outcomes (lost ones included)
+    and the paper's number."""
     c = cell if isinstance(cell, dict) else cell.__dict__
+    lost = sum(r["outcome"] == CRASHED for r in rows)
+    outcomes = dict(sorted(Counter(r["outcome"] for r in rows).items()))
+    reasons = Counter(r["reason"] for r in rows if r["outcome"] in ("error", CRASHED))
+    rows = [r for r in rows if r["outcome"] != CRASHED]
     n = len(rows)
     wins = sum(bool(r["success"]) for r in rows)
     out = {
@@ -44,18 +56,20 @@ def cell_summary(cell: Cell | dict, rows: Sequence[dict]) -> dict:
         "prompt_mode": c["prompt_mode"], "status": c["status"], "reason": c.get("reason", ""),
         "episodes": n, "successes": wins, "success_pct": None, "ci95_pct": None, "mean_steps": None,
         "step_limit": None, "outcomes": {}, "error_reasons": [], "paper_pct": paper_rate(c["group"], c["task_number"]),
+        "lost": lost,
     }  # fmt: skip
+    if c["status"] == "ok" and lost:
+        out.update(outcomes=outcomes, error_reasons=[{"reason": k, "episodes": v} for k, v in reasons.most_common(MAX_REASONS)])
     if c["status"] != "ok" or n == 0:
         return out
     lo, hi = wilson_interval(wins, n)
     limits = sorted({r["step_limit"] for r in rows if r.get("step_limit")})
-    reasons = Counter(r["reason"] for r in rows if r["outcome"] in ("error", "worker crashed"))
     out.update(
         success_pct=_pct(wins / n),
         ci95_pct=[_pct(lo), _pct(hi)],
         mean_steps=round(sum(r["steps"] for r in rows) / n, 3),
         step_limit=limits[0] if len(limits) == 1 else limits or None,
-        outcomes=dict(sorted(Counter(r["outcome"] for r in rows).items())),
+        outcomes=outcomes,
         error_reasons=[{"reason": k, "episodes": v} for k, v in reasons.most_common(MAX_REASONS)],
     )
     return out
@@ -76,6 +90,7 @@ def group_summary(group: str, cells: Sequence[dict]) -> dict:
         "tasks_not_implemented": [f"T{c['task_number']}" for c in cells if c["status"] != "ok"],
         "episodes": sum(c["episodes"] for c in done),
         "successes": sum(c["successes"] for c in done),
+        "lost": sum(c.get("lost", 0) for c in cells),
         "paper_mean_pct": paper_mean(group),
         "paper_mean_same_tasks_pct": round(sum(paper_same) / len(paper_same), 2) if paper_same and len(paper_same) == len(done) else None,
     }
@@ -141,10 +156,22 @@ def _cell_text(c: dict | None, digits: int = 1) -> str:
         return ""
     if c["status"] != "ok":
         return "not implemented"
+    lost = f" ({c['lost']} lost)" if c.get("lost") else ""
     if c["success_pct"] is None:
-        return "no episodes"
+        return f"no episodes{lost}"
     lo, hi = c["ci95_pct"]
-    return f"{c['success_pct']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+    return f"{c['success_pct']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]{lost}"
+
+
+def lost_text(results: dict) -> str:
+    """The sentence about episodes lost to crashed workers ("" when none): how many, that no rate counts them,
+    and how to run them; the printed summary and results.md both say it."""
+    lost = results["timing"].get("episodes_lost", 0)
+    if not lost:
+        return ""
+    where = ", ".join(f"{c['group']} T{c['task_number']} {c['lost']}" for c in results["tasks"] if c.get("lost"))
+    return (f"{lost} episode(s) lost to crashed evaluation workers ({where}) are not counted in any success rate; "
+            f"{RERUN_HINT}")
 
 
 def level_table(level: str, entries: Sequence[tuple[str, dict, str | None]]) -> list[list[str]]:
@@ -213,7 +240,11 @@ def markdown(results: dict) -> str:
         lines.append("- **step limit per task**: " + ", ".join(f"{k} {v}" for k, v in sorted(limits.items(), key=lambda kv: int(kv[0][1:]))))
     t = results["timing"]
     lines.append(f"- **run**: {t['episodes']} episodes in {t['wall_seconds']} s with {s['workers']} worker(s) × "
-                 f"{s['envs_per_worker']} envs; worker crashes: {t['worker_crashes']}; commit {s.get('git_commit')}")  # fmt: skip
+                 f"{s['envs_per_worker']} envs; worker crashes: {t['worker_crashes']} "
+                 f"({t.get('episodes_rerun_after_crash', 0)} episodes rerun, {t.get('episodes_lost', 0)} lost); "
+                 f"commit {s.get('git_commit')}")  # fmt: skip
+    if lost_text(results):
+        lines.append(f"- **lost episodes**: {lost_text(results)}")
     lines += ["", "## Paper reference sources", ""]
     lines += [f"- {g}: {src}" for g, src in results["paper_reference"]["sources"].items()]
 
@@ -233,7 +264,9 @@ def csv_text(results: dict) -> str:
     groups, tasks, cells = _task_rows(results)
     buf = io.StringIO()
     w = csv.writer(buf)
-    w.writerow(["task_number", "task"] + [f"{g}_{k}" for g in groups for k in ("success_pct", "ci95_low", "ci95_high", "episodes", "status", "paper_pct")])
+    # The lost columns come last, so the columns files written before them had keep their places.
+    w.writerow(["task_number", "task"] + [f"{g}_{k}" for g in groups for k in ("success_pct", "ci95_low", "ci95_high", "episodes", "status", "paper_pct")]
+               + [f"{g}_lost" for g in groups])
     for num, name in tasks:
         row: list = [num, name]
         for g in groups:
@@ -243,11 +276,11 @@ def csv_text(results: dict) -> str:
                 continue
             lo, hi = c["ci95_pct"] or ("", "")
             row += [_fmt(c["success_pct"], 2), _fmt(lo, 2) if lo != "" else "", _fmt(hi, 2) if hi != "" else "", c["episodes"], c["status"], _fmt(c["paper_pct"])]
-        w.writerow(row)
+        w.writerow(row + [cells[(g, num)].get("lost", 0) if (g, num) in cells else "" for g in groups])
     row = ["", "mean"]
     for g in results["groups"]:
         row += [_fmt(g["mean_success_pct"], 2), "", "", g["episodes"], f"{g['tasks_evaluated']}/{g['tasks_planned']} tasks", _fmt(g["paper_mean_same_tasks_pct"])]
-    w.writerow(row)
+    w.writerow(row + [g.get("lost", 0) for g in results["groups"]])
     return buf.getvalue()
 
 
@@ -265,7 +298,7 @@ def plot_groups(results: dict, out_dir: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from midas.evaluate.backends import LEVEL_LONG_NAMES
+    from midas.contract import LEVEL_LONG_NAMES
 
     settings = results["settings"]
     paths = []

@@ -2,8 +2,11 @@
 
 Why this shape:
 - Spawned workers (not forked) so a policy holding torch threads or pybullet clients never inherits a parent's
-  state, and one that crashes takes only its own episodes down: the parent notices the dead process, records its
-  unfinished episodes as "worker crashed", starts a replacement, and carries on.
+  state, and one that crashes takes only its own episodes down: the parent notices the dead process, starts a
+  replacement, and reruns each unfinished episode once as a job of its own (so an episode that kills its worker
+  every time takes no other episode with it). An episode whose rerun crashes too is recorded as "worker
+  crashed": lost, reported apart and left out of the success rates (results.py), never counted as a failure;
+  rerunning the evaluation with the same `out` runs the lost episodes again.
 - Work is handed out one job at a time (up to `envs_per_worker` episodes of one task), so a crash costs at most one
   job and a slow task does not leave the other worker idle.
 - Inside a job the envs advance in lock-step so the policy sees one batch per step (`BatchPolicy`).
@@ -30,16 +33,17 @@ from multiprocessing import connection, get_context
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Sequence
 
+from midas.errors import MidasError
+from midas.contract import EVAL_SEED_BASE
 from midas.evaluate.backends import EvalEnv, get_backend
 from midas.evaluate.policies import ActionError, PolicySpec, error_summary, parse_policy_spec
+from midas.evaluate.results import CRASHED
 from midas.evaluate.suites import EvalItem, plan, prompt_transform
 
 if TYPE_CHECKING:
     from midas.bench.video import Recorder  # imported when a video is recorded: it loads pybullet
 
-EVAL_SEED_BASE = 10_000_000  # = midas.bench.runner.EVAL_SEED_BASE; training seeds stay below it
 ENV_CACHE_KEYS = 2  # (task, level) env sets a worker keeps open; jobs arrive grouped by task, so 2 covers a switch
-CRASHED = "worker crashed"
 EPISODE_LOG = "episodes.jsonl"
 
 
@@ -257,8 +261,9 @@ def _worker_main(conn: connection.Connection, spec: PolicySpec, backend: str, vi
         if "torch" in sys.modules:
             sys.modules["torch"].set_num_threads(threads)
         pool = EnvPool(backend)
-    except BaseException:  # noqa: BLE001 - reported to the parent, which stops the run with this traceback
-        conn.send(("fatal", None, traceback.format_exc()))
+    except BaseException as err:  # noqa: BLE001 - reported to the parent, which stops the run with it
+        # An expected failure (a damaged checkpoint: exit 3) goes up as itself, so the run ends with its one line.
+        conn.send(("fatal", None, (traceback.format_exc(), err if isinstance(err, MidasError) else None)))
         return
     conn.send(("ready", None, None))
     vdir = Path(video_dir) if video_dir else None
@@ -344,12 +349,14 @@ def _run_workers(
     emit: Callable[[dict], None],
     threads: int,
     max_restarts: int,
-) -> int:
-    """Drive `workers` processes over `jobs`; returns how many workers crashed."""
+) -> tuple[int, int]:
+    """Drive `workers` processes over `jobs`; returns how many workers crashed and how many episodes were rerun
+    after a crash. Rerun jobs get ids from len(jobs) on."""
     ctx = get_context("spawn")
     pending = deque(enumerate(jobs))
     live: list[_Worker] = []
     crashes = 0
+    reruns: set[int] = set()  # ids of the one-episode jobs that rerun an episode lost to a crash
 
     def spawn() -> None:
         parent, child = ctx.Pipe()
@@ -373,6 +380,18 @@ def _run_workers(
             emit(episode_record(item, outcome, reason))
         w.outstanding, w.job = {}, None
 
+    def rerun_or_lose(w: _Worker) -> None:
+        """A crashed worker's unfinished episodes: each rerun once, alone; lost if that rerun crashes too."""
+        assert w.job is not None
+        if w.job[0] in reruns:
+            settle_job(w, CRASHED, f"{CRASHED} (exit code {w.proc.exitcode}) twice: in its job, then rerun alone")
+            return
+        for item in reversed(list(w.outstanding.values())):
+            job_id = len(jobs) + len(reruns)
+            reruns.add(job_id)
+            pending.appendleft((job_id, [item]))
+        w.outstanding, w.job = {}, None
+
     for _ in range(min(workers, len(jobs))):
         spawn()
     try:
@@ -384,7 +403,10 @@ def _run_workers(
                     while w.conn.poll():
                         kind, _, payload = w.conn.recv()
                         if kind == "fatal":
-                            raise RuntimeError(f"a worker could not build the policy {spec.label!r}:\n{payload}")
+                            text, expected = payload
+                            if expected is not None:
+                                raise expected
+                            raise RuntimeError(f"a worker could not build the policy {spec.label!r}:\n{text}")
                         if kind == "ready":
                             assign(w)
                         elif kind == "episode":
@@ -400,10 +422,10 @@ def _run_workers(
                 if dead or not w.proc.is_alive():
                     w.proc.join(timeout=5)
                     live.remove(w)
-                    if w.outstanding or (w.job is not None):
+                    if w.outstanding:
                         crashes += 1
-                        settle_job(w, CRASHED, f"{CRASHED} (exit code {w.proc.exitcode}) while running this episode's job")
-                    elif not w.stopping:
+                        rerun_or_lose(w)
+                    elif w.job is not None or not w.stopping:
                         crashes += 1
                     if pending and crashes <= max_restarts:
                         spawn()
@@ -417,7 +439,7 @@ def _run_workers(
             if w.proc.is_alive():
                 w.proc.terminate()
             w.proc.join(timeout=5)
-    return crashes
+    return crashes, len(reruns)
 
 
 def git_commit(short: bool = True) -> str | None:
@@ -537,7 +559,8 @@ def evaluate(
             "pure_text": pure_text, "envs_per_worker": envs_per_worker}, "started": started})  # fmt: skip
         recorded, first_started = log.load()
         started = first_started or started
-    finished = [all(_key(it) in recorded for it in job) for job in jobs]
+    # A job is done when each of its episodes has an outcome; one lost to a crashed worker is run again.
+    finished = [all(_key(it) in recorded and recorded[_key(it)]["outcome"] != CRASHED for it in job) for job in jobs]
     rows = [recorded[_key(it)] for job, done in zip(jobs, finished) if done for it in job]
     todo = [job for job, done in zip(jobs, finished) if not done]
     resumed = len(rows)
@@ -550,13 +573,13 @@ def evaluate(
         bar.add(row)
 
     t0 = time.perf_counter()
-    crashes = 0
+    crashes = rerun = 0
     try:
         if workers == 0:
             _run_in_process(spec, backend, todo, video_dir, emit)
         else:
             restarts = max_worker_restarts if max_worker_restarts is not None else 2 * workers + 2
-            crashes = _run_workers(spec, backend, todo, workers, video_dir, emit, threads_per_worker, restarts)
+            crashes, rerun = _run_workers(spec, backend, todo, workers, video_dir, emit, threads_per_worker, restarts)
     finally:
         bar.close()
     wall = time.perf_counter() - t0
@@ -586,6 +609,8 @@ def evaluate(
         "episodes_resumed": resumed,
         "episodes_per_second": round(ran / wall, 3) if wall > 0 and ran else None,
         "worker_crashes": crashes,
+        "episodes_rerun_after_crash": rerun,
+        "episodes_lost": sum(r["outcome"] == CRASHED for r in rows),
     }
     results = build_results(cells, rows, settings, timing)
     if out_dir is not None:
