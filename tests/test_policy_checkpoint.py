@@ -6,7 +6,10 @@ import numpy as np
 import pytest
 import torch
 
+from midas.errors import ConfigError, DamagedError
+from midas.files import SHA256_KEY, SHA256_RECORD, sha256_file
 from midas.policy import PRESETS, ActionTokenizer, Policy, PolicyConfig, PromptTokenizer, collate, count_parameters
+from midas.policy.model import POLICY_FILES
 from midas.policy.synthetic import synthetic_sample, tiny_config
 
 torch.set_num_threads(2)
@@ -83,3 +86,61 @@ def test_2m_preset_is_vimas_config():
     cfg = PRESETS["2M"]
     assert (cfg.embed_dim, cfg.n_layers, cfg.n_heads) == (256, 1, 8)
     assert abs(count_parameters(Policy(cfg, load_lm=False).decoder) / 2.1e6 - 1) < 0.05  # VIMA counts the decoder
+
+
+@pytest.mark.parametrize("overrides, message", [
+    ({"embed_dim": 50, "n_heads": 8}, "policy.embed_dim must be a multiple of policy.n_heads=8, got 50"),
+    ({"n_layers": 0}, "policy.n_layers must be >= 1, got 0"),
+    ({"dropout": 1.0}, r"policy.dropout must be in \[0, 1\), got 1.0"),
+    ({"action_dims": 7}, "policy.action_dims must be 6 or 12, got 7"),
+    ({"variant": "gato"}, "policy.variant must be one of"),
+])
+def test_config_errors_name_the_dotted_key_and_are_bad_input(overrides, message):
+    with pytest.raises(ConfigError, match=message):
+        PolicyConfig(**overrides)
+
+
+def _training_checkpoint(policy, folder):
+    """A policy folder with a trainer_state.json recording the sha256 of its files, as training writes one."""
+    policy.save_pretrained(folder)
+    sums = {name: sha256_file(folder / name) for name in POLICY_FILES}
+    (folder / SHA256_RECORD).write_text(json.dumps({SHA256_KEY: sums}))
+    return folder
+
+
+def _flip_last_byte(path):
+    data = bytearray(path.read_bytes())
+    data[-1] ^= 0x01
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("name", POLICY_FILES)
+def test_loading_a_training_checkpoint_checks_the_recorded_sha256(tmp_path, policy_and_batch, name):
+    """A flipped byte in the weights loads fine as far as safetensors knows; the recorded sha256 is what sees it,
+    on the evaluation path too (load_checkpoint_policy -> Policy.from_pretrained)."""
+    from midas.evaluate.policies import load_checkpoint_policy
+
+    policy, _ = policy_and_batch
+    folder = _training_checkpoint(policy, tmp_path / "ckpt")
+    assert Policy.from_pretrained(folder).config == policy.config
+    _flip_last_byte(folder / name)
+    message = f"checkpoint {folder} is damaged: {name} does not match the sha256 recorded when it was saved"
+    with pytest.raises(DamagedError, match=message):
+        Policy.from_pretrained(folder)
+    with pytest.raises(DamagedError, match=message):
+        load_checkpoint_policy(str(folder))
+
+
+def test_a_checkpoint_without_a_record_loads_and_a_cut_one_is_named(tmp_path, policy_and_batch):
+    """Released checkpoints have no trainer_state.json: they load with structural checks only."""
+    policy, _ = policy_and_batch
+    policy.save_pretrained(tmp_path)
+    _flip_last_byte(tmp_path / "model.safetensors")  # unseen without a record: the last byte is weight data
+    Policy.from_pretrained(tmp_path)
+    weights = tmp_path / "model.safetensors"
+    weights.write_bytes(weights.read_bytes()[:-64])
+    with pytest.raises(DamagedError, match=f"checkpoint {tmp_path} is damaged: model.safetensors"):
+        Policy.from_pretrained(tmp_path)
+    weights.unlink()
+    with pytest.raises(DamagedError, match="incomplete: model.safetensors missing"):
+        Policy.from_pretrained(tmp_path)

@@ -94,6 +94,22 @@ def test_checkpoints_record_the_sha256_of_every_file_and_a_flipped_byte_is_named
         ckpt.verify_checkpoint(step4)
 
 
+def test_the_pre_check_sees_a_flipped_byte_in_a_prompt_by_default(data, tmp_path):
+    """A prompt is an HDF5 attribute with no fletcher32: only the shard sha256 (on by default) sees a change."""
+    copy = tmp_path / "data"
+    shutil.copytree(data, copy, ignore=shutil.ignore_patterns(".*lock"))
+    shard = sorted(copy.glob("*.h5"))[0]
+    raw = shard.read_bytes()
+    at = raw.index(b"Put the ") if b"Put the " in raw else raw.index(b"{")
+    shard.write_bytes(raw[:at] + bytes([raw[at] ^ 0x20]) + raw[at + 1:])  # same length: sizes still match
+    from midas.data.format import DatasetError
+
+    with pytest.raises(DatasetError, match=f"{shard.name}: sha256 does not match the manifest"):
+        train(_config(str(copy), tmp_path / "run"))
+    assert not (tmp_path / "run" / "pretrain").exists()
+    train(_config(str(copy), tmp_path / "unchecked", data=dict(validate_checksums=False)))  # what off would miss
+
+
 def test_checkpoints_without_checksums_still_load_and_truncation_is_still_caught(finished, tmp_path):
     """Checkpoints written before checksums existed: structural checks only."""
     run = _copy(finished, tmp_path)

@@ -26,6 +26,7 @@ from midas.data.format import (
     ShardInfo,
     fsync_dir,
 )
+from midas.files import sha256_file
 
 
 @dataclass
@@ -107,8 +108,6 @@ def read_manifest(root: str | os.PathLike) -> Manifest:
 
 def shard_index(path: str) -> ShardInfo:
     """Read a published shard's own index (no checksum); raises DatasetError naming the shard if unreadable."""
-    from midas.data.writer import sha256_file
-
     try:
         with h5py.File(path, "r") as f:
             index = json.loads(f.attrs["index"])

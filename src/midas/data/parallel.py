@@ -10,7 +10,6 @@ Shared by generation and VIMA import, because both must survive `kill -9` at any
 
 from __future__ import annotations
 
-import fcntl
 import importlib
 import multiprocessing as mp
 import os
@@ -37,6 +36,7 @@ from midas.errors import (
     describe,
     exit_code,
 )
+from midas.files import lock_holder, take_lock
 
 LOCK_NAME = ".lock"
 ORPHAN_WAIT_S = 300.0  # an orphaned worker finishes at most its current episode before it notices
@@ -51,20 +51,6 @@ def resolve(ref: str | Callable[..., Any]) -> Callable[..., Any]:
     if not name:
         raise ValueError(f"{ref!r}: expected 'package.module:function'")
     return getattr(importlib.import_module(mod), name)
-
-
-def _flock(path: str, blocking: bool, timeout: float = 0.0) -> int | None:
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            return fd
-        except BlockingIOError:
-            if not blocking or time.monotonic() > deadline:
-                os.close(fd)
-                return None
-            time.sleep(0.1)
 
 
 @dataclass
@@ -88,14 +74,17 @@ def open_output(root: str, origin: dict[str, Any], compatible: Callable[[dict, d
     `merge(old, new)` is the origin to record, so a rerun that asks for less does not rewrite what the folder
     holds. Another run holding the lock, or a worker of an earlier run that stays alive, is EnvironmentFault."""
     os.makedirs(root, exist_ok=True)
-    fd = _flock(os.path.join(root, LOCK_NAME), blocking=False)
+    lock = os.path.join(root, LOCK_NAME)
+    fd = take_lock(lock)
     if fd is None:
-        raise EnvironmentFault(f"{root} is being written by another run (it holds {os.path.join(root, LOCK_NAME)}); "
-                               "wait for it to finish, or stop it and rerun: finished shards are kept")
+        holder = lock_holder(lock)
+        raise EnvironmentFault(f"{root} is being written by another run{f' (pid {holder})' if holder else ''} "
+                               f"(it holds {lock}); wait for it to finish, or stop it and rerun: finished shards "
+                               "are kept")
     try:
         for name in sorted(os.listdir(root)):
             if name.startswith(".worker-") and name.endswith(".lock"):
-                wfd = _flock(os.path.join(root, name), blocking=True, timeout=ORPHAN_WAIT_S)
+                wfd = take_lock(os.path.join(root, name), wait_s=ORPHAN_WAIT_S)
                 if wfd is None:
                     raise EnvironmentFault(f"{os.path.join(root, name)}: a worker of an earlier run is still alive "
                                            f"after {ORPHAN_WAIT_S:.0f} s; stop it and rerun")
@@ -169,7 +158,7 @@ class WorkerContext:
 
 
 def _worker_main(root: str, worker: int, fn_ref: str, payload: Any, shard_size: int, q: Any, parent: int) -> None:
-    lock = _flock(os.path.join(root, f".worker-{worker}.lock"), blocking=True, timeout=ORPHAN_WAIT_S)
+    lock = take_lock(os.path.join(root, f".worker-{worker}.lock"), wait_s=ORPHAN_WAIT_S)
     if lock is None:
         q.put(("fault", worker, ENVIRONMENT, f"could not take {os.path.join(root, f'.worker-{worker}.lock')} within "
                                              f"{ORPHAN_WAIT_S:.0f} s (a worker of an earlier run is still alive)"))

@@ -28,7 +28,7 @@ from midas.data.format import (
 )
 from midas.data.manifest import REPAIR, read_manifest, shard_damage
 from midas.data.objects import CROP_SIZE, VIEWS
-from midas.data.writer import sha256_file
+from midas.files import sha256_file
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,6 @@ live observations at inference."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import time
@@ -33,14 +32,7 @@ from midas.data.format import (
 )
 from midas.data.objects import VIEWS, ObjectView, extract_objects, extract_prompt_asset
 from midas.data.sample import ACTION_KEYS
-
-
-def sha256_file(path: str, block: int = 1 << 20) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while chunk := fh.read(block):
-            h.update(chunk)
-    return h.hexdigest()
+from midas.files import sha256_file
 
 
 def obj_ids_of(meta_info: Mapping) -> list[int]:

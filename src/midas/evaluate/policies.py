@@ -237,7 +237,10 @@ def parse_policy_spec(value: "PolicySpec | str | Callable[[], Any]") -> PolicySp
 
 
 def load_checkpoint_policy(checkpoint_dir: str) -> Any:
-    """`midas.policy.load_policy(checkpoint_dir)`, imported late so evaluating oracle/random never needs torch."""
+    """`midas.policy.load_policy(checkpoint_dir)`, imported late so evaluating oracle/random never needs torch.
+    Loading checks the files (`Policy.from_pretrained`): a training checkpoint's weights and config must match
+    the sha256 recorded when it was saved, so damaged weights stop the run as DamagedError (exit 3) naming the
+    file instead of being measured as a policy; a released checkpoint (no record) must parse."""
     try:
         from midas.policy import load_policy
     except ImportError as err:

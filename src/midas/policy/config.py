@@ -15,6 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from midas.errors import ConfigError
+
 VARIANTS = ("midas", "gato_obj", "vima", "midas_encdec")
 PROMPT_ENCODERS = ("minilm", "t5", "none")
 LM_FREEZE = ("frozen", "trainable", "last_k")
@@ -63,15 +65,22 @@ class PolicyConfig:
     bbox_fourier: int = 6
 
     def __post_init__(self) -> None:
+        """Refuse a config that cannot build, naming the dotted key as a training config's errors do
+        (`policy.embed_dim must ...`): a PolicyConfig is the `policy` section of every TrainConfig."""
         _check_choice("variant", self.variant, VARIANTS)
         _check_choice("prompt_encoder", self.prompt_encoder, PROMPT_ENCODERS)
         _check_choice("lm_freeze", self.lm_freeze, LM_FREEZE)
-        if self.action_dims not in (6, 12):
-            raise ValueError(f"action_dims must be 6 or 12, got {self.action_dims}")
-        if self.bbox_fourier < 0:
-            raise ValueError(f"bbox_fourier must be >= 0, got {self.bbox_fourier}")
-        if self.embed_dim % self.n_heads or self.vit_width % self.vit_heads:
-            raise ValueError("embed_dim must divide by n_heads and vit_width by vit_heads")
+        _check("action_dims", self.action_dims in (6, 12), "6 or 12", self.action_dims)
+        _check("bbox_fourier", self.bbox_fourier >= 0, ">= 0", self.bbox_fourier)
+        for name in ("embed_dim", "n_layers", "n_heads", "vit_width", "vit_layers", "vit_heads", "head_hidden",
+                     "max_prompt_tokens", "max_stream_tokens"):
+            _check(name, getattr(self, name) >= 1, ">= 1", getattr(self, name))
+        _check("lm_train_last_k", self.lm_train_last_k >= 0, ">= 0", self.lm_train_last_k)
+        _check("dropout", 0 <= self.dropout < 1, "in [0, 1)", self.dropout)
+        _check("embed_dim", self.embed_dim % self.n_heads == 0, f"a multiple of policy.n_heads={self.n_heads}",
+               self.embed_dim)
+        _check("vit_width", self.vit_width % self.vit_heads == 0, f"a multiple of policy.vit_heads={self.vit_heads}",
+               self.vit_width)
         if self.residual_connection is None:
             self.residual_connection = self.variant in RESIDUAL_VARIANTS
         if self.autoregressive_actions is None:
@@ -89,7 +98,7 @@ class PolicyConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
-            raise ValueError(f"unknown PolicyConfig keys: {unknown} (known: {sorted(known)})")
+            raise ConfigError(f"unknown PolicyConfig keys: {unknown} (known: {sorted(known)})")
         return cls(**data)
 
     def save(self, path: str | Path) -> None:
@@ -102,7 +111,12 @@ class PolicyConfig:
 
 def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
     if value not in choices:
-        raise ValueError(f"{name} must be one of {choices}, got {value!r}")
+        raise ConfigError(f"policy.{name} must be one of {choices}, got {value!r}")
+
+
+def _check(name: str, ok: bool, rule: str, value: object) -> None:
+    if not ok:
+        raise ConfigError(f"policy.{name} must be {rule}, got {value!r}")
 
 
 def _preset(embed_dim: int, n_layers: int, n_heads: int, vit_width: int, vit_layers: int, vit_heads: int,

@@ -26,8 +26,11 @@ from pathlib import Path
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
+from midas.errors import DamagedError
+from midas.files import check_sha256, recorded_sha256
 from midas.policy.actions import DIMS_6, DIMS_12
 from midas.policy.collate import Batch
 from midas.policy.config import PolicyConfig
@@ -36,6 +39,7 @@ from midas.policy.prompt_encoder import PromptEncoder
 
 KIND_PROMPT, KIND_OBS, KIND_ACTION = 0, 1, 2
 LM_PREFIX = "prompt_encoder.lm."
+POLICY_FILES = ("config.json", "model.safetensors")  # what `save_pretrained` writes
 
 
 # ----------------------------------------------------------------------------------------------- decoder
@@ -356,10 +360,23 @@ class Policy(nn.Module):
     def from_pretrained(cls, directory: str | Path, config: PolicyConfig | None = None,
                         map_location: str = "cpu") -> "Policy":
         """Load a `save_pretrained` directory. Passing `config` loads the weights into that config instead
-        and fails, naming keys and shapes, if they do not fit."""
+        and fails, naming keys and shapes, if they do not fit. Whatever loads a policy (evaluation, `--init`)
+        gets the same checks: a missing or unreadable file is DamagedError (exit 3) naming it, and in a training
+        checkpoint both files must match the sha256 its trainer_state.json recorded, since a flipped byte in
+        the weights would otherwise load silently as another policy."""
         directory = Path(directory)
-        config = config or PolicyConfig.load(directory / "config.json")
-        state = load_file(directory / "model.safetensors", device=map_location)
+        for name in POLICY_FILES:
+            if not (directory / name).is_file():
+                raise DamagedError(f"checkpoint {directory} is incomplete: {name} missing")
+        sums = recorded_sha256(directory)
+        if sums is not None:
+            check_sha256(directory, sums, POLICY_FILES)
+        try:
+            config = config or PolicyConfig.load(directory / "config.json")
+            state = load_file(directory / "model.safetensors", device=map_location)
+        except (UnicodeDecodeError, json.JSONDecodeError, SafetensorError) as err:
+            name = "model.safetensors" if isinstance(err, SafetensorError) else "config.json"
+            raise DamagedError(f"checkpoint {directory} is damaged: {name} ({err})") from err
         has_lm = any(k.startswith(LM_PREFIX) for k in state)
         policy = cls(config, load_lm=not has_lm)
         policy.load_weights(state, allow_missing_lm=not has_lm)

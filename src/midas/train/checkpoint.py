@@ -35,16 +35,16 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
 from midas.errors import ConfigError, DamagedError
+from midas.files import SHA256_KEY, SHA256_RECORD, check_sha256, sha256_file
 from midas.policy.config import PolicyConfig
-from midas.policy.model import Policy
+from midas.policy.model import POLICY_FILES, Policy
 from midas.train.config import RESUME_MAY_CHANGE, TrainConfig, config_diff
 
 STEP_RE = re.compile(r"^step_(\d{8})$")
 FINAL, BEST = "final", "best"
-STATE_JSON, STATE_TENSORS, CONFIG_JSON = "trainer_state.json", "trainer_state.safetensors", "train_config.json"
-POLICY_FILES = ("config.json", "model.safetensors")  # what `Policy.save_pretrained` writes
+STATE_JSON, STATE_TENSORS, CONFIG_JSON = SHA256_RECORD, "trainer_state.safetensors", "train_config.json"
 REQUIRED = (*POLICY_FILES, CONFIG_JSON, STATE_JSON, STATE_TENSORS)
-SHA256 = "sha256"  # trainer_state.json key: {file name: hex digest}; its own entry covers the rest of the JSON
+SHA256 = SHA256_KEY  # trainer_state.json key: {file name: hex digest}; its own entry covers the rest of the JSON
 
 
 class CheckpointError(DamagedError, ValueError):
@@ -133,7 +133,7 @@ def save_checkpoint(path: Path, policy: Policy, config: TrainConfig, optimizer: 
             rng_meta, rng_tensors = _rng_state()
             save_file({**opt_tensors, **rng_tensors}, tmp / STATE_TENSORS)
             sched = {k: v for k, v in scheduler.state_dict().items() if k != "lr_lambdas"}
-            sums = {f.relative_to(tmp).as_posix(): _sha256(f) for f in sorted(tmp.rglob("*")) if f.is_file()}
+            sums = {f.relative_to(tmp).as_posix(): sha256_file(f) for f in sorted(tmp.rglob("*")) if f.is_file()}
             state = {"progress": asdict(progress), "optimizer": opt_meta, "scheduler": sched, "rng": rng_meta,
                      SHA256: sums}
             sums[STATE_JSON] = _state_digest(state)
@@ -162,11 +162,6 @@ def writing(path: Path) -> Iterator[None]:
         if err.filename is not None or err.errno is None:
             raise
         raise OSError(err.errno, err.strerror, str(path)) from err
-
-
-def _sha256(path: Path) -> str:
-    with path.open("rb") as f:
-        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def _state_digest(state: dict[str, Any]) -> str:
@@ -209,14 +204,7 @@ def verify_checkpoint(path: Path) -> dict[str, Any]:
     else:
         if not isinstance(sums, dict) or _state_digest(state) != sums.get(STATE_JSON):
             raise CheckpointError(f"checkpoint {path} is damaged: {STATE_JSON} does not match its sha256")
-        for name, digest in sums.items():
-            if name == STATE_JSON:
-                continue
-            if not (path / name).is_file():
-                raise CheckpointError(f"checkpoint {path} is incomplete: {name} missing")
-            if _sha256(path / name) != digest:
-                raise CheckpointError(f"checkpoint {path} is damaged: {name} does not match the sha256 recorded "
-                                      "when it was saved")
+        check_sha256(path, sums, [name for name in sums if name != STATE_JSON], error=CheckpointError)
     missing = [k for k in ("progress", "optimizer", "scheduler", "rng") if k not in state]
     if missing:
         raise CheckpointError(f"checkpoint {path} is damaged: {STATE_JSON} lacks {missing}")
@@ -268,15 +256,11 @@ def load_checkpoint(path: Path, policy: Policy, optimizer: torch.optim.Optimizer
 
 
 def load_policy(path: Path, config: PolicyConfig | None = None) -> Policy:
-    """`Policy.from_pretrained` for a checkpoint a run starts from: a training checkpoint is verified first,
-    and a damaged policy-only folder (a released checkpoint has no trainer state) raises CheckpointError
-    naming it instead of a safetensors traceback."""
-    if not all((path / name).is_file() for name in POLICY_FILES):
-        raise CheckpointError(f"initial checkpoint {path} has no {' or '.join(POLICY_FILES)}")
+    """`Policy.from_pretrained` for a checkpoint a run starts from: a training checkpoint is verified whole
+    first (its trainer state too, so a damaged previous stage is named as one), and `from_pretrained` names a
+    damaged policy-only folder (a released checkpoint has no trainer state)."""
     if (path / STATE_JSON).is_file():
         verify_checkpoint(path)
-    else:
-        _read_header(path, "model.safetensors")
     return Policy.from_pretrained(path, config=config)
 
 

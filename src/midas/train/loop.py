@@ -13,7 +13,6 @@ Output layout: <out>/<stage>/{step_XXXXXXXX, best, final}/, <out>/metrics.jsonl,
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import functools
 import json
 import math
@@ -38,6 +37,7 @@ from midas.data.reader import TrajectoryDataset
 from midas.data.sample import Sample
 from midas.data.validate import validate_dataset
 from midas.errors import ConfigError, EnvironmentFault
+from midas.files import FolderLock
 from midas.policy.actions import ActionTokenizer
 from midas.policy.collate import Batch, collate
 from midas.policy.model import Policy
@@ -87,36 +87,6 @@ class StopRequest:
     def __exit__(self, *exc: object) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
-
-
-class RunLock:
-    """`<out>/.lock`, held by rank 0 for the whole run: two runs writing one folder would interleave their
-    checkpoints and metrics. The OS drops a flock when its holder dies (kill -9 too), so a stale file never
-    blocks; the pid written into it only names the holder in the message."""
-
-    def __init__(self, out: Path) -> None:
-        self.path = out / LOCK_NAME
-        self.fd: int | None = None
-
-    def __enter__(self) -> "RunLock":
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.read(fd, 32).decode(errors="replace").strip()
-            os.close(fd)
-            raise EnvironmentFault(f"{self.path} is held by another training run{f' (pid {holder})' if holder else ''}"
-                                   "; wait for it to finish, or choose another `out`") from None
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
-        self.fd = fd
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self.fd is not None:
-            os.close(self.fd)
-            self.fd = None
 
 
 def plan_stages(config: TrainConfig) -> list[Stage]:
@@ -196,7 +166,9 @@ def _canonical_task(name: str) -> str:
 
 
 def check_dataset(config: TrainConfig) -> list[str]:
-    """Validate the dataset before the first step and resolve the task list (tasks minus exclude_tasks)."""
+    """Validate the dataset before the first step and resolve the task list (tasks minus exclude_tasks). With
+    `data.validate_checksums` (the default) every shard's sha256 is compared with the manifest, so damage that
+    no cheaper check sees stops the run before it trains on it."""
     root = config.data.path
     if not os.path.isdir(root):
         raise DatasetError(f"dataset folder {root} does not exist (generate one with `midas data generate`)")
@@ -369,8 +341,9 @@ class Trainer:
         tasks = check_dataset(config)
         stages = plan_stages(config)
         with contextlib.ExitStack() as held:
-            if self.dist.is_main:
-                held.enter_context(RunLock(out))
+            if self.dist.is_main:  # two runs writing one folder would interleave their checkpoints and metrics
+                held.enter_context(FolderLock(out / LOCK_NAME, "another training run",
+                                              "wait for it to finish, or choose another `out`"))
             starts = self._resume_points(stages)
             if self.dist.is_main:
                 with ckpt.writing(out / "train_config.json"):
