@@ -122,13 +122,13 @@ def cached_act_breakdown(policy: Policy, step: int = 5, reps: int = 20) -> dict[
             runner.act(ep.observation())
         obs = ep.observation()
         spent: dict[str, float] = defaultdict(float)
-        feed = _timed(runner._feed, "decoder calls", spent)
+        decoder_forward = _timed(policy.decoder.forward, "decoder calls", spent)
         chunk_sizes = []
 
-        def counted_feed(chunk: torch.Tensor, valid: torch.Tensor | None, feed: Callable = feed) -> None:
-            chunk_sizes.append(chunk.shape[1])
-            feed(chunk, valid)
-        runner._feed = counted_feed  # type: ignore[method-assign]
+        def counted_forward(x: torch.Tensor, *args: Any, forward: Callable = decoder_forward) -> torch.Tensor:
+            chunk_sizes.append(x.shape[1])
+            return forward(x, *args)
+        policy.decoder.forward = counted_forward  # type: ignore[method-assign]
         inference.extract_objects = _timed(extract, "object crops", spent)
         policy.embed_observations = _timed(policy.embed_observations, "object encoder", spent)
         try:
@@ -137,7 +137,7 @@ def cached_act_breakdown(policy: Policy, step: int = 5, reps: int = 20) -> dict[
             spent["act"] = time.perf_counter() - start
         finally:
             inference.extract_objects = extract
-            del policy.embed_observations
+            del policy.embed_observations, policy.decoder.forward
         for key, value in spent.items():
             samples[key].append(value)
     out = {key: float(np.median(values)) for key, values in samples.items()}

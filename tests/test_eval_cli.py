@@ -151,7 +151,7 @@ def test_importing_the_policy_leaves_hf_hub_offline_alone() -> None:
     import sys
 
     env = {k: v for k, v in os.environ.items() if k not in ("HF_HUB_OFFLINE", "TRANSFORMERS_OFFLINE")}
-    code = ("import os; from midas.policy.prompt_encoder import PromptTokenizer, minilm_path; "
+    code = ("import os; from midas.policy.prompt_tokenizer import PromptTokenizer, minilm_path; "
             "PromptTokenizer(str(minilm_path())); print(os.environ.get('HF_HUB_OFFLINE'))")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120, check=True)
     assert out.stdout.strip().splitlines()[-1] == "None"

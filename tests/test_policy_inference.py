@@ -134,5 +134,5 @@ def test_cache_grows_past_its_first_allocation():
         runner.reset(ep.prompt, ep.prompt_assets, ep.meta_info)
         actions[use_cache] = [[runner.act(o)] for o in observations]
         if use_cache:
-            assert runner.cache[0]["length"] > 64
+            assert runner.state.cache[0]["length"] > 64
     assert _same_actions(actions[True], actions[False])

@@ -17,12 +17,47 @@ import torch
 from midas.data.objects import CROP_SIZE
 from midas.data.sample import PromptAssetObjects, Sample
 from midas.policy.actions import ActionTokenizer
-from midas.policy.prompt_encoder import PromptTokenizer
+from midas.policy.prompt_tokenizer import PromptTokenizer
+
+
+def _to(data: object, device: torch.device | str) -> object:
+    """A tensor dataclass with every field moved to `device`."""
+    return dataclasses.replace(data, **{f.name: getattr(data, f.name).to(device, non_blocking=True)
+                                        for f in dataclasses.fields(data)})
+
+
+@dataclass
+class PromptInputs:
+    """B prompts as flat rows of P tokens, each a word id or one (object, view) crop: what `Policy` embeds."""
+
+    ids: torch.Tensor  # long (B, P): word ids (0 at object positions)
+    is_obj: torch.Tensor  # bool (B, P)
+    valid: torch.Tensor  # bool (B, P)
+    crops: torch.Tensor  # uint8 (B, P, 3, 32, 32), zeros at word positions
+    bboxes: torch.Tensor  # float32 (B, P, 4)
+    views: torch.Tensor  # long (B, P): which view each object token comes from
+
+    def to(self, device: torch.device | str) -> "PromptInputs":
+        return _to(self, device)
+
+
+@dataclass
+class ObservationInputs:
+    """B episodes' observations of T steps, N object slots, V views (T = 1 when decoding step by step)."""
+
+    crops: torch.Tensor  # uint8 (B, T, N, V, 3, 32, 32)
+    bboxes: torch.Tensor  # float32 (B, T, N, V, 4)
+    mask: torch.Tensor  # bool (B, T, N, V)
+    ee: torch.Tensor  # long (B,): 0 suction, 1 spatula
+
+    def to(self, device: torch.device | str) -> "ObservationInputs":
+        return _to(self, device)
 
 
 @dataclass
 class Batch:
-    """B samples, P prompt tokens, T steps, N object slots, V views, D action dims."""
+    """B samples, P prompt tokens, T steps, N object slots, V views, D action dims. Flat fields (what the trainer
+    moves and tests replace); `prompt` and `observations` group them the way the model reads them."""
 
     prompt_ids: torch.Tensor  # long (B, P): word ids (0 at object positions)
     prompt_is_obj: torch.Tensor  # bool (B, P)
@@ -38,12 +73,20 @@ class Batch:
     step_valid: torch.Tensor  # bool (B, T)
 
     def to(self, device: torch.device | str) -> "Batch":
-        return dataclasses.replace(self, **{f.name: getattr(self, f.name).to(device, non_blocking=True)
-                                            for f in dataclasses.fields(self)})
+        return _to(self, device)
 
     @property
     def size(self) -> int:
         return int(self.ee.shape[0])
+
+    @property
+    def prompt(self) -> PromptInputs:
+        return PromptInputs(self.prompt_ids, self.prompt_is_obj, self.prompt_valid, self.prompt_crops,
+                            self.prompt_bboxes, self.prompt_views)
+
+    @property
+    def observations(self) -> ObservationInputs:
+        return ObservationInputs(self.obs_crops, self.obs_bboxes, self.obs_mask, self.ee)
 
 
 def prompt_arrays(prompt: str, assets: Mapping[str, PromptAssetObjects], tokenizer: PromptTokenizer,
@@ -81,25 +124,21 @@ def prompt_arrays(prompt: str, assets: Mapping[str, PromptAssetObjects], tokeniz
             "bboxes": np.stack(bboxes).astype(np.float32), "views": np.array(views, np.int64)}
 
 
-def pad_prompts(rows: Sequence[dict[str, np.ndarray]]) -> dict[str, torch.Tensor]:
-    """Stack `prompt_arrays` outputs into (B, P, ...) tensors named as the Batch fields."""
+def pad_prompts(rows: Sequence[dict[str, np.ndarray]]) -> PromptInputs:
+    """Stack `prompt_arrays` outputs into (B, P, ...) tensors, padding masked out."""
     b, p = len(rows), max(len(r["ids"]) for r in rows)
-    out = {
-        "prompt_ids": torch.zeros(b, p, dtype=torch.long),
-        "prompt_is_obj": torch.zeros(b, p, dtype=torch.bool),
-        "prompt_valid": torch.zeros(b, p, dtype=torch.bool),
-        "prompt_crops": torch.zeros(b, p, 3, CROP_SIZE, CROP_SIZE, dtype=torch.uint8),
-        "prompt_bboxes": torch.zeros(b, p, 4),
-        "prompt_views": torch.zeros(b, p, dtype=torch.long),
-    }
+    out = PromptInputs(ids=torch.zeros(b, p, dtype=torch.long), is_obj=torch.zeros(b, p, dtype=torch.bool),
+                       valid=torch.zeros(b, p, dtype=torch.bool),
+                       crops=torch.zeros(b, p, 3, CROP_SIZE, CROP_SIZE, dtype=torch.uint8),
+                       bboxes=torch.zeros(b, p, 4), views=torch.zeros(b, p, dtype=torch.long))
     for j, r in enumerate(rows):
         n = len(r["ids"])
-        out["prompt_ids"][j, :n] = torch.from_numpy(r["ids"])
-        out["prompt_is_obj"][j, :n] = torch.from_numpy(r["is_obj"])
-        out["prompt_valid"][j, :n] = True
-        out["prompt_crops"][j, :n] = torch.from_numpy(r["crops"])
-        out["prompt_bboxes"][j, :n] = torch.from_numpy(r["bboxes"])
-        out["prompt_views"][j, :n] = torch.from_numpy(r["views"])
+        out.ids[j, :n] = torch.from_numpy(r["ids"])
+        out.is_obj[j, :n] = torch.from_numpy(r["is_obj"])
+        out.valid[j, :n] = True
+        out.crops[j, :n] = torch.from_numpy(r["crops"])
+        out.bboxes[j, :n] = torch.from_numpy(r["bboxes"])
+        out.views[j, :n] = torch.from_numpy(r["views"])
     return out
 
 
@@ -124,8 +163,8 @@ def collate(samples: Sequence[Sample], action_tokenizer: ActionTokenizer, prompt
             max_prompt_tokens: int = 256) -> Batch:
     """The policy sees observations 0..T-1 (the final one follows the last action and has nothing to predict)
     and the T actions as bins. Action bounds are the tokenizer's (VIMA-Bench has one workspace)."""
-    prompts = pad_prompts([prompt_arrays(s.prompt, s.prompt_assets, prompt_tokenizer, max_prompt_tokens)
-                           for s in samples])
+    prompt = pad_prompts([prompt_arrays(s.prompt, s.prompt_assets, prompt_tokenizer, max_prompt_tokens)
+                          for s in samples])
     steps = [s.n_steps for s in samples]
     obs_c, obs_b, obs_m = pad_objects([s.obs_crops[:t] for s, t in zip(samples, steps)],
                                       [s.obs_bboxes[:t] for s, t in zip(samples, steps)],
@@ -135,6 +174,8 @@ def collate(samples: Sequence[Sample], action_tokenizer: ActionTokenizer, prompt
     for j, (s, t) in enumerate(zip(samples, steps)):
         actions[j, :t] = action_tokenizer.encode(s.actions)
         step_valid[j, :t] = True
-    return Batch(**prompts, obs_crops=obs_c, obs_bboxes=obs_b, obs_mask=obs_m,
+    return Batch(prompt_ids=prompt.ids, prompt_is_obj=prompt.is_obj, prompt_valid=prompt.valid,
+                 prompt_crops=prompt.crops, prompt_bboxes=prompt.bboxes, prompt_views=prompt.views,
+                 obs_crops=obs_c, obs_bboxes=obs_b, obs_mask=obs_m,
                  ee=torch.tensor([int(s.ee) for s in samples], dtype=torch.long),
                  actions=actions, step_valid=step_valid)

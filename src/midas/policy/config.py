@@ -5,7 +5,7 @@ The paper's variants and ablations (spec/midas.md) are configs, not forks: `vari
 JSON, so it must round-trip exactly and refuse keys it does not know (a typo would otherwise silently fall back
 to a default and train a different model).
 
-Run `python -m midas.policy.config` to print every preset's parameter count."""
+Pure data: nothing here builds a model (`python -m midas.policy` prints every preset's parameter count)."""
 
 from __future__ import annotations
 
@@ -144,28 +144,3 @@ def preset(name: str, **overrides: Any) -> PolicyConfig:
     if name not in PRESETS:
         raise KeyError(f"unknown preset {name!r}; choose from {list(PRESETS)}")
     return dataclasses.replace(PRESETS[name], **overrides)
-
-
-def preset_table() -> list[tuple[str, PolicyConfig, int, int]]:
-    """(label, config, parameters without the prompt LM, decoder-only parameters) for every preset.
-
-    Builds each model with the prompt LM replaced by nothing (counts only need shapes), so this is fast and
-    works offline."""
-    from midas.policy.model import Policy, count_parameters
-
-    rows = []
-    for label, cfg in PRESETS.items():
-        policy = Policy(cfg, load_lm=False)
-        rows.append((label, cfg, count_parameters(policy), count_parameters(policy.decoder)))
-    return rows
-
-
-def main() -> None:
-    print(f"{'preset':>6} {'E':>4} {'L':>3} {'H':>3} {'ViT w/L':>8} {'params w/o LM':>14} {'decoder':>12}")
-    for label, cfg, total, decoder in preset_table():
-        print(f"{label:>6} {cfg.embed_dim:>4} {cfg.n_layers:>3} {cfg.n_heads:>3} "
-              f"{cfg.vit_width:>4}/{cfg.vit_layers:<3} {total / 1e6:>13.2f}M {decoder / 1e6:>11.2f}M")
-
-
-if __name__ == "__main__":
-    main()

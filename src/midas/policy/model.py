@@ -14,13 +14,17 @@ cross-attention instead. Action tokens per step:
     from the last observation token of the step, each by its own head.
 
 Padding (missing objects, short prompts, short trajectories) is masked out of attention and takes no
-position ids: position = running count of valid tokens, so outputs do not depend on batch composition."""
+position ids: position = running count of valid tokens, so outputs do not depend on batch composition.
+
+Training runs the whole sequence at once (`forward`); closed-loop decoding grows it a chunk at a time (`start`,
+then `decode_step` per step, with or without the KV cache). Both build it with the same helpers: `_context`
+(prompt as prefix or as cross-attention memory), `_positioned` (stream positions) and `causal_mask`."""
 
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -32,7 +36,7 @@ from safetensors.torch import load_file, save_file
 from midas.errors import DamagedError
 from midas.files import check_sha256, recorded_sha256
 from midas.policy.actions import DIMS_6, DIMS_12
-from midas.policy.collate import Batch
+from midas.policy.collate import Batch, ObservationInputs, PromptInputs
 from midas.policy.config import PolicyConfig
 from midas.policy.object_encoder import ObjectEncoder, encode_valid
 from midas.policy.prompt_encoder import PromptEncoder
@@ -190,6 +194,32 @@ class PolicyOutput:
     accuracy: torch.Tensor  # (D,) per-dimension argmax accuracy over valid steps
 
 
+@dataclass
+class DecodeState:
+    """A batch of episodes mid-decoding: what `Policy.decode_step` appends to, one chunk of tokens at a time.
+
+    With the KV cache the decoder's past keys/values live in `cache` and a call runs only the new tokens;
+    without it `history` keeps every chunk and each call re-runs them all (slower, the same outputs)."""
+
+    memory: torch.Tensor | None  # (B, P, E) prompt read by cross-attention, None when it is the prefix
+    memory_mask: torch.Tensor | None  # (B, 1, P)
+    cache: list[dict] | None  # per decoder block, None = no KV cache
+    key_valid: torch.Tensor  # bool (B, K): every token fed so far, prompt prefix included
+    n_stream: torch.Tensor  # long (B,): stream positions used so far
+    last_hidden: torch.Tensor  # (B, E) decoder output at each episode's last valid token: the next dim reads it
+    history: list[torch.Tensor] = field(default_factory=list)  # chunks fed so far, for the uncached path
+    pending: torch.Tensor | None = None  # the previous step's action token(s), fed with the next observation
+    n_fed: int = 0  # stream tokens fed, valid or not: bounds every position so far
+
+
+def sample_bins(logits: torch.Tensor, temperature: float, generator: torch.Generator | None) -> torch.Tensor:
+    """(B, bins) logits -> (B,) bins: argmax at temperature 0, else a draw from softmax(logits / temperature)."""
+    if temperature <= 0:
+        return logits.argmax(-1)
+    probs = torch.softmax(logits.float() / temperature, dim=-1)
+    return torch.multinomial(probs, 1, generator=generator).squeeze(-1)
+
+
 class Policy(nn.Module):
     """A multimodal-prompt policy; the variant and every ablation come from `PolicyConfig`."""
 
@@ -243,20 +273,19 @@ class Policy(nn.Module):
 
     # -------------------------------------------------------------------------------------- embeddings
 
-    def embed_prompt(self, ids: torch.Tensor, is_obj: torch.Tensor, valid: torch.Tensor, crops: torch.Tensor,
-                     bboxes: torch.Tensor, views: torch.Tensor) -> torch.Tensor:
-        """Flat prompt rows (see collate.Batch) -> (B, P, E) prompt tokens with prompt positions added."""
-        obj = encode_valid(self.object_encoder, crops, bboxes, views, is_obj & valid)
-        tokens = self.prompt_encoder(ids, obj, is_obj, valid)
-        pos = (valid.long().cumsum(1) - 1).clamp(min=0)
+    def embed_prompt(self, prompt: PromptInputs) -> torch.Tensor:
+        """Flat prompt rows -> (B, P, E) prompt tokens with prompt positions added."""
+        obj = encode_valid(self.object_encoder, prompt.crops, prompt.bboxes, prompt.views, prompt.is_obj & prompt.valid)
+        tokens = self.prompt_encoder(prompt.ids, obj, prompt.is_obj, prompt.valid)
+        pos = (prompt.valid.long().cumsum(1) - 1).clamp(min=0)
         return tokens + self.prompt_pos(pos)
 
-    def embed_observations(self, crops: torch.Tensor, bboxes: torch.Tensor, mask: torch.Tensor,
-                           ee: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def embed_observations(self, obs: ObservationInputs) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, T, N, V, ...) object slots -> tokens (B, T, V*N, E) and validity (B, T, V*N), all front tokens
         before all top tokens. The tool embedding is fused into every token."""
+        mask, ee = obs.mask, obs.ee
         views = torch.arange(mask.shape[-1], device=mask.device)
-        tokens = encode_valid(self.object_encoder, crops, bboxes, views, mask)  # (B, T, N, V, E)
+        tokens = encode_valid(self.object_encoder, obs.crops, obs.bboxes, views, mask)  # (B, T, N, V, E)
         b, t, n, v, e = tokens.shape
         tokens = tokens.transpose(2, 3).reshape(b, t, v * n, e)
         valid = mask.transpose(2, 3).reshape(b, t, v * n)
@@ -283,6 +312,22 @@ class Policy(nn.Module):
     def action_logits(self, h: torch.Tensor, dim: int) -> torch.Tensor:
         return self.heads[dim](h)
 
+    # ---------------------------------------------------------------------------------- sequence building
+
+    def _context(self, prompt: torch.Tensor, prompt_valid: torch.Tensor
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+        """Where the prompt goes: (sequence prefix, its validity, cross-attention memory, memory mask). The
+        encoder-decoder variants read it as memory and start the sequence empty; the others prefix it."""
+        if self.config.cross_attention:
+            empty = prompt[:, :0]
+            return empty, prompt_valid[:, :0], self.drop(prompt), prompt_valid[:, None]
+        return prompt, prompt_valid, None, None
+
+    def _positioned(self, tokens: torch.Tensor, valid: torch.Tensor, offset: torch.Tensor | None = None
+                    ) -> torch.Tensor:
+        """Observation/action tokens with their stream positions added (`offset`: positions already used)."""
+        return tokens + self.stream_pos(self.stream_positions(valid, offset))
+
     # ---------------------------------------------------------------------------------------- training
 
     def forward(self, batch: Batch, attention: str = "causal") -> PolicyOutput:
@@ -298,27 +343,19 @@ class Policy(nn.Module):
             prompt = self.mask_token.expand(b, 1, -1)
             prompt_valid = torch.ones(b, 1, dtype=torch.bool, device=prompt.device)
         else:
-            prompt = self.embed_prompt(batch.prompt_ids, batch.prompt_is_obj, batch.prompt_valid,
-                                       batch.prompt_crops, batch.prompt_bboxes, batch.prompt_views)
-            prompt_valid = batch.prompt_valid
+            prompt, prompt_valid = self.embed_prompt(batch.prompt), batch.prompt_valid
 
-        obs, obs_valid = self.embed_observations(batch.obs_crops, batch.obs_bboxes, batch.obs_mask, batch.ee)
+        obs, obs_valid = self.embed_observations(batch.observations)
         obs_valid = obs_valid & batch.step_valid[..., None]
         acts = self.embed_actions(batch.actions)
         q, a = obs.shape[2], acts.shape[2]
         stream = torch.cat([obs, acts.to(obs.dtype)], dim=2).flatten(1, 2)  # (B, T*(Q+A), E)
         stream_valid = torch.cat([obs_valid, batch.step_valid[..., None].expand(b, t, a)], dim=2).flatten(1)
-        stream = stream + self.stream_pos(self.stream_positions(stream_valid))
-        kinds = torch.tensor([KIND_OBS] * q + [KIND_ACTION] * a, device=stream.device).repeat(t)
-
-        if self.config.cross_attention:  # prompt as memory; the sequence is the stream alone
-            x, valid, offset = stream, stream_valid, 0
-            memory, memory_mask = self.drop(prompt), prompt_valid[:, None]
-        else:  # prompt as a prefix of the sequence
-            x, valid = torch.cat([prompt, stream], dim=1), torch.cat([prompt_valid, stream_valid], dim=1)
-            offset = prompt.shape[1]
-            memory, memory_mask = None, None
-            kinds = torch.cat([torch.full((prompt.shape[1],), KIND_PROMPT, device=x.device), kinds])
+        prefix, prefix_valid, memory, memory_mask = self._context(prompt, prompt_valid)
+        x = torch.cat([prefix, self._positioned(stream, stream_valid)], dim=1)
+        valid = torch.cat([prefix_valid, stream_valid], dim=1)
+        offset = prefix.shape[1]
+        kinds = torch.tensor([KIND_PROMPT] * offset + ([KIND_OBS] * q + [KIND_ACTION] * a) * t, device=x.device)
         mask = causal_mask(valid, x.shape[1]) if attention == "causal" else inverse_dynamics_mask(valid, kinds)
         h = self.decoder(self.drop(x), mask, memory, memory_mask)
 
@@ -342,6 +379,99 @@ class Policy(nn.Module):
             total = total + F.cross_entropy(lg_v, tg_v, reduction="sum")
             accuracy.append((lg_v.argmax(-1) == tg_v).float().sum() / n_valid)
         return PolicyOutput(total / (n_valid * len(logits)), logits, torch.stack(accuracy).detach())
+
+    # ------------------------------------------------------------------------------- closed-loop decoding
+
+    @torch.inference_mode()
+    def start(self, prompt: PromptInputs, use_cache: bool = True) -> DecodeState:
+        """Encode each episode's prompt once and begin its sequence (call in eval mode). `use_cache=False`
+        re-runs the whole sequence at every call instead of keeping keys/values."""
+        tokens = self.embed_prompt(prompt)
+        prefix, prefix_valid, memory, memory_mask = self._context(tokens, prompt.valid)
+        b = tokens.shape[0]
+        state = DecodeState(memory, memory_mask, cache=[{} for _ in self.decoder.blocks] if use_cache else None,
+                            key_valid=prefix_valid[:, :0], n_stream=prompt.valid.new_zeros(b, dtype=torch.long),
+                            last_hidden=tokens.new_zeros(b, self.config.embed_dim))
+        if memory is None:  # the prompt is the sequence's prefix
+            self._feed(state, prefix, prefix_valid)
+        return state
+
+    @torch.inference_mode()
+    def decode_step(self, state: DecodeState, obs: ObservationInputs, temperature: float = 0.0,
+                    generator: torch.Generator | None = None) -> torch.Tensor:
+        """Append one observation (T = 1) per episode and decode its action: (B, D) bins.
+
+        Autoregressive variants decode dimension by dimension, feeding each chosen bin back before reading the
+        next; independent heads read every dimension at once. The step's last action token(s) wait in
+        `state.pending` and go in with the next observation, as they follow in the training sequence."""
+        tokens, valid = self.embed_observations(obs)
+        chunk, valid = tokens[:, 0], valid[:, 0]
+        if state.pending is not None:
+            chunk = torch.cat([state.pending.to(chunk.dtype), chunk], dim=1)
+            valid = torch.cat([torch.ones_like(valid[:, : state.pending.shape[1]]), valid], dim=1)
+        self._feed_stream(state, chunk, valid)
+        n_dims = len(self.bins)
+        if not self.config.autoregressive_actions:
+            bins = torch.stack([sample_bins(self.action_logits(state.last_hidden, d), temperature, generator)
+                                for d in range(n_dims)], dim=-1)
+            state.pending = self.embed_actions(bins)
+            return bins
+        chosen = []
+        for d in range(n_dims):
+            chosen.append(sample_bins(self.action_logits(state.last_hidden, d), temperature, generator))
+            token = self.action_embed[d](chosen[-1])[:, None]
+            if d < n_dims - 1:
+                self._feed_stream(state, token)
+        state.pending = token
+        return torch.stack(chosen, dim=-1)
+
+    def _feed_stream(self, state: DecodeState, chunk: torch.Tensor, valid: torch.Tensor | None = None) -> None:
+        """Observation/action tokens: add their positions, then feed. `valid=None` means every token is valid
+        (action tokens): their positions then follow from the count alone, without the exact check's host sync,
+        until the count nears the position limit."""
+        n = chunk.shape[1]
+        state.n_fed += n
+        if valid is None and state.n_fed <= self.config.max_stream_tokens:
+            chunk = chunk + self.stream_pos(state.n_stream[:, None] + torch.arange(n, device=chunk.device))
+            state.n_stream = state.n_stream + n
+        else:
+            if valid is None:
+                valid = torch.ones(chunk.shape[:2], dtype=torch.bool, device=chunk.device)
+            chunk = self._positioned(chunk, valid, offset=state.n_stream)
+            state.n_stream = state.n_stream + valid.sum(1)
+        self._feed(state, chunk, valid)
+
+    def _feed(self, state: DecodeState, chunk: torch.Tensor, valid: torch.Tensor | None) -> None:
+        """Run the decoder on a new chunk and keep, per episode, the output at its last valid token (where the
+        next action dimension is read). `valid=None`: every token is valid.
+
+        A single episode drops its invalid tokens (objects not visible in a view) instead of masking them:
+        nothing ever attends to them, so the outputs are the same, and its sequence then has no padding at all,
+        so a one-token call needs no attention mask and its output is simply the last one."""
+        if chunk.shape[0] == 1 and valid is not None:
+            chunk, valid = chunk[:, valid[0]], None
+            if chunk.shape[1] == 0:
+                return
+        b, n = chunk.shape[:2]
+        new_keys = torch.ones(b, n, dtype=torch.bool, device=chunk.device) if valid is None else valid
+        state.key_valid = torch.cat([state.key_valid, new_keys], dim=1)
+        if state.cache is not None:
+            if n == 1 and valid is None:  # a new valid last token may see every valid key: no causal part
+                mask = None if b == 1 else state.key_valid[:, None]
+            else:
+                mask = causal_mask(state.key_valid, n)
+            h = self.decoder(chunk, mask, state.memory, state.memory_mask, state.cache)
+        else:
+            state.history.append(chunk)
+            full = torch.cat(state.history, dim=1)
+            h = self.decoder(full, causal_mask(state.key_valid, full.shape[1]), state.memory, state.memory_mask)
+            h = h[:, -n:]
+        if valid is None:
+            state.last_hidden = h[:, -1].to(state.last_hidden.dtype)
+            return
+        last = (valid.long() * torch.arange(1, n + 1, device=valid.device)).argmax(1)
+        picked = h[torch.arange(b, device=h.device), last].to(state.last_hidden.dtype)
+        state.last_hidden = torch.where(valid.any(1)[:, None], picked, state.last_hidden)
 
     # ------------------------------------------------------------------------------------- checkpoints
 

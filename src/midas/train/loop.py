@@ -41,7 +41,7 @@ from midas.files import FolderLock
 from midas.policy.actions import ActionTokenizer
 from midas.policy.collate import Batch, collate
 from midas.policy.model import Policy
-from midas.policy.prompt_encoder import PromptTokenizer
+from midas.policy.prompt_tokenizer import PromptTokenizer
 from midas.train import checkpoint as ckpt
 from midas.train import distributed
 from midas.train.batching import epoch_batches
