@@ -8,15 +8,15 @@ import os
 import h5py
 import numpy as np
 import pytest
-from torch.utils.data import DataLoader
 from test_data_helpers import synthetic_episode
+from torch.utils.data import DataLoader
 
+from midas.contract import ACTION_KEYS
 from midas.data.describe import describe_asset, describe_object
 from midas.data.format import DatasetError, json_safe
 from midas.data.manifest import Manifest, read_manifest, reconcile, write_manifest
 from midas.data.objects import MIN_PIXELS, crop_object, extract_objects, extract_prompt_asset
 from midas.data.reader import FramedSample, StreamingTrajectoryDataset, TrajectoryDataset, train_val_split
-from midas.data.sample import ACTION_KEYS
 from midas.data.validate import validate_dataset
 from midas.data.writer import ShardWriter, sha256_file
 

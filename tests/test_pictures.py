@@ -11,7 +11,7 @@ import pytest
 from PIL import Image
 
 from midas.bench import camera as cam
-from midas.bench.constants import IMAGE_HEIGHT, IMAGE_WIDTH, VIEWS
+from midas.bench.constants import IMAGE_HEIGHT, IMAGE_WIDTH
 from midas.bench.env import MidasEnv
 from midas.bench.runner import EVAL_SEED_BASE, run_episode
 from midas.bench.video import (
@@ -26,6 +26,7 @@ from midas.bench.video import (
     prompt_strip,
     thumbnail,
 )
+from midas.contract import VIEWS
 
 
 def _gif_frames(path: Path) -> list[np.ndarray]:

@@ -87,7 +87,8 @@ def test_icl_edits_produce_the_papers_templates():
 @pytest.fixture(scope="module")
 def trajectory():
     from midas.bench.env import MidasEnv
-    from midas.bench.runner import EVAL_SEED_BASE, run_episode
+    from midas.bench.runner import run_episode
+    from midas.contract import EVAL_SEED_BASE
 
     env = MidasEnv("rearrange", "L1")
     try:

@@ -41,7 +41,8 @@ def _bench_list(args: argparse.Namespace) -> int:
 
 def _bench_run(args: argparse.Namespace) -> int:
     from midas.bench.partitions import resolve_suite
-    from midas.bench.runner import EVAL_SEED_BASE, run_many
+    from midas.bench.runner import run_many
+    from midas.contract import EVAL_SEED_BASE
     from midas.bench.tasks import resolve_task
 
     if not args.tasks:

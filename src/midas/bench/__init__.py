@@ -2,21 +2,16 @@
 
 Importing this package registers one Gymnasium id per task, `midas/<task>-v0`, e.g.
 `gymnasium.make("midas/visual_manipulation-v0", partition="L1", render_mode="rgb_array")`. It imports nothing
-from the rest of midas and never imports torch or pybullet; the specs leave `max_episode_steps` unset because the
+from the rest of midas but the contract (midas.contract, numpy only) and never imports torch or pybullet; the specs leave `max_episode_steps` unset because the
 env truncates itself at VIMA's per-task limit (see `midas.bench.env`). Gymnasium's env checker is on."""
 
 from __future__ import annotations
 
 import gymnasium
 
-_REGISTERED_TASKS = (
-    "visual_manipulation", "scene_understanding", "rotate", "rearrange", "rearrange_then_restore", "novel_adj",
-    "novel_noun", "novel_adj_and_noun", "twist", "follow_motion", "follow_order", "sweep_without_exceeding",
-    "sweep_without_touching", "same_texture", "same_shape", "manipulate_old_neighbor", "pick_in_order_then_restore",
-    "move_then_rotate", "rotate_then_move", "move_then_stack", "stack_then_move",
-)  # fmt: skip
+from midas.contract import TASK_NAMES
 
-for _task in _REGISTERED_TASKS:
+for _task in TASK_NAMES:
     _id = f"midas/{_task}-v0"
     if _id not in gymnasium.registry:
         gymnasium.register(id=_id, entry_point="midas.bench.env:MidasEnv", kwargs={"task": _task})

@@ -1,4 +1,5 @@
-"""Numbers shared by the whole benchmark, restated from VIMA-Bench (spec/vima-bench.md §0, §5, §6).
+"""The simulator's own numbers, restated from VIMA-Bench (spec/vima-bench.md §0, §5, §6). What other packages
+must agree on (action bounds, views, image shape, tasks, seeds) is in midas.contract.
 
 Kept in one place because a compatible clone lives or dies by these values matching the original."""
 
@@ -6,12 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from midas.contract import IMAGE_SHAPE
+
 # Workspace (metres). The "left the workspace" failure test uses the same 2-D box.
 WORKSPACE_LOW = np.array([0.25, -0.5, 0.0])
 WORKSPACE_HIGH = np.array([0.75, 0.5, 0.3])
 WORKSPACE_CENTER = (0.5, 0.0)
-ACTION_LOW = np.array([0.25, -0.5], dtype=np.float32)
-ACTION_HIGH = np.array([0.75, 0.5], dtype=np.float32)
 
 # Heightmap used by the pose sampler and the oracles: 0.003125 m pixels give 160 x 320.
 PIXEL_SIZE = 0.003125
@@ -24,9 +25,7 @@ SETTLE_SPEED = 5e-3  # m/s: a scene is static once every object is slower than t
 SETTLE_MAX_STEPS = 1000  # simulated steps, never wall-clock
 
 # Observations.
-IMAGE_HEIGHT = 128
-IMAGE_WIDTH = 256
-VIEWS = ("front", "top")
+IMAGE_HEIGHT, IMAGE_WIDTH = IMAGE_SHAPE
 
 # Segmentation ids (VIMA convention): plane 0, workspace 1, task objects after.
 PLANE_ID = 0

@@ -17,15 +17,13 @@ import numpy as np
 from gymnasium import spaces
 
 from midas.bench import primitives
-from midas.bench.constants import ACTION_HIGH, ACTION_LOW, END_EFFECTORS, IMAGE_HEIGHT, IMAGE_WIDTH, VIEWS
+from midas.bench.constants import END_EFFECTORS, IMAGE_HEIGHT, IMAGE_WIDTH
 from midas.bench.partitions import resolve_partition, task_kwargs
 from midas.bench.tasks import Scene, make_task, resolve_task
 from midas.bench.tasks.base import SamplingError
 from midas.bench.world import World
-from midas.data.sample import MIN_QUATERNION_NORM, is_rotation
+from midas.contract import ACTION_HIGH, ACTION_KEYS, ACTION_LOW, BONUS_STEPS, MIN_QUATERNION_NORM, VIEWS, is_rotation
 
-ACTION_KEYS = ("pose0_position", "pose0_rotation", "pose1_position", "pose1_rotation")
-BONUS_STEPS = 2
 RESET_TRIES = 10
 
 

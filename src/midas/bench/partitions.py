@@ -11,28 +11,10 @@ from midas.bench.assets import shapes as S
 from midas.bench.assets import textures as X
 from midas.bench.tasks.novel_adj import without_block
 from midas.bench.tasks.same_texture import shorter_block_for_block
+from midas.contract import LEVEL_LONG_NAMES, LEVEL_TASKS, TRAIN_TASKS
 
 PARTITIONS = ("train", "L1", "L2", "L3", "L4")
-LONG_NAMES = {
-    "placement_generalization": "L1",
-    "combinatorial_generalization": "L2",
-    "novel_object_generalization": "L3",
-    "novel_task_generalization": "L4",
-}
-
-TRAIN_TASKS = (
-    "visual_manipulation", "scene_understanding", "rotate", "rearrange", "rearrange_then_restore", "novel_adj",
-    "novel_noun", "twist", "follow_order", "sweep_without_exceeding", "same_shape", "manipulate_old_neighbor",
-    "pick_in_order_then_restore",
-)  # fmt: skip
-L4_TASKS = ("novel_adj_and_noun", "follow_motion", "sweep_without_touching", "same_texture")
-LEVEL_TASKS = {
-    "train": TRAIN_TASKS,
-    "L1": TRAIN_TASKS,
-    "L2": TRAIN_TASKS,
-    "L3": tuple(t for t in TRAIN_TASKS if t != "sweep_without_exceeding"),
-    "L4": L4_TASKS,
-}
+LONG_NAMES = {long: level for level, long in LEVEL_LONG_NAMES.items()}
 # Suites outside VIMA's levels (midas-paper.tex Sec. 5, Appendix D). Both run on L4's code defaults, since every
 # task in them is held out from training: "icl" is the paper's in-context L4 (T9, T10, T11), trained on
 # ICL_TRAIN_TASKS; "new" holds the paper's four new one-shot imitation tasks (T18-T21).

@@ -13,8 +13,6 @@ from midas.bench.env import MidasEnv
 from midas.bench.video import Recorder
 from midas.bench.world import yaw_quat
 
-EVAL_SEED_BASE = 10_000_000  # training data uses seeds below this; evaluation starts here
-
 
 @dataclass
 class EpisodeResult:

@@ -19,7 +19,8 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from midas.bench import camera as cam
-from midas.bench.constants import IMAGE_HEIGHT, IMAGE_WIDTH, SPATULA, VIEWS
+from midas.bench.constants import IMAGE_HEIGHT, IMAGE_WIDTH, SPATULA
+from midas.contract import VIEWS
 
 MOTION_EVERY = 5  # sim steps between frames rendered during an action: ~11 per pick-and-place, ~30 per push
 OBSERVATION_MS, MOTION_MS, LAST_MS = 900, 60, 2500  # what the policy saw is held; the motion plays as a clip

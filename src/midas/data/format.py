@@ -19,14 +19,12 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from midas.data.objects import VIEWS
-from midas.data.sample import ACTION_KEYS
+from midas.contract import ACTION_KEYS, IMAGE_SHAPE, VIEWS
 from midas.errors import DamagedError
 
 SCHEMA_VERSION = 1
 FORMAT_NAME = "midas-trajectories"
 MANIFEST_NAME = "manifest.json"
-IMAGE_SHAPE = (128, 256)  # H, W of every view (spec/vima-bench.md §5)
 ACTION_DIMS = {"pose0_position": 2, "pose0_rotation": 4, "pose1_position": 2, "pose1_rotation": 4}
 COMPRESSION = "gzip"
 COMPRESSION_LEVEL = 4

@@ -12,8 +12,9 @@ from dataclasses import dataclass, field
 import h5py
 from PIL import Image
 
-from midas.bench.constants import SPATULA, VIEWS
+from midas.bench.constants import SPATULA
 from midas.bench.video import OBSERVATION_MS, action_marks, episode_frames, write_gif
+from midas.contract import VIEWS
 from midas.data.manifest import read_manifest
 from midas.data.reader import FramedSample, TrajectoryDataset
 

@@ -12,8 +12,9 @@ from typing import Mapping, Sequence
 import numpy as np
 from PIL import Image
 
+from midas.contract import VIEWS
+
 CROP_SIZE = 32
-VIEWS = ("front", "top")
 MIN_PIXELS = 2  # VIMA: a slot with fewer pixels in a view is zero-filled and masked out
 
 

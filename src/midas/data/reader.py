@@ -18,10 +18,11 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, IterableDataset, Subset, get_worker_info
 
+from midas.contract import ACTION_KEYS
 from midas.data.format import ACTION_DIMS, DatasetError, TrajectoryRecord
 from midas.data.manifest import REPAIR, read_manifest, shard_damage
 from midas.data.objects import VIEWS, ObjectView
-from midas.data.sample import ACTION_KEYS, PromptAssetObjects, Sample
+from midas.data.sample import PromptAssetObjects, Sample
 
 SPLITS = ("train", "val")
 

@@ -10,20 +10,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from midas.contract import ACTION_HIGH, ACTION_KEYS, ACTION_LOW, MIN_QUATERNION_NORM, is_rotation
 from midas.data.objects import ObjectView
 
-ACTION_KEYS = ("pose0_position", "pose0_rotation", "pose1_position", "pose1_rotation")
-# A rotation is given as any quaternion q and means q / |q|: pybullet builds rotations that way, and VIMA's decoder
-# relies on it (w = 1 decodes to 0.96). Below this norm q has no usable direction (the zero quaternion is NaN in
-# pybullet), so the env refuses it and the action tokenizer never decodes one. The smallest norm a decoded grid
-# value can have is 0.04, so 0.1 keeps every meaningful decode and refuses only near-zero ones.
-MIN_QUATERNION_NORM = 0.1
-
-
-def is_rotation(q: np.ndarray) -> np.ndarray:
-    """Per quaternion (last axis of 4), whether it names a rotation: finite and of norm >= MIN_QUATERNION_NORM."""
-    q = np.asarray(q, np.float64)
-    return np.all(np.isfinite(q), axis=-1) & (np.linalg.norm(q, axis=-1) >= MIN_QUATERNION_NORM)
+__all__ = ["ACTION_KEYS", "MIN_QUATERNION_NORM", "PromptAssetObjects", "Sample", "is_rotation"]  # the first from midas.contract
 
 
 @dataclass
@@ -53,8 +43,8 @@ class Sample:
     obs_mask: np.ndarray
     ee: int
     actions: dict[str, np.ndarray]
-    action_low: np.ndarray = field(default_factory=lambda: np.array([0.25, -0.5], np.float32))
-    action_high: np.ndarray = field(default_factory=lambda: np.array([0.75, 0.5], np.float32))
+    action_low: np.ndarray = field(default_factory=ACTION_LOW.copy)
+    action_high: np.ndarray = field(default_factory=ACTION_HIGH.copy)
     seed: int = -1
     partition: str = "train"
 

@@ -6,8 +6,7 @@ checkable fact instead of a convention scattered over scripts."""
 
 from __future__ import annotations
 
-TRAIN_SEED_BASE = 0
-EVAL_SEED_BASE = 10_000_000
+from midas.contract import EVAL_SEED_BASE, TRAIN_SEED_BASE
 
 # Generation is cut into units of CHUNK_EPISODES successes per task; unit c owns the seed range
 # [base + c*W, base + (c+1)*W) with W = CHUNK_EPISODES * SEED_INFLATION. The ranges are disjoint, so the set of

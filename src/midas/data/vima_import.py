@@ -18,11 +18,10 @@ from typing import Any, Mapping
 import numpy as np
 from PIL import Image
 
-from midas.data.format import IMAGE_SHAPE, Episode, json_safe
-from midas.data.objects import VIEWS
+from midas.contract import ACTION_KEYS, IMAGE_SHAPE, VIEWS, VIMA_TASKS
+from midas.data.format import Episode, json_safe
 from midas.data.parallel import WorkerContext, open_output, run_workers
 from midas.data.safe_pickle import Placeholder, UnsafePickleError, load_file, to_plain
-from midas.data.sample import ACTION_KEYS
 from midas.errors import ConfigError
 
 TASK_ALIASES = {
@@ -31,11 +30,6 @@ TASK_ALIASES = {
     "sweep": "sweep_without_exceeding",
     "simple_manipulation": "visual_manipulation",
 }
-TASKS = (
-    "visual_manipulation", "scene_understanding", "rotate", "rearrange", "rearrange_then_restore", "novel_adj",
-    "novel_noun", "novel_adj_and_noun", "twist", "follow_motion", "follow_order", "sweep_without_exceeding",
-    "sweep_without_touching", "same_texture", "same_shape", "manipulate_old_neighbor", "pick_in_order_then_restore",
-)
 _INDEX_RE = re.compile(r"^\d+$")
 _TRAJ_KEYS = ("prompt", "prompt_assets", "obj_id_to_info", "steps", "action_bounds", "end_effector_type")
 
@@ -67,7 +61,7 @@ class TrajectoryImportError(ValueError):
 
 def canonical_task(name: str) -> str:
     task = TASK_ALIASES.get(name, name)
-    if task not in TASKS:
+    if task not in VIMA_TASKS:
         raise TrajectoryImportError(f"unknown task {name!r}")
     return task
 
@@ -240,7 +234,7 @@ def import_vima(src: str, out: str, workers: int = 1, shard_size: int = 256) -> 
         raise ConfigError(f"workers and shard_size must be >= 1, got {workers} and {shard_size}")
     src = os.path.abspath(src)
     items, odd = discover(src)
-    known = [rel for rel in items if TASK_ALIASES.get(rel.split("/")[0], rel.split("/")[0]) in TASKS]
+    known = [rel for rel in items if TASK_ALIASES.get(rel.split("/")[0], rel.split("/")[0]) in VIMA_TASKS]
     if not known:  # a wrong or empty folder must not "succeed" with an empty dataset
         found = f"only {', '.join(sorted({rel.split('/')[0] for rel in items}))}" if items else "nothing"
         raise FileNotFoundError(f"{src}: no VIMA trajectory folders <task>/<index> with a known task name "

@@ -15,6 +15,7 @@ from typing import Any, Mapping
 import h5py
 import numpy as np
 
+from midas.contract import ACTION_KEYS
 from midas.data.describe import describe_asset
 from midas.data.format import (
     COMPRESSION,
@@ -31,7 +32,6 @@ from midas.data.format import (
     group_name,
 )
 from midas.data.objects import VIEWS, ObjectView, extract_objects, extract_prompt_asset
-from midas.data.sample import ACTION_KEYS
 from midas.files import sha256_file
 
 

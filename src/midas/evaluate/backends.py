@@ -11,18 +11,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-LEVEL_LONG_NAMES = {
-    "L1": "placement_generalization",
-    "L2": "combinatorial_generalization",
-    "L3": "novel_object_generalization",
-    "L4": "novel_task_generalization",
-}
-BONUS_STEPS = 2  # VIMA's evaluation cap is oracle max steps + 2 (spec/vima-bench.md §8)
-VIMA_TASKS = (
-    "visual_manipulation", "scene_understanding", "rotate", "rearrange", "rearrange_then_restore", "novel_adj",
-    "novel_noun", "novel_adj_and_noun", "twist", "follow_motion", "follow_order", "sweep_without_exceeding",
-    "sweep_without_touching", "same_texture", "same_shape", "manipulate_old_neighbor", "pick_in_order_then_restore",
-)  # fmt: skip
+from midas.contract import BONUS_STEPS, LEVEL_LONG_NAMES, VIMA_TASKS
 
 
 class EvalEnv(Protocol):

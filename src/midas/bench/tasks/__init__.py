@@ -24,14 +24,7 @@ from midas.bench.tasks.sweep import SweepWithoutExceeding
 from midas.bench.tasks.sweep_without_touching import SweepWithoutTouching
 from midas.bench.tasks.twist import Twist
 from midas.bench.tasks.visual_manipulation import VisualManipulation
-
-TASK_NUMBERS = {
-    "visual_manipulation": 1, "scene_understanding": 2, "rotate": 3, "rearrange": 4, "rearrange_then_restore": 5,
-    "novel_adj": 6, "novel_noun": 7, "novel_adj_and_noun": 8, "twist": 9, "follow_motion": 10, "follow_order": 11,
-    "sweep_without_exceeding": 12, "sweep_without_touching": 13, "same_texture": 14, "same_shape": 15,
-    "manipulate_old_neighbor": 16, "pick_in_order_then_restore": 17, "move_then_rotate": 18,
-    "rotate_then_move": 19, "move_then_stack": 20, "stack_then_move": 21,
-}  # fmt: skip
+from midas.contract import TASK_NUMBERS
 
 TASKS: dict[str, type[Task]] = {
     cls.name: cls
@@ -43,6 +36,9 @@ TASKS: dict[str, type[Task]] = {
         StackThenMove,
     )  # fmt: skip
 }
+
+if set(TASKS) != set(TASK_NUMBERS):  # the registry and the contract name the same 21 tasks, or nothing runs
+    raise ImportError(f"task classes and midas.contract.TASK_NUMBERS disagree: {sorted(set(TASKS) ^ set(TASK_NUMBERS))}")
 
 
 def resolve_task(name: str) -> str:

@@ -13,8 +13,9 @@ from typing import Any, ClassVar, Sequence
 import numpy as np
 
 from midas.bench.assets import ShapeSpec, TextureSpec, get_shape, get_texture
-from midas.bench.constants import ACTION_HIGH, ACTION_LOW, ROT_EPS, WORKSPACE_HIGH, WORKSPACE_LOW
+from midas.bench.constants import ROT_EPS, WORKSPACE_HIGH, WORKSPACE_LOW
 from midas.bench.world import World, WorldObject, yaw_quat
+from midas.contract import ACTION_HIGH, ACTION_LOW
 
 Action = dict[str, np.ndarray]
 
