@@ -56,7 +56,8 @@ def test_batched_envs_match_single_envs():
 
 @pytest.mark.parametrize("variant", ("midas", "vima"))
 def test_runner_matches_teacher_forced_forward(variant):
-    """Greedy runner decisions == argmax of the training forward fed with those decisions."""
+    """Greedy runner decisions == argmax of the training forward fed with those decisions: decoding reads each
+    dimension where training taught it (the sequence is built by shared helpers, the read positions are not)."""
     policy = _policy(variant)
     eps, obs = _episodes(2, 1)
     ep, ob = eps[0], obs[0]
