@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from midas.contract import IMAGE_SHAPE
+from midas.contract import ACTION_HIGH, ACTION_LOW, IMAGE_SHAPE
 
 # Workspace (metres). The "left the workspace" failure test uses the same 2-D box.
-WORKSPACE_LOW = np.array([0.25, -0.5, 0.0])
-WORKSPACE_HIGH = np.array([0.75, 0.5, 0.3])
+WORKSPACE_LOW = np.array([*ACTION_LOW, 0.0])  # the action box (midas.contract) with its height range
+WORKSPACE_HIGH = np.array([*ACTION_HIGH, 0.3])
 WORKSPACE_CENTER = (0.5, 0.0)
 
 # Heightmap used by the pose sampler and the oracles: 0.003125 m pixels give 160 x 320.

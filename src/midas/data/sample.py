@@ -10,10 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from midas.contract import ACTION_HIGH, ACTION_KEYS, ACTION_LOW, MIN_QUATERNION_NORM, is_rotation
+from midas.contract import ACTION_HIGH, ACTION_LOW
 from midas.data.objects import ObjectView
-
-__all__ = ["ACTION_KEYS", "MIN_QUATERNION_NORM", "PromptAssetObjects", "Sample", "is_rotation"]  # the first from midas.contract
 
 
 @dataclass

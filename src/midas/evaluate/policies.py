@@ -16,6 +16,8 @@ from typing import Any, Callable, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+from midas.contract import ACTION_HIGH, ACTION_LOW
+
 PromptContext = tuple[str, dict, dict]  # (prompt, prompt_assets, meta_info)
 
 
@@ -159,7 +161,7 @@ class RandomPolicy:
         for _, _, meta in contexts:
             if "seed" not in meta:
                 raise ValueError("RandomPolicy needs meta_info['seed'] to stay reproducible")
-            bounds = meta.get("action_bounds", {"low": [0.25, -0.5], "high": [0.75, 0.5]})
+            bounds = meta.get("action_bounds", {"low": ACTION_LOW, "high": ACTION_HIGH})
             low = np.asarray(bounds["low"], np.float64)[:2]
             high = np.asarray(bounds["high"], np.float64)[:2]
             self._rngs.append(np.random.default_rng([int(meta["seed"]), 0x52414E44]))

@@ -17,7 +17,7 @@ from typing import Mapping, Sequence
 import numpy as np
 import torch
 
-from midas.data.sample import ACTION_KEYS, is_rotation
+from midas.contract import ACTION_HIGH, ACTION_KEYS, ACTION_LOW, is_rotation
 
 POSITION_BINS = (50, 100)  # x, y
 ROTATION_BINS = 50  # per quaternion component
@@ -64,7 +64,7 @@ def canonical_quaternion(q: np.ndarray) -> np.ndarray:
 class ActionTokenizer:
     """Maps action dicts to LongTensor bins (T, D) and bins back to env.step-ready float32 arrays."""
 
-    def __init__(self, low: Sequence[float] = (0.25, -0.5), high: Sequence[float] = (0.75, 0.5),
+    def __init__(self, low: Sequence[float] = tuple(ACTION_LOW), high: Sequence[float] = tuple(ACTION_HIGH),
                  action_dims: int = 6) -> None:
         if action_dims not in (6, 12):
             raise ValueError(f"action_dims must be 6 or 12, got {action_dims}")

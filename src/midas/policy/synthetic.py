@@ -11,12 +11,12 @@ from typing import Any
 
 import numpy as np
 
-from midas.data.objects import CROP_SIZE, VIEWS, ObjectView
+from midas.contract import ACTION_HIGH, ACTION_LOW, IMAGE_SHAPE, VIEWS
+from midas.data.objects import CROP_SIZE, ObjectView
 from midas.data.sample import PromptAssetObjects, Sample
 from midas.policy.config import PolicyConfig
 
 PROMPT = "Put the {dragged_obj} into the {scene} and then stop."
-IMAGE_SHAPE = (128, 256)
 FIRST_OBJ_ID = 5
 
 
@@ -85,7 +85,7 @@ class SyntheticEpisode:
             "scene": {"rgb": scene_rgb, "segm": scene_segm, "placeholder_type": "scene"},
         }
         self.meta_info = {
-            "action_bounds": {"low": np.array([0.25, -0.5]), "high": np.array([0.75, 0.5])},
+            "action_bounds": {"low": ACTION_LOW.copy(), "high": ACTION_HIGH.copy()},
             "obj_id_to_info": {i: {"obj_name": "block"} for i in self.obj_ids},
             "end_effector_type": "suction",
         }
