@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 TORCH ?= torch==2.13.0
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test test-slow clean
+.PHONY: venv demo test test-slow lint format clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -20,8 +20,17 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/midas demo
 
-test: $(STAMP)
+test: $(STAMP) lint
 	$(BIN)/python -m pytest -q -n 2
+
+# ruff: lint (pyproject's [tool.ruff]) and the formatter's check; `make format` rewrites the files.
+lint: $(STAMP)
+	$(BIN)/python -m ruff check src tests benchmarks
+	$(BIN)/python -m ruff format --check src tests benchmarks
+
+format: $(STAMP)
+	$(BIN)/python -m ruff check --fix src tests benchmarks
+	$(BIN)/python -m ruff format src tests benchmarks
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 -m slow

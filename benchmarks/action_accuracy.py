@@ -23,8 +23,9 @@ from midas.policy import ActionTokenizer, Policy, PromptTokenizer, collate
 TOLERANCES = (0, 2, 5)
 
 
-def accuracy(policy: Policy, dataset: str, split: str, max_trajectories: int, val_fraction: float,
-             batch: int = 16) -> dict[str, np.ndarray]:
+def accuracy(
+    policy: Policy, dataset: str, split: str, max_trajectories: int, val_fraction: float, batch: int = 16
+) -> dict[str, np.ndarray]:
     """task -> array (len(TOLERANCES) + 1, D): row 0 the step count, then the hit counts per tolerance."""
     policy.eval()
     actions = ActionTokenizer(action_dims=policy.config.action_dims)

@@ -17,11 +17,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pybullet as p  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import pybullet as p
 
-from midas.bench.assets import SHAPES, TEXTURES, build_geometry, get_texture, texture_file  # noqa: E402
+from midas.bench.assets import SHAPES, TEXTURES, build_geometry, get_texture, texture_file
 
 # One texture per shape, cycling through kinds so the sheet also shows patterns on curved and thin geometry.
 _SHOWCASE = (
@@ -50,9 +50,7 @@ def render_shape(client: int, name: str, texture: str, pixels: int = 220) -> np.
     eye = (0.0, -reach * math.cos(elevation), reach * math.sin(elevation))
     view = p.computeViewMatrix(eye, (0, 0, geometry.half_extents[2]), (0, 0, 1))
     proj = p.computeProjectionMatrixFOV(30, 1.0, 0.01, 10.0)
-    _, _, rgba, _, _ = p.getCameraImage(
-        pixels, pixels, view, proj, renderer=p.ER_TINY_RENDERER, physicsClientId=client
-    )
+    _, _, rgba, _, _ = p.getCameraImage(pixels, pixels, view, proj, renderer=p.ER_TINY_RENDERER, physicsClientId=client)
     p.removeBody(body, physicsClientId=client)
     return np.reshape(rgba, (pixels, pixels, 4))[:, :, :3].astype(np.uint8)
 

@@ -34,8 +34,12 @@ def size_vs_vima(sample: str, tmp: str) -> dict:
     ours = sum(os.path.getsize(os.path.join(out, n)) for n in os.listdir(out) if n.endswith(".h5"))
     theirs = sum(_dir_bytes(os.path.join(sample, rel)) for rel in discover(sample))
     n = report.imported
-    return {"trajectories": n, "ours_bytes_per_traj": ours / n, "vima_bytes_per_traj": theirs / n,
-            "ratio_vima_over_ours": theirs / ours}
+    return {
+        "trajectories": n,
+        "ours_bytes_per_traj": ours / n,
+        "vima_bytes_per_traj": theirs / n,
+        "ratio_vima_over_ours": theirs / ours,
+    }
 
 
 def reader_speed(sample: str, tmp: str, copies: int) -> dict:
@@ -59,8 +63,12 @@ def reader_speed(sample: str, tmp: str, copies: int) -> dict:
     ds = TrajectoryDataset(root)
     out = {"trajectories": len(ds)}
     for workers in (0, 2):
-        loader = DataLoader(ds, batch_size=None, num_workers=workers,
-                            sampler=RandomSampler(ds, generator=torch.Generator().manual_seed(0)))
+        loader = DataLoader(
+            ds,
+            batch_size=None,
+            num_workers=workers,
+            sampler=RandomSampler(ds, generator=torch.Generator().manual_seed(0)),
+        )
         next(iter(loader))  # worker start-up is not what we measure
         t0 = time.perf_counter()
         n = sum(1 for _ in loader)
@@ -70,20 +78,23 @@ def reader_speed(sample: str, tmp: str, copies: int) -> dict:
 
 def generation_speed(tmp: str, episodes: int, tasks: list[str]) -> dict:
     try:
-        from midas.data.generate import generate
         import midas.bench.env  # noqa: F401
+        from midas.data.generate import generate
     except Exception as exc:  # the simulator is not importable in this checkout
         return {"skipped": f"{type(exc).__name__}: {exc}"}
     out: dict = {"tasks": tasks}
     for workers in (1, 2):
         try:
-            r = generate(os.path.join(tmp, f"gen{workers}"), tasks=tasks, episodes_per_task=episodes,
-                         workers=workers)
+            r = generate(os.path.join(tmp, f"gen{workers}"), tasks=tasks, episodes_per_task=episodes, workers=workers)
         except Exception as exc:
             return {**out, "skipped": f"{type(exc).__name__}: {str(exc)[-300:]}"}
-        out[f"{workers}_workers"] = {"episodes": r.generated, "failed_attempts": r.failed_attempts,
-                                     "seconds": r.seconds, "episodes_per_s": r.generated / r.seconds,
-                                     "per_worker_episodes_per_s": r.per_worker_episodes_per_s}
+        out[f"{workers}_workers"] = {
+            "episodes": r.generated,
+            "failed_attempts": r.failed_attempts,
+            "seconds": r.seconds,
+            "episodes_per_s": r.generated / r.seconds,
+            "per_worker_episodes_per_s": r.per_worker_episodes_per_s,
+        }
     return out
 
 

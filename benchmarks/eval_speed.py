@@ -24,9 +24,9 @@ import sys
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from midas.bench.partitions import LEVEL_TASKS  # noqa: E402
-from midas.bench.tasks import TASK_NUMBERS, TASKS  # noqa: E402
-from midas.evaluate.runner import evaluate  # noqa: E402
+from midas.bench.partitions import LEVEL_TASKS
+from midas.bench.tasks import TASK_NUMBERS, TASKS
+from midas.evaluate.runner import evaluate
 
 FULL_EPISODES = 100
 CORES = 2
@@ -48,8 +48,10 @@ def resolve_policy(args: argparse.Namespace) -> tuple[object, str]:
         os.environ["MIDAS_EVAL_SPEED_PRESET"] = args.preset
         try:
             untrained_preset_policy()
-        except Exception as err:  # noqa: BLE001 - any reason the policy package cannot build it yet
-            print(f"note: cannot build a {args.preset} MIDAS policy ({type(err).__name__}: {err}); timing the random policy instead")
+        except Exception as err:  # any reason the policy package cannot build it yet
+            print(
+                f"note: cannot build a {args.preset} MIDAS policy ({type(err).__name__}: {err}); timing the random policy instead"
+            )
             return "random", f"random (fallback for preset {args.preset})"
         return untrained_preset_policy, f"untrained MIDAS {args.preset}"
     return args.policy, args.policy
@@ -68,8 +70,12 @@ def main() -> int:
     spec, label = resolve_policy(args)
 
     # One worker process over every implemented task-level: the per-worker rate, without the other core's load.
-    one = evaluate(spec, "all", episodes_per_task=args.episodes, workers=1, envs_per_worker=args.envs_per_worker, videos_per_task=0)
-    two = evaluate(spec, "all", episodes_per_task=args.episodes, workers=2, envs_per_worker=args.envs_per_worker, videos_per_task=0)
+    one = evaluate(
+        spec, "all", episodes_per_task=args.episodes, workers=1, envs_per_worker=args.envs_per_worker, videos_per_task=0
+    )
+    two = evaluate(
+        spec, "all", episodes_per_task=args.episodes, workers=2, envs_per_worker=args.envs_per_worker, videos_per_task=0
+    )
     per_task: dict[str, list[float]] = {}
     wall_task: dict[str, list[float]] = {}
     steps_task: dict[str, list[int]] = {}
@@ -93,8 +99,10 @@ def main() -> int:
               f"{statistics.mean(wall_task[t]):>10.3f}{1 / sec[t]:>18.2f}")  # fmt: skip
     policy_cpu = sum(e.get("policy_cpu_seconds", 0.0) for e in one["episodes"])
     total_cpu = sum(e["cpu_seconds"] for e in one["episodes"])
-    print(f"CPU time split (1 worker): policy {100 * policy_cpu / total_cpu:.0f}%, simulator and runner "
-          f"{100 * (1 - policy_cpu / total_cpu):.0f}%")
+    print(
+        f"CPU time split (1 worker): policy {100 * policy_cpu / total_cpu:.0f}%, simulator and runner "
+        f"{100 * (1 - policy_cpu / total_cpu):.0f}%"
+    )
     print(f"1 worker : {1 / statistics.mean(sec.values()):.2f} episodes/s per worker from CPU time (task mean); "
           f"{one['timing']['episodes_per_second']:.2f} episodes/s wall including worker start")  # fmt: skip
     print(f"2 workers: {two['timing']['episodes_per_second']:.2f} episodes/s wall; scaling x{scaling:.2f} "

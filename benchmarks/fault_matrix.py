@@ -25,17 +25,32 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 KINDS = ("gen", "train", "eval")
 TASKS = "T1,T3"  # one-step oracle tasks: the cheapest episodes
 GEN_ARGS = ["--tasks", TASKS, "--episodes-per-task", "3", "--workers", "1", "--shard-size", "2", "--seed", "0"]
-EVAL_ARGS = ["--policy", "random", "--partition", "L1", "--tasks", TASKS, "--episodes-per-task", "3",
-             "--workers", "1", "--envs-per-worker", "2", "--videos", "0"]
+EVAL_ARGS = [
+    "--policy",
+    "random",
+    "--partition",
+    "L1",
+    "--tasks",
+    TASKS,
+    "--episodes-per-task",
+    "3",
+    "--workers",
+    "1",
+    "--envs-per-worker",
+    "2",
+    "--videos",
+    "0",
+]
 METRIC_TIMING = ("samples_per_s", "data_wait_frac")
 EPISODE_TIMING = ("seconds", "cpu_seconds", "policy_cpu_seconds")
 MAX_RERUNS = 3  # a killed job must finish within this many reruns
@@ -53,8 +68,11 @@ def read_trajectories(root: Path) -> dict[tuple[str, int], dict[str, Any]]:
         with h5py.File(shard, "r") as f:
             for group in f.values():
                 items = {f"attr:{k}": _plain(v) for k, v in group.attrs.items()}
-                group.visititems(lambda name, obj: items.__setitem__(name, obj[()]) if isinstance(obj, h5py.Dataset)
-                                 else None)
+                group.visititems(
+                    lambda name, obj, items=items: (
+                        items.__setitem__(name, obj[()]) if isinstance(obj, h5py.Dataset) else None
+                    )
+                )
                 found[(str(group.attrs["task"]), int(group.attrs["seed"]))] = items
     return found
 
@@ -70,8 +88,13 @@ def diff_values(a: dict[str, Any], b: dict[str, Any], where: str) -> list[str]:
     for k in sorted(set(a) & set(b)):
         x, y = a[k], b[k]
         if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
-            same = (isinstance(x, np.ndarray) and isinstance(y, np.ndarray) and x.dtype == y.dtype
-                    and x.shape == y.shape and np.array_equal(x, y))
+            same = (
+                isinstance(x, np.ndarray)
+                and isinstance(y, np.ndarray)
+                and x.dtype == y.dtype
+                and x.shape == y.shape
+                and np.array_equal(x, y)
+            )
         else:
             same = x == y
         if not same:
@@ -90,8 +113,11 @@ def diff_generation(ref: Path, run: Path) -> list[str]:
 
 def metrics(path: Path) -> list[dict[str, Any]]:
     """metrics.jsonl records without their throughput fields (those depend on the machine's load)."""
-    return [{k: v for k, v in json.loads(ln).items() if k not in METRIC_TIMING}
-            for ln in path.read_text().splitlines() if ln.strip()]
+    return [
+        {k: v for k, v in json.loads(ln).items() if k not in METRIC_TIMING}
+        for ln in path.read_text().splitlines()
+        if ln.strip()
+    ]
 
 
 def diff_training(ref: Path, run: Path) -> list[str]:
@@ -145,13 +171,18 @@ def _train_config(data: Path, root: Path) -> Path:
     from midas.policy.synthetic import tiny_config
     from midas.train.config import DataConfig, FinetuneConfig, LogConfig, OptimConfig, PretrainConfig, TrainConfig
 
-    cfg = TrainConfig(out=str(root / "unused"), precision="fp32", device="cpu", threads=1,
-                      data=DataConfig(path=str(data), val_fraction=0.2, workers=0),
-                      policy=tiny_config(prompt_encoder="none"),
-                      optim=OptimConfig(lr=3e-3, min_lr=1e-5, warmup_fraction=0.1, batch_size=2),
-                      pretrain=PretrainConfig(steps=6), finetune=FinetuneConfig(steps=4),
-                      log=LogConfig(log_every=1, eval_every=3, val_batches=1, checkpoint_every=2, tensorboard=False,
-                                    progress=False))
+    cfg = TrainConfig(
+        out=str(root / "unused"),
+        precision="fp32",
+        device="cpu",
+        threads=1,
+        data=DataConfig(path=str(data), val_fraction=0.2, workers=0),
+        policy=tiny_config(prompt_encoder="none"),
+        optim=OptimConfig(lr=3e-3, min_lr=1e-5, warmup_fraction=0.1, batch_size=2),
+        pretrain=PretrainConfig(steps=6),
+        finetune=FinetuneConfig(steps=4),
+        log=LogConfig(log_every=1, eval_every=3, val_batches=1, checkpoint_every=2, tensorboard=False, progress=False),
+    )
     path = root / "train_config.json"
     cfg.save(path)
     return path
@@ -164,12 +195,21 @@ def make_jobs(root: Path, kinds: list[str]) -> list[Job]:
         jobs.append(Job("gen", gen, gen, diff_generation))
     if "train" in kinds:
         data = root / "train_data"
-        subprocess.run(_midas("data", "generate", "--out", str(data), *GEN_ARGS, "--quiet"), check=True,
-                       capture_output=True, timeout=JOB_TIMEOUT_S)
+        subprocess.run(
+            _midas("data", "generate", "--out", str(data), *GEN_ARGS, "--quiet"),
+            check=True,
+            capture_output=True,
+            timeout=JOB_TIMEOUT_S,
+        )
         cfg = _train_config(data, root)
-        jobs.append(Job("train", lambda out: _midas("train", "--config", str(cfg), "--out", str(out), "--quiet"),
-                        lambda out: _midas("train", "--config", str(cfg), "--out", str(out), "--resume", "--quiet"),
-                        diff_training))
+        jobs.append(
+            Job(
+                "train",
+                lambda out: _midas("train", "--config", str(cfg), "--out", str(out), "--quiet"),
+                lambda out: _midas("train", "--config", str(cfg), "--out", str(out), "--resume", "--quiet"),
+                diff_training,
+            )
+        )
     if "eval" in kinds:
         ev = lambda out: _midas("eval", *EVAL_ARGS, "--out", str(out), "--quiet")  # noqa: E731
         jobs.append(Job("eval", ev, ev, diff_evaluation))

@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
 class _Serial:
     """`imap` in this process, so one worker needs no pool (and profiles and tracebacks stay readable)."""
 
-    def __enter__(self) -> "_Serial":
+    def __enter__(self) -> _Serial:
         return self
 
     def __exit__(self, *exc: object) -> None:

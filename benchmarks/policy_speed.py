@@ -15,7 +15,8 @@ from __future__ import annotations
 import argparse
 import time
 from collections import defaultdict
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -85,14 +86,18 @@ def _timed(fn: Callable, key: str, spent: dict[str, float]) -> Callable:
         out = fn(*args, **kwargs)
         spent[key] += time.perf_counter() - start
         return out
+
     return wrapper
 
 
 def _matmul_chain(policy: Policy, tokens: int, reps: int = 30) -> float:
     """Median seconds of the decoder's matmuls alone for one call on `tokens` new tokens, back to back in layer
     order (so the weights stream as in a real call)."""
-    weights = [m.weight for block in policy.decoder.blocks
-               for m in (block.attn.q, block.attn.kv, block.attn.proj, block.mlp.up, block.mlp.down)]
+    weights = [
+        m.weight
+        for block in policy.decoder.blocks
+        for m in (block.attn.q, block.attn.kv, block.attn.proj, block.mlp.up, block.mlp.down)
+    ]
     inputs = [torch.randn(tokens, w.shape[1]) for w in weights]
     times = []
     with torch.inference_mode():
@@ -125,9 +130,12 @@ def cached_act_breakdown(policy: Policy, step: int = 5, reps: int = 20) -> dict[
         decoder_forward = _timed(policy.decoder.forward, "decoder calls", spent)
         chunk_sizes = []
 
-        def counted_forward(x: torch.Tensor, *args: Any, forward: Callable = decoder_forward) -> torch.Tensor:
+        def counted_forward(
+            x: torch.Tensor, *args: Any, forward: Callable = decoder_forward, chunk_sizes: list = chunk_sizes
+        ) -> torch.Tensor:
             chunk_sizes.append(x.shape[1])
             return forward(x, *args)
+
         policy.decoder.forward = counted_forward  # type: ignore[method-assign]
         inference.extract_objects = _timed(extract, "object crops", spent)
         policy.embed_observations = _timed(policy.embed_observations, "object encoder", spent)
@@ -153,8 +161,13 @@ def main() -> None:
     parser.add_argument("--iters", type=int, default=10)
     parser.add_argument("--steps", type=int, default=8)
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--envs", type=int, nargs="+", default=[1, 4],
-                        help="act() batch sizes to time (1 = single-env latency; the evaluator batches 4)")
+    parser.add_argument(
+        "--envs",
+        type=int,
+        nargs="+",
+        default=[1, 4],
+        help="act() batch sizes to time (1 = single-env latency; the evaluator batches 4)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -163,15 +176,19 @@ def main() -> None:
     print(f"threads={args.threads}  bf16 matmul peak (2048^3 GEMM): {peak:.2f} TFLOP/s")
     rng = np.random.default_rng(0)
     samples = [synthetic_sample(rng) for _ in range(args.batch)]
-    print(f"{'preset':>6} {'params w/o LM':>13} {'traj/s':>8} {'TFLOP/s':>8} {'% peak':>7}   act() ms at step "
-          f"1..{args.steps} (cache / no cache), speed-up at step 5")
+    print(
+        f"{'preset':>6} {'params w/o LM':>13} {'traj/s':>8} {'TFLOP/s':>8} {'% peak':>7}   act() ms at step "
+        f"1..{args.steps} (cache / no cache), speed-up at step 5"
+    )
     for label in args.presets:
         policy = Policy(PRESETS[label])
         batch = collate(samples, ActionTokenizer(), PromptTokenizer.from_config(policy.config))
         traj_s, tflops = train_throughput(policy, batch, args.iters)
         policy.eval()
-        print(f"{label:>6} {count_parameters(policy) / 1e6:>12.2f}M {traj_s:>8.1f} {tflops:>8.3f} "
-              f"{100 * tflops / peak:>6.1f}%")
+        print(
+            f"{label:>6} {count_parameters(policy) / 1e6:>12.2f}M {traj_s:>8.1f} {tflops:>8.3f} "
+            f"{100 * tflops / peak:>6.1f}%"
+        )
         for n_envs in args.envs:
             cached = act_latency(policy, True, args.steps, n_envs)
             uncached = act_latency(policy, False, args.steps, n_envs)
@@ -181,10 +198,15 @@ def main() -> None:
             if n_envs == 1 and args.steps >= 5:
                 parts = cached_act_breakdown(policy)
                 floor = parts["act"] - parts["decoder calls"] + parts["decoder matmul floor"]
-                print(f"{'':>40} 1 env cached act at step 5, ms: " + ", ".join(
-                    f"{k} {1e3 * v:.2f}" for k, v in parts.items()))
-                print(f"{'':>40} 1 env with the decoder calls at their matmul floor: {1e3 * floor:.2f} ms, "
-                      f"step-5 speed-up at most {uncached[4] / floor:.1f}x", flush=True)
+                print(
+                    f"{'':>40} 1 env cached act at step 5, ms: "
+                    + ", ".join(f"{k} {1e3 * v:.2f}" for k, v in parts.items())
+                )
+                print(
+                    f"{'':>40} 1 env with the decoder calls at their matmul floor: {1e3 * floor:.2f} ms, "
+                    f"step-5 speed-up at most {uncached[4] / floor:.1f}x",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

@@ -16,11 +16,11 @@ import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from midas.bench import camera  # noqa: E402
-from midas.bench.env import MidasEnv  # noqa: E402
-from midas.bench.partitions import LEVEL_TASKS  # noqa: E402
-from midas.bench.runner import EVAL_SEED_BASE, run_episode  # noqa: E402
-from midas.bench.tasks import TASKS, TASK_NUMBERS  # noqa: E402
+from midas.bench import camera
+from midas.bench.env import MidasEnv
+from midas.bench.partitions import LEVEL_TASKS
+from midas.bench.runner import EVAL_SEED_BASE, run_episode
+from midas.bench.tasks import TASK_NUMBERS, TASKS
 
 ORIGINAL_MS = {"visual_manipulation": 1000.0, "rearrange": 1650.0}  # measured on this machine kind (issue 2)
 
@@ -32,7 +32,7 @@ class RenderTimer:
         self.seconds, self.calls = 0.0, 0
         self._orig = camera.render
 
-    def __enter__(self) -> "RenderTimer":
+    def __enter__(self) -> RenderTimer:
         def timed(*a, **k):
             t = time.perf_counter()
             out = self._orig(*a, **k)
@@ -54,7 +54,9 @@ def main() -> None:
     args = ap.parse_args()
     tasks = list(TASKS) if args.tasks == "all" else args.tasks.split(",")
     print("ms/episode is wall time; cpu ms is this process's CPU time (robust to other load on the machine)")
-    print(f"{'task':<28s}{'ms/episode':>11s}{'cpu ms':>8s}{'ms/step':>9s}{'render %':>9s}{'steps':>7s}{'success':>9s}{'orig ms':>9s}{'speed-up':>9s}")
+    print(
+        f"{'task':<28s}{'ms/episode':>11s}{'cpu ms':>8s}{'ms/step':>9s}{'render %':>9s}{'steps':>7s}{'success':>9s}{'orig ms':>9s}{'speed-up':>9s}"
+    )
     for task in tasks:
         level = "L1" if task in LEVEL_TASKS["L1"] else "L4"
         env = MidasEnv(task, level)

@@ -23,8 +23,13 @@ from midas.policy.inference import load_policy
 def dragged_shapes(prompt_assets: dict) -> str:
     """The shape names of the prompt's dragged objects (`dragged_obj`, `dragged_obj_1`, ...), joined; tasks whose
     prompt names no dragged object (e.g. a goal scene) are grouped as '-'."""
-    names = sorted({a["segm"]["obj_info"]["obj_name"] for key, a in prompt_assets.items()
-                    if key.startswith("dragged") and isinstance(a["segm"].get("obj_info"), dict)})
+    names = sorted(
+        {
+            a["segm"]["obj_info"]["obj_name"]
+            for key, a in prompt_assets.items()
+            if key.startswith("dragged") and isinstance(a["segm"].get("obj_info"), dict)
+        }
+    )
     return " + ".join(names) or "-"
 
 

@@ -88,17 +88,23 @@ def step_parts(policy: Any, batch: Any, ctx: Callable[[], Any]) -> tuple[dict[st
 
     prompt_sel = batch.prompt_is_obj & batch.prompt_valid
     views = torch.arange(batch.obs_mask.shape[-1])
-    prompt_obj = part("prompt ViT fwd", lambda: encode_valid(enc, batch.prompt_crops, batch.prompt_bboxes,
-                                                            batch.prompt_views, prompt_sel))
-    part("prompt ViT bwd", lambda: torch.autograd.grad(prompt_obj.sum(), list(enc.parameters()), retain_graph=True,
-                                                       allow_unused=True))
+    prompt_obj = part(
+        "prompt ViT fwd",
+        lambda: encode_valid(enc, batch.prompt_crops, batch.prompt_bboxes, batch.prompt_views, prompt_sel),
+    )
+    part(
+        "prompt ViT bwd",
+        lambda: torch.autograd.grad(prompt_obj.sum(), list(enc.parameters()), retain_graph=True, allow_unused=True),
+    )
     obj_in = prompt_obj.detach().requires_grad_()
     lm = policy.prompt_encoder
     lm_out = part("prompt LM fwd", lambda: lm(batch.prompt_ids, obj_in, batch.prompt_is_obj, batch.prompt_valid))
     part("prompt LM bwd", lambda: torch.autograd.grad(lm_out.float().sum(), [obj_in], retain_graph=True))
     obs = part("obs ViT fwd", lambda: encode_valid(enc, batch.obs_crops, batch.obs_bboxes, views, batch.obs_mask))
-    part("obs ViT bwd", lambda: torch.autograd.grad(obs.sum(), list(enc.parameters()), retain_graph=True,
-                                                    allow_unused=True))
+    part(
+        "obs ViT bwd",
+        lambda: torch.autograd.grad(obs.sum(), list(enc.parameters()), retain_graph=True, allow_unused=True),
+    )
     out = part("full fwd", lambda: policy(batch))
     part("full bwd", lambda: out.loss.backward(retain_graph=True))  # leaves .grad for the optimizer's timing
     return sec, flop
@@ -121,9 +127,11 @@ def run(args: argparse.Namespace) -> None:
     base = TrajectoryDataset(data, split="train", val_fraction=0.02)
     peak32, peak16 = matmul_peak(torch.float32), matmul_peak(torch.bfloat16)
     cpu = torch.backends.cpu.get_cpu_capability()
-    print(f"midas from {Path(sys.modules['midas'].__file__).parent}; CPU {cpu}, {args.threads} threads; batch "
-          f"{args.batch}, {args.objective}, {len(base)} trajectories of {len({base.record(i).task for i in range(len(base))})} "
-          f"tasks from {data}")
+    print(
+        f"midas from {Path(sys.modules['midas'].__file__).parent}; CPU {cpu}, {args.threads} threads; batch "
+        f"{args.batch}, {args.objective}, {len(base)} trajectories of {len({base.record(i).task for i in range(len(base))})} "
+        f"tasks from {data}"
+    )
     print(f"matmul peak (1024^3, best of 5): fp32 {peak32:.3f} TFLOP/s, bf16 {peak16:.3f} TFLOP/s")
     device = torch.device("cpu")
     for name in args.presets:
@@ -131,8 +139,13 @@ def run(args: argparse.Namespace) -> None:
             cfg = TrainConfig(precision=prec, policy=dataclasses.replace(PRESETS[name]))
             ds = StageDataset(base, SampleTransform(args.objective == "pretrain"), 0, 1, True)
             batches = epoch_batches(ds.tasks, args.batch, 1, 0, 0, 0, "task")[: args.warmup + args.steps]
-            loader = DataLoader(ds, batch_sampler=batches, collate_fn=Collator(cfg), num_workers=args.workers,
-                                prefetch_factor=4 if args.workers else None)
+            loader = DataLoader(
+                ds,
+                batch_sampler=batches,
+                collate_fn=Collator(cfg),
+                num_workers=args.workers,
+                prefetch_factor=4 if args.workers else None,
+            )
             torch.manual_seed(0)
             policy = Policy(cfg.policy).to(device).train()
             params = [p for p in policy.parameters() if p.requires_grad]
@@ -155,12 +168,17 @@ def run(args: argparse.Namespace) -> None:
                 if i >= args.warmup:
                     times.append(time.perf_counter() - t0)
                     waits.append(t1 - t0)
-                    tokens += int(batch.prompt_valid.sum()) + int(batch.obs_mask.sum()) \
+                    tokens += (
+                        int(batch.prompt_valid.sum())
+                        + int(batch.obs_mask.sum())
                         + int(batch.step_valid.sum()) * policy.n_action_tokens
+                    )
             total = sum(times)
-            print(f"\n{name} {prec} (runs {resolved}): {args.steps * args.batch / total:.1f} trajectories/s, "
-                  f"{tokens / total:.0f} tokens/s, {1000 * statistics.median(times):.0f} ms/step median, data wait "
-                  f"{100 * sum(waits) / total:.1f}%")
+            print(
+                f"\n{name} {prec} (runs {resolved}): {args.steps * args.batch / total:.1f} trajectories/s, "
+                f"{tokens / total:.0f} tokens/s, {1000 * statistics.median(times):.0f} ms/step median, data wait "
+                f"{100 * sum(waits) / total:.1f}%"
+            )
             if not args.parts:
                 continue
             parts_sec: dict[str, list[float]] = defaultdict(list)
@@ -193,16 +211,20 @@ def run(args: argparse.Namespace) -> None:
             step_flops = fl["full fwd"] + fl["full bwd"] + fl["optimizer"]
             step_sec = statistics.median(times)
             rows = [f"{p} {d}" for p in (*own, "decoder+heads+rest") for d in ("fwd", "bwd")] + ["optimizer"]
-            print(f"  one step: {step_flops / 1e9:.2f} GFLOP ({n_params / 1e6:.2f}M trainable parameters); achieved "
-                  f"{step_flops / step_sec / 1e12:.3f} TFLOP/s = {100 * step_flops / step_sec / 1e12 / peak32:.0f}% of "
-                  f"the fp32 peak, {100 * step_flops / step_sec / 1e12 / peak16:.0f}% of the bf16 peak")
+            print(
+                f"  one step: {step_flops / 1e9:.2f} GFLOP ({n_params / 1e6:.2f}M trainable parameters); achieved "
+                f"{step_flops / step_sec / 1e12:.3f} TFLOP/s = {100 * step_flops / step_sec / 1e12 / peak32:.0f}% of "
+                f"the fp32 peak, {100 * step_flops / step_sec / 1e12 / peak16:.0f}% of the bf16 peak"
+            )
             print(f"  {'part':<26}{'GFLOP':>8}{'share':>7}{'ms':>8}{'share':>7}{'TFLOP/s':>9}")
             for k in ["data read", "collate"] + rows:
                 f = fl.get(k, 0)
                 ms = 1000 * med[k]
                 rate = f"{f / med[k] / 1e12:9.3f}" if f and med[k] > 0 else f"{'':9}"
-                print(f"  {k:<26}{f / 1e9:8.2f}{100 * f / step_flops:6.0f}%{ms:8.1f}"
-                      f"{100 * med[k] / (step_sec + med['data read'] + med['collate']):6.0f}%{rate}")
+                print(
+                    f"  {k:<26}{f / 1e9:8.2f}{100 * f / step_flops:6.0f}%{ms:8.1f}"
+                    f"{100 * med[k] / (step_sec + med['data read'] + med['collate']):6.0f}%{rate}"
+                )
 
 
 def main() -> None:

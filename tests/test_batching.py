@@ -42,11 +42,17 @@ def test_ranks_split_one_global_batch_of_one_task() -> None:
 
 
 def test_none_is_the_distributed_sampler_order() -> None:
-    sampler = DistributedSampler(range(len(KEYS)), num_replicas=1, rank=0, shuffle=True, seed=5,  # type: ignore[arg-type]
-                                 drop_last=True)
+    sampler = DistributedSampler(
+        range(len(KEYS)),
+        num_replicas=1,
+        rank=0,
+        shuffle=True,
+        seed=5,  # type: ignore[arg-type]
+        drop_last=True,
+    )
     sampler.set_epoch(2)
     idx = list(sampler)
-    expected = [idx[k:k + 8] for k in range(0, len(idx) - 7, 8)]
+    expected = [idx[k : k + 8] for k in range(0, len(idx) - 7, 8)]
     assert epoch_batches(KEYS, 8, 1, 0, seed=5, epoch=2, grouping="none") == expected
 
 
@@ -57,5 +63,6 @@ def test_unknown_grouping_is_refused() -> None:
 
 def test_stage_and_epoch_do_not_alias() -> None:
     """The trainer passes seed = config.seed + stage id: stage 0's epoch 1 must not replay stage 1's epoch 0."""
-    assert epoch_batches(KEYS, 8, 1, 0, seed=0, epoch=1, grouping="task") != \
-        epoch_batches(KEYS, 8, 1, 0, seed=1, epoch=0, grouping="task")
+    assert epoch_batches(KEYS, 8, 1, 0, seed=0, epoch=1, grouping="task") != epoch_batches(
+        KEYS, 8, 1, 0, seed=1, epoch=0, grouping="task"
+    )

@@ -126,8 +126,12 @@ def test_truncation_at_max_steps_plus_two():
     env = MidasEnv("rotate", "L1")
     try:
         env.reset(seed=5)
-        noop = {"pose0_position": np.array([0.26, -0.49], np.float32), "pose0_rotation": np.array([0, 0, 0, 1], np.float32),
-                "pose1_position": np.array([0.26, -0.49], np.float32), "pose1_rotation": np.array([0, 0, 0, 1], np.float32)}
+        noop = {
+            "pose0_position": np.array([0.26, -0.49], np.float32),
+            "pose0_rotation": np.array([0, 0, 0, 1], np.float32),
+            "pose1_position": np.array([0.26, -0.49], np.float32),
+            "pose1_rotation": np.array([0, 0, 0, 1], np.float32),
+        }
         flags = [env.step(noop)[3] for _ in range(env.max_steps + 2)]
         assert flags[-1] and not any(flags[:-1])
     finally:
@@ -171,7 +175,7 @@ def test_render_mode_reward_and_fps():
         frame = env.render()
         obs = env.unwrapped._observe()
         assert frame.shape == (obs["rgb"]["front"].shape[1], 2 * obs["rgb"]["front"].shape[2], 3)
-        assert (frame[:, frame.shape[1] // 2:] == obs["rgb"]["top"].transpose(1, 2, 0)).all()
+        assert (frame[:, frame.shape[1] // 2 :] == obs["rgb"]["top"].transpose(1, 2, 0)).all()
         assert env.metadata["render_fps"] > 0
         rewards, success = [], False
         while not success:

@@ -22,8 +22,13 @@ def _imports_after(code: str) -> list[str]:
 
 def test_help_and_bench_list_import_neither_torch_nor_transformers():
     assert _imports_after("from midas.cli import build_parser; build_parser().format_help()") == []
-    assert _imports_after("import contextlib, io\nfrom midas.cli import main\n"
-                          "with contextlib.redirect_stdout(io.StringIO()): main(['bench', 'list'])") == []
+    assert (
+        _imports_after(
+            "import contextlib, io\nfrom midas.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()): main(['bench', 'list'])"
+        )
+        == []
+    )
 
 
 def test_version(capsys):
@@ -46,14 +51,20 @@ def _all_parsers(parser=None, path=()):
 def test_every_flag_has_help():
     import argparse
 
-    missing = [(" ".join(path), a.option_strings or a.dest) for path, p in _all_parsers() for a in p._actions
-               if not a.help and not isinstance(a, argparse._SubParsersAction)]
+    missing = [
+        (" ".join(path), a.option_strings or a.dest)
+        for path, p in _all_parsers()
+        for a in p._actions
+        if not a.help and not isinstance(a, argparse._SubParsersAction)
+    ]
     assert missing == []
 
 
 def test_shared_flags_have_one_spelling():
-    verbs = {" ".join(path): {o for a in p._actions if a.help != "==SUPPRESS==" for o in a.option_strings}
-             for path, p in _all_parsers()}
+    verbs = {
+        " ".join(path): {o for a in p._actions if a.help != "==SUPPRESS==" for o in a.option_strings}
+        for path, p in _all_parsers()
+    }
     for verb in ("bench run", "data generate", "eval"):
         assert {"--tasks", "--episodes-per-task", "--seed", "--out", "--quiet"} <= verbs[verb], verb
     assert {"--videos"} <= verbs["bench run"] & verbs["eval"]
@@ -79,16 +90,25 @@ def test_deprecated_spellings_still_parse_with_a_warning(capsys):
     assert "--seed-base is deprecated; use --seed" in err
 
 
-@pytest.mark.parametrize("argv, message, code", [
-    (["data", "generate", "--out", "{tmp}/d", "--tasks", "T99"], "midas data generate: error: unknown task 'T99'", 2),
-    (["data", "info", "{tmp}/nothing"], "midas data info: error: ", 3),
-    (["bench", "run", "--tasks", "T1,nope"], "midas bench run: error: unknown task 'nope'", 2),
-    (["eval", "--policy", "oracle", "--partition", "L7", "--out", "{tmp}/e"], "midas eval: error: unknown partition",
-     2),
-    (["train"], "midas train: error: --config FILE is required", 2),
-])
-def test_expected_failures_are_one_line_on_stderr_with_the_code_of_their_kind(tmp_path, capsys, argv, message,
-                                                                                code):
+@pytest.mark.parametrize(
+    "argv, message, code",
+    [
+        (
+            ["data", "generate", "--out", "{tmp}/d", "--tasks", "T99"],
+            "midas data generate: error: unknown task 'T99'",
+            2,
+        ),
+        (["data", "info", "{tmp}/nothing"], "midas data info: error: ", 3),
+        (["bench", "run", "--tasks", "T1,nope"], "midas bench run: error: unknown task 'nope'", 2),
+        (
+            ["eval", "--policy", "oracle", "--partition", "L7", "--out", "{tmp}/e"],
+            "midas eval: error: unknown partition",
+            2,
+        ),
+        (["train"], "midas train: error: --config FILE is required", 2),
+    ],
+)
+def test_expected_failures_are_one_line_on_stderr_with_the_code_of_their_kind(tmp_path, capsys, argv, message, code):
     """2 = bad input, 3 = missing or damaged data (midas.errors)."""
     assert main([a.format(tmp=tmp_path) for a in argv]) == code
     out, err = capsys.readouterr()
@@ -98,8 +118,24 @@ def test_expected_failures_are_one_line_on_stderr_with_the_code_of_their_kind(tm
 
 
 def test_bench_run_takes_a_task_list_and_writes_results(tmp_path, capsys):
-    assert main(["bench", "run", "--tasks", "T1,T3", "--episodes-per-task", "1", "--out", str(tmp_path),
-                 "--videos", "0", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "bench",
+                "run",
+                "--tasks",
+                "T1,T3",
+                "--episodes-per-task",
+                "1",
+                "--out",
+                str(tmp_path),
+                "--videos",
+                "0",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "visual_manipulation @ L1 (oracle): success 100.0% over 1 episodes" in out and "seed " not in out
     assert sorted(json.loads((tmp_path / "results.json").read_text())["tasks"]) == ["rotate", "visual_manipulation"]

@@ -200,24 +200,30 @@ def test_disk_full_in_a_worker_is_one_fault_and_a_rerun_resumes(reference, tmp_p
     assert _episodes(root) == _episodes(reference)
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--shard-size", "0"], "shard_size must be >= 1, got 0"),
-    (["--shard-size", "-3"], "shard_size must be >= 1, got -3"),
-    (["--episodes-per-task", "0"], "episodes_per_task must be >= 1, got 0"),
-    (["--tasks", "no_such_task"], "no_such_task"),
-    (["--seed", "9999999"], "outside"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--shard-size", "0"], "shard_size must be >= 1, got 0"),
+        (["--shard-size", "-3"], "shard_size must be >= 1, got -3"),
+        (["--episodes-per-task", "0"], "episodes_per_task must be >= 1, got 0"),
+        (["--tasks", "no_such_task"], "no_such_task"),
+        (["--seed", "9999999"], "outside"),
+    ],
+)
 def test_generate_refuses_nonsense_before_making_a_folder(tmp_path, capsys, argv, message):
     out = tmp_path / "d"
     assert main(["data", "generate", "--out", str(out), "--tasks", "T1", *argv]) == 2
     assert message in _err(capsys) and not out.exists()
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--episodes-per-task", "0"], "--episodes-per-task must be >= 1, got 0"),
-    (["--episodes-per-task", "-2"], "--episodes-per-task must be >= 1, got -2"),
-    (["--tasks", "no_such_task"], "no_such_task"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--episodes-per-task", "0"], "--episodes-per-task must be >= 1, got 0"),
+        (["--episodes-per-task", "-2"], "--episodes-per-task must be >= 1, got -2"),
+        (["--tasks", "no_such_task"], "no_such_task"),
+    ],
+)
 def test_bench_run_refuses_nonsense_before_any_episode(tmp_path, capsys, argv, message):
     out = tmp_path / "r"
     assert main(["bench", "run", "--tasks", "T1", "--out", str(out), *argv]) == 2

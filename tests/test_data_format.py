@@ -48,7 +48,13 @@ def test_round_trip_arrays_equal(dataset):
     for i, ep in enumerate(episodes):
         s = ds[i]
         assert isinstance(s, FramedSample)
-        assert (s.task, s.prompt, s.seed, s.partition, s.n_steps) == (ep.task, ep.prompt, ep.seed, "train", len(ep.actions))
+        assert (s.task, s.prompt, s.seed, s.partition, s.n_steps) == (
+            ep.task,
+            ep.prompt,
+            ep.seed,
+            "train",
+            len(ep.actions),
+        )
         for k in ACTION_KEYS:
             np.testing.assert_array_equal(s.actions[k], np.stack([a[k] for a in ep.actions]).astype(np.float32))
         for v in ("front", "top"):
@@ -138,8 +144,9 @@ def test_task_filter_split_and_streaming(dataset):
     assert tr.indices == tr2.indices and va.indices == va2.indices
     assert sorted(tr.indices + va.indices) == list(range(10)) and 0 < len(va.indices) < 10
     val_seeds = {full.record(i).seed for i in va.indices}
-    assert {TrajectoryDataset(root, split="val", val_fraction=0.3, split_seed=1)[i].seed
-            for i in range(len(va.indices))} == val_seeds
+    assert {
+        TrajectoryDataset(root, split="val", val_fraction=0.3, split_seed=1)[i].seed for i in range(len(va.indices))
+    } == val_seeds
     # Streaming: 2 ranks x 2 workers see every trajectory at most once, and both ranks the same number.
     seen = []
     for rank in range(2):
@@ -249,7 +256,7 @@ def test_order_is_seed_major_whatever_the_shard_layout(tmp_path):
         m = Manifest(origin={"kind": "test"})
         for k in range(0, len(layout), 4):
             w = ShardWriter(str(root / f"shard-{k // 4:03d}-00000.h5"), 4)
-            for ep in layout[k:k + 4]:
+            for ep in layout[k : k + 4]:
                 w.add(ep)
             m.shards.append(w.close())
         write_manifest(str(root), m)

@@ -57,11 +57,12 @@ def test_seed_set_independent_of_worker_count(reference, tmp_path):
 
 def test_resume_after_sigkill_matches_uninterrupted(reference, tmp_path):
     root = str(tmp_path / "killed")
-    code = (f"import sys; sys.path.insert(0, {TESTS!r}); from midas.data.generate import generate; "
-            f"generate({root!r}, workers=2, **{ARGS!r})")
+    code = (
+        f"import sys; sys.path.insert(0, {TESTS!r}); from midas.data.generate import generate; "
+        f"generate({root!r}, workers=2, **{ARGS!r})"
+    )
     env = dict(os.environ, FAKE_ENV_DELAY="0.03")
-    proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:  # kill once some shards are listed and more are being written
         try:

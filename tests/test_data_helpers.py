@@ -37,16 +37,25 @@ def _asset(rng: np.random.Generator, kind: str) -> dict:
             seg[50:70, 100:140] = 0
             views[v] = seg
             rgb[:, 50:70, 100:140] = rng.integers(0, 255, size=(3, 1, 1), dtype=np.uint8)
-        return {"rgb": {"front": rgb, "top": rgb.copy()},
-                "segm": {**views, "obj_info": {"obj_id": 0, "obj_name": "letter V", "obj_color": "red and blue stripe"}},
-                "placeholder_type": "object"}
+        return {
+            "rgb": {"front": rgb, "top": rgb.copy()},
+            "segm": {**views, "obj_info": {"obj_id": 0, "obj_name": "letter V", "obj_color": "red and blue stripe"}},
+            "placeholder_type": "object",
+        }
     r1, s1 = _scene(rng, [2, 3])
     r2, s2 = _scene(rng, [2, 3])
-    return {"rgb": {"top": r1, "front": r2},
-            "segm": {"top": s1, "front": s2,
-                     "obj_info": [{"obj_id": 2, "obj_name": "bowl", "obj_color": "red"},
-                                  {"obj_id": 3, "obj_name": "heart", "obj_color": "tiger"}]},
-            "placeholder_type": "scene"}
+    return {
+        "rgb": {"top": r1, "front": r2},
+        "segm": {
+            "top": s1,
+            "front": s2,
+            "obj_info": [
+                {"obj_id": 2, "obj_name": "bowl", "obj_color": "red"},
+                {"obj_id": 3, "obj_name": "heart", "obj_color": "tiger"},
+            ],
+        },
+        "placeholder_type": "scene",
+    }
 
 
 def synthetic_episode(seed: int, task: str = "rearrange", n_steps: int | None = None) -> Episode:
@@ -59,17 +68,35 @@ def synthetic_episode(seed: int, task: str = "rearrange", n_steps: int | None = 
         rf, sf = _scene(rng, ids[: 2 + int(rng.integers(0, 2))])
         rt, st = _scene(rng, ids)
         obs.append({"rgb": {"front": rf, "top": rt}, "segm": {"front": sf, "top": st}, "ee": 0})
-    actions = [{"pose0_position": rng.uniform([0.25, -0.5], [0.75, 0.5]).astype(np.float32),
-                "pose0_rotation": np.array([0, 0, 0, 1], np.float32),
-                "pose1_position": rng.uniform([0.25, -0.5], [0.75, 0.5]).astype(np.float32),
-                "pose1_rotation": rng.normal(size=4).astype(np.float32)} for _ in range(t)]
-    meta = {"end_effector_type": "suction", "n_objects": 3, "difficulty": "easy", "views": ["front", "top"],
-            "seed": seed, "action_bounds": {"low": np.array([0.25, -0.5]), "high": np.array([0.75, 0.5])},
-            "obj_id_to_info": {i: {"obj_name": "heart", "texture_name": "red", "obj_replace_fn": len} for i in ids}}
-    return Episode(prompt="Rearrange the {dragged_obj} to this {scene}.",
-                   prompt_assets={"dragged_obj": _asset(rng, "object"), "scene": _asset(rng, "scene")},
-                   meta_info=meta, observations=obs, actions=actions, success=True, task=task,
-                   partition="train", seed=seed)
+    actions = [
+        {
+            "pose0_position": rng.uniform([0.25, -0.5], [0.75, 0.5]).astype(np.float32),
+            "pose0_rotation": np.array([0, 0, 0, 1], np.float32),
+            "pose1_position": rng.uniform([0.25, -0.5], [0.75, 0.5]).astype(np.float32),
+            "pose1_rotation": rng.normal(size=4).astype(np.float32),
+        }
+        for _ in range(t)
+    ]
+    meta = {
+        "end_effector_type": "suction",
+        "n_objects": 3,
+        "difficulty": "easy",
+        "views": ["front", "top"],
+        "seed": seed,
+        "action_bounds": {"low": np.array([0.25, -0.5]), "high": np.array([0.75, 0.5])},
+        "obj_id_to_info": {i: {"obj_name": "heart", "texture_name": "red", "obj_replace_fn": len} for i in ids},
+    }
+    return Episode(
+        prompt="Rearrange the {dragged_obj} to this {scene}.",
+        prompt_assets={"dragged_obj": _asset(rng, "object"), "scene": _asset(rng, "scene")},
+        meta_info=meta,
+        observations=obs,
+        actions=actions,
+        success=True,
+        task=task,
+        partition="train",
+        seed=seed,
+    )
 
 
 class FakeEnv:

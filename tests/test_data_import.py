@@ -55,8 +55,12 @@ def imported(tmp_path_factory):
 
 def _source(rel):
     folder = os.path.join(SAMPLE, rel)
-    return (load_file(os.path.join(folder, "trajectory.pkl")), load_file(os.path.join(folder, "obs.pkl")),
-            load_file(os.path.join(folder, "action.pkl")), folder)
+    return (
+        load_file(os.path.join(folder, "trajectory.pkl")),
+        load_file(os.path.join(folder, "obs.pkl")),
+        load_file(os.path.join(folder, "action.pkl")),
+        folder,
+    )
 
 
 def test_every_sample_trajectory_matches_source(imported):
@@ -79,8 +83,10 @@ def test_every_sample_trajectory_matches_source(imported):
         assert s.ee == int(obs["ee"][0])
         ids = list(traj["obj_id_to_info"])
         for t in range(traj["steps"] + 1):
-            rgb = {v: np.asarray(Image.open(f"{folder}/rgb_{v}/{t}.jpg").convert("RGB")).transpose(2, 0, 1)
-                   for v in ("front", "top")}
+            rgb = {
+                v: np.asarray(Image.open(f"{folder}/rgb_{v}/{t}.jpg").convert("RGB")).transpose(2, 0, 1)
+                for v in ("front", "top")
+            }
             segm = {v: obs["segm"][v][t] for v in ("front", "top")}
             for v in ("front", "top"):
                 np.testing.assert_array_equal(s.segm[v][t], segm[v])
@@ -120,8 +126,10 @@ def test_restricted_unpickler_neutralises_reduce(tmp_path):
     with pytest.raises(BlockedCallError, match=r"blocked callable (posix|os)\.system"):
         loads(pickle.dumps({"a": _Evil(str(marker)), "b": [1, 2]}))  # refused wherever it appears
     assert not marker.exists()
-    for payload, name in ((b"cbuiltins\neval\n(S'1+1'\ntR.", "builtins.eval"),
-                          (b"csubprocess\nPopen\n((S'true'\nltR.", "subprocess.Popen")):
+    for payload, name in (
+        (b"cbuiltins\neval\n(S'1+1'\ntR.", "builtins.eval"),
+        (b"csubprocess\nPopen\n((S'true'\nltR.", "subprocess.Popen"),
+    ):
         with pytest.raises(BlockedCallError, match=f"blocked callable {name}"):
             loads(payload)
     path = tmp_path / "evil.pkl"
@@ -174,8 +182,14 @@ def test_malformed_trajectories_are_skipped_and_reported(tmp_path):
     report = import_vima(str(src), out)
     assert not marker.exists()
     reasons = {s.source: s.reason for s in report.skipped}
-    assert sorted(reasons) == ["rotate/000001", "rotate/000002", "rotate/000003", "rotate/000004", "rotate/000005",
-                               "stack_blocks/000000"]
+    assert sorted(reasons) == [
+        "rotate/000001",
+        "rotate/000002",
+        "rotate/000003",
+        "rotate/000004",
+        "rotate/000005",
+        "stack_blocks/000000",
+    ]
     assert "action.pkl missing" in reasons["rotate/000001"]
     assert "trajectory.pkl unreadable" in reasons["rotate/000002"]
     assert re.search(r"trajectory.pkl refused: blocked callable (posix|os)\.system", reasons["rotate/000003"])

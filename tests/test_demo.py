@@ -55,7 +55,9 @@ def _results(partition: str, tasks: str | None, wins: int) -> dict:
     from midas.evaluate.suites import plan
 
     cells, items = plan(partition, tasks, 2, EVAL_SEED_BASE, 0)
-    return build_results(cells, [episode_record(it, "success" if it.index < wins else "step limit", "") for it in items], {}, {})
+    return build_results(
+        cells, [episode_record(it, "success" if it.index < wins else "step limit", "") for it in items], {}, {}
+    )
 
 
 def test_report_shows_the_released_checkpoint_on_every_level_beside_the_demo_policy(tmp_path: Path) -> None:
@@ -73,11 +75,15 @@ def test_report_shows_the_released_checkpoint_on_every_level_beside_the_demo_pol
     assert f"| released midas-2M-full ({RELEASED_EPISODES} episodes per task) | 50 [9, 91] |" in md
 
 
-def test_without_a_released_checkpoint_the_demo_says_so_and_carries_on(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-                                                                 capsys: pytest.CaptureFixture) -> None:
+def test_without_a_released_checkpoint_the_demo_says_so_and_carries_on(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+) -> None:
     monkeypatch.chdir(tmp_path)
     assert stage_released(tmp_path / "demo") is None
-    assert capsys.readouterr().out.strip() == "no released checkpoint at checkpoints/midas-2M-full; skipping its L1-L4 table"
+    assert (
+        capsys.readouterr().out.strip()
+        == "no released checkpoint at checkpoints/midas-2M-full; skipping its L1-L4 table"
+    )
     page = write_report(tmp_path, ["rotate"], {"midas": _results("L1", "rotate", 1)}, 1.0).read_text()
     assert "No released checkpoint at checkpoints/midas-2M-full." in page and "<h3>L1</h3>" not in page
 

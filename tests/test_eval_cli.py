@@ -44,7 +44,9 @@ def test_eval_command_runs_and_returns_zero(tmp_path, capsys) -> None:
     out = capsys.readouterr().out
     assert "L1" in out and "1/1 tasks" in out and "(paper reference over the same 1 tasks: 98.5%)" in out
     assert (tmp_path / "run" / "results.md").is_file()
-    args = _parser().parse_args(["compare", str(tmp_path / "run"), str(tmp_path / "run"), "--out", str(tmp_path / "cmp.md")])
+    args = _parser().parse_args(
+        ["compare", str(tmp_path / "run"), str(tmp_path / "run"), "--out", str(tmp_path / "cmp.md")]
+    )
     assert args.func(args) == 0
     assert "| L1 | T1 visual_manipulation |" in (tmp_path / "cmp.md").read_text()
 
@@ -151,7 +153,9 @@ def test_importing_the_policy_leaves_hf_hub_offline_alone() -> None:
     import sys
 
     env = {k: v for k, v in os.environ.items() if k not in ("HF_HUB_OFFLINE", "TRANSFORMERS_OFFLINE")}
-    code = ("import os; from midas.policy.prompt_tokenizer import PromptTokenizer, minilm_path; "
-            "PromptTokenizer(str(minilm_path())); print(os.environ.get('HF_HUB_OFFLINE'))")
+    code = (
+        "import os; from midas.policy.prompt_tokenizer import PromptTokenizer, minilm_path; "
+        "PromptTokenizer(str(minilm_path())); print(os.environ.get('HF_HUB_OFFLINE'))"
+    )
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120, check=True)
     assert out.stdout.strip().splitlines()[-1] == "None"

@@ -43,7 +43,10 @@ def _run(out: Path, stop_after: int | None = None, **kw: object) -> dict:
 
 
 def _no_times(results: dict) -> list[dict]:
-    return [{k: v for k, v in r.items() if k not in ("seconds", "cpu_seconds", "policy_cpu_seconds")} for r in results["episodes"]]
+    return [
+        {k: v for k, v in r.items() if k not in ("seconds", "cpu_seconds", "policy_cpu_seconds")}
+        for r in results["episodes"]
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +55,9 @@ def uninterrupted(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]
     return _run(out), out / EPISODE_LOG
 
 
-def test_an_interrupted_run_resumes_without_rerunning_finished_jobs(uninterrupted: tuple[dict, Path], tmp_path: Path) -> None:
+def test_an_interrupted_run_resumes_without_rerunning_finished_jobs(
+    uninterrupted: tuple[dict, Path], tmp_path: Path
+) -> None:
     with pytest.raises(KeyboardInterrupt):
         _run(tmp_path, stop_after=4)  # T1's two jobs finish, T3's first job starts and dies
     lines = (tmp_path / EPISODE_LOG).read_text().splitlines()
@@ -64,7 +69,9 @@ def test_an_interrupted_run_resumes_without_rerunning_finished_jobs(uninterrupte
     assert json.loads((tmp_path / "results.json").read_text())["tasks"] == uninterrupted[0]["tasks"]
 
 
-def test_a_partial_last_line_is_dropped_and_a_half_finished_job_rerun_whole(uninterrupted: tuple[dict, Path], tmp_path: Path) -> None:
+def test_a_partial_last_line_is_dropped_and_a_half_finished_job_rerun_whole(
+    uninterrupted: tuple[dict, Path], tmp_path: Path
+) -> None:
     data = uninterrupted[1].read_bytes()
     lines = data.splitlines(keepends=True)
     cut = sum(len(ln) for ln in lines[:5]) + len(lines[5]) // 2  # header, T1 x3, T3 #0, half of T3 #1

@@ -51,7 +51,10 @@ class DiesOnOneSeed(RaisesOnSomeSeeds):
 
 
 def _no_times(results: dict) -> list[dict]:
-    return [{k: v for k, v in r.items() if k not in ("seconds", "cpu_seconds", "policy_cpu_seconds")} for r in results["episodes"]]
+    return [
+        {k: v for k, v in r.items() if k not in ("seconds", "cpu_seconds", "policy_cpu_seconds")}
+        for r in results["episodes"]
+    ]
 
 
 def test_plan_seeds_jobs_and_missing_tasks() -> None:
@@ -59,7 +62,9 @@ def test_plan_seeds_jobs_and_missing_tasks() -> None:
     from midas.bench.tasks import TASKS as IMPLEMENTED
 
     cells, items = plan("L1", None, 3, 500, 1)
-    assert [c.task for c in cells] == sorted(LEVEL_TASKS["L1"], key=lambda t: next(c.task_number for c in cells if c.task == t))
+    assert [c.task for c in cells] == sorted(
+        LEVEL_TASKS["L1"], key=lambda t: next(c.task_number for c in cells if c.task == t)
+    )
     missing = {c.task for c in cells if c.status == "not implemented"}
     assert missing == set(LEVEL_TASKS["L1"]) - set(IMPLEMENTED)
     assert {it.seed for it in items} == {500, 501, 502}
@@ -74,7 +79,9 @@ def test_plan_seeds_jobs_and_missing_tasks() -> None:
 
 
 def test_exceptions_fail_their_episodes_and_the_run_goes_on() -> None:
-    res = evaluate(RaisesOnSomeSeeds, "L1", TASKS, episodes_per_task=3, workers=1, envs_per_worker=2, seed_base=29, progress=False)
+    res = evaluate(
+        RaisesOnSomeSeeds, "L1", TASKS, episodes_per_task=3, workers=1, envs_per_worker=2, seed_base=29, progress=False
+    )
     eps = res["episodes"]
     assert len(eps) == 6
     for e in eps:
@@ -101,8 +108,17 @@ class KilledOnceOnOneSeed(DiesOnOneSeed):
 def test_an_episode_that_kills_its_worker_every_time_is_lost_not_failed(tmp_path: Path, capsys) -> None:
     """Rerun once alone, it kills its worker again: it is reported as lost, outside the rate, and the summary
     says so; a rerun of the same out runs it again (and loses it again here)."""
-    res = evaluate(DiesOnOneSeed, "L1", TASKS, episodes_per_task=3, workers=2, envs_per_worker=2, progress=False,
-                   out=tmp_path, videos_per_task=0)
+    res = evaluate(
+        DiesOnOneSeed,
+        "L1",
+        TASKS,
+        episodes_per_task=3,
+        workers=2,
+        envs_per_worker=2,
+        progress=False,
+        out=tmp_path,
+        videos_per_task=0,
+    )
     eps = res["episodes"]
     assert len(eps) == 6
     crashed = [e for e in eps if e["outcome"] == CRASHED]
@@ -114,16 +130,37 @@ def test_an_episode_that_kills_its_worker_every_time_is_lost_not_failed(tmp_path
     assert all(e["outcome"] == "no action" for e in eps if e not in crashed)
     rotate = next(c for c in res["tasks"] if c["task"] == "rotate")
     assert (rotate["episodes"], rotate["lost"], rotate["successes"], rotate["outcomes"]) == (
-        2, 1, 0, {"no action": 2, CRASHED: 1})
+        2,
+        1,
+        0,
+        {"no action": 2, CRASHED: 1},
+    )
     group = res["groups"][0]
     assert (group["episodes"], group["lost"]) == (5, 1)
     assert lost_text(res).startswith("1 episode(s) lost to crashed evaluation workers (L1 T3 1)")
-    assert "(1 lost)" in (tmp_path / "results.md").read_text() and lost_text(res) in (tmp_path / "results.md").read_text()
+    assert (
+        "(1 lost)" in (tmp_path / "results.md").read_text() and lost_text(res) in (tmp_path / "results.md").read_text()
+    )
     header = (tmp_path / "results.csv").read_text().splitlines()[0].split(",")
-    assert header[-1] == "L1_lost" and header[2:8] == ["L1_success_pct", "L1_ci95_low", "L1_ci95_high", "L1_episodes",
-                                                       "L1_status", "L1_paper_pct"]
-    again = evaluate(DiesOnOneSeed, "L1", TASKS, episodes_per_task=3, workers=1, envs_per_worker=2, progress=False,
-                     out=tmp_path, videos_per_task=0)
+    assert header[-1] == "L1_lost" and header[2:8] == [
+        "L1_success_pct",
+        "L1_ci95_low",
+        "L1_ci95_high",
+        "L1_episodes",
+        "L1_status",
+        "L1_paper_pct",
+    ]
+    again = evaluate(
+        DiesOnOneSeed,
+        "L1",
+        TASKS,
+        episodes_per_task=3,
+        workers=1,
+        envs_per_worker=2,
+        progress=False,
+        out=tmp_path,
+        videos_per_task=0,
+    )
     # jobs T1 [0, 1], T1 [2], T3 [0, 1], T3 [2]: all but the one holding the lost episode are taken from the log
     assert again["timing"]["episodes_resumed"] == 4
     assert again["timing"]["episodes_lost"] == 1
@@ -139,7 +176,9 @@ def test_a_worker_killed_once_costs_nothing(tmp_path: Path, monkeypatch: pytest.
     assert (t["worker_crashes"], t["episodes_rerun_after_crash"], t["episodes_lost"]) == (1, 2, 0)
     assert all(c["lost"] == 0 and c["episodes"] == 3 for c in res["tasks"])
     assert lost_text(res) == ""
-    clean = evaluate(KilledOnceOnOneSeed, "L1", TASKS, episodes_per_task=3, workers=2, envs_per_worker=2, progress=False)
+    clean = evaluate(
+        KilledOnceOnOneSeed, "L1", TASKS, episodes_per_task=3, workers=2, envs_per_worker=2, progress=False
+    )
     assert clean["timing"]["worker_crashes"] == 0 and _no_times(clean) == _no_times(res)
 
 
@@ -152,7 +191,16 @@ def test_reruns_are_identical_whatever_the_worker_count() -> None:
 
 
 def test_oracle_is_the_ceiling_and_random_the_floor(tmp_path) -> None:
-    oracle = evaluate("oracle", "L1", TASKS, episodes_per_task=4, workers=2, out=tmp_path / "oracle", videos_per_task=1, progress=False)
+    oracle = evaluate(
+        "oracle",
+        "L1",
+        TASKS,
+        episodes_per_task=4,
+        workers=2,
+        out=tmp_path / "oracle",
+        videos_per_task=1,
+        progress=False,
+    )
     for cell in oracle["tasks"]:
         assert cell["success_pct"] >= 80.0, cell
     assert sorted(p.name for p in (tmp_path / "oracle" / "videos").iterdir()) == [
@@ -204,7 +252,9 @@ class BurnsCpu(RaisesOnSomeSeeds):
 
 
 def test_episodes_record_the_policys_share_of_their_cpu_time() -> None:
-    res = evaluate(BurnsCpu, "L1", "T1", episodes_per_task=2, workers=0, envs_per_worker=1, seed_base=31, progress=False)
+    res = evaluate(
+        BurnsCpu, "L1", "T1", episodes_per_task=2, workers=0, envs_per_worker=1, seed_base=31, progress=False
+    )
     for e in res["episodes"]:
         assert e["steps"] >= 1
         assert 0.02 * e["steps"] <= e["policy_cpu_seconds"] <= e["cpu_seconds"]

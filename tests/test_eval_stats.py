@@ -60,7 +60,9 @@ SETTINGS = {"policy": "hand", "backend": "midas", "partition": "all", "episodes_
 TIMING = {"wall_seconds": 1.0, "episodes": 0, "episodes_per_second": None, "worker_crashes": 0}
 
 
-def hand_results(rates: dict[tuple[str, str, int], int], n: int = 10, not_implemented: tuple = (), settings: dict | None = None) -> dict:
+def hand_results(
+    rates: dict[tuple[str, str, int], int], n: int = 10, not_implemented: tuple = (), settings: dict | None = None
+) -> dict:
     """Results where cell (group, task, number) has `rates[...]` successes out of `n`."""
     cells, rows = [], []
     for (group, task, num), wins in rates.items():
@@ -144,7 +146,9 @@ def test_compare_tests_can_disagree_and_warn_on_settings(tmp_path) -> None:
     # 50/100 vs 64/100: z-test p = 0.047 (beyond), but the Wilson intervals [40.4, 59.6] and [54.2, 72.8] overlap.
     assert beyond_noise(50, 100, 64, 100, "ztest") and not beyond_noise(50, 100, 64, 100, "overlap")
     write_outputs(hand_results({("L1", "rotate", 3): 5}), tmp_path / "A")
-    write_outputs(hand_results({("L1", "rotate", 3): 5}, settings=dict(SETTINGS, episodes_per_task=200)), tmp_path / "B")
+    write_outputs(
+        hand_results({("L1", "rotate", 3): 5}, settings=dict(SETTINGS, episodes_per_task=200)), tmp_path / "B"
+    )
     cmp = compare([tmp_path / "A", tmp_path / "B"])
     assert any("episodes_per_task" in w for w in cmp["warnings"])
     with pytest.raises(ValueError):

@@ -80,18 +80,24 @@ def test_a_misspelt_data_key_is_refused_not_ignored() -> None:
 
 
 def _results(group: str, cells: list[tuple[int, str, float]]) -> dict:
-    return {"schema": SCHEMA, "tasks": [
-        {"group": group, "task": task, "task_number": n, "success_pct": pct, "ci95_pct": [pct - 5, pct + 5]}
-        for n, task, pct in cells]}
+    return {
+        "schema": SCHEMA,
+        "tasks": [
+            {"group": group, "task": task, "task_number": n, "success_pct": pct, "ci95_pct": [pct - 5, pct + 5]}
+            for n, task, pct in cells
+        ],
+    }
 
 
 def test_report_has_one_table_per_group_with_the_paper_row(tmp_path: Path) -> None:
     (tmp_path / "configs").mkdir()
     (tmp_path / "scale.yaml").write_text(yaml.safe_dump({"data": {"tasks": ["rotate"]}, "train": {}}))
-    rows = {"a": ("MIDAS w/ Pretrain", _results("L1", [(1, "visual_manipulation", 40.0), (3, "rotate", 60.0)])),
-            "b": ("VIMA", _results("L1", [(1, "visual_manipulation", 10.0)])),
-            "c": ("ICL MIDAS", _results("icl", [(10, "follow_motion", 20.0)])),
-            "d": (None, None)}  # configured, never run: not in the report
+    rows = {
+        "a": ("MIDAS w/ Pretrain", _results("L1", [(1, "visual_manipulation", 40.0), (3, "rotate", 60.0)])),
+        "b": ("VIMA", _results("L1", [(1, "visual_manipulation", 10.0)])),
+        "c": ("ICL MIDAS", _results("icl", [(10, "follow_motion", 20.0)])),
+        "d": (None, None),
+    }  # configured, never run: not in the report
     for name, (paper_row, results) in rows.items():
         (tmp_path / "configs" / f"{name}.yaml").write_text(yaml.safe_dump({"paper_row": paper_row, "overrides": []}))
         if results:
@@ -127,7 +133,11 @@ def test_every_full_suite_row_fits_the_full_scale(name: str) -> None:
     assert config.out == str(store / "runs" / name)
     assert Path(config.data.path) == data_dir(data_section(scale, exp), store)
     assert tuple(data_section(scale, exp)["tasks"]) == TRAIN_TASKS and scale["data"]["partition"] == "train"
-    assert (scale["eval"]["partition"], scale["eval"]["tasks"], scale["eval"]["episodes_per_task"]) == ("all", "all", 100)
+    assert (scale["eval"]["partition"], scale["eval"]["tasks"], scale["eval"]["episodes_per_task"]) == (
+        "all",
+        "all",
+        100,
+    )
 
 
 def test_the_full_rows_are_the_papers_three_on_the_same_data_and_fine_tuning() -> None:
@@ -159,14 +169,19 @@ def test_a_row_naming_an_unknown_scale_is_refused(tmp_path: Path) -> None:
 def _tiny_root(root: Path, store: Path) -> None:
     """A scale with a store, two stages of two steps, and a row on it."""
     (root / "configs").mkdir(parents=True)
-    scale = {"store": str(store), "data": {"partition": "train", "tasks": ["rotate"], "episodes_per_task": 2, "workers": 1},
-             "train": {"policy": "2M", "pretrain": {"steps": 2}, "finetune": {"steps": 2}},
-             "eval": {"partition": "all", "tasks": "all", "episodes_per_task": 1, "workers": 1, "videos_per_task": 0}}
+    scale = {
+        "store": str(store),
+        "data": {"partition": "train", "tasks": ["rotate"], "episodes_per_task": 2, "workers": 1},
+        "train": {"policy": "2M", "pretrain": {"steps": 2}, "finetune": {"steps": 2}},
+        "eval": {"partition": "all", "tasks": "all", "episodes_per_task": 1, "workers": 1, "videos_per_task": 0},
+    }
     (root / "tiny.yaml").write_text(yaml.safe_dump(scale))
     (root / "configs" / "row.yaml").write_text(yaml.safe_dump({"scale": "tiny", "paper_row": None, "overrides": []}))
 
 
-def test_a_run_resumes_from_its_store_and_sums_wall_time_over_sessions(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+def test_a_run_resumes_from_its_store_and_sums_wall_time_over_sessions(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
     root, store = tmp_path / "experiments", tmp_path / "store"
     _tiny_root(root, store)
     calls: dict[str, list] = {"generate": [], "train": [], "evaluate": []}
@@ -231,9 +246,11 @@ def test_the_full_scale_report_is_the_papers_table_1_layout(tmp_path: Path) -> N
     (tmp_path / "configs").mkdir()
     (tmp_path / "scale.yaml").write_text(yaml.safe_dump({"data": {"tasks": ["rotate"]}, "train": {}}))
     (tmp_path / "full.yaml").write_text(yaml.safe_dump({"store": "x", "data": {}, "eval": {"episodes_per_task": 2}}))
-    rows = {"full_a": ("full", "MIDAS w/ Pretrain", _full_results("all", 1)),
-            "full_b": ("full", "VIMA", _full_results("L1", 2)),
-            "cpu": ("scale", "VIMA", _full_results("L1", 0))}
+    rows = {
+        "full_a": ("full", "MIDAS w/ Pretrain", _full_results("all", 1)),
+        "full_b": ("full", "VIMA", _full_results("L1", 2)),
+        "cpu": ("scale", "VIMA", _full_results("L1", 0)),
+    }
     for name, (scale, paper_row, results) in rows.items():
         (tmp_path / "configs" / f"{name}.yaml").write_text(yaml.safe_dump({"scale": scale, "paper_row": paper_row}))
         (tmp_path / "results" / name).mkdir(parents=True)
@@ -244,16 +261,25 @@ def test_the_full_scale_report_is_the_papers_table_1_layout(tmp_path: Path) -> N
     text = paths[1].read_text()
     assert "| cpu |" not in text
     levels = dict(part.split("\n", 1) for part in text.split("## ")[1:])
-    assert list(levels) == ["L1 (placement_generalization)", "L2 (combinatorial_generalization)",
-                            "L3 (novel_object_generalization)", "L4 (novel_task_generalization)"]
+    assert list(levels) == [
+        "L1 (placement_generalization)",
+        "L2 (combinatorial_generalization)",
+        "L3 (novel_object_generalization)",
+        "L4 (novel_task_generalization)",
+    ]
     l1, l2, l3, l4 = levels.values()
     half = "50 [9, 91]"
     assert "| policy | T1 | T2 | T3 | T4 | T5 | T6 | T7 | T9 | T11 | T12 | T15 | T16 | T17 | mean |" in l1
-    assert f"| full_a | {' | '.join([half] * 13)} | 50.0 |\n| paper (reference): MIDAS w/ Pretrain | 98.5 | 100.0 |" in l1
+    assert (
+        f"| full_a | {' | '.join([half] * 13)} | 50.0 |\n| paper (reference): MIDAS w/ Pretrain | 98.5 | 100.0 |" in l1
+    )
     assert "| full_b | 100 [34, 100] |" in l1 and "| paper (reference): VIMA | - | - |" in l1 and "| 87.2 |" in l1
     assert "full_b" not in l2 + l3 + l4  # evaluated on L1 only
     assert "| policy | T1 | T2 | T3 | T4 | T5 | T6 | T7 | T9 | T11 | T15 | T16 | T17 | mean |" in l3  # no T12 at L3
-    assert f"| policy | T8 | T10 | T13 | T14 | mean |\n|---|---|---|---|---|---|\n| full_a | {' | '.join([half] * 4)} | 50.0 |" in l4
+    assert (
+        f"| policy | T8 | T10 | T13 | T14 | mean |\n|---|---|---|---|---|---|\n| full_a | {' | '.join([half] * 4)} | 50.0 |"
+        in l4
+    )
     assert "| paper (reference): MIDAS w/ Pretrain | 97.5 | 41.0 | 1.0 | 97.0 | 59.1 |" in l4
 
 
@@ -273,6 +299,8 @@ def test_list_marks_rows_and_run_prints_its_plan_with_an_estimate(tmp_path: Path
     (root / "configs" / "twice.yaml").write_text(yaml.safe_dump({"scale": "tiny", "overrides": ["finetune.steps=6"]}))
     (root / "results" / "twice").mkdir(parents=True)
     (root / "results" / "twice" / "results.json").write_text("{}")
-    (root / "results" / "twice" / "command.txt").write_text("midas experiment run twice\n# wall time 16.0 min in 1 session(s)\n")
+    (root / "results" / "twice" / "command.txt").write_text(
+        "midas experiment run twice\n# wall time 16.0 min in 1 session(s)\n"
+    )
     assert row_status("twice", root) == "done"
     assert "estimate  ~8 min from scratch (median of 1 timed rows" in plan_text("row", root)  # 16 min x 4 / 8 steps

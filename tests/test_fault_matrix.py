@@ -49,14 +49,19 @@ def test_generation_compares_trajectories_by_content_not_by_shard(tmp_path):
     retyped = _dataset(tmp_path / "retyped", [[("rotate", 0, a0.astype(np.float64)), ("rotate", 1, a1)]], {"rotate": 2})
     assert fm.diff_generation(ref, retyped) == ["trajectory ('rotate', 0): actions/pose0_position differs"]
     short = _dataset(tmp_path / "short", [[("rotate", 0, a0)]], {"rotate": 1})
-    assert fm.diff_generation(ref, short) == ["trajectory ('rotate', 1) only in the reference",
-                                              "manifest counts {'rotate': 2} vs {'rotate': 1}"]
+    assert fm.diff_generation(ref, short) == [
+        "trajectory ('rotate', 1) only in the reference",
+        "manifest counts {'rotate': 2} vs {'rotate': 1}",
+    ]
 
 
 def test_evaluation_ignores_timing_only():
-    results = {"settings": {"policy": "random", "started": "t0"}, "timing": {"wall_seconds": 1.0},
-               "tasks": [{"success_pct": 50.0}],
-               "episodes": [{"seed": 1, "success": True, "seconds": 0.1, "cpu_seconds": 0.1, "policy_cpu_seconds": 0}]}
+    results = {
+        "settings": {"policy": "random", "started": "t0"},
+        "timing": {"wall_seconds": 1.0},
+        "tasks": [{"success_pct": 50.0}],
+        "episodes": [{"seed": 1, "success": True, "seconds": 0.1, "cpu_seconds": 0.1, "policy_cpu_seconds": 0}],
+    }
     other = copy.deepcopy(results)
     other["settings"]["started"], other["timing"]["wall_seconds"] = "t1", 9.0
     other["episodes"][0].update(seconds=5.0, cpu_seconds=4.0)
@@ -72,8 +77,9 @@ def test_training_compares_weights_bit_for_bit_and_metrics_without_throughput(tm
         folder = tmp_path / name
         (folder / "finetune" / "final").mkdir(parents=True)
         save_file({"w": weight}, folder / "finetune" / "final" / "model.safetensors")
-        (folder / "metrics.jsonl").write_text(json.dumps({"stage": "finetune", "step": 1, "loss": loss,
-                                                          "samples_per_s": rate}) + "\n")
+        (folder / "metrics.jsonl").write_text(
+            json.dumps({"stage": "finetune", "step": 1, "loss": loss, "samples_per_s": rate}) + "\n"
+        )
         return folder
 
     w = np.arange(4, dtype=np.float32)
@@ -81,8 +87,7 @@ def test_training_compares_weights_bit_for_bit_and_metrics_without_throughput(tm
     assert fm.diff_training(ref, run("slower", w, 0.5, 3.0)) == []
     nudged = w.copy()
     nudged[3] = np.nextafter(nudged[3], np.float32(4))  # one unit in the last place
-    assert fm.diff_training(ref, run("nudged", nudged, 0.5, 10.0)) == [
-        "finetune/final/model.safetensors: w differs"]
+    assert fm.diff_training(ref, run("nudged", nudged, 0.5, 10.0)) == ["finetune/final/model.safetensors: w differs"]
     assert fm.diff_training(ref, run("loss", w, 0.25, 10.0)) == ["metrics.jsonl differs from record 1 (1 vs 1 records)"]
 
 

@@ -150,8 +150,9 @@ def test_data_show_draws_the_prompt_images_above_the_frames(tmp_path: Path) -> N
     assert grey > 200  # the thumbnails' grey tiles: the prompt's images are drawn, not only its words
 
 
-def test_the_bar_chart_has_a_full_title_axis_labels_and_its_legend_outside(tmp_path: Path,
-                                                                           monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_bar_chart_has_a_full_title_axis_labels_and_its_legend_outside(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

@@ -18,8 +18,12 @@ def test_shapes_and_constant_dims():
     assert bins.shape == (7, 6) and bins.dtype == torch.long
     assert tok.bins == (50, 100, 50, 100, 50, 50)
     out = tok.decode(bins[0])
-    assert {k: v.shape for k, v in out.items()} == {"pose0_position": (2,), "pose0_rotation": (4,),
-                                                   "pose1_position": (2,), "pose1_rotation": (4,)}
+    assert {k: v.shape for k, v in out.items()} == {
+        "pose0_position": (2,),
+        "pose0_rotation": (4,),
+        "pose1_position": (2,),
+        "pose1_rotation": (4,),
+    }
     assert all(v.dtype == np.float32 for v in out.values())
     np.testing.assert_array_equal(out["pose0_rotation"], [0, 0, 0, 1])
     np.testing.assert_array_equal(out["pose1_rotation"][:2], [0, 0])
@@ -40,10 +44,12 @@ def test_round_trip_within_one_grid_step():
 
 def test_vima_grid_mismatch_is_reproduced():
     tok = ActionTokenizer(action_dims=12)
-    acts = {"pose0_position": np.array([[0.75, 0.5]], np.float32),
-            "pose0_rotation": np.array([[0, 0, 0, 1]], np.float32),
-            "pose1_position": np.array([[0.25, -0.5]], np.float32),
-            "pose1_rotation": np.array([[0, 0, 0, 1]], np.float32)}
+    acts = {
+        "pose0_position": np.array([[0.75, 0.5]], np.float32),
+        "pose0_rotation": np.array([[0, 0, 0, 1]], np.float32),
+        "pose1_position": np.array([[0.25, -0.5]], np.float32),
+        "pose1_rotation": np.array([[0, 0, 0, 1]], np.float32),
+    }
     bins = tok.encode(acts)[0]
     assert bins[0] == 49 and bins[1] == 99  # top of the range -> last bin
     assert bins[5] == 49  # w = 1 -> bin 49 ...

@@ -20,8 +20,9 @@ def policy_and_batch():
     torch.manual_seed(0)
     policy = Policy(tiny_config()).eval()
     rng = np.random.default_rng(0)
-    batch = collate([synthetic_sample(rng) for _ in range(3)], ActionTokenizer(),
-                    PromptTokenizer.from_config(policy.config))
+    batch = collate(
+        [synthetic_sample(rng) for _ in range(3)], ActionTokenizer(), PromptTokenizer.from_config(policy.config)
+    )
     return policy, batch
 
 
@@ -88,13 +89,16 @@ def test_2m_preset_is_vimas_config():
     assert abs(count_parameters(Policy(cfg, load_lm=False).decoder) / 2.1e6 - 1) < 0.05  # VIMA counts the decoder
 
 
-@pytest.mark.parametrize("overrides, message", [
-    ({"embed_dim": 50, "n_heads": 8}, "policy.embed_dim must be a multiple of policy.n_heads=8, got 50"),
-    ({"n_layers": 0}, "policy.n_layers must be >= 1, got 0"),
-    ({"dropout": 1.0}, r"policy.dropout must be in \[0, 1\), got 1.0"),
-    ({"action_dims": 7}, "policy.action_dims must be 6 or 12, got 7"),
-    ({"variant": "gato"}, "policy.variant must be one of"),
-])
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        ({"embed_dim": 50, "n_heads": 8}, "policy.embed_dim must be a multiple of policy.n_heads=8, got 50"),
+        ({"n_layers": 0}, "policy.n_layers must be >= 1, got 0"),
+        ({"dropout": 1.0}, r"policy.dropout must be in \[0, 1\), got 1.0"),
+        ({"action_dims": 7}, "policy.action_dims must be 6 or 12, got 7"),
+        ({"variant": "gato"}, "policy.variant must be one of"),
+    ],
+)
 def test_config_errors_name_the_dotted_key_and_are_bad_input(overrides, message):
     with pytest.raises(ConfigError, match=message):
         PolicyConfig(**overrides)

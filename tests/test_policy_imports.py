@@ -20,16 +20,26 @@ print(json.dumps(sorted(sys.modules)))
 """
 
 
-MODEL_MODULES = ("midas.policy.model", "midas.policy.prompt_encoder", "midas.policy.inference",
-                 "transformers.modeling_utils")
+MODEL_MODULES = (
+    "midas.policy.model",
+    "midas.policy.prompt_encoder",
+    "midas.policy.inference",
+    "transformers.modeling_utils",
+)
 
 
 def _model_modules(modules: list[str]) -> list[str]:
     """Modules that define models: the policy's own, transformers' base model class and any architecture's
     modeling file. `transformers.models.auto.modeling_auto` is only the name registry that importing
     AutoTokenizer pulls in; it defines no model."""
-    return [m for m in modules if m in MODEL_MODULES or (m.startswith("transformers.models.") and ".modeling_" in m
-                                                         and m != "transformers.models.auto.modeling_auto")]
+    return [
+        m
+        for m in modules
+        if m in MODEL_MODULES
+        or (
+            m.startswith("transformers.models.") and ".modeling_" in m and m != "transformers.models.auto.modeling_auto"
+        )
+    ]
 
 
 def test_collate_and_tokenizers_import_no_model() -> None:
@@ -40,7 +50,8 @@ def test_collate_and_tokenizers_import_no_model() -> None:
 
 
 def test_preset_table_prints_from_the_package_main() -> None:
-    out = subprocess.run([sys.executable, "-m", "midas.policy"], capture_output=True, text=True, timeout=120,
-                         check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "midas.policy"], capture_output=True, text=True, timeout=120, check=True
+    )
     lines = out.stdout.strip().splitlines()
     assert lines[0].split()[0] == "preset" and [line.split()[0] for line in lines[1:]][:2] == ["2M", "4M"]

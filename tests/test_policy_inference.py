@@ -50,7 +50,7 @@ def test_batched_envs_match_single_envs():
     eps, obs = _episodes(1, 2)
     batched = _run(PolicyRunner(policy), eps, obs)
     for i in range(2):
-        single = _run(PolicyRunner(policy), eps[i:i + 1], obs[i:i + 1])
+        single = _run(PolicyRunner(policy), eps[i : i + 1], obs[i : i + 1])
         assert _same_actions([[step[i]] for step in batched], single)
 
 
@@ -69,10 +69,16 @@ def test_runner_matches_teacher_forced_forward(variant):
         action = runner.act(o)
         tokens.append(runner.last_tokens[0])
     views = [extract_objects(o["rgb"], o["segm"], ep.obj_ids) for o in ob]
-    sample = Sample(task="synthetic", prompt=ep.prompt, prompt_assets=prompt_assets_to_objects(ep.prompt_assets),
-                    obs_crops=np.stack([v.crops for v in views]), obs_bboxes=np.stack([v.bboxes for v in views]),
-                    obs_mask=np.stack([v.mask for v in views]), ee=0,
-                    actions={k: np.zeros((STEPS - 1, 4), np.float32) for k in action})
+    sample = Sample(
+        task="synthetic",
+        prompt=ep.prompt,
+        prompt_assets=prompt_assets_to_objects(ep.prompt_assets),
+        obs_crops=np.stack([v.crops for v in views]),
+        obs_bboxes=np.stack([v.bboxes for v in views]),
+        obs_mask=np.stack([v.mask for v in views]),
+        ee=0,
+        actions={k: np.zeros((STEPS - 1, 4), np.float32) for k in action},
+    )
     batch = collate([sample], tok, PromptTokenizer.from_config(policy.config))
     batch.actions = torch.stack(tokens)[None, : STEPS - 1]
     with torch.no_grad():
@@ -84,8 +90,10 @@ def test_runner_matches_teacher_forced_forward(variant):
 def test_temperature_sampling_is_seeded_and_in_bounds():
     policy = _policy("midas")
     eps, obs = _episodes(3, 1)
-    runs = [_run(PolicyRunner(policy, temperature=1.0, generator=torch.Generator().manual_seed(7)), eps, obs)
-            for _ in range(2)]
+    runs = [
+        _run(PolicyRunner(policy, temperature=1.0, generator=torch.Generator().manual_seed(7)), eps, obs)
+        for _ in range(2)
+    ]
     assert _same_actions(*runs)
     for step in runs[0]:
         pos = step[0]["pose1_position"]

@@ -63,8 +63,9 @@ def test_later_tokens_do_not_change_earlier_logits(samples, variant):
         assert differ(base[0, 1, 1], new[0, 1, 1])
 
 
-@pytest.mark.parametrize("variant,conditioned", [("midas", True), ("gato_obj", False),
-                                                  ("midas_encdec", True), ("vima", False)])
+@pytest.mark.parametrize(
+    "variant,conditioned", [("midas", True), ("gato_obj", False), ("midas_encdec", True), ("vima", False)]
+)
 def test_place_distribution_depends_on_decoded_pick(samples, variant, conditioned):
     policy = _policy(variant=variant)
     batch = _batch(samples, policy.config)
@@ -140,8 +141,7 @@ def test_tiny_model_overfits_a_few_trajectories(samples):
     assert (out.accuracy == 1).all(), out.accuracy
 
 
-@pytest.mark.parametrize("prompt_encoder,freeze", [("none", "frozen"), ("minilm", "trainable"),
-                                                   ("minilm", "last_k")])
+@pytest.mark.parametrize("prompt_encoder,freeze", [("none", "frozen"), ("minilm", "trainable"), ("minilm", "last_k")])
 def test_prompt_encoder_options(samples, prompt_encoder, freeze):
     policy = _policy(prompt_encoder=prompt_encoder, lm_freeze=freeze, lm_train_last_k=1)
     policy.train()
@@ -157,6 +157,7 @@ def test_object_tokens_carry_the_box_at_init(autocast):
     """Through VIMA's bbox MLP alone a 3-pixel move changes an object token by ~3e-5 of its norm at init (and
     bf16 rounds that away), so the policy never learns where objects are. The fp32 Fourier position path must
     make the box a large part of the token, in bf16 too."""
+
     def relative_change(bbox_fourier: int) -> float:
         torch.manual_seed(0)
         enc = Policy(tiny_config(bbox_fourier=bbox_fourier), load_lm=False).object_encoder.eval()

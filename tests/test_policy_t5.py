@@ -23,8 +23,11 @@ def tiny_t5(tmp_path_factory):
     tok = PreTrainedTokenizerFast(tokenizer_object=backend, pad_token="<pad>", eos_token="</s>", unk_token="<unk>")
     tok.save_pretrained(path)
     torch.manual_seed(0)
-    T5EncoderModel(T5Config(vocab_size=len(vocab), d_model=32, d_kv=8, d_ff=64, num_layers=2, num_heads=4,
-                            decoder_start_token_id=0)).save_pretrained(path)
+    T5EncoderModel(
+        T5Config(
+            vocab_size=len(vocab), d_model=32, d_kv=8, d_ff=64, num_layers=2, num_heads=4, decoder_start_token_id=0
+        )
+    ).save_pretrained(path)
     return str(path)
 
 

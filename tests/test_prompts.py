@@ -7,24 +7,40 @@ import numpy as np
 import pytest
 
 from midas.bench.prompts import (
-    describe_asset, edit_for_icl, inverse_dynamics_prompt, placeholders, to_pure_text, to_text_descriptions,
+    describe_asset,
+    edit_for_icl,
+    inverse_dynamics_prompt,
+    placeholders,
+    to_pure_text,
+    to_text_descriptions,
 )  # fmt: skip
 
 
 def _object(shape: str, texture: str) -> dict:
     img = np.zeros((3, 128, 256), np.uint8)
     seg = np.full((128, 256), 255, np.uint8)
-    return {"rgb": {"front": img, "top": img}, "segm": {"front": seg, "top": seg, "obj_info": {"obj_id": 0, "obj_name": shape, "obj_color": texture}}, "placeholder_type": "object"}
+    return {
+        "rgb": {"front": img, "top": img},
+        "segm": {"front": seg, "top": seg, "obj_info": {"obj_id": 0, "obj_name": shape, "obj_color": texture}},
+        "placeholder_type": "object",
+    }
 
 
 def _scene() -> dict:
     img = np.zeros((3, 128, 256), np.uint8)
     seg = np.ones((128, 256), np.uint8)
-    return {"rgb": {"top": img, "front": img}, "segm": {"top": seg, "front": seg, "obj_info": []}, "placeholder_type": "scene"}
+    return {
+        "rgb": {"top": img, "front": img},
+        "segm": {"top": seg, "front": seg, "obj_info": []},
+        "placeholder_type": "scene",
+    }
 
 
 FOLLOW = "Follow this motion for {dragged_obj}: {frame_0} {frame_1} {frame_2}."
-FOLLOW_ASSETS = {"dragged_obj": _object("letter V", "red and blue stripe"), **{f"frame_{i}": _scene() for i in range(3)}}
+FOLLOW_ASSETS = {
+    "dragged_obj": _object("letter V", "red and blue stripe"),
+    **{f"frame_{i}": _scene() for i in range(3)},
+}
 
 
 def test_describe_asset_uses_texture_then_shape():
@@ -49,17 +65,33 @@ def test_descriptions_keep_the_prompts_own_article():
 def test_description_probability():
     assert to_text_descriptions(FOLLOW, FOLLOW_ASSETS, p=0.0) == (FOLLOW, FOLLOW_ASSETS)
     rng = np.random.default_rng(0)
-    replaced = sum("{dragged_obj}" not in to_text_descriptions(FOLLOW, FOLLOW_ASSETS, rng, p=0.5)[0] for _ in range(200))
+    replaced = sum(
+        "{dragged_obj}" not in to_text_descriptions(FOLLOW, FOLLOW_ASSETS, rng, p=0.5)[0] for _ in range(200)
+    )
     assert 70 < replaced < 130
     with pytest.raises(ValueError, match="rng"):
         to_text_descriptions(FOLLOW, FOLLOW_ASSETS, p=0.5)
 
 
 def test_pure_text_for_the_four_tasks_only():
-    assets = {"dragged_obj": _object("letter A", "tiger"), "base_obj_1": _object("container", "red"), "base_obj_2": _object("container", "blue")}
-    text = to_pure_text("pick_in_order_then_restore", "Put {dragged_obj} into {base_obj_1} then {base_obj_2}. Finally restore it into its original container.", assets)
-    assert text == "Put the tiger letter A into the red container then the blue container. Finally restore it into its original container."
-    assert to_pure_text("rotate", "Rotate the {dragged_obj} 60 degrees.", assets) == "Rotate the tiger letter A 60 degrees."
+    assets = {
+        "dragged_obj": _object("letter A", "tiger"),
+        "base_obj_1": _object("container", "red"),
+        "base_obj_2": _object("container", "blue"),
+    }
+    text = to_pure_text(
+        "pick_in_order_then_restore",
+        "Put {dragged_obj} into {base_obj_1} then {base_obj_2}. Finally restore it into its original container.",
+        assets,
+    )
+    assert (
+        text
+        == "Put the tiger letter A into the red container then the blue container. Finally restore it into its original container."
+    )
+    assert (
+        to_pure_text("rotate", "Rotate the {dragged_obj} 60 degrees.", assets)
+        == "Rotate the tiger letter A 60 degrees."
+    )
     with pytest.raises(ValueError):
         to_pure_text("follow_motion", FOLLOW, FOLLOW_ASSETS)
 
@@ -120,7 +152,9 @@ def test_inverse_dynamics_prompt_has_one_scene_per_observation(trajectory):
     # the stacked form (one (T+1, ...) array per view) gives the same prompt and images
     stacked = {k: {v: np.stack([f[k][v] for f in frames]) for v in ("front", "top")} for k in ("rgb", "segm")}
     prompt2, assets2 = inverse_dynamics_prompt(stacked, meta["obj_id_to_info"])
-    assert prompt2 == prompt and np.array_equal(assets2[f"frame_{T}"]["segm"]["front"], assets[f"frame_{T}"]["segm"]["front"])
+    assert prompt2 == prompt and np.array_equal(
+        assets2[f"frame_{T}"]["segm"]["front"], assets[f"frame_{T}"]["segm"]["front"]
+    )
 
 
 def test_prompts_module_imports_neither_torch_nor_pybullet():

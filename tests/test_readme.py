@@ -25,8 +25,12 @@ SKIP = {
     "torchrun": "needs several processes and minutes (tests/test_train_ddp.py)",
 }
 # README sizes -> tiny ones; applied to the command text before it runs.
-TINY = [(r"--episodes-per-task \d+", "--episodes-per-task 1"), (r"--partition all", "--partition L1 --tasks T1"),
-        (r"--workers \d+", "--workers 1"), (r" --out reports/bench", " --out reports/bench --videos 0")]
+TINY = [
+    (r"--episodes-per-task \d+", "--episodes-per-task 1"),
+    (r"--partition all", "--partition L1 --tasks T1"),
+    (r"--workers \d+", "--workers 1"),
+    (r" --out reports/bench", " --out reports/bench --videos 0"),
+]
 TINY_CONFIG = """
 out: runs/x
 threads: 1
@@ -55,7 +59,11 @@ def readme_python() -> list[str]:
 def test_every_readme_command_runs_at_tiny_sizes(tmp_path):
     shutil.copytree(REPO / "experiments", tmp_path / "experiments", ignore=shutil.ignore_patterns("data", "runs"))
     (tmp_path / "my_run.yaml").write_text(TINY_CONFIG)
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    env = {
+        **os.environ,
+        "OMP_NUM_THREADS": "1",
+        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+    }
     ran, failures = [], []
     for cmd in readme_commands():
         if any(cmd.startswith(s) for s in SKIP):
@@ -64,14 +72,22 @@ def test_every_readme_command_runs_at_tiny_sizes(tmp_path):
             cmd = re.sub(pattern, tiny, cmd)
         if cmd.startswith("midas compare") and (tmp_path / "results" / "x").is_dir():  # a second folder to compare
             shutil.copytree(tmp_path / "results" / "x", tmp_path / "results" / "y", dirs_exist_ok=True)
-        proc = subprocess.run(cmd, shell=True, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600,
-                              check=False)
+        proc = subprocess.run(
+            cmd, shell=True, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600, check=False
+        )
         ran.append(cmd)
         if proc.returncode != 0:
             failures.append(f"{cmd}: exit {proc.returncode}\n{proc.stderr[-1500:]}")
     for code in readme_python():
-        proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
-                              timeout=300, check=False)
+        proc = subprocess.run(
+            [sys.executable, "-c", code],
+            cwd=tmp_path,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+            check=False,
+        )
         ran.append("python: " + code.splitlines()[0])
         if proc.returncode != 0:
             failures.append(f"README python block: exit {proc.returncode}\n{proc.stderr[-1500:]}")

@@ -63,7 +63,9 @@ def _write_results(base: Path, checkpoint: Path) -> None:
     out = base / "experiments" / "results" / NAME
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(build_results(cells, rows, settings, {})))
-    (out / "command.txt").write_text(f"midas experiment run {NAME}\n# wall time 1.0 min in 1 session(s): data 1.0 min\n")
+    (out / "command.txt").write_text(
+        f"midas experiment run {NAME}\n# wall time 1.0 min in 1 session(s): data 1.0 min\n"
+    )
 
 
 def test_release_strips_the_lm_writes_a_card_and_reloads_as_the_same_policy(layout: Path) -> None:
@@ -112,8 +114,10 @@ def test_results_of_another_checkpoint_are_refused(layout: Path, capsys: pytest.
 
 COMMITTED = Path(__file__).resolve().parents[1] / "checkpoints" / "midas-2M-full"
 RELEASED_ACTION = {  # T1 visual_manipulation, L1, seed EVAL_SEED_BASE, first step
-    "pose0_position": [0.64, 0.09], "pose0_rotation": [0.0, 0.0, 0.0, 1.0],
-    "pose1_position": [0.49, -0.18], "pose1_rotation": [0.0, 0.0, 0.16, 0.96],
+    "pose0_position": [0.64, 0.09],
+    "pose0_rotation": [0.0, 0.0, 0.0, 1.0],
+    "pose1_position": [0.49, -0.18],
+    "pose1_rotation": [0.0, 0.0, 0.16, 0.96],
 }
 
 

@@ -28,8 +28,9 @@ def test_aliases_are_canonicalised_and_deduplicated():
     assert resolve_tasks("l1", ["T1", "3", "visual_manipulation"]) == ("L1", ["visual_manipulation", "rotate"])
 
 
-@pytest.mark.parametrize("tasks, message", [(["T99"], "unknown task 'T99'"), (["all", "T1"], "'all' cannot"),
-                                            ([" "], "task list is empty")])
+@pytest.mark.parametrize(
+    "tasks, message", [(["T99"], "unknown task 'T99'"), (["all", "T1"], "'all' cannot"), ([" "], "task list is empty")]
+)
 def test_bad_task_lists_fail_before_the_folder_exists(tmp_path, tasks, message):
     out = tmp_path / "data"
     with pytest.raises(ValueError, match=message):

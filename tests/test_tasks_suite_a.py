@@ -45,9 +45,13 @@ def _definitions(dragged: str) -> str:
 PROMPTS = {
     "scene_understanding": r"Put the (?P<dt>[a-z ]+) object in \{scene\} into the (?P<bt>[a-z ]+) object\.",
     "rearrange_then_restore": r"Rearrange objects to this setup \{scene\} and then restore\.",
-    "novel_adj": DEMOS.replace("(?P=adj)", ADJ, 1) + r" Put the (?:less )?(?P=adj) \{dragged_obj\} into the \{base_obj\}\.",
+    "novel_adj": DEMOS.replace("(?P=adj)", ADJ, 1)
+    + r" Put the (?:less )?(?P=adj) \{dragged_obj\} into the \{base_obj\}\.",
     "novel_noun": _definitions("dragged_obj_1") + r" Put a (?P<u1>\w+) into a (?P<u2>\w+)\.",
-    "novel_adj_and_noun": _definitions("dragged_obj") + " " + DEMOS.replace("(?P=adj)", ADJ, 1) + r" Put the (?:less )?(?P=adj) (?P<u1>\w+) into the (?P<u2>\w+)\.",
+    "novel_adj_and_noun": _definitions("dragged_obj")
+    + " "
+    + DEMOS.replace("(?P=adj)", ADJ, 1)
+    + r" Put the (?:less )?(?P=adj) (?P<u1>\w+) into the (?P<u2>\w+)\.",
     "same_texture": r"Put all objects with the same texture as \{base_obj\} into it\.",
     "same_shape": r"Put all objects with the same profile as \{base_obj\} into it\.",
     "manipulate_old_neighbor": r"First put \{dragged_obj\} into \{base_obj\} then put the object that was previously at its (north|south|west|east) into the same \{base_obj\}\.",
@@ -145,8 +149,14 @@ def test_partition_kwargs_use_the_listed_sets():
     assert task_kwargs("L2", "novel_adj")["dragged_textures"] == X.T6_L2
     assert task_kwargs("L2", "novel_adj")["base_textures"] == X.COLOR_SET_1
     assert task_kwargs("L2", "manipulate_old_neighbor")["dragged_textures"] == X.COLOR_SET_2
-    assert task_kwargs("L3", "same_shape") == {"dragged_shapes": ("shorter block",) + S.L3_DRAGGED, "base_shapes": S.L3_BASE}
-    assert task_kwargs("L3", "pick_in_order_then_restore") == {"dragged_shapes": S.L3_DRAGGED, "base_shapes": ("pallet",)}
+    assert task_kwargs("L3", "same_shape") == {
+        "dragged_shapes": ("shorter block",) + S.L3_DRAGGED,
+        "base_shapes": S.L3_BASE,
+    }
+    assert task_kwargs("L3", "pick_in_order_then_restore") == {
+        "dragged_shapes": S.L3_DRAGGED,
+        "base_shapes": ("pallet",),
+    }
     for task in TRAIN_LEVEL_TASKS:
         assert "dragged_textures" not in task_kwargs("L3", task)  # L3 falls back to the code-default textures
     for task in ("novel_adj_and_noun", "same_texture"):

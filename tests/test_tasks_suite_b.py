@@ -26,7 +26,13 @@ TEMPLATES = {
     "sweep_without_touching": r"Sweep (any|one|two|three|all) \{swept_obj\} into \{bounds\} without touching \{constraint\}\.",
     **{t: r"Follow this motion for \{dragged_obj\}: \{frame_1\}, \{frame_2\}, \{frame_3\}\." for t in NEW},
 }
-LEVEL = {"twist": "L1", "follow_order": "L1", "follow_motion": "L4", "sweep_without_touching": "L4", **{t: "L4" for t in NEW}}
+LEVEL = {
+    "twist": "L1",
+    "follow_order": "L1",
+    "follow_motion": "L4",
+    "sweep_without_touching": "L4",
+    **{t: "L4" for t in NEW},
+}
 
 
 @pytest.fixture(scope="module")
@@ -156,7 +162,9 @@ def test_suites_and_partition_names():
     assert set(TRAIN_TASKS) - set(ICL_TRAIN_TASKS) == {"twist", "follow_order"}
     with pytest.raises(ValueError):
         resolve_partition("new")
-    assert task_kwargs("L4", "move_then_stack") == {} and task_kwargs("L3", "twist") == {"dragged_shapes": ("letter R",)}
+    assert task_kwargs("L4", "move_then_stack") == {} and task_kwargs("L3", "twist") == {
+        "dragged_shapes": ("letter R",)
+    }
     assert all(t in TASKS for t in (*SUITES["new"], *SUITES["icl"], "sweep_without_touching"))
 
 

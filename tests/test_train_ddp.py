@@ -21,15 +21,18 @@ def _free_port() -> int:
 
 
 def _worker(rank: int, world: int, port: int, data: str, out: str) -> None:
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
-                      LOCAL_RANK=str(rank))
+    os.environ.update(
+        MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world), LOCAL_RANK=str(rank)
+    )
     torch.set_num_threads(1)
     cfg = tiny_train_config(data, os.path.join(out, "run"), pretrain_steps=2, finetune_steps=2)
     trainer = Trainer(cfg)
     trainer.run()
     assert trainer.policy is not None
-    save_file({k: v.contiguous() for k, v in trainer.policy.state_dict().items() if "prompt_encoder.lm." not in k},
-              os.path.join(out, f"rank{rank}.safetensors"))
+    save_file(
+        {k: v.contiguous() for k, v in trainer.policy.state_dict().items() if "prompt_encoder.lm." not in k},
+        os.path.join(out, f"rank{rank}.safetensors"),
+    )
 
 
 @pytest.mark.slow  # ~60 s on two shared cores: two spawned interpreters each import torch + the LM

@@ -49,8 +49,9 @@ def _copy(run: Path, tmp_path: Path) -> Path:
 
 
 def _records(out: Path) -> list[dict]:
-    keep = lambda r: {k: v for k, v in r.items() if k not in ("samples_per_s", "data_wait_frac")}
-    return [keep(json.loads(ln)) for ln in (out / "metrics.jsonl").read_text().splitlines() if ln.strip()]
+    """metrics.jsonl without the throughput fields, which differ between any two runs."""
+    records = [json.loads(ln) for ln in (out / "metrics.jsonl").read_text().splitlines() if ln.strip()]
+    return [{k: v for k, v in r.items() if k not in ("samples_per_s", "data_wait_frac")} for r in records]
 
 
 def _flip_byte(path: Path, offset_from_end: int = 10) -> None:
@@ -101,7 +102,7 @@ def test_the_pre_check_sees_a_flipped_byte_in_a_prompt_by_default(data, tmp_path
     shard = sorted(copy.glob("*.h5"))[0]
     raw = shard.read_bytes()
     at = raw.index(b"Put the ") if b"Put the " in raw else raw.index(b"{")
-    shard.write_bytes(raw[:at] + bytes([raw[at] ^ 0x20]) + raw[at + 1:])  # same length: sizes still match
+    shard.write_bytes(raw[:at] + bytes([raw[at] ^ 0x20]) + raw[at + 1 :])  # same length: sizes still match
     from midas.data.format import DatasetError
 
     with pytest.raises(DatasetError, match=f"{shard.name}: sha256 does not match the manifest"):
@@ -148,8 +149,10 @@ def test_resume_skips_damaged_checkpoints_and_reproduces_the_run(finished, tmp_p
     assert train(cfg, resume=True) == final
     err = capsys.readouterr().err
     assert f"midas train: checkpoint {final} is damaged: model.safetensors" in err
-    assert (f"checkpoint {run / 'pretrain' / 'step_00000004'} is damaged: trainer_state.safetensors does not match "
-            "the sha256 recorded when it was saved; resuming from step_00000002") in err
+    assert (
+        f"checkpoint {run / 'pretrain' / 'step_00000004'} is damaged: trainer_state.safetensors does not match "
+        "the sha256 recorded when it was saved; resuming from step_00000002"
+    ) in err
     assert "resuming pretrain at step 2" in err
     assert _records(run) == reference  # the redone steps 3-6 are the same steps
     assert ckpt.verify_checkpoint(final)["progress"]["done"]
@@ -162,8 +165,10 @@ def test_resume_with_every_checkpoint_damaged_names_the_folder(finished, tmp_pat
         (path / ckpt.STATE_JSON).write_text('{"progress": {"st')
     assert main(_cli(_config(_config_data(finished), run), tmp_path, "--resume")) == 3
     line = _one_error_line(capsys, alone=True)
-    assert line.startswith(f"midas train: error: no usable checkpoint in {stage}: checkpoint {stage / 'final'} is "
-                           "damaged: trainer_state.json is not valid JSON")
+    assert line.startswith(
+        f"midas train: error: no usable checkpoint in {stage}: checkpoint {stage / 'final'} is "
+        "damaged: trainer_state.json is not valid JSON"
+    )
     assert f"move {stage} away" in line
 
 
@@ -182,8 +187,9 @@ def test_a_failed_save_leaves_no_folder_that_looks_like_a_checkpoint(data, tmp_p
     out = tmp_path / "run"
     assert main(_cli(_config(data, out), tmp_path)) == 5
     line = _one_error_line(capsys)
-    assert line.startswith(f"midas train: error: disk full writing {out / 'pretrain' / 'step_00000004.tmp'}; free "
-                           "space")
+    assert line.startswith(
+        f"midas train: error: disk full writing {out / 'pretrain' / 'step_00000004.tmp'}; free space"
+    )
     assert sorted(p.name for p in (out / "pretrain").iterdir()) == ["best", "step_00000002"]
     monkeypatch.setattr(ckpt, "save_file", real)
     assert main(_cli(_config(data, out), tmp_path, "--resume")) == 0
@@ -218,23 +224,26 @@ def test_a_torn_last_metrics_line_is_dropped_with_a_warning(finished, tmp_path, 
 # -------------------------------------------------------------------------------- 4-5. bad config input
 
 
-@pytest.mark.parametrize("overrides, message", [
-    (["optim.lr=-1"], "optim.lr must be > 0, got -1"),
-    (["pretrain.steps=0"], "pretrain.steps must be >= 1, got 0"),
-    (["finetune.steps=-5"], "finetune.steps must be >= 1, got -5"),
-    (["optim.batch_size=0"], "optim.batch_size must be >= 1, got 0"),
-    (["optim.warmup_fraction=1"], r"optim.warmup_fraction must be in \[0, 1\), got 1"),
-    (["data.val_fraction=1.5"], r"data.val_fraction must be in \[0, 1\), got 1.5"),
-    (["optim.min_lr=0.1"], r"optim.min_lr must be in \[0, optim.lr=0.0001\], got 0.1"),
-    (["optim.betas=[0.9, 1.0]"], r"optim.betas\[1\] must be in \[0, 1\), got 1"),
-    (["optim.grad_clip=0"], "optim.grad_clip must be > 0"),
-    (["log.log_every=0"], "log.log_every must be >= 1, got 0"),
-    (["log.keep_last=0"], "log.keep_last must be >= 1, got 0"),
-    (["pretrain.color_jitter=2"], r"pretrain.color_jitter must be in \[0, 1\], got 2"),
-    (["data.tasks=[]"], "data.tasks is an empty list"),
-    (["pretrain.enabled=false", "finetune.enabled=false"], "nothing to train"),
-    (["finetune.init=runs/x/pretrain/final"], "finetune.init is used only when pretraining is off"),
-])
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["optim.lr=-1"], "optim.lr must be > 0, got -1"),
+        (["pretrain.steps=0"], "pretrain.steps must be >= 1, got 0"),
+        (["finetune.steps=-5"], "finetune.steps must be >= 1, got -5"),
+        (["optim.batch_size=0"], "optim.batch_size must be >= 1, got 0"),
+        (["optim.warmup_fraction=1"], r"optim.warmup_fraction must be in \[0, 1\), got 1"),
+        (["data.val_fraction=1.5"], r"data.val_fraction must be in \[0, 1\), got 1.5"),
+        (["optim.min_lr=0.1"], r"optim.min_lr must be in \[0, optim.lr=0.0001\], got 0.1"),
+        (["optim.betas=[0.9, 1.0]"], r"optim.betas\[1\] must be in \[0, 1\), got 1"),
+        (["optim.grad_clip=0"], "optim.grad_clip must be > 0"),
+        (["log.log_every=0"], "log.log_every must be >= 1, got 0"),
+        (["log.keep_last=0"], "log.keep_last must be >= 1, got 0"),
+        (["pretrain.color_jitter=2"], r"pretrain.color_jitter must be in \[0, 1\], got 2"),
+        (["data.tasks=[]"], "data.tasks is an empty list"),
+        (["pretrain.enabled=false", "finetune.enabled=false"], "nothing to train"),
+        (["finetune.init=runs/x/pretrain/final"], "finetune.init is used only when pretraining is off"),
+    ],
+)
 def test_nonsense_values_are_refused_naming_the_key(overrides, message):
     with pytest.raises(ConfigError, match=message):
         TrainConfig.from_dict(apply_overrides(TrainConfig().to_dict(), overrides))
@@ -245,10 +254,13 @@ def test_disabled_stages_need_no_steps_and_the_defaults_pass():
     TrainConfig.from_dict(apply_overrides(TrainConfig().to_dict(), ["finetune.enabled=false", "finetune.steps=0"]))
 
 
-@pytest.mark.parametrize("override, message", [
-    ("optim.lr=-1", "midas train: error: optim.lr must be > 0, got -1"),
-    ("pretrain.steps=0", "midas train: error: pretrain.steps must be >= 1, got 0"),
-])
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("optim.lr=-1", "midas train: error: optim.lr must be > 0, got -1"),
+        ("pretrain.steps=0", "midas train: error: pretrain.steps must be >= 1, got 0"),
+    ],
+)
 def test_cli_refuses_a_bad_value_before_any_work(data, tmp_path, capsys, override, message):
     out = tmp_path / "run"
     assert main(_cli(_config(data, out), tmp_path, "--override", override)) == 2
@@ -256,11 +268,14 @@ def test_cli_refuses_a_bad_value_before_any_work(data, tmp_path, capsys, overrid
     assert not out.exists()
 
 
-@pytest.mark.parametrize("override, message", [
-    ("data.tasks=[nope]", "midas train: error: data.tasks ['nope'] not in dataset"),
-    ("data.exclude_tasks=[rearrange,rotate]", "midas train: error: no tasks left after data.exclude_tasks="),
-    ("optim.batch_size=64", "midas train: error: 11 training trajectories cannot fill one micro-batch of 64"),
-])
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("data.tasks=[nope]", "midas train: error: data.tasks ['nope'] not in dataset"),
+        ("data.exclude_tasks=[rearrange,rotate]", "midas train: error: no tasks left after data.exclude_tasks="),
+        ("optim.batch_size=64", "midas train: error: 11 training trajectories cannot fill one micro-batch of 64"),
+    ],
+)
 def test_a_config_that_does_not_fit_the_dataset_is_bad_input(data, tmp_path, capsys, override, message):
     assert main(_cli(_config(data, tmp_path / "run"), tmp_path, "--override", override)) == 2
     assert _one_error_line(capsys).startswith(message)
@@ -294,9 +309,11 @@ def test_another_run_holding_the_lock_is_exit_5_naming_lock_and_pid(data, tmp_pa
         assert main(_cli(_config(data, out), tmp_path)) == 5
     finally:
         os.close(fd)
-    assert _one_error_line(capsys, alone=True) == (f"midas train: error: {out / LOCK_NAME} is held by another "
-                                                   "training run (pid 4242); wait for it to finish, or choose "
-                                                   "another `out`")
+    assert _one_error_line(capsys, alone=True) == (
+        f"midas train: error: {out / LOCK_NAME} is held by another "
+        "training run (pid 4242); wait for it to finish, or choose "
+        "another `out`"
+    )
     assert not (out / "pretrain").exists()
 
 
@@ -308,9 +325,11 @@ def test_running_out_of_gpu_memory_says_what_to_change(data, tmp_path, monkeypat
 
     monkeypatch.setattr(Policy, "forward", oom)
     assert main(_cli(_config(data, tmp_path / "run"), tmp_path)) == 5
-    assert _one_error_line(capsys) == ("midas train: error: out of GPU memory in pretrain with micro-batches of 4: "
-                                       "raise optim.grad_accum (the same recipe in smaller micro-batches) or lower "
-                                       "optim.batch_size")
+    assert _one_error_line(capsys) == (
+        "midas train: error: out of GPU memory in pretrain with micro-batches of 4: "
+        "raise optim.grad_accum (the same recipe in smaller micro-batches) or lower "
+        "optim.batch_size"
+    )
     with pytest.raises(EnvironmentFault):
         train(_config(data, tmp_path / "run2"))
 
@@ -323,8 +342,9 @@ def test_a_damaged_init_checkpoint_is_named(finished, tmp_path, capsys):
         shutil.copy2(finished / "pretrain" / "final" / name, init / name)
     model = init / "model.safetensors"
     model.write_bytes(model.read_bytes()[:-64])
-    cfg = tiny_train_config(_config_data(finished), tmp_path / "ft", pretrain=dict(enabled=False),
-                            finetune=dict(steps=2, init=str(init)))
+    cfg = tiny_train_config(
+        _config_data(finished), tmp_path / "ft", pretrain=dict(enabled=False), finetune=dict(steps=2, init=str(init))
+    )
     assert main(_cli(cfg, tmp_path)) == 3
     assert _one_error_line(capsys).startswith(f"midas train: error: checkpoint {init} is damaged: model.safetensors")
 
@@ -340,8 +360,9 @@ def test_resume_accepts_cosmetic_changes_and_refuses_real_ones(finished, tmp_pat
     shutil.copytree(finished, run)  # the run folder moved: `out` differs too
     data = _config_data(finished)
     shutil.rmtree(run / "pretrain" / "final")
-    cosmetic = _config(data, run, data=dict(workers=1),
-                       log=dict(progress=True, log_every=3, checkpoint_every=3, keep_last=3))
+    cosmetic = _config(
+        data, run, data=dict(workers=1), log=dict(progress=True, log_every=3, checkpoint_every=3, keep_last=3)
+    )
     train(cosmetic, resume=True)
     assert "resuming pretrain at step 4" in capsys.readouterr().err
     weights = [load_file(r / "pretrain" / "final" / "model.safetensors") for r in (run, finished)]

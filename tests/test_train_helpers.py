@@ -14,8 +14,9 @@ from midas.policy.synthetic import tiny_config
 from midas.train.config import DataConfig, FinetuneConfig, LogConfig, OptimConfig, PretrainConfig, TrainConfig
 
 
-def write_tiny_dataset(root: str | os.PathLike, n: int = 16, shard_size: int = 8,
-                       tasks: tuple[str, str] = ("rearrange", "rotate")) -> str:
+def write_tiny_dataset(
+    root: str | os.PathLike, n: int = 16, shard_size: int = 8, tasks: tuple[str, str] = ("rearrange", "rotate")
+) -> str:
     """n episodes alternating between two task names (even seeds the first)."""
     root = os.fspath(root)
     os.makedirs(root, exist_ok=True)
@@ -23,15 +24,16 @@ def write_tiny_dataset(root: str | os.PathLike, n: int = 16, shard_size: int = 8
     m = Manifest(origin={"kind": "test"})
     for k in range(0, n, shard_size):
         w = ShardWriter(os.path.join(root, f"shard-000-{k // shard_size:05d}.h5"), shard_size)
-        for ep in episodes[k:k + shard_size]:
+        for ep in episodes[k : k + shard_size]:
             w.add(ep)
         m.shards.append(w.close())
     write_manifest(root, m)
     return root
 
 
-def tiny_train_config(data_path: str, out: str | Path, pretrain_steps: int = 4, finetune_steps: int = 4,
-                      **sections) -> TrainConfig:
+def tiny_train_config(
+    data_path: str, out: str | Path, pretrain_steps: int = 4, finetune_steps: int = 4, **sections
+) -> TrainConfig:
     """fp32, no workers, every step logged: the settings under which resume must be bit-exact. `sections` change
     fields of one section each (`optim=dict(lr=1e-3)`), applied before the config is built and validated."""
     parts = dict(
@@ -40,8 +42,9 @@ def tiny_train_config(data_path: str, out: str | Path, pretrain_steps: int = 4, 
         optim=OptimConfig(lr=3e-3, min_lr=1e-5, warmup_fraction=0.1, batch_size=4),
         pretrain=PretrainConfig(steps=pretrain_steps, two_step_steps=2),
         finetune=FinetuneConfig(steps=finetune_steps),
-        log=LogConfig(log_every=1, eval_every=2, val_batches=1, checkpoint_every=2, keep_last=2,
-                      tensorboard=False, progress=False),
+        log=LogConfig(
+            log_every=1, eval_every=2, val_batches=1, checkpoint_every=2, keep_last=2, tensorboard=False, progress=False
+        ),
     )
     for name, changes in sections.items():
         parts[name] = dataclasses.replace(parts[name], **changes)

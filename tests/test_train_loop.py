@@ -29,8 +29,14 @@ def _records(out: Path) -> list[dict]:
 
 
 def test_pretrain_then_finetune_loss_falls(data, tmp_path):
-    cfg = tiny_train_config(data, tmp_path / "run", pretrain_steps=12, finetune_steps=12,
-                            policy=dict(dropout=0.0), log=dict(eval_every=6, checkpoint_every=6))
+    cfg = tiny_train_config(
+        data,
+        tmp_path / "run",
+        pretrain_steps=12,
+        finetune_steps=12,
+        policy=dict(dropout=0.0),
+        log=dict(eval_every=6, checkpoint_every=6),
+    )
     final = train(cfg)
     assert final == tmp_path / "run" / "finetune" / "final"
     assert (final / "model.safetensors").is_file() and (final / "train_config.json").is_file()
@@ -48,10 +54,13 @@ def test_pretrain_then_finetune_loss_falls(data, tmp_path):
 def _run_cli(cfg: TrainConfig, tmp_path: Path, resume: bool, env: dict[str, str] | None = None) -> int:
     path = tmp_path / "cfg.json"
     cfg.save(path)
-    code = ("import sys, torch; torch.set_num_threads(1); from midas.train import TrainConfig, train; "
-            f"train(TrainConfig.load({str(path)!r}), resume={resume})")
-    proc = subprocess.run([sys.executable, "-c", code], env={**os.environ, **(env or {})}, capture_output=True,
-                          text=True, timeout=300)
+    code = (
+        "import sys, torch; torch.set_num_threads(1); from midas.train import TrainConfig, train; "
+        f"train(TrainConfig.load({str(path)!r}), resume={resume})"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], env={**os.environ, **(env or {})}, capture_output=True, text=True, timeout=300
+    )
     return proc.returncode if proc.returncode == 0 or proc.returncode == -9 else pytest.fail(proc.stderr[-3000:])
 
 
@@ -63,18 +72,25 @@ def test_resume_after_sigkill_reproduces_loss_curve(data, tmp_path):
     assert _run_cli(cut, tmp_path, False, {KILL_ENV: "3"}) == -9  # killed after step 3; checkpoint at 2
     assert not (tmp_path / "cut" / "pretrain" / "final").exists()
     train(cut, resume=True)
-    strip = lambda recs: [{k: v for k, v in r.items() if k not in ("samples_per_s", "data_wait_frac")} for r in recs]
+
+    def strip(recs: list[dict]) -> list[dict]:
+        return [{k: v for k, v in r.items() if k not in ("samples_per_s", "data_wait_frac")} for r in recs]
+
     assert strip(_records(tmp_path / "cut")) == strip(_records(tmp_path / "ref"))
 
 
 def test_mismatched_config_and_existing_run_refused(data, tmp_path):
-    cfg = tiny_train_config(data, tmp_path / "run", pretrain_steps=2, finetune_steps=0,
-                            finetune=dict(enabled=False))
+    cfg = tiny_train_config(data, tmp_path / "run", pretrain_steps=2, finetune_steps=0, finetune=dict(enabled=False))
     train(cfg)
     with pytest.raises(ConfigError, match="--resume"):
         train(cfg)
-    other = tiny_train_config(data, tmp_path / "run", pretrain_steps=2, finetune=dict(enabled=False),
-                              optim=dict(lr=1e-3, min_lr=1e-5, warmup_fraction=0.1, batch_size=4))
+    other = tiny_train_config(
+        data,
+        tmp_path / "run",
+        pretrain_steps=2,
+        finetune=dict(enabled=False),
+        optim=dict(lr=1e-3, min_lr=1e-5, warmup_fraction=0.1, batch_size=4),
+    )
     with pytest.raises(ConfigError, match=r"optim\.lr: checkpoint 0\.003 vs requested 0\.001"):
         train(other, resume=True)
 
@@ -94,8 +110,13 @@ def test_missing_or_corrupted_dataset_is_clear(data, tmp_path):
 def test_two_step_pretraining_keeps_only_object_encoder(data, tmp_path):
     import torch
 
-    cfg = tiny_train_config(data, tmp_path / "run", pretrain_steps=2, finetune_steps=1,
-                            pretrain=dict(steps=2, two_step=True, two_step_steps=2, augment=True))
+    cfg = tiny_train_config(
+        data,
+        tmp_path / "run",
+        pretrain_steps=2,
+        finetune_steps=1,
+        pretrain=dict(steps=2, two_step=True, two_step_steps=2, augment=True),
+    )
     train(cfg)
     first_dir = tmp_path / "run" / "pretrain" / "final"
     assert (tmp_path / "run" / "pretrain2" / "final").is_dir() and (tmp_path / "run" / "finetune" / "final").is_dir()
@@ -106,4 +127,3 @@ def test_two_step_pretraining_keeps_only_object_encoder(data, tmp_path):
         assert torch.equal(p, start.object_encoder.state_dict()[name]), name
     assert not torch.equal(start.decoder.blocks[0].attn.q.weight, first.decoder.blocks[0].attn.q.weight)
     assert not torch.equal(start.heads[0][0].weight, first.heads[0][0].weight)
-

@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 
 from midas.policy.synthetic import synthetic_sample
 from midas.train.config import TrainConfig, apply_overrides
-from midas.train.objectives import (SampleTransform, augment_prompt_images, inverse_dynamics_sample, modified_ft,
-                                    shift_bboxes)
+from midas.train.objectives import (
+    SampleTransform,
+    augment_prompt_images,
+    inverse_dynamics_sample,
+    modified_ft,
+    shift_bboxes,
+)
 
 
 def _sample(seed: int = 0, t: int = 3):
@@ -62,22 +66,27 @@ def test_augmentation_touches_prompt_crops_only_and_shift_is_constant():
     assert np.allclose(d[..., 2:], 0) and np.abs(d[..., :2]).max() > 0
     assert np.allclose(d, d.reshape(-1, 4)[0], atol=1e-4)  # one shift for every step, object and view
     for name, asset in sh.prompt_assets.items():
-        np.testing.assert_allclose(asset.objects.bboxes - r.prompt_assets[name].objects.bboxes,
-                                   np.broadcast_to(d.reshape(-1, 4)[0], asset.objects.bboxes.shape), atol=1e-4)
+        np.testing.assert_allclose(
+            asset.objects.bboxes - r.prompt_assets[name].objects.bboxes,
+            np.broadcast_to(d.reshape(-1, 4)[0], asset.objects.bboxes.shape),
+            atol=1e-4,
+        )
 
 
 def test_transform_validation_mode_is_deterministic_rewrite_only():
     s = _sample()
-    t = SampleTransform(True, modified_ft_prob=1.0, augment=True, color_jitter=0.5, grayscale_prob=1.0,
-                        bbox_shift_px=5.0)
+    t = SampleTransform(
+        True, modified_ft_prob=1.0, augment=True, color_jitter=0.5, grayscale_prob=1.0, bbox_shift_px=5.0
+    )
     v = t(s, np.random.default_rng(0), train=False)
     np.testing.assert_array_equal(v.obs_bboxes, s.obs_bboxes)
     assert v.prompt.startswith("Follow this motion:")
 
 
 def test_config_overrides_type_checked_and_unknown_keys_listed():
-    data = apply_overrides({"policy": "20M"}, ["policy.variant=vima", "optim.lr=3e-4",
-                                               "data.exclude_tasks=[twist, follow_order]"])
+    data = apply_overrides(
+        {"policy": "20M"}, ["policy.variant=vima", "optim.lr=3e-4", "data.exclude_tasks=[twist, follow_order]"]
+    )
     cfg = TrainConfig.from_dict(data)
     assert cfg.policy.variant == "vima" and cfg.policy.embed_dim == 512 and cfg.policy.residual_connection is False
     assert cfg.optim.lr == 3e-4 and cfg.data.exclude_tasks == ["twist", "follow_order"]

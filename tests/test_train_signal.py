@@ -18,8 +18,13 @@ from midas.train.loop import KILL_ENV
 def test_sigterm_saves_a_checkpoint_and_resume_continues_from_it(tmp_path):
     data = write_tiny_dataset(tmp_path / "data")
     # Periodic checkpoints far apart, so the one found after the signal can only be the signal's.
-    cfg = tiny_train_config(data, tmp_path / "run", pretrain_steps=100_000, finetune_steps=2,
-                            log={"checkpoint_every": 50_000, "eval_every": 50_000})
+    cfg = tiny_train_config(
+        data,
+        tmp_path / "run",
+        pretrain_steps=100_000,
+        finetune_steps=2,
+        log={"checkpoint_every": 50_000, "eval_every": 50_000},
+    )
     cfg.save(tmp_path / "cfg.json")
     cmd = [sys.executable, "-m", "midas", "train", "--config", str(tmp_path / "cfg.json")]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
@@ -32,13 +37,22 @@ def test_sigterm_saves_a_checkpoint_and_resume_continues_from_it(tmp_path):
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 128 + signal.SIGTERM, err[-3000:]
-    found = re.search(r"midas train: SIGTERM: saved checkpoint (\S+) at pretrain step (\d+)/100000; continue with "
-                      r"--resume", err)
+    found = re.search(
+        r"midas train: SIGTERM: saved checkpoint (\S+) at pretrain step (\d+)/100000; continue with "
+        r"--resume",
+        err,
+    )
     assert found, err[-3000:]
     step = int(found.group(2))
     assert os.path.isdir(found.group(1)) and found.group(1).endswith(f"step_{step:08d}")
 
-    again = subprocess.run([*cmd, "--resume"], env={**env, KILL_ENV: str(step + 1)}, capture_output=True, text=True,
-                           timeout=240, check=False)
+    again = subprocess.run(
+        [*cmd, "--resume"],
+        env={**env, KILL_ENV: str(step + 1)},
+        capture_output=True,
+        text=True,
+        timeout=240,
+        check=False,
+    )
     assert again.returncode == -signal.SIGKILL, again.stderr[-3000:]  # stopped by the test hook one step later
     assert f"resuming pretrain at step {step} from {found.group(1)}" in again.stderr

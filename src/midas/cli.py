@@ -31,7 +31,9 @@ def _bench_list(args: argparse.Namespace) -> int:
     print("tasks:")
     for name, cls in TASKS.items():
         levels = [lvl for lvl, tasks in LEVEL_TASKS.items() if name in tasks and lvl != "train"]
-        print(f"  T{TASK_NUMBERS[name]:<3d}{name:<28s}{cls.end_effector:<9s}max steps {cls.oracle_max_steps:<3d}levels {' '.join(levels)}")
+        print(
+            f"  T{TASK_NUMBERS[name]:<3d}{name:<28s}{cls.end_effector:<9s}max steps {cls.oracle_max_steps:<3d}levels {' '.join(levels)}"
+        )
     print("partitions:")
     long = {v: k for k, v in LONG_NAMES.items()}
     for lvl, tasks in LEVEL_TASKS.items():
@@ -42,8 +44,8 @@ def _bench_list(args: argparse.Namespace) -> int:
 def _bench_run(args: argparse.Namespace) -> int:
     from midas.bench.partitions import resolve_suite
     from midas.bench.runner import run_many
-    from midas.contract import EVAL_SEED_BASE
     from midas.bench.tasks import resolve_task
+    from midas.contract import EVAL_SEED_BASE
 
     if not args.tasks:
         return fail(args, "--tasks is required, e.g. --tasks T1,T3 (`midas bench list` shows them)")
@@ -59,7 +61,9 @@ def _bench_run(args: argparse.Namespace) -> int:
 
     def show(r) -> None:
         if not args.quiet:
-            print(f"seed {r.seed:>9d}  {'success' if r.success else 'FAIL   '}  steps {r.steps}  {1000 * r.seconds:7.1f} ms  {r.reason}")
+            print(
+                f"seed {r.seed:>9d}  {'success' if r.success else 'FAIL   '}  steps {r.steps}  {1000 * r.seconds:7.1f} ms  {r.reason}"
+            )
 
     summary = {}
     for task in tasks:
@@ -135,11 +139,13 @@ def _add_commands(sub: argparse._SubParsersAction, module: str, hook: str) -> No
 def build_parser() -> argparse.ArgumentParser:
     from midas import __version__
 
-    parser = argparse.ArgumentParser(prog="midas", description="MIDAS policies and the midas benchmark",
-                                     formatter_class=Formatter)
+    parser = argparse.ArgumentParser(
+        prog="midas", description="MIDAS policies and the midas benchmark", formatter_class=Formatter
+    )
     parser.add_argument("--version", action="version", version=f"midas {__version__}")
-    parser.add_argument("--debug", action="store_true", help="show the traceback of any error (exit codes: "
-                        "midas.errors)")
+    parser.add_argument(
+        "--debug", action="store_true", help="show the traceback of any error (exit codes: midas.errors)"
+    )
     sub = parser.add_subparsers(dest="cmd", required=True, metavar="VERB")
     _bench_parser(sub)
     for module, hook in (

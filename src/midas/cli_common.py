@@ -16,7 +16,6 @@ from typing import Any
 from midas.errors import BAD_INPUT
 
 
-
 class Formatter(argparse.ArgumentDefaultsHelpFormatter):
     """Help with `(default: ...)` after every flag that has one; a `None` default is left unsaid (the help text
     says what happens instead)."""
@@ -29,8 +28,9 @@ class Formatter(argparse.ArgumentDefaultsHelpFormatter):
 
 def add_verb(sub: argparse._SubParsersAction, name: str, help: str, **kwargs: Any) -> argparse.ArgumentParser:
     """A sub-command parser with the shared help formatter and its program name recorded for error messages."""
-    p = sub.add_parser(name, help=help, description=kwargs.pop("description", help), formatter_class=Formatter,
-                       **kwargs)
+    p = sub.add_parser(
+        name, help=help, description=kwargs.pop("description", help), formatter_class=Formatter, **kwargs
+    )
     p.set_defaults(prog=p.prog)
     return p
 
@@ -42,8 +42,13 @@ class _Deprecated(argparse.Action):
         self.new = new
         super().__init__(option_strings, dest, help=argparse.SUPPRESS, **kwargs)
 
-    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
-                 option_string: str | None = None) -> None:
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: Any,
+        option_string: str | None = None,
+    ) -> None:
         print(f"{parser.prog}: warning: {option_string} is deprecated; use {self.new}", file=sys.stderr)
         setattr(namespace, self.dest, values)
 
@@ -57,10 +62,17 @@ def task_list(value: str) -> list[str]:
     return [t.strip() for t in value.split(",") if t.strip()]
 
 
-def add_tasks(p: argparse.ArgumentParser, help: str, default: str | None = None, deprecated_flag: str | None = None,
-              **kwargs: Any) -> None:
-    p.add_argument("--tasks", type=task_list, default=default if default is None else task_list(default),
-                   metavar="T1,T3,...", help=help, **kwargs)
+def add_tasks(
+    p: argparse.ArgumentParser, help: str, default: str | None = None, deprecated_flag: str | None = None, **kwargs: Any
+) -> None:
+    p.add_argument(
+        "--tasks",
+        type=task_list,
+        default=default if default is None else task_list(default),
+        metavar="T1,T3,...",
+        help=help,
+        **kwargs,
+    )
     if deprecated_flag:
         deprecated(p, deprecated_flag, "--tasks", "tasks", type=task_list)
 

@@ -103,8 +103,14 @@ def stage_released(out: Path) -> dict | None:
         print(f"  no released checkpoint at {RELEASED}; skipping its L1-L4 table")
         return None
     tag = policy_fingerprint(parse_policy_spec(str(RELEASED))).split(":")[-1][:10]
-    return evaluate(str(RELEASED), partition="all", episodes_per_task=RELEASED_EPISODES, workers=2,
-                    out=out / "eval" / f"released-{tag}", videos_per_task=0)
+    return evaluate(
+        str(RELEASED),
+        partition="all",
+        episodes_per_task=RELEASED_EPISODES,
+        workers=2,
+        out=out / "eval" / f"released-{tag}",
+        videos_per_task=0,
+    )
 
 
 def released_section(own: dict, released: dict | None) -> tuple[str, str]:
@@ -118,12 +124,16 @@ def released_section(own: dict, released: dict | None) -> tuple[str, str]:
         return f"<p>No released checkpoint at {RELEASED}.</p>", f"No released checkpoint at {RELEASED}."
     half = RELEASED_EPISODES // 2
     lo, hi = (100 * x for x in wilson_interval(half, RELEASED_EPISODES))
-    note = (f"{RELEASED}: one policy trained on all 13 training tasks, here {RELEASED_EPISODES} episodes per "
-            f"task-level, so the 95% intervals are wide ({half} of {RELEASED_EPISODES} is [{lo:.0f}, {hi:.0f}]); its "
-            "model card gives the 100-episode figures. The paper's row is a reference (original VIMA-Bench, 650K "
-            "demonstrations, 92M). This demo's own policy is shown where it was measured.")
-    entries = [(f"released {RELEASED.name} ({RELEASED_EPISODES} episodes per task)", released, RELEASED_PAPER_ROW),
-               (f"this demo's policy ({EVAL_EPISODES} episodes per task)", own, None)]
+    note = (
+        f"{RELEASED}: one policy trained on all 13 training tasks, here {RELEASED_EPISODES} episodes per "
+        f"task-level, so the 95% intervals are wide ({half} of {RELEASED_EPISODES} is [{lo:.0f}, {hi:.0f}]); its "
+        "model card gives the 100-episode figures. The paper's row is a reference (original VIMA-Bench, 650K "
+        "demonstrations, 92M). This demo's own policy is shown where it was measured."
+    )
+    entries = [
+        (f"released {RELEASED.name} ({RELEASED_EPISODES} episodes per task)", released, RELEASED_PAPER_ROW),
+        (f"this demo's policy ({EVAL_EPISODES} episodes per task)", own, None),
+    ]
     page, md = [f"<p>{html.escape(note)}</p>"], [note, ""]
     for level in LEVELS:
         rows = level_table(level, entries)
@@ -158,8 +168,11 @@ def _curves_png(run: Path, out: Path) -> Path | None:
     if not plotted:
         plt.close(fig)
         return None
-    ax.set_title("Training curves of the demo's 2M policy: inverse-dynamics pretraining, then fine-tuning",
-                 fontsize=10, loc="left")
+    ax.set_title(
+        "Training curves of the demo's 2M policy: inverse-dynamics pretraining, then fine-tuning",
+        fontsize=10,
+        loc="left",
+    )
     ax.set_xlabel("optimizer step")
     ax.set_ylabel("loss (log scale)")
     ax.set_yscale("log")
@@ -182,7 +195,9 @@ def _rate(results: dict, task: str) -> tuple[float, float, float] | None:
     return None
 
 
-def write_report(out: Path, tasks: list[str], results: dict[str, dict], minutes: float, released: dict | None = None) -> Path:
+def write_report(
+    out: Path, tasks: list[str], results: dict[str, dict], minutes: float, released: dict | None = None
+) -> Path:
     labels = list(results)
     head = "".join(f"<th>{html.escape(label)}</th>" for label in labels)
     rows, md = [], ["| task | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
@@ -205,16 +220,18 @@ def write_report(out: Path, tasks: list[str], results: dict[str, dict], minutes:
 <p>{len(tasks)} tasks, {EPISODES_PER_TASK} oracle demonstrations each; 2M policy, {PRETRAIN_STEPS} inverse-dynamics
 pretraining + {FINETUNE_STEPS} fine-tuning steps (batch {BATCH}); evaluation on L1 with {EVAL_EPISODES} episodes per
 task (95% Wilson intervals). Total {minutes:.1f} min.</p>
-<h2>Success rate (L1)</h2><table><tr><th>task</th>{head}</tr>{''.join(rows)}</table>
-{''.join(f"<p><img src='{c.relative_to(out)}' width='600'></p>" for c in charts)}
+<h2>Success rate (L1)</h2><table><tr><th>task</th>{head}</tr>{"".join(rows)}</table>
+{"".join(f"<p><img src='{c.relative_to(out)}' width='600'></p>" for c in charts)}
 <h2>The released full-suite checkpoint on every level</h2>{full_html}
 <h2>Training curves</h2>{f"<img src='{curves.name}' width='700'>" if curves else "<p>no metrics</p>"}
-<h2>Rollouts of the trained policy</h2>{''.join(f"<p><img src='{g.relative_to(out)}' style='max-width:100%'></p>"
-                                               for g in gifs)}
+<h2>Rollouts of the trained policy</h2>{
+        "".join(f"<p><img src='{g.relative_to(out)}' style='max-width:100%'></p>" for g in gifs)
+    }
 </body></html>"""
     (out / "index.html").write_text(page)
-    (out / "index.md").write_text("# midas demo\n\n" + "\n".join(md) + "\n\n# The released checkpoint, every level\n\n"
-                                  + full_md + "\n")
+    (out / "index.md").write_text(
+        "# midas demo\n\n" + "\n".join(md) + "\n\n# The released checkpoint, every level\n\n" + full_md + "\n"
+    )
     return out / "index.html"
 
 

@@ -88,7 +88,9 @@ def data_section(scale: dict, exp: dict) -> dict:
     own = exp.get("data") or {}
     unknown = sorted(set(own) - set(scale["data"]))
     if unknown:
-        raise ValueError(f"unknown data keys {unknown} in an experiment config; the scale's are {sorted(scale['data'])}")
+        raise ValueError(
+            f"unknown data keys {unknown} in an experiment config; the scale's are {sorted(scale['data'])}"
+        )
     return {**scale["data"], **own}
 
 
@@ -98,7 +100,7 @@ def data_dir(data: dict, store: Path = ROOT) -> Path:
     return store / "data" / hashlib.sha1(key).hexdigest()[:10]
 
 
-def train_config(name: str, root: Path = ROOT) -> "TrainConfig":
+def train_config(name: str, root: Path = ROOT) -> TrainConfig:
     """The row's full training config: the scale's `train` section, its data directory and run folder (in the
     scale's store), then the row's overrides (validated like `midas train` validates them)."""
     from midas.train import TrainConfig
@@ -233,18 +235,28 @@ def plan_text(name: str, root: Path = ROOT) -> str:
     d, e, run = data_section(scale, exp), scale["eval"], Path(config.out)
     need = d["episodes_per_task"] * len(d["tasks"])
     have = read_manifest(config.data.path).total if (Path(config.data.path) / "manifest.json").is_file() else 0
-    lines = [f"plan for {name} ({root / scale_of(exp)}.yaml):",
-             (f"  data      {need} oracle episodes ({d['episodes_per_task']} x {len(d['tasks'])} tasks, partition "
-              f"{d['partition']}); {min(have, need)} already in {config.data.path}")]
+    lines = [
+        f"plan for {name} ({root / scale_of(exp)}.yaml):",
+        (
+            f"  data      {need} oracle episodes ({d['episodes_per_task']} x {len(d['tasks'])} tasks, partition "
+            f"{d['partition']}); {min(have, need)} already in {config.data.path}"
+        ),
+    ]
     for st in plan_stages(config):
         done = " (finished)" if _stage_done(run, st.name) else ""
         lines.append(f"  {st.name:<9s} {st.steps} steps at batch {config.optim.batch_size}{done}")
     partition, tasks = _eval_target(scale, exp)
     cells, items = plan(partition, tasks, e["episodes_per_task"], 0, 0)
-    lines.append(f"  evaluate  {len(items)} episodes ({e['episodes_per_task']} x {len(cells)} task-levels, {partition})")
+    lines.append(
+        f"  evaluate  {len(items)} episodes ({e['episodes_per_task']} x {len(cells)} task-levels, {partition})"
+    )
     est = estimate_minutes(name, root)
-    lines.append(f"  estimate  ~{est[0]:.0f} min from scratch (median of {est[1]} timed rows of this scale, scaled by "
-                 "training steps)" if est else "  estimate  none yet: no row of this scale has a measured wall time")
+    lines.append(
+        f"  estimate  ~{est[0]:.0f} min from scratch (median of {est[1]} timed rows of this scale, scaled by "
+        "training steps)"
+        if est
+        else "  estimate  none yet: no row of this scale has a measured wall time"
+    )
     return "\n".join(lines)
 
 
@@ -265,7 +277,13 @@ def run_experiment(name: str, root: Path = ROOT) -> Path:
     clock = StageClock(run / WALL_TIMES)
     print(f"=== {name}: data ({config.data.path}) ===", flush=True)
     with clock.timing(lambda: "data"):
-        generate(config.data.path, partition=d["partition"], tasks=d["tasks"], episodes_per_task=d["episodes_per_task"], workers=d["workers"])
+        generate(
+            config.data.path,
+            partition=d["partition"],
+            tasks=d["tasks"],
+            episodes_per_task=d["episodes_per_task"],
+            workers=d["workers"],
+        )
     print(f"=== {name}: train ({run}) ===", flush=True)
     final = run / stages[-1].name / "final"
     if not _stage_done(run, stages[-1].name):
@@ -275,8 +293,15 @@ def run_experiment(name: str, root: Path = ROOT) -> Path:
     print(f"=== {name}: evaluate ({run / 'eval'}) ===", flush=True)
     with clock.timing(lambda: "evaluate"):
         partition, tasks = _eval_target(scale, exp)
-        evaluate(str(final), partition=partition, tasks=tasks, episodes_per_task=e["episodes_per_task"],
-                 workers=e["workers"], out=run / "eval", videos_per_task=e["videos_per_task"])
+        evaluate(
+            str(final),
+            partition=partition,
+            tasks=tasks,
+            episodes_per_task=e["episodes_per_task"],
+            workers=e["workers"],
+            out=run / "eval",
+            videos_per_task=e["videos_per_task"],
+        )
     out = root / "results" / name
     _publish(run / "eval", out)
     where = f" (store {store_dir(scale_of(exp), scale, root)})" if "store" in scale else ""
@@ -309,22 +334,38 @@ def report(root: Path = ROOT) -> Path:
             if c["success_pct"] is not None:
                 groups.setdefault(c["group"], {}).setdefault(name, {})[c["task_number"]] = c
                 names[c["task_number"]] = c["task"]
-    lines = ["# Experiments at the CPU scale", "",
-             "Scale: `experiments/scale.yaml` plus each row's `experiments/configs/NAME.yaml`. Success % with 95% "
-             "Wilson intervals; the paper column is the paper's own figure for the row (original VIMA-Bench, 650K "
-             "demonstrations, 92M policy), a reference, not a result of this project.", ""]
+    lines = [
+        "# Experiments at the CPU scale",
+        "",
+        "Scale: `experiments/scale.yaml` plus each row's `experiments/configs/NAME.yaml`. Success % with 95% "
+        "Wilson intervals; the paper column is the paper's own figure for the row (original VIMA-Bench, 650K "
+        "demonstrations, 92M policy), a reference, not a result of this project.",
+        "",
+    ]
     for group, rows in groups.items():
         numbers = sorted({n for cells in rows.values() for n in cells})
-        lines += [f"## {group}", "", "| experiment | " + " | ".join(f"T{n} {names[n]}" for n in numbers)
-                  + " | mean | paper, all tasks of the group (reference) |", "|---|" + "---|" * (len(numbers) + 2)]
+        lines += [
+            f"## {group}",
+            "",
+            "| experiment | "
+            + " | ".join(f"T{n} {names[n]}" for n in numbers)
+            + " | mean | paper, all tasks of the group (reference) |",
+            "|---|" + "---|" * (len(numbers) + 2),
+        ]
         for name, cells in rows.items():
             vals = [cells.get(n) for n in numbers]
-            text = [f"{c['success_pct']:.0f} [{c['ci95_pct'][0]:.0f}, {c['ci95_pct'][1]:.0f}]" if c else "-"
-                    for c in vals]
+            text = [
+                f"{c['success_pct']:.0f} [{c['ci95_pct'][0]:.0f}, {c['ci95_pct'][1]:.0f}]" if c else "-" for c in vals
+            ]
             done = [c["success_pct"] for c in vals if c]
             paper = PAPER_ROW_MEANS.get(paper_rows[name], {}).get(group)
-            lines.append(f"| {name} | " + " | ".join(text) + f" | {sum(done) / len(done):.1f} | "
-                         + ("-" if paper is None else f"{paper:.1f}") + " |")
+            lines.append(
+                f"| {name} | "
+                + " | ".join(text)
+                + f" | {sum(done) / len(done):.1f} | "
+                + ("-" if paper is None else f"{paper:.1f}")
+                + " |"
+            )
         lines.append("")
     out = root / "report.md"
     out.write_text("\n".join(lines))
@@ -358,14 +399,22 @@ def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
     scale = _load(root / f"{scale_name}.yaml")
     long = {v: k for k, v in LONG_NAMES.items()}
     names = ", ".join(f"T{n} {t}" for t, n in sorted(TASK_NUMBERS.items(), key=lambda kv: kv[1]))
-    intro = (f"Scale: `{root / scale_name}.yaml` plus each row's `{root}/configs/NAME.yaml`: one policy per row, "
-             f"evaluated on every task of every level, {scale['eval']['episodes_per_task']} episodes per task-level. "
-             "Success % with 95% Wilson intervals; mean = mean over the level's tasks. The `paper (reference)` line "
-             "under a row is the paper's figure for the same method (original VIMA-Bench, 650K demonstrations, "
-             f"92M policy; per task for {PER_TASK_PAPER_ROW} only, the level mean for the others), not a result "
-             "of this project.")
-    lines = [f"# Experiments at the `{scale_name}` scale, in the paper's Table 1 layout", "", intro, "",
-             f"Tasks: {names}.", ""]
+    intro = (
+        f"Scale: `{root / scale_name}.yaml` plus each row's `{root}/configs/NAME.yaml`: one policy per row, "
+        f"evaluated on every task of every level, {scale['eval']['episodes_per_task']} episodes per task-level. "
+        "Success % with 95% Wilson intervals; mean = mean over the level's tasks. The `paper (reference)` line "
+        "under a row is the paper's figure for the same method (original VIMA-Bench, 650K demonstrations, "
+        f"92M policy; per task for {PER_TASK_PAPER_ROW} only, the level mean for the others), not a result "
+        "of this project."
+    )
+    lines = [
+        f"# Experiments at the `{scale_name}` scale, in the paper's Table 1 layout",
+        "",
+        intro,
+        "",
+        f"Tasks: {names}.",
+        "",
+    ]
     for level in LEVELS:
         lines += [f"## {level} ({long.get(level, level)})", "", *markdown_table(level_table(level, entries)), ""]
     out = root / f"report_{scale_name}.md"
@@ -395,16 +444,26 @@ def release(name: str, out: Path, root: Path = ROOT) -> Path:
     config = train_config(name, root)
     final = Path(config.out) / plan_stages(config)[-1].name / "final"
     if not (final / "model.safetensors").is_file():
-        raise FileNotFoundError(f"experiment {name!r} has no final checkpoint at {final}; run `midas experiment run {name}` first")
+        raise FileNotFoundError(
+            f"experiment {name!r} has no final checkpoint at {final}; run `midas experiment run {name}` first"
+        )
     path = root / "results" / name / "results.json"
     if not path.is_file():
-        raise FileNotFoundError(f"experiment {name!r} has no results at {path}; run `midas experiment run {name}` first")
+        raise FileNotFoundError(
+            f"experiment {name!r} has no results at {path}; run `midas experiment run {name}` first"
+        )
     results = load_results(path)
-    if results["settings"].get("policy_fingerprint") != policy_fingerprint(PolicySpec("checkpoint", checkpoint=str(final))):
-        raise ValueError(f"{path} was not measured on {final} (policy fingerprints differ); rerun `midas experiment run {name}`")
+    if results["settings"].get("policy_fingerprint") != policy_fingerprint(
+        PolicySpec("checkpoint", checkpoint=str(final))
+    ):
+        raise ValueError(
+            f"{path} was not measured on {final} (policy fingerprints differ); rerun `midas experiment run {name}`"
+        )
     if config.policy.lm_freeze != "frozen":
-        raise ValueError(f"experiment {name!r} trained its prompt LM (lm_freeze={config.policy.lm_freeze}); a release "
-                         "without the LM would be another policy")
+        raise ValueError(
+            f"experiment {name!r} trained its prompt LM (lm_freeze={config.policy.lm_freeze}); a release "
+            "without the LM would be another policy"
+        )
     tmp = out.with_name(out.name + ".tmp")
     if tmp.exists():
         shutil.rmtree(tmp)
@@ -439,9 +498,12 @@ def model_card(name: str, config: TrainConfig, policy: Policy, results: dict, ou
     overrides = f"`{shlex.join(exp['overrides'])}`" if exp.get("overrides") else "none"
     paper_row = exp.get("paper_row") or "this method"
     paper = PAPER_ROW_MEANS.get(paper_row, {})
-    levels = "\n".join(f"| {g['group']} | {g['mean_success_pct']:.1f} | {g['tasks_evaluated']}/{g['tasks_planned']} | "
-                       f"{g['episodes']} | {paper.get(g['group'], '-')} |"
-                       for g in results["groups"] if g["mean_success_pct"] is not None)
+    levels = "\n".join(
+        f"| {g['group']} | {g['mean_success_pct']:.1f} | {g['tasks_evaluated']}/{g['tasks_planned']} | "
+        f"{g['episodes']} | {paper.get(g['group'], '-')} |"
+        for g in results["groups"]
+        if g["mean_success_pct"] is not None
+    )
     tasks = ", ".join(f"T{TASK_NUMBERS[t]} {t}" for t in d["tasks"])
     stages = ", then ".join(f"{st.name} {st.steps} steps" for st in plan_stages(config))
     command = root / "results" / name / "command.txt"
@@ -510,7 +572,7 @@ def run_experiments(names: list[str], root: Path = ROOT) -> list[Path]:
 
 
 def row_status(name: str, root: Path = ROOT) -> str:
-    """"done" (published results), "partial" (a run folder with something in it, e.g. an interrupted run that
+    """ "done" (published results), "partial" (a run folder with something in it, e.g. an interrupted run that
     `experiment run` resumes) or "not run"."""
     if (root / "results" / name / "results.json").is_file():
         return "done"

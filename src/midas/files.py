@@ -12,8 +12,8 @@ import hashlib
 import json
 import os
 import time
+from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Iterable, Mapping
 
 from midas.errors import DamagedError, EnvironmentFault
 
@@ -48,8 +48,12 @@ def recorded_sha256(folder: str | os.PathLike) -> dict[str, str] | None:
     return sums
 
 
-def check_sha256(folder: str | os.PathLike, sums: Mapping[str, str], names: Iterable[str] | None = None,
-                 error: type[DamagedError] = DamagedError) -> None:
+def check_sha256(
+    folder: str | os.PathLike,
+    sums: Mapping[str, str],
+    names: Iterable[str] | None = None,
+    error: type[DamagedError] = DamagedError,
+) -> None:
     """Compare the files `names` of `folder` (default: every file `sums` lists) with their recorded digests;
     `error` (a DamagedError, exit 3) names the first one that is missing, unrecorded or different."""
     folder = Path(folder)
@@ -59,8 +63,7 @@ def check_sha256(folder: str | os.PathLike, sums: Mapping[str, str], names: Iter
         if name not in sums:
             raise error(f"checkpoint {folder} is damaged: {SHA256_RECORD} records no sha256 for {name}")
         if sha256_file(folder / name) != sums[name]:
-            raise error(f"checkpoint {folder} is damaged: {name} does not match the sha256 recorded when it was "
-                        "saved")
+            raise error(f"checkpoint {folder} is damaged: {name} does not match the sha256 recorded when it was saved")
 
 
 def take_lock(path: str | os.PathLike, wait_s: float = 0.0) -> int | None:
@@ -100,13 +103,14 @@ class FolderLock:
         self.path, self.what, self.advice = Path(path), what, advice
         self.fd: int | None = None
 
-    def __enter__(self) -> "FolderLock":
+    def __enter__(self) -> FolderLock:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.fd = take_lock(self.path)
         if self.fd is None:
             holder = lock_holder(self.path)
-            raise EnvironmentFault(f"{self.path} is held by {self.what}{f' (pid {holder})' if holder else ''}; "
-                                   f"{self.advice}")
+            raise EnvironmentFault(
+                f"{self.path} is held by {self.what}{f' (pid {holder})' if holder else ''}; {self.advice}"
+            )
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -37,8 +37,15 @@ class MidasEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2}  # one frame per action: a pick-and-place is ~0.5 s
 
-    def __init__(self, task: str, partition: str = "L1", *, clip_actions: bool = False, task_kwargs_override: dict | None = None,
-                 render_mode: str | None = None) -> None:
+    def __init__(
+        self,
+        task: str,
+        partition: str = "L1",
+        *,
+        clip_actions: bool = False,
+        task_kwargs_override: dict | None = None,
+        render_mode: str | None = None,
+    ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r} is not supported; valid: {self.metadata['render_modes']}")
         self.render_mode = render_mode
@@ -140,7 +147,10 @@ class MidasEnv(gym.Env):
         else:
             scene = self.scene
             result = primitives.push(
-                self.world, action["pose0_position"], action["pose1_position"], step_hook=lambda: self.task.on_sim_step(scene)
+                self.world,
+                action["pose0_position"],
+                action["pose1_position"],
+                step_hook=lambda: self.task.on_sim_step(scene),
             )
         self.elapsed_steps += 1
         success, failure = self.task.check(self.scene)

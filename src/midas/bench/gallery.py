@@ -11,8 +11,8 @@ import base64
 import html
 import io
 import re
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 from PIL import Image
@@ -39,7 +39,7 @@ def _png(rgb_chw: np.ndarray, height: int | None = None) -> str:
         img = img.resize((max(1, img.width * height // img.height), height))
     buf = io.BytesIO()
     img.save(buf, format="PNG")
-    return '<img src="data:image/png;base64,%s">' % base64.b64encode(buf.getvalue()).decode()
+    return f'<img src="data:image/png;base64,{base64.b64encode(buf.getvalue()).decode()}">'
 
 
 def _prompt_html(prompt: str, assets: dict) -> str:
@@ -95,12 +95,19 @@ def build_gallery(out: Path, seed: int | None = None, tasks: Sequence[str] | Non
             f"<br>{result.steps} steps<br>seed {seed}</td></tr>"
         )
         sections.setdefault(task, []).append(row)
-    body = [f"<h1>midas bench gallery</h1><p>Oracle episodes, seed {seed}. Frames: first front, first top, last "
-            "front, last top. Prompt images show the top view; scene images have blue borders.</p>"]
+    body = [
+        f"<h1>midas bench gallery</h1><p>Oracle episodes, seed {seed}. Frames: first front, first top, last "
+        "front, last top. Prompt images show the top view; scene images have blue borders.</p>"
+    ]
     for task, rows in sections.items():
-        body.append(f"<h2>{html.escape(task)}</h2><table><tr><th>level</th><th>prompt</th><th>frames</th>"
-                    "<th>outcome</th></tr>" + "".join(rows) + "</table>")
+        body.append(
+            f"<h2>{html.escape(task)}</h2><table><tr><th>level</th><th>prompt</th><th>frames</th>"
+            "<th>outcome</th></tr>" + "".join(rows) + "</table>"
+        )
     page = out / "index.html"
-    page.write_text(f"<!doctype html><meta charset='utf-8'><title>midas bench gallery</title><style>{_STYLE}</style>"
-                    + "\n".join(body) + "\n")
+    page.write_text(
+        f"<!doctype html><meta charset='utf-8'><title>midas bench gallery</title><style>{_STYLE}</style>"
+        + "\n".join(body)
+        + "\n"
+    )
     return page

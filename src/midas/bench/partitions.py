@@ -48,11 +48,21 @@ def resolve_suite(name: str) -> tuple[str, tuple[str, ...]]:
 
 
 def _put_sets(dragged_shapes, base_shapes, dragged_tex, base_tex) -> dict:
-    return {"dragged_shapes": dragged_shapes, "base_shapes": base_shapes, "dragged_textures": dragged_tex, "base_textures": base_tex}
+    return {
+        "dragged_shapes": dragged_shapes,
+        "base_shapes": base_shapes,
+        "dragged_textures": dragged_tex,
+        "base_textures": base_tex,
+    }
 
 
 def _sweep_sets(dragged_tex, base_tex) -> dict:
-    return {"swept_textures": dragged_tex, "distractor_textures": dragged_tex, "bounds_textures": base_tex, "constraint_textures": base_tex}
+    return {
+        "swept_textures": dragged_tex,
+        "distractor_textures": dragged_tex,
+        "bounds_textures": base_tex,
+        "constraint_textures": base_tex,
+    }
 
 
 def _train_like(dragged_tex: tuple[str, ...], base_tex: tuple[str, ...]) -> dict[str, dict]:
@@ -90,6 +100,7 @@ _L3_SUITE_A: dict[str, dict] = {
     "pick_in_order_then_restore": {"dragged_shapes": S.L3_DRAGGED, "base_shapes": ("pallet",)},
 }
 
+
 def _suite_b(dragged_tex: tuple[str, ...]) -> dict[str, dict]:
     """T9 (asymmetric shapes, as T3) and T11 (its shape set feeds the distractor) at train/L1/L2."""
     return {
@@ -104,12 +115,21 @@ _L3_SUITE_B: dict[str, dict] = {
 }
 
 _SPECS: dict[str, dict[str, dict]] = {
-    "train": {**_train_like(X.COLOR_SET_1, X.COLOR_SET_2), **_suite_a(X.COLOR_SET_1, X.COLOR_SET_2, X.T6_TRAIN),
-        **_suite_b(X.COLOR_SET_1)},
-    "L1": {**_train_like(X.COLOR_SET_1, X.COLOR_SET_2), **_suite_a(X.COLOR_SET_1, X.COLOR_SET_2, X.T6_TRAIN),
-        **_suite_b(X.COLOR_SET_1)},
-    "L2": {**_train_like(X.COLOR_SET_2, X.COLOR_SET_1), **_suite_a(X.COLOR_SET_2, X.COLOR_SET_1, X.T6_L2),
-        **_suite_b(X.COLOR_SET_2)},
+    "train": {
+        **_train_like(X.COLOR_SET_1, X.COLOR_SET_2),
+        **_suite_a(X.COLOR_SET_1, X.COLOR_SET_2, X.T6_TRAIN),
+        **_suite_b(X.COLOR_SET_1),
+    },
+    "L1": {
+        **_train_like(X.COLOR_SET_1, X.COLOR_SET_2),
+        **_suite_a(X.COLOR_SET_1, X.COLOR_SET_2, X.T6_TRAIN),
+        **_suite_b(X.COLOR_SET_1),
+    },
+    "L2": {
+        **_train_like(X.COLOR_SET_2, X.COLOR_SET_1),
+        **_suite_a(X.COLOR_SET_2, X.COLOR_SET_1, X.T6_L2),
+        **_suite_b(X.COLOR_SET_2),
+    },
     "L3": {
         "visual_manipulation": {"dragged_shapes": S.L3_DRAGGED, "base_shapes": S.L3_BASE},
         "rotate": {"dragged_shapes": ("letter R",)},

@@ -179,4 +179,3 @@ def push(world: World, pose0_xy: np.ndarray, pose1_xy: np.ndarray, step_hook=Non
     if step_hook is not None:
         step_hook()
     return PrimitiveResult(None, world.sim_steps - start_steps)
-

@@ -12,7 +12,8 @@ use it anywhere."""
 from __future__ import annotations
 
 import re
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -35,7 +36,7 @@ def placeholders(prompt: str) -> list[str]:
 
 
 def describe_asset(asset: Mapping[str, Any]) -> str:
-    """"the red and blue stripe letter V": an object asset's texture and shape names from its `obj_info`."""
+    """ "the red and blue stripe letter V": an object asset's texture and shape names from its `obj_info`."""
     if asset.get("placeholder_type") != "object":
         raise ValueError("only object placeholders have a text description; scene images are never described")
     info = asset["segm"]["obj_info"]

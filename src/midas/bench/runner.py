@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable, Iterable
 
 import numpy as np
 
@@ -89,8 +89,13 @@ def run_many(
             result, _ = run_episode(env, seed, policy, recorder=recorder)
             if recorder is not None:
                 path = Path(video_dir) / f"{env.task_name}_{partition}_{seed}.gif"
-                recorder.write(path, env.prompt, env.prompt_assets, f"{partition} {env.task_name} seed {seed} ({policy})",
-                               result.reason)
+                recorder.write(
+                    path,
+                    env.prompt,
+                    env.prompt_assets,
+                    f"{partition} {env.task_name} seed {seed} ({policy})",
+                    result.reason,
+                )
             results.append(result)
             if on_result:
                 on_result(result)

@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import re
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
@@ -56,8 +57,13 @@ def _font(size: int = 13, bold: bool = False) -> ImageFont.ImageFont:
 def action_marks(pose0_xy: Sequence[float], pose1_xy: Sequence[float], z0: float = 0.0, z1: float = 0.0) -> Marks:
     """The pixels of an action's pick (pose0) and place (pose1) points in every view; `z0`/`z1` are the heights of
     the surfaces there (a pick on a tall block is drawn on its top face in the front view, not on the table)."""
-    return {v: (cam.project(cam.CAMERAS[v], (float(pose0_xy[0]), float(pose0_xy[1]), z0)),
-                cam.project(cam.CAMERAS[v], (float(pose1_xy[0]), float(pose1_xy[1]), z1))) for v in VIEWS}
+    return {
+        v: (
+            cam.project(cam.CAMERAS[v], (float(pose0_xy[0]), float(pose0_xy[1]), z0)),
+            cam.project(cam.CAMERAS[v], (float(pose1_xy[0]), float(pose1_xy[1]), z1)),
+        )
+        for v in VIEWS
+    }
 
 
 def _outlined(img: Image.Image) -> Image.Image:
@@ -108,8 +114,9 @@ def prompt_strip(prompt: str, assets: Mapping[str, dict], width: int = FRAME_W) 
             x = MARGIN
         lines[-1].append((x, item))
         x += w + (3 if isinstance(item, Image.Image) else 5)
-    heights = [max((i.height if isinstance(i, Image.Image) else text_h for _, i in line), default=text_h)
-               for line in lines]
+    heights = [
+        max((i.height if isinstance(i, Image.Image) else text_h for _, i in line), default=text_h) for line in lines
+    ]
     strip = Image.new("RGB", (width, sum(heights) + 3 * (len(lines) - 1) + 2 * MARGIN), "white")
     draw = ImageDraw.Draw(strip)
     y = MARGIN
@@ -150,8 +157,13 @@ def _legend(draw: ImageDraw.ImageDraw, right: int, y: int, spatula: bool) -> Non
     draw.text((x + 21, y), names[1], fill=TEXT_RGB, font=font)
 
 
-def compose_frame(views: Mapping[str, np.ndarray], header: Image.Image, caption: str, marks: Marks | None = None,
-                  spatula: bool = False) -> Image.Image:
+def compose_frame(
+    views: Mapping[str, np.ndarray],
+    header: Image.Image,
+    caption: str,
+    marks: Marks | None = None,
+    spatula: bool = False,
+) -> Image.Image:
     """One GIF frame: the prompt strip, a caption (task, step, outcome) with the marks' legend, then the labelled
     front and top views side by side, the step's pick and place points marked on both."""
     top = header.height
@@ -177,10 +189,17 @@ def compose_frame(views: Mapping[str, np.ndarray], header: Image.Image, caption:
     return canvas
 
 
-def episode_frames(observations: Sequence[Mapping[str, np.ndarray]], marks: Sequence[Marks],
-                   motion: Sequence[Sequence[Mapping[str, np.ndarray]]], prompt: str, assets: Mapping[str, dict],
-                   title: str, outcome: str, spatula: bool = False, hold_ms: int = OBSERVATION_MS,
-                   ) -> tuple[list[Image.Image], list[int]]:
+def episode_frames(
+    observations: Sequence[Mapping[str, np.ndarray]],
+    marks: Sequence[Marks],
+    motion: Sequence[Sequence[Mapping[str, np.ndarray]]],
+    prompt: str,
+    assets: Mapping[str, dict],
+    title: str,
+    outcome: str,
+    spatula: bool = False,
+    hold_ms: int = OBSERVATION_MS,
+) -> tuple[list[Image.Image], list[int]]:
     """Frames and their durations (ms) for T actions: for each step the observation the policy acted on, then the
     frames rendered during its action, all with that step's marks; last the final observation with the outcome.
 
@@ -196,8 +215,11 @@ def episode_frames(observations: Sequence[Mapping[str, np.ndarray]], marks: Sequ
         for views in motion[t]:
             frames.append(compose_frame(views, header, f"{title}   step {t + 1}/{n}: moving", marks[t], spatula))
             durations.append(MOTION_MS)
-    frames.append(compose_frame(observations[n], header, f"{title}   after step {n}/{n}: {outcome}",
-                                marks[-1] if marks else None, spatula))
+    frames.append(
+        compose_frame(
+            observations[n], header, f"{title}   after step {n}/{n}: {outcome}", marks[-1] if marks else None, spatula
+        )
+    )
     durations.append(max(hold_ms, LAST_MS))
     return frames, durations
 
@@ -290,6 +312,7 @@ class Recorder:
         return spent
 
     def write(self, path: str | Path, prompt: str, assets: Mapping[str, dict], title: str, outcome: str) -> Path:
-        frames, durations = episode_frames(self.observations, self.marks, self.motion, prompt, assets, title, outcome,
-                                           self.spatula)
+        frames, durations = episode_frames(
+            self.observations, self.marks, self.motion, prompt, assets, title, outcome, self.spatula
+        )
         return write_gif(frames, durations, path)

@@ -7,8 +7,8 @@ invisible (`midas.bench.primitives`); everything that touches objects is still r
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 import pybullet as p
@@ -17,8 +17,8 @@ from midas.bench import camera as cam
 from midas.bench.assets import ShapeSpec, TextureSpec, build_geometry, texture_file
 from midas.bench.constants import (
     GRAVITY,
-    PLANE_ID,
     NEUTRAL_GREY,
+    PLANE_ID,
     SETTLE_MAX_STEPS,
     SETTLE_SPEED,
     SIM_HZ,
@@ -64,14 +64,18 @@ def quat_yaw(q) -> float:
     return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _background(view: str) -> tuple[np.ndarray, np.ndarray]:
     """The empty table seen from `view`: light ground (id 0) around the dark workspace plate (id 1)."""
     client = p.connect(p.DIRECT)
     try:
-        ground = p.createVisualShape(p.GEOM_BOX, halfExtents=[0.6, 0.6, 0.0005], rgbaColor=PLANE_RGBA, physicsClientId=client)
+        ground = p.createVisualShape(
+            p.GEOM_BOX, halfExtents=[0.6, 0.6, 0.0005], rgbaColor=PLANE_RGBA, physicsClientId=client
+        )
         p.createMultiBody(0, -1, ground, [0.5, 0, -0.001], physicsClientId=client)
-        plate = p.createVisualShape(p.GEOM_BOX, halfExtents=[0.25, 0.5, 0.0005], rgbaColor=WORKSPACE_RGBA, physicsClientId=client)
+        plate = p.createVisualShape(
+            p.GEOM_BOX, halfExtents=[0.25, 0.5, 0.0005], rgbaColor=WORKSPACE_RGBA, physicsClientId=client
+        )
         p.createMultiBody(0, -1, plate, [0.5, 0, 0.0], physicsClientId=client)
         rgb, seg = cam.render(client, cam.CAMERAS[view])
     finally:
@@ -161,9 +165,7 @@ class World:
             if tex is None:
                 p.changeVisualShape(body, -1, rgbaColor=(*texture.rgb, 1.0), physicsClientId=self.client)
             else:
-                p.changeVisualShape(
-                    body, -1, rgbaColor=(1, 1, 1, 1), textureUniqueId=tex, physicsClientId=self.client
-                )
+                p.changeVisualShape(body, -1, rgbaColor=(1, 1, 1, 1), textureUniqueId=tex, physicsClientId=self.client)
         p.changeDynamics(
             body, -1, lateralFriction=0.6, spinningFriction=0.001, rollingFriction=0.0001,
             restitution=0.0, physicsClientId=self.client,

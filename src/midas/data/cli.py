@@ -22,8 +22,15 @@ def _generate(args: argparse.Namespace) -> int:
 
     if args.quiet:
         quiet_progress_bars()
-    report = generate(args.out, partition=args.partition, tasks=args.tasks, episodes_per_task=args.episodes_per_task,
-                      workers=args.workers, seed_offset=args.seed - TRAIN_SEED_BASE, shard_size=args.shard_size)
+    report = generate(
+        args.out,
+        partition=args.partition,
+        tasks=args.tasks,
+        episodes_per_task=args.episodes_per_task,
+        workers=args.workers,
+        seed_offset=args.seed - TRAIN_SEED_BASE,
+        shard_size=args.shard_size,
+    )
     print(report)
     return 1 if report.shortfalls else 0
 
@@ -37,8 +44,10 @@ def _import_vima(args: argparse.Namespace) -> int:
     report = import_vima(args.src, args.out, workers=args.workers, shard_size=args.shard_size)
     print(report)
     if report.skipped:  # the per-trajectory reasons are in the report above; the exit code says "fell short"
-        raise MidasError(f"{len(report.skipped)} trajectories or folders skipped (reasons listed above); fix or "
-                         f"remove them and rerun: the {report.imported + report.already_present} imported are kept")
+        raise MidasError(
+            f"{len(report.skipped)} trajectories or folders skipped (reasons listed above); fix or "
+            f"remove them and rerun: the {report.imported + report.already_present} imported are kept"
+        )
     return 0
 
 
@@ -78,8 +87,11 @@ def add_data_commands(subparsers: argparse._SubParsersAction) -> None:
     g = add_verb(verbs, "generate", "oracle demonstrations from the simulator (resumable)")
     g.add_argument("--out", required=True, help="dataset folder (created; rerun the same command to resume)")
     g.add_argument("--partition", default="train", help="train, L1-L4 or VIMA's long level names")
-    add_tasks(g, "comma list of names, aliases or T-numbers, or 'all' = the partition's tasks (train, L1, L2: the "
-              "13 training tasks; L3: 12; L4: its 4) (default: all)")
+    add_tasks(
+        g,
+        "comma list of names, aliases or T-numbers, or 'all' = the partition's tasks (train, L1, L2: the "
+        "13 training tasks; L3: 12; L4: its 4) (default: all)",
+    )
     add_episodes(g, 1000, "successful episodes per task")
     add_workers(g, 1)
     add_seed(g, 0, "first training seed; seeds stay below the evaluation range (10,000,000)", old="--seed-offset")
@@ -103,8 +115,11 @@ def add_data_commands(subparsers: argparse._SubParsersAction) -> None:
     v.add_argument("dir", help="dataset folder")
     depth = v.add_mutually_exclusive_group()
     depth.add_argument("--no-checksums", action="store_true", help="skip the sha256 pass (sizes and schema only)")
-    depth.add_argument("--deep", action="store_true", help="also decode every dataset, verifying its fletcher32 "
-                       "chunk checksums (reads the whole dataset)")
+    depth.add_argument(
+        "--deep",
+        action="store_true",
+        help="also decode every dataset, verifying its fletcher32 chunk checksums (reads the whole dataset)",
+    )
     v.set_defaults(func=_validate)
 
     s = add_verb(verbs, "show", "one trajectory as a GIF (front | top, prompt above)")

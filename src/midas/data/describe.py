@@ -6,7 +6,7 @@ grey prompt images of the novel-concept tasks that is "gray", not the workspace 
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 
 def describe_object(texture: str, shape: str) -> str:

@@ -13,9 +13,10 @@ import json
 import math
 import os
 import re
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import PurePath
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -104,14 +105,16 @@ class ShardInfo:
         return out
 
     @staticmethod
-    def from_json(d: Mapping) -> "ShardInfo":
+    def from_json(d: Mapping) -> ShardInfo:
         n = int(d["n_trajectories"])
         tasks, seeds, steps = list(d["task"]), list(d["seed"]), list(d["n_steps"])
         sources = list(d.get("source") or [""] * n)
         if not len(tasks) == len(seeds) == len(steps) == len(sources) == n:
             raise DatasetError(f"manifest entry for {d.get('name')!r}: per-trajectory columns do not have {n} rows")
-        recs = [TrajectoryRecord(group_name(i), str(tasks[i]), int(seeds[i]), int(steps[i]), str(sources[i]))
-                for i in range(n)]
+        recs = [
+            TrajectoryRecord(group_name(i), str(tasks[i]), int(seeds[i]), int(steps[i]), str(sources[i]))
+            for i in range(n)
+        ]
         return ShardInfo(str(d["name"]), n, int(d["bytes"]), str(d["sha256"]), recs)
 
 

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -55,8 +56,10 @@ class GenerateReport:
 
     def __str__(self) -> str:
         rate = self.generated / self.seconds if self.seconds else 0.0
-        lines = [f"{self.out}: {self.generated} new episodes ({self.already_present} already present), "
-                 f"{self.failed_attempts} failed attempts, {self.seconds:.0f} s, {rate:.2f} episodes/s"]
+        lines = [
+            f"{self.out}: {self.generated} new episodes ({self.already_present} already present), "
+            f"{self.failed_attempts} failed attempts, {self.seconds:.0f} s, {rate:.2f} episodes/s"
+        ]
         lines += [f"repaired: {r}" for r in self.repaired]
         lines += [f"shortfall: {s}" for s in self.shortfalls]
         return "\n".join(lines)
@@ -92,8 +95,14 @@ def resolve_tasks(partition: str, tasks: Sequence[str] | None) -> tuple[str, lis
     return level, list(dict.fromkeys(resolve_task(t) for t in names))
 
 
-def plan_units(tasks: Sequence[str], episodes_per_task: int, seed_base: int, stored: dict[str, list[int]],
-               chunk_episodes: int = CHUNK_EPISODES, lost: dict[str, list[int]] | None = None) -> list[Unit]:
+def plan_units(
+    tasks: Sequence[str],
+    episodes_per_task: int,
+    seed_base: int,
+    stored: dict[str, list[int]],
+    chunk_episodes: int = CHUNK_EPISODES,
+    lost: dict[str, list[int]] | None = None,
+) -> list[Unit]:
     """All units with work left, in (task, chunk) order. `stored` maps task -> seeds already in the dataset,
     `lost` task -> seeds of trajectories dropped with a damaged shard. A unit continues after its largest stored
     seed, or, when it lost seeds, from the smallest of them, skipping the stored ones: the seeds before it
@@ -113,15 +122,17 @@ def plan_units(tasks: Sequence[str], episodes_per_task: int, seed_base: int, sto
             gone = sorted(set(s for s in (lost or {}).get(task, []) if lo <= s < hi) - set(mine.tolist()))
             if len(mine) < target:
                 start = gone[0] if gone else int(mine[-1]) + 1 if len(mine) else lo
-                units.append(Unit(task, c, target, lo, hi, len(mine), start,
-                                  tuple(int(s) for s in mine if s >= start)))
+                units.append(Unit(task, c, target, lo, hi, len(mine), start, tuple(int(s) for s in mine if s >= start)))
     return units
 
 
 def _copy_obs(obs: dict) -> dict:
     """Own copies: an env may reuse its observation buffers between steps."""
-    return {"rgb": {k: np.array(v, np.uint8) for k, v in obs["rgb"].items()},
-            "segm": {k: np.array(v, np.uint8) for k, v in obs["segm"].items()}, "ee": int(obs["ee"])}
+    return {
+        "rgb": {k: np.array(v, np.uint8) for k, v in obs["rgb"].items()},
+        "segm": {k: np.array(v, np.uint8) for k, v in obs["segm"].items()},
+        "ee": int(obs["ee"]),
+    }
 
 
 def run_episode(env: Any, task: str, partition: str, seed: int) -> Episode | None:
@@ -131,8 +142,10 @@ def run_episode(env: Any, task: str, partition: str, seed: int) -> Episode | Non
     prompt, assets, meta = env.prompt, env.prompt_assets, dict(env.meta_info)
     ids = [int(i) for i in meta["obj_id_to_info"]]
     if not any(np.isin(np.asarray(obs["segm"][v]), ids).any() for v in obs["segm"]):
-        raise EnvSanityError(f"{task} seed {seed}: none of the objects {ids} appears in the segmentation of "
-                             "any view at reset (blank render?)")
+        raise EnvSanityError(
+            f"{task} seed {seed}: none of the objects {ids} appears in the segmentation of "
+            "any view at reset (blank render?)"
+        )
     observations, actions = [_copy_obs(obs)], []
     for _ in range(int(env.max_steps)):
         action = env.oracle_action()
@@ -143,8 +156,17 @@ def run_episode(env: Any, task: str, partition: str, seed: int) -> Episode | Non
         actions.append(action)
         observations.append(_copy_obs(obs))
         if info.get("success"):
-            return Episode(prompt=prompt, prompt_assets=assets, meta_info=meta, observations=observations,
-                           actions=actions, success=True, task=task, partition=partition, seed=seed)
+            return Episode(
+                prompt=prompt,
+                prompt_assets=assets,
+                meta_info=meta,
+                observations=observations,
+                actions=actions,
+                success=True,
+                task=task,
+                partition=partition,
+                seed=seed,
+            )
         if terminated or truncated or info.get("failure"):
             return None
     return None
@@ -183,8 +205,9 @@ def generate_worker(payload: dict, ctx: WorkerContext) -> dict:
                 made += 1
                 ctx.progress(ok=1)
             if done < u.target:
-                shortfalls.append(f"{u.task} chunk {u.chunk}: {done}/{u.target} after seeds "
-                                  f"[{u.seed_start}, {u.seed_stop})")
+                shortfalls.append(
+                    f"{u.task} chunk {u.chunk}: {done}/{u.target} after seeds [{u.seed_start}, {u.seed_stop})"
+                )
     finally:
         for env in envs.values():
             env.close()
@@ -206,38 +229,67 @@ def _merge(old: dict, new: dict) -> dict:
     return dict(new, tasks=tasks, episodes_per_task=max(int(old.get("episodes_per_task", 0)), new["episodes_per_task"]))
 
 
-def generate(out: str, partition: str = "train", tasks: Sequence[str] | None = None, episodes_per_task: int = 1000,
-             workers: int = 1, seed_offset: int = 0, shard_size: int = 256, env_factory: str = DEFAULT_ENV_FACTORY,
-             env_kwargs: dict | None = None, chunk_episodes: int = CHUNK_EPISODES) -> GenerateReport:
+def generate(
+    out: str,
+    partition: str = "train",
+    tasks: Sequence[str] | None = None,
+    episodes_per_task: int = 1000,
+    workers: int = 1,
+    seed_offset: int = 0,
+    shard_size: int = 256,
+    env_factory: str = DEFAULT_ENV_FACTORY,
+    env_kwargs: dict | None = None,
+    chunk_episodes: int = CHUNK_EPISODES,
+) -> GenerateReport:
     """Fill `out` until every task holds `episodes_per_task` successful oracle episodes; rerunning with the same
     arguments after an interruption continues without duplicating a seed. Seeds are TRAIN_SEED_BASE +
     seed_offset + (unit range); they must stay below EVAL_SEED_BASE. chunk_episodes sets the unit size (a
     resume must use the same). `tasks`: names, aliases or T-numbers, or None / ["all"] for the partition's
     tasks; they are resolved (and a bad one refused) before the output folder is created."""
-    for name, value in (("episodes_per_task", episodes_per_task), ("workers", workers), ("shard_size", shard_size),
-                        ("chunk_episodes", chunk_episodes)):
+    for name, value in (
+        ("episodes_per_task", episodes_per_task),
+        ("workers", workers),
+        ("shard_size", shard_size),
+        ("chunk_episodes", chunk_episodes),
+    ):
         if value < 1:
             raise ConfigError(f"{name} must be >= 1, got {value}")
     partition, task_list = resolve_tasks(partition, tasks)
     seed_base = TRAIN_SEED_BASE + seed_offset
-    origin = {"kind": "generate", "partition": partition, "seed_base": seed_base, "chunk_episodes": chunk_episodes,
-              "seed_inflation": SEED_INFLATION, "env_factory": env_factory, "tasks": task_list,
-              "episodes_per_task": episodes_per_task}
+    origin = {
+        "kind": "generate",
+        "partition": partition,
+        "seed_base": seed_base,
+        "chunk_episodes": chunk_episodes,
+        "seed_inflation": SEED_INFLATION,
+        "env_factory": env_factory,
+        "tasks": task_list,
+        "episodes_per_task": episodes_per_task,
+    }
     plan_units(task_list, episodes_per_task, seed_base, {}, chunk_episodes)  # the seed range, before a folder exists
     output = open_output(out, origin, _compatible, _merge)
     try:
-        units = plan_units(task_list, episodes_per_task, seed_base, _stored(output.manifest), chunk_episodes,
-                           output.manifest.lost)
+        units = plan_units(
+            task_list, episodes_per_task, seed_base, _stored(output.manifest), chunk_episodes, output.manifest.lost
+        )
         report = GenerateReport(out, already_present=output.manifest.total, repaired=output.repaired)
         todo = sum(u.target - u.done for u in units)
         if not units:
             return report
         n = min(workers, len(units))
-        payloads = [{"units": [asdict(u) for u in units[w::n]], "partition": partition, "env_factory": env_factory,
-                     "env_kwargs": env_kwargs or {}} for w in range(n)]
+        payloads = [
+            {
+                "units": [asdict(u) for u in units[w::n]],
+                "partition": partition,
+                "env_factory": env_factory,
+                "env_kwargs": env_kwargs or {},
+            }
+            for w in range(n)
+        ]
         t0 = time.monotonic()
-        res = run_workers(output, "midas.data.generate:generate_worker", payloads, todo, f"generate {partition}",
-                          shard_size)
+        res = run_workers(
+            output, "midas.data.generate:generate_worker", payloads, todo, f"generate {partition}", shard_size
+        )
         report.seconds = time.monotonic() - t0
         for r in res.results.values():
             report.generated += r["episodes"]
@@ -246,8 +298,11 @@ def generate(out: str, partition: str = "train", tasks: Sequence[str] | None = N
             report.per_worker_episodes_per_s.append(r["episodes"] / r["seconds"] if r["seconds"] else 0.0)
         if output.manifest.lost:  # lost seeds now stored again are repaired; the rest wait for the next run
             stored = _stored(output.manifest)
-            output.manifest.lost = {t: left for t, seeds in output.manifest.lost.items()
-                                    if (left := sorted(set(seeds) - set(stored.get(t, []))))}
+            output.manifest.lost = {
+                t: left
+                for t, seeds in output.manifest.lost.items()
+                if (left := sorted(set(seeds) - set(stored.get(t, []))))
+            }
             write_manifest(out, output.manifest)
         return report
     finally:

@@ -32,8 +32,10 @@ class DatasetInfo:
     def __str__(self) -> str:
         mb = self.bytes / 1e6
         per = self.bytes / self.total / 1e3 if self.total else 0.0
-        lines = [f"{self.root}: {self.total} trajectories in {self.n_shards} shards, {mb:.1f} MB "
-                 f"({per:.0f} kB / trajectory), origin {self.origin.get('kind')}"]
+        lines = [
+            f"{self.root}: {self.total} trajectories in {self.n_shards} shards, {mb:.1f} MB "
+            f"({per:.0f} kB / trajectory), origin {self.origin.get('kind')}"
+        ]
         width = max((len(t) for t in self.counts), default=4)
         for task, n in self.counts.items():
             hist = " ".join(f"{k}:{v}" for k, v in sorted(self.steps[task].items()))
@@ -48,8 +50,9 @@ def dataset_info(root: str | os.PathLike) -> DatasetInfo:
     for s in m.shards:
         for t in s.trajectories:
             steps.setdefault(t.task, Counter())[t.n_steps] += 1
-    return DatasetInfo(os.fspath(root), m.origin, m.counts, m.total, len(m.shards), sum(s.bytes for s in m.shards),
-                       steps)
+    return DatasetInfo(
+        os.fspath(root), m.origin, m.counts, m.total, len(m.shards), sum(s.bytes for s in m.shards), steps
+    )
 
 
 def prompt_images(root: str | os.PathLike, shard: str, group: str) -> dict[str, dict]:
@@ -57,21 +60,37 @@ def prompt_images(root: str | os.PathLike, shard: str, group: str) -> dict[str, 
     leaves them out, since training reads only their object crops, but a person checks the prompt by its pictures."""
     with h5py.File(os.path.join(os.fspath(root), shard), "r") as f:
         stored = f[group].get("prompt_assets") or {}
-        return {name: {"rgb": {v: a[f"rgb/{v}"][()] for v in a["rgb"]},
-                       "segm": {v: a[f"segm/{v}"][()] for v in a["segm"]},
-                       "placeholder_type": str(a.attrs.get("kind", "object"))} for name, a in stored.items()}
+        return {
+            name: {
+                "rgb": {v: a[f"rgb/{v}"][()] for v in a["rgb"]},
+                "segm": {v: a[f"segm/{v}"][()] for v in a["segm"]},
+                "placeholder_type": str(a.attrs.get("kind", "object")),
+            }
+            for name, a in stored.items()
+        }
 
 
-def render_frames(sample: FramedSample, assets: dict[str, dict],
-                  hold_ms: int = OBSERVATION_MS) -> tuple[list[Image.Image], list[int]]:
+def render_frames(
+    sample: FramedSample, assets: dict[str, dict], hold_ms: int = OBSERVATION_MS
+) -> tuple[list[Image.Image], list[int]]:
     """GIF frames and durations: the prompt with its images above [front | top] of each observation, each step's
     pick and place points marked where the stored action puts them (on the table: the data keeps no heights)."""
     observations = [{v: sample.rgb[v][t] for v in VIEWS} for t in range(sample.n_steps + 1)]
-    marks = [action_marks(sample.actions["pose0_position"][t], sample.actions["pose1_position"][t])
-             for t in range(sample.n_steps)]
-    return episode_frames(observations, marks, [[] for _ in marks], sample.prompt, assets,
-                          f"{sample.task} seed {sample.seed} ({sample.partition})", "end of the demonstration",
-                          spatula=sample.ee == SPATULA, hold_ms=hold_ms)
+    marks = [
+        action_marks(sample.actions["pose0_position"][t], sample.actions["pose1_position"][t])
+        for t in range(sample.n_steps)
+    ]
+    return episode_frames(
+        observations,
+        marks,
+        [[] for _ in marks],
+        sample.prompt,
+        assets,
+        f"{sample.task} seed {sample.seed} ({sample.partition})",
+        "end of the demonstration",
+        spatula=sample.ee == SPATULA,
+        hold_ms=hold_ms,
+    )
 
 
 def show_trajectory(root: str | os.PathLike, index: int, out: str | os.PathLike, seconds_per_frame: float = 1.0) -> str:
@@ -83,6 +102,7 @@ def show_trajectory(root: str | os.PathLike, index: int, out: str | os.PathLike,
     entry = ds.entries[index]
     ds.close()
     assert isinstance(sample, FramedSample)
-    frames, durations = render_frames(sample, prompt_images(root, entry.shard, entry.record.group),
-                                      int(seconds_per_frame * 1000))
+    frames, durations = render_frames(
+        sample, prompt_images(root, entry.shard, entry.record.group), int(seconds_per_frame * 1000)
+    )
     return os.fspath(write_gif(frames, durations, out))

@@ -6,8 +6,8 @@ function runs at inference on live observations, so train and test crops are pro
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 import numpy as np
 from PIL import Image
@@ -36,7 +36,7 @@ class ObjectView:
         return int(self.crops.shape[0])
 
     @staticmethod
-    def empty(n_views: int = len(VIEWS)) -> "ObjectView":
+    def empty(n_views: int = len(VIEWS)) -> ObjectView:
         return ObjectView(
             np.zeros((0, n_views, 3, CROP_SIZE, CROP_SIZE), np.uint8),
             np.zeros((0, n_views, 4), np.float32),

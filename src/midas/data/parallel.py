@@ -17,8 +17,9 @@ import queue
 import signal
 import time
 import traceback
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterator
+from typing import Any
 
 from tqdm import tqdm
 
@@ -66,8 +67,12 @@ class Output:
         os.close(self.lock_fd)
 
 
-def open_output(root: str, origin: dict[str, Any], compatible: Callable[[dict, dict], str | None],
-                merge: Callable[[dict, dict], dict] = lambda old, new: new) -> Output:
+def open_output(
+    root: str,
+    origin: dict[str, Any],
+    compatible: Callable[[dict, dict], str | None],
+    merge: Callable[[dict, dict], dict] = lambda old, new: new,
+) -> Output:
     """Lock the folder, wait out orphaned workers, clean up after an interruption, drop damaged shards (missing
     or of the wrong size: the caller makes their trajectories again) and load (or start) the manifest.
     `compatible(old_origin, new_origin)` returns why a resume is refused, or None (then ConfigError, exit 2);
@@ -78,23 +83,28 @@ def open_output(root: str, origin: dict[str, Any], compatible: Callable[[dict, d
     fd = take_lock(lock)
     if fd is None:
         holder = lock_holder(lock)
-        raise EnvironmentFault(f"{root} is being written by another run{f' (pid {holder})' if holder else ''} "
-                               f"(it holds {lock}); wait for it to finish, or stop it and rerun: finished shards "
-                               "are kept")
+        raise EnvironmentFault(
+            f"{root} is being written by another run{f' (pid {holder})' if holder else ''} "
+            f"(it holds {lock}); wait for it to finish, or stop it and rerun: finished shards "
+            "are kept"
+        )
     try:
         for name in sorted(os.listdir(root)):
             if name.startswith(".worker-") and name.endswith(".lock"):
                 wfd = take_lock(os.path.join(root, name), wait_s=ORPHAN_WAIT_S)
                 if wfd is None:
-                    raise EnvironmentFault(f"{os.path.join(root, name)}: a worker of an earlier run is still alive "
-                                           f"after {ORPHAN_WAIT_S:.0f} s; stop it and rerun")
+                    raise EnvironmentFault(
+                        f"{os.path.join(root, name)}: a worker of an earlier run is still alive "
+                        f"after {ORPHAN_WAIT_S:.0f} s; stop it and rerun"
+                    )
                 os.close(wfd)
         if os.path.exists(os.path.join(root, "manifest.json")):
             manifest = read_manifest(root)
             why = compatible(manifest.origin, origin)
             if why:
-                raise ConfigError(f"{root}: cannot resume: {why}; rerun with the folder's settings or use another "
-                                  "--out")
+                raise ConfigError(
+                    f"{root}: cannot resume: {why}; rerun with the folder's settings or use another --out"
+                )
             manifest.origin = merge(manifest.origin, origin)
         else:
             manifest = Manifest(origin=origin)
@@ -111,8 +121,9 @@ class ShardSink:
     """What a worker function writes episodes into: rolls over to a new shard every `shard_size` episodes and
     reports each published shard to the parent."""
 
-    def __init__(self, root: str, worker: int, shard_size: int, send: Callable[[tuple], None],
-                 orphaned: Callable[[], bool]) -> None:
+    def __init__(
+        self, root: str, worker: int, shard_size: int, send: Callable[[tuple], None], orphaned: Callable[[], bool]
+    ) -> None:
         self.root, self.worker, self.shard_size, self._send, self._orphaned = root, worker, shard_size, send, orphaned
         ks = [int(m.group(2)) for n in os.listdir(root) if (m := SHARD_RE.match(n)) and int(m.group(1)) == worker]
         self._next_k = max(ks, default=-1) + 1
@@ -160,8 +171,15 @@ class WorkerContext:
 def _worker_main(root: str, worker: int, fn_ref: str, payload: Any, shard_size: int, q: Any, parent: int) -> None:
     lock = take_lock(os.path.join(root, f".worker-{worker}.lock"), wait_s=ORPHAN_WAIT_S)
     if lock is None:
-        q.put(("fault", worker, ENVIRONMENT, f"could not take {os.path.join(root, f'.worker-{worker}.lock')} within "
-                                             f"{ORPHAN_WAIT_S:.0f} s (a worker of an earlier run is still alive)"))
+        q.put(
+            (
+                "fault",
+                worker,
+                ENVIRONMENT,
+                f"could not take {os.path.join(root, f'.worker-{worker}.lock')} within "
+                f"{ORPHAN_WAIT_S:.0f} s (a worker of an earlier run is still alive)",
+            )
+        )
         return
     orphaned = lambda: os.getppid() != parent  # noqa: E731
     sink = ShardSink(root, worker, shard_size, q.put, orphaned)
@@ -194,8 +212,10 @@ def run_workers(out: Output, fn_ref: str, payloads: list[Any], total: int, desc:
     the manifest, so rerunning the same command resumes."""
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    procs = {w: ctx.Process(target=_worker_main, args=(out.root, w, fn_ref, p, shard_size, q, os.getpid()),
-                            daemon=True) for w, p in enumerate(payloads)}
+    procs = {
+        w: ctx.Process(target=_worker_main, args=(out.root, w, fn_ref, p, shard_size, q, os.getpid()), daemon=True)
+        for w, p in enumerate(payloads)
+    }
     for p in procs.values():
         p.start()
     res, errors, faults, pending, last_write = RunResult(), {}, {}, set(procs), 0.0
@@ -238,8 +258,9 @@ def run_workers(out: Output, fn_ref: str, payloads: list[Any], total: int, desc:
     if faults:
         code = max(c for c, _ in faults.values())
         what = "; ".join(f"worker {w}: {line}" for w, (_, line) in sorted(faults.items()))
-        raise _FAULTS.get(code, MidasError)(f"{what} (in {out.root}; finished shards are kept, rerun the same "
-                                            "command to resume)")
+        raise _FAULTS.get(code, MidasError)(
+            f"{what} (in {out.root}; finished shards are kept, rerun the same command to resume)"
+        )
     return res
 
 
@@ -255,8 +276,7 @@ def _death(exitcode: int) -> str:
     return f"exited with code {exitcode}"
 
 
-def _messages(q: Any, procs: dict[int, Any], pending: set[int],
-              faults: dict[int, tuple[int, str]]) -> Iterator[tuple]:
+def _messages(q: Any, procs: dict[int, Any], pending: set[int], faults: dict[int, tuple[int, str]]) -> Iterator[tuple]:
     """Yield worker messages until every worker reported done or error; a worker that died silently (killed,
     segfault) becomes an environment fault once its queued messages are drained."""
     dead_since: dict[int, float] = {}
@@ -270,6 +290,9 @@ def _messages(q: Any, procs: dict[int, Any], pending: set[int],
             if procs[w].exitcode is not None:
                 dead_since.setdefault(w, time.monotonic())
                 if time.monotonic() - dead_since[w] > 2.0:
-                    faults[w] = (ENVIRONMENT, f"process {procs[w].pid} {_death(procs[w].exitcode)} without reporting "
-                                              "(out of memory? killed by hand?)")
+                    faults[w] = (
+                        ENVIRONMENT,
+                        f"process {procs[w].pid} {_death(procs[w].exitcode)} without reporting "
+                        "(out of memory? killed by hand?)",
+                    )
                     pending.discard(w)

@@ -10,8 +10,9 @@ import hashlib
 import json
 import os
 import random
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Iterator, Sequence
+from typing import Any
 
 import h5py
 import numpy as np
@@ -75,8 +76,9 @@ class _ShardFiles:
             except OSError as exc:
                 raise DatasetError(f"shard {shard}: missing ({exc.strerror})") from exc
             if size != self.sizes[shard]:
-                raise DatasetError(f"shard {shard}: {size} bytes on disk, manifest says {self.sizes[shard]} "
-                                   "(truncated or replaced)")
+                raise DatasetError(
+                    f"shard {shard}: {size} bytes on disk, manifest says {self.sizes[shard]} (truncated or replaced)"
+                )
             try:
                 f = h5py.File(path, "r")
             except OSError as exc:
@@ -112,16 +114,27 @@ def read_sample(f: h5py.File, shard: str, group: str, load_frames: bool = False)
         pg = g["prompt_objects"]
         po = _read_objects(pg)
         assets = {
-            a["name"]: PromptAssetObjects(a["kind"], ObjectView(po.crops[a["start"] : a["stop"]],
-                                                                po.bboxes[a["start"] : a["stop"]],
-                                                                po.mask[a["start"] : a["stop"]]), a["description"] or None)
+            a["name"]: PromptAssetObjects(
+                a["kind"],
+                ObjectView(
+                    po.crops[a["start"] : a["stop"]], po.bboxes[a["start"] : a["stop"]], po.mask[a["start"] : a["stop"]]
+                ),
+                a["description"] or None,
+            )
             for a in json.loads(pg.attrs["assets"])
         }
         bounds = meta.get("action_bounds") or {}
         kwargs: dict[str, Any] = dict(
-            task=str(g.attrs["task"]), prompt=str(g.attrs["prompt"]), prompt_assets=assets,
-            obs_crops=obs.crops, obs_bboxes=obs.bboxes, obs_mask=obs.mask, ee=int(ee[0]), actions=actions,
-            seed=int(g.attrs["seed"]), partition=str(g.attrs["partition"]),
+            task=str(g.attrs["task"]),
+            prompt=str(g.attrs["prompt"]),
+            prompt_assets=assets,
+            obs_crops=obs.crops,
+            obs_bboxes=obs.bboxes,
+            obs_mask=obs.mask,
+            ee=int(ee[0]),
+            actions=actions,
+            seed=int(g.attrs["seed"]),
+            partition=str(g.attrs["partition"]),
         )
         if "low" in bounds and "high" in bounds:
             kwargs["action_low"] = np.asarray(bounds["low"], np.float32)[:2]
@@ -142,8 +155,9 @@ def read_sample(f: h5py.File, shard: str, group: str, load_frames: bool = False)
     return sample
 
 
-def _entries(root: str, tasks: Sequence[str] | None, split: str | None, val_fraction: float,
-             split_seed: int) -> tuple[list[_Entry], dict[str, int]]:
+def _entries(
+    root: str, tasks: Sequence[str] | None, split: str | None, val_fraction: float, split_seed: int
+) -> tuple[list[_Entry], dict[str, int]]:
     if split is not None and split not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS} or None, not {split!r}")
     manifest = read_manifest(root)
@@ -178,8 +192,16 @@ class TrajectoryDataset(Dataset):
     tasks: keep only these tasks. split: "train" / "val" keeps one side of the deterministic per-trajectory
     split (`is_val` with val_fraction and split_seed); None keeps all."""
 
-    def __init__(self, root: str | os.PathLike, tasks: Sequence[str] | None = None, split: str | None = None,
-                 *, val_fraction: float = 0.05, split_seed: int = 0, load_frames: bool = False) -> None:
+    def __init__(
+        self,
+        root: str | os.PathLike,
+        tasks: Sequence[str] | None = None,
+        split: str | None = None,
+        *,
+        val_fraction: float = 0.05,
+        split_seed: int = 0,
+        load_frames: bool = False,
+    ) -> None:
         self.root = os.fspath(root)
         self.load_frames = load_frames
         self.entries, sizes = _entries(self.root, tasks, split, val_fraction, split_seed)
@@ -224,9 +246,20 @@ class StreamingTrajectoryDataset(IterableDataset):
     num_workers-th of its rank's share. shuffle=True permutes shard order and order within shards from
     (seed, epoch); call `set_epoch` each epoch."""
 
-    def __init__(self, root: str | os.PathLike, tasks: Sequence[str] | None = None, split: str | None = None,
-                 *, val_fraction: float = 0.05, split_seed: int = 0, shuffle: bool = False, seed: int = 0,
-                 rank: int | None = None, world_size: int | None = None, load_frames: bool = False) -> None:
+    def __init__(
+        self,
+        root: str | os.PathLike,
+        tasks: Sequence[str] | None = None,
+        split: str | None = None,
+        *,
+        val_fraction: float = 0.05,
+        split_seed: int = 0,
+        shuffle: bool = False,
+        seed: int = 0,
+        rank: int | None = None,
+        world_size: int | None = None,
+        load_frames: bool = False,
+    ) -> None:
         self.root = os.fspath(root)
         self.entries, sizes = _entries(self.root, tasks, split, val_fraction, split_seed)
         self._files = _ShardFiles(self.root, sizes)

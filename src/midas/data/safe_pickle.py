@@ -16,7 +16,8 @@ import io
 import os
 import pickle
 from collections import OrderedDict
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy._core import multiarray as _np_multiarray
@@ -38,7 +39,7 @@ class Placeholder:
     module: str = ""
     name: str = ""
 
-    def __new__(cls, *args: Any, **kwargs: Any) -> "Placeholder":
+    def __new__(cls, *args: Any, **kwargs: Any) -> Placeholder:
         self = object.__new__(cls)
         object.__setattr__(self, "_ph", {"args": args, "kwargs": kwargs, "state": None, "items": [], "dict": {}})
         return self
@@ -93,7 +94,9 @@ def placeholder_type(module: str, name: str) -> type[Placeholder]:
     """One Placeholder subclass per global name, so `isinstance`/`qualname` tell placeholders apart."""
     key = (module, name)
     if key not in _PLACEHOLDER_TYPES:
-        _PLACEHOLDER_TYPES[key] = type(f"Placeholder[{module}.{name}]", (Placeholder,), {"module": module, "name": name})
+        _PLACEHOLDER_TYPES[key] = type(
+            f"Placeholder[{module}.{name}]", (Placeholder,), {"module": module, "name": name}
+        )
     return _PLACEHOLDER_TYPES[key]
 
 
@@ -170,8 +173,10 @@ class RestrictedUnpickler(pickle.Unpickler):
         qual = f"{module}.{name}"
         if qual in RECORDABLE_NAMES or qual.startswith(RECORDABLE_PREFIXES):
             return placeholder_type(module, name)
-        raise BlockedCallError(f"blocked callable {qual} (only numpy, builtin containers, OmegaConf and VIMA's "
-                               "own classes may appear in VIMA data)")
+        raise BlockedCallError(
+            f"blocked callable {qual} (only numpy, builtin containers, OmegaConf and VIMA's "
+            "own classes may appear in VIMA data)"
+        )
 
     def persistent_load(self, pid: Any) -> Any:
         raise UnsafePickleError(f"persistent id {pid!r} refused")
@@ -253,8 +258,11 @@ def _plain_placeholder(obj: Placeholder, active: set[int]) -> Any:
             return _plain(state["_val"], active)
     if qual == "functools.partial" and isinstance(state, tuple) and len(state) >= 3:
         func, args, kwargs = state[0], state[1], state[2]
-        return {"callable": _plain(func, active), "args": _plain(list(args or ()), active),
-                "kwargs": _plain(dict(kwargs or {}), active)}
+        return {
+            "callable": _plain(func, active),
+            "args": _plain(list(args or ()), active),
+            "kwargs": _plain(dict(kwargs or {}), active),
+        }
     if state is None and not obj.items and not obj.dict_items and not obj.kwargs:
         args = obj.args
         if obj.name in _KNOWN_FIELDS and len(args) == len(_KNOWN_FIELDS[obj.name]):

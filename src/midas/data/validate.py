@@ -79,8 +79,9 @@ def _check_shard(root: str, shard: ShardInfo, checksums: bool, deep: bool) -> li
             groups = sorted(k for k in f.keys())
             expected = [t.group for t in shard.trajectories]
             if groups != expected:
-                return [Problem(shard.name, f"holds groups {groups[:3]}... ({len(groups)}), manifest lists "
-                                            f"{len(expected)}")]
+                return [
+                    Problem(shard.name, f"holds groups {groups[:3]}... ({len(groups)}), manifest lists {len(expected)}")
+                ]
             out = []
             for rec in shard.trajectories:
                 msg = _check_group(f[rec.group], rec.task, rec.seed, rec.n_steps)
@@ -101,8 +102,14 @@ def _check_group(g: h5py.Group, task: str, seed: int, t: int) -> str | None:
     h, w = IMAGE_SHAPE
     n = g["obs/objects/obj_ids"].shape[0]
     want = {f"actions/{k}": (t, d) for k, d in ACTION_DIMS.items()}
-    want.update({"obs/ee": (t + 1,), "obs/objects/crops": (t + 1, n, len(VIEWS), 3, CROP_SIZE, CROP_SIZE),
-                 "obs/objects/bboxes": (t + 1, n, len(VIEWS), 4), "obs/objects/mask": (t + 1, n, len(VIEWS))})
+    want.update(
+        {
+            "obs/ee": (t + 1,),
+            "obs/objects/crops": (t + 1, n, len(VIEWS), 3, CROP_SIZE, CROP_SIZE),
+            "obs/objects/bboxes": (t + 1, n, len(VIEWS), 4),
+            "obs/objects/mask": (t + 1, n, len(VIEWS)),
+        }
+    )
     for v in VIEWS:
         want[f"obs/rgb/{v}"] = (t + 1, 3, h, w)
         want[f"obs/segm/{v}"] = (t + 1, h, w)

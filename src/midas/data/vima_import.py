@@ -12,8 +12,9 @@ from __future__ import annotations
 import os
 import re
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 from PIL import Image
@@ -49,8 +50,10 @@ class ImportReport:
     seconds: float = 0.0
 
     def __str__(self) -> str:
-        lines = [f"{self.out}: imported {self.imported}, already present {self.already_present}, "
-                 f"skipped {len(self.skipped)} ({self.seconds:.1f} s)"]
+        lines = [
+            f"{self.out}: imported {self.imported}, already present {self.already_present}, "
+            f"skipped {len(self.skipped)} ({self.seconds:.1f} s)"
+        ]
         lines += [f"skipped {s.source}: {s.reason}" for s in self.skipped]
         return "\n".join(lines)
 
@@ -129,7 +132,9 @@ def _xy(a: Any, key: str, n: int) -> np.ndarray:
     arr = np.asarray(a, np.float32)
     dim = 2 if key.endswith("position") else 4
     if arr.ndim != 2 or arr.shape[0] != n or arr.shape[1] not in ((2, 3) if dim == 2 else (4,)):
-        raise TrajectoryImportError(f"action {key} has shape {arr.shape}, expected ({n}, {dim if dim == 4 else '3 or 2'})")
+        raise TrajectoryImportError(
+            f"action {key} has shape {arr.shape}, expected ({n}, {dim if dim == 4 else '3 or 2'})"
+        )
     return arr[:, :dim].copy()
 
 
@@ -178,19 +183,28 @@ def convert(src: str, rel: str) -> Episode:
         try:
             assets[name] = {
                 "rgb": {v: np.asarray(asset["rgb"][v], np.uint8) for v in VIEWS},
-                "segm": {**{v: np.asarray(asset["segm"][v], np.uint8) for v in VIEWS},
-                         "obj_info": asset["segm"].get("obj_info")},
+                "segm": {
+                    **{v: np.asarray(asset["segm"][v], np.uint8) for v in VIEWS},
+                    "obj_info": asset["segm"].get("obj_info"),
+                },
                 "placeholder_type": asset.get("placeholder_type", "object"),
             }
         except (KeyError, TypeError, AttributeError) as exc:
             raise TrajectoryImportError(f"prompt asset {name!r} malformed: {exc!r}") from exc
     return Episode(
-        prompt=str(traj["prompt"]), prompt_assets=assets, meta_info=meta,
-        observations=[{"rgb": {v: rgb[v][t] for v in VIEWS}, "segm": {v: segm[v][t] for v in VIEWS},
-                       "ee": int(ee[t])} for t in range(n + 1)],
+        prompt=str(traj["prompt"]),
+        prompt_assets=assets,
+        meta_info=meta,
+        observations=[
+            {"rgb": {v: rgb[v][t] for v in VIEWS}, "segm": {v: segm[v][t] for v in VIEWS}, "ee": int(ee[t])}
+            for t in range(n + 1)
+        ],
         actions=[{k: actions_arr[k][t] for k in ACTION_KEYS} for t in range(n)],
-        success=bool(traj.get("success", True)), task=task, partition="train",
-        seed=int(traj.get("seed", -1)), source=rel,
+        success=bool(traj.get("success", True)),
+        task=task,
+        partition="train",
+        seed=int(traj.get("seed", -1)),
+        source=rel,
     )
 
 
@@ -237,8 +251,10 @@ def import_vima(src: str, out: str, workers: int = 1, shard_size: int = 256) -> 
     known = [rel for rel in items if TASK_ALIASES.get(rel.split("/")[0], rel.split("/")[0]) in VIMA_TASKS]
     if not known:  # a wrong or empty folder must not "succeed" with an empty dataset
         found = f"only {', '.join(sorted({rel.split('/')[0] for rel in items}))}" if items else "nothing"
-        raise FileNotFoundError(f"{src}: no VIMA trajectory folders <task>/<index> with a known task name "
-                                f"(found {found}); point at the folder that holds visual_manipulation/, rotate/, ...")
+        raise FileNotFoundError(
+            f"{src}: no VIMA trajectory folders <task>/<index> with a known task name "
+            f"(found {found}); point at the folder that holds visual_manipulation/, rotate/, ..."
+        )
     output = open_output(out, {"kind": "import-vima", "src": src}, _compatible)
     try:
         present = {t.source for s in output.manifest.shards for t in s.trajectories}
@@ -248,13 +264,19 @@ def import_vima(src: str, out: str, workers: int = 1, shard_size: int = 256) -> 
             return report
         n = min(workers, len(todo))
         t0 = time.monotonic()
-        res = run_workers(output, "midas.data.vima_import:import_worker",
-                          [{"src": src, "items": todo[w::n]} for w in range(n)], len(todo), "import-vima",
-                          shard_size)
+        res = run_workers(
+            output,
+            "midas.data.vima_import:import_worker",
+            [{"src": src, "items": todo[w::n]} for w in range(n)],
+            len(todo),
+            "import-vima",
+            shard_size,
+        )
         report.seconds = time.monotonic() - t0
         report.imported = sum(res.results.values())
-        report.skipped = sorted([*odd, *(Skipped(m[1], m[2]) for m in res.messages if m[0] == "skip")],
-                                key=lambda s: s.source)
+        report.skipped = sorted(
+            [*odd, *(Skipped(m[1], m[2]) for m in res.messages if m[0] == "skip")], key=lambda s: s.source
+        )
         return report
     finally:
         output.close()

@@ -10,7 +10,8 @@ from __future__ import annotations
 import json
 import os
 import time
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import h5py
 import numpy as np
@@ -46,8 +47,14 @@ def _write(group: h5py.Group, name: str, data: np.ndarray, chunks: tuple[int, ..
     if data.size == 0:
         group.create_dataset(name, data=data)
         return
-    group.create_dataset(name, data=data, chunks=chunks or data.shape, compression=COMPRESSION,
-                         compression_opts=COMPRESSION_LEVEL, fletcher32=True)
+    group.create_dataset(
+        name,
+        data=data,
+        chunks=chunks or data.shape,
+        compression=COMPRESSION,
+        compression_opts=COMPRESSION_LEVEL,
+        fletcher32=True,
+    )
 
 
 def _write_objects(group: h5py.Group, view: ObjectView) -> None:
@@ -129,7 +136,7 @@ class ShardWriter:
         if os.path.exists(self.tmp_path):
             os.remove(self.tmp_path)
 
-    def __enter__(self) -> "ShardWriter":
+    def __enter__(self) -> ShardWriter:
         return self
 
     def __exit__(self, exc_type: Any, *_: Any) -> None:
@@ -202,15 +209,25 @@ def _write_group(g: h5py.Group, ep: Episode, prep: dict[str, Any]) -> None:
         for view in VIEWS:
             _write(ag, f"rgb/{view}", np.asarray(asset["rgb"][view]), None)
             _write(ag, f"segm/{view}", np.asarray(asset["segm"][view]), None)
-        order.append({"name": name, "kind": info["kind"], "description": info["description"], "start": start,
-                      "stop": start + view_objs.n_objects})
+        order.append(
+            {
+                "name": name,
+                "kind": info["kind"],
+                "description": info["description"],
+                "start": start,
+                "stop": start + view_objs.n_objects,
+            }
+        )
         packed.append(view_objs)
         start += view_objs.n_objects
     po = g.create_group("prompt_objects")
     po.attrs["assets"] = json.dumps(order)  # one attribute read gives the reader every slot range
     if packed:
-        all_objs = ObjectView(np.concatenate([p.crops for p in packed]), np.concatenate([p.bboxes for p in packed]),
-                              np.concatenate([p.mask for p in packed]))
+        all_objs = ObjectView(
+            np.concatenate([p.crops for p in packed]),
+            np.concatenate([p.bboxes for p in packed]),
+            np.concatenate([p.mask for p in packed]),
+        )
     else:
         all_objs = ObjectView.empty()
     _write_objects(po, all_objs)

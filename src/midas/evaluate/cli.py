@@ -48,10 +48,14 @@ def _eval(args: argparse.Namespace) -> int:
         paper = "" if same is None else f"   (paper reference over the same {g['tasks_evaluated']} tasks: {same:.1f}%)"
         missing = f"   not implemented: {' '.join(g['tasks_not_implemented'])}" if g["tasks_not_implemented"] else ""
         lost = f"   lost: {g['lost']} episodes (not in the rate)" if g.get("lost") else ""
-        print(f"{g['group']:<8s} {mean:>7s} over {g['tasks_evaluated']}/{g['tasks_planned']} tasks{paper}{missing}{lost}")
+        print(
+            f"{g['group']:<8s} {mean:>7s} over {g['tasks_evaluated']}/{g['tasks_planned']} tasks{paper}{missing}{lost}"
+        )
     t = results["timing"]
-    print(f"{t['episodes']} episodes in {t['wall_seconds']} s; worker crashes: {t['worker_crashes']} "
-          f"({t['episodes_rerun_after_crash']} episodes rerun, {t['episodes_lost']} lost); results in {args.out}")
+    print(
+        f"{t['episodes']} episodes in {t['wall_seconds']} s; worker crashes: {t['worker_crashes']} "
+        f"({t['episodes_rerun_after_crash']} episodes rerun, {t['episodes_lost']} lost); results in {args.out}"
+    )
     if lost_text(results):
         print(lost_text(results))
     return 0
@@ -78,17 +82,25 @@ def add_eval_commands(subparsers: argparse._SubParsersAction) -> None:
     add_tasks(p, "all (every task of the partition), or a comma list of names or T-numbers, e.g. T1,T3", default="all")
     add_episodes(p, 100, "episodes per task and level (VIMA: 100; paper: 200); the defaults run 42 x 100 = 4,200")
     add_workers(p, 2, "worker processes (0 = in this process)")
-    p.add_argument("--envs-per-worker", type=int, default=4, help="envs each worker steps in lock-step (the policy batch)")
-    p.add_argument("--out", required=True, help="folder for results.json/.md/.csv, plots/ and videos/ (rerun to resume)")
+    p.add_argument(
+        "--envs-per-worker", type=int, default=4, help="envs each worker steps in lock-step (the policy batch)"
+    )
+    p.add_argument(
+        "--out", required=True, help="folder for results.json/.md/.csv, plots/ and videos/ (rerun to resume)"
+    )
     add_videos(p, 2, "GIFs of the first N episodes of each task")
     add_seed(p, None, "first evaluation seed (default: 10,000,000)", old="--seed-base")
     p.add_argument("--pure-text", action="store_true", help="replace object images in every prompt by text")
-    p.add_argument("--backend", choices=["midas", "vima"], default="midas", help="vima = the original VIMA-Bench, if installed")
+    p.add_argument(
+        "--backend", choices=["midas", "vima"], default="midas", help="vima = the original VIMA-Bench, if installed"
+    )
     add_quiet(p)
     p.set_defaults(func=_eval)
 
     c = add_verb(subparsers, "compare", "compare result folders task by task")
     c.add_argument("runs", nargs="+", help="result folders (the first is the baseline)")
-    c.add_argument("--test", choices=["ztest", "overlap"], default="ztest", help="how to call a difference beyond noise")
+    c.add_argument(
+        "--test", choices=["ztest", "overlap"], default="ztest", help="how to call a difference beyond noise"
+    )
     c.add_argument("--out", default=None, help="also write the table to this markdown file")
     c.set_defaults(func=_compare)

@@ -6,8 +6,8 @@ conservatively, by whether the two 95% Wilson intervals fail to overlap. The tab
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from midas.evaluate.results import load_results
 from midas.evaluate.stats import intervals_overlap, two_proportion_z, wilson_interval
@@ -56,7 +56,12 @@ def compare(paths: Sequence[str | Path], test: str = "ztest") -> dict:
     def entry(c: dict | None) -> dict | None:
         if c is None or c["status"] != "ok" or not c["episodes"]:
             return None
-        return {"successes": c["successes"], "episodes": c["episodes"], "success_pct": c["success_pct"], "ci95_pct": c["ci95_pct"]}
+        return {
+            "successes": c["successes"],
+            "episodes": c["episodes"],
+            "success_pct": c["success_pct"],
+            "ci95_pct": c["ci95_pct"],
+        }
 
     rows = []
     for group, num in keys:
@@ -76,7 +81,15 @@ def compare(paths: Sequence[str | Path], test: str = "ztest") -> dict:
             lo, hi = wilson_interval(s, n)
             per_run.append({"successes": s, "episodes": n, "success_pct": round(sum(e["success_pct"] for e in es) / len(es), 2),
                             "ci95_pct": [round(100 * lo, 2), round(100 * hi, 2)]})  # fmt: skip
-        rows.append({"group": group, "task_number": None, "task": f"mean over {len(common)} common tasks", "kind": "mean", "runs": per_run})
+        rows.append(
+            {
+                "group": group,
+                "task_number": None,
+                "task": f"mean over {len(common)} common tasks",
+                "kind": "mean",
+                "runs": per_run,
+            }
+        )
     for row in rows:
         base = row["runs"][0]
         row["diffs"] = []
@@ -111,7 +124,9 @@ def compare_markdown(cmp: dict) -> str:
         task = f"T{row['task_number']} {row['task']}" if row["kind"] == "task" else f"*{row['task']}*"
         cells = [row["group"], task]
         for e in row["runs"]:
-            cells.append("—" if e is None else f"{e['success_pct']:.1f} [{e['ci95_pct'][0]:.1f}, {e['ci95_pct'][1]:.1f}]")
+            cells.append(
+                "—" if e is None else f"{e['success_pct']:.1f} [{e['ci95_pct'][0]:.1f}, {e['ci95_pct'][1]:.1f}]"
+            )
         for d in row["diffs"]:
             if d is None:
                 cells.append("—")

@@ -10,9 +10,10 @@ from __future__ import annotations
 import copy
 import math
 import traceback
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Protocol, Sequence, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -82,7 +83,7 @@ class LoopedBatchPolicy:
             try:
                 policy.reset(prompt, assets, meta)
                 self._errors.append(None)
-            except Exception as err:  # noqa: BLE001 - a broken episode must not stop the run
+            except Exception as err:  # a broken episode must not stop the run
                 self._errors.append(f"policy.reset raised {error_summary(err)}")
 
     def act_batch(self, observations: Sequence[dict | None]) -> list[Any]:
@@ -96,7 +97,7 @@ class LoopedBatchPolicy:
             else:
                 try:
                     actions.append(self._slots[k].act(obs))
-                except Exception as err:  # noqa: BLE001 - a broken episode must not stop the run
+                except Exception as err:  # a broken episode must not stop the run
                     actions.append(ActionError(f"policy.act raised {error_summary(err)}"))
         return actions
 
@@ -122,7 +123,9 @@ class OraclePolicy:
 
     def reset_batch(self, contexts: Sequence[PromptContext]) -> None:
         if len(self._envs) < len(contexts):
-            raise RuntimeError(f"OraclePolicy has {len(self._envs)} bound envs for {len(contexts)} episodes; call bind_envs first")
+            raise RuntimeError(
+                f"OraclePolicy has {len(self._envs)} bound envs for {len(contexts)} episodes; call bind_envs first"
+            )
 
     def act_batch(self, observations: Sequence[dict | None]) -> list[Any]:
         actions: list[Any] = []
@@ -132,7 +135,7 @@ class OraclePolicy:
                 continue
             try:
                 actions.append(self._envs[k].oracle_action())
-            except Exception as err:  # noqa: BLE001 - an oracle bug fails its episode only
+            except Exception as err:  # an oracle bug fails its episode only
                 actions.append(ActionError(f"oracle_action raised {error_summary(err)}"))
         return actions
 
@@ -224,8 +227,8 @@ class PolicySpec:
         raise ValueError(f"unknown policy spec {self!r}")
 
 
-def parse_policy_spec(value: "PolicySpec | str | Callable[[], Any]") -> PolicySpec:
-    """"oracle", "random", a checkpoint directory, or a picklable zero-argument callable returning a policy."""
+def parse_policy_spec(value: PolicySpec | str | Callable[[], Any]) -> PolicySpec:
+    """ "oracle", "random", a checkpoint directory, or a picklable zero-argument callable returning a policy."""
     if isinstance(value, PolicySpec):
         return value
     if callable(value):

@@ -15,8 +15,8 @@ import io
 import json
 import textwrap
 from collections import Counter
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Iterable, Sequence
 
 from midas.evaluate.paper_numbers import (
     PAPER_LABEL,
@@ -59,7 +59,9 @@ def cell_summary(cell: Cell | dict, rows: Sequence[dict]) -> dict:
         "lost": lost,
     }  # fmt: skip
     if c["status"] == "ok" and lost:
-        out.update(outcomes=outcomes, error_reasons=[{"reason": k, "episodes": v} for k, v in reasons.most_common(MAX_REASONS)])
+        out.update(
+            outcomes=outcomes, error_reasons=[{"reason": k, "episodes": v} for k, v in reasons.most_common(MAX_REASONS)]
+        )
     if c["status"] != "ok" or n == 0:
         return out
     lo, hi = wilson_interval(wins, n)
@@ -92,7 +94,9 @@ def group_summary(group: str, cells: Sequence[dict]) -> dict:
         "successes": sum(c["successes"] for c in done),
         "lost": sum(c.get("lost", 0) for c in cells),
         "paper_mean_pct": paper_mean(group),
-        "paper_mean_same_tasks_pct": round(sum(paper_same) / len(paper_same), 2) if paper_same and len(paper_same) == len(done) else None,
+        "paper_mean_same_tasks_pct": round(sum(paper_same) / len(paper_same), 2)
+        if paper_same and len(paper_same) == len(done)
+        else None,
     }
 
 
@@ -119,7 +123,10 @@ def build_results(cells: Iterable[Cell | dict], rows: Sequence[dict], settings: 
         "schema": SCHEMA,
         "settings": settings,
         "timing": timing,
-        "paper_reference": {"label": PAPER_LABEL, "sources": {g: PAPER_SOURCES[g] for g in groups if g in PAPER_SOURCES}},
+        "paper_reference": {
+            "label": PAPER_LABEL,
+            "sources": {g: PAPER_SOURCES[g] for g in groups if g in PAPER_SOURCES},
+        },
         "groups": [group_summary(g, cs) for g, cs in groups.items()],
         "tasks": summaries,
         "episodes": episodes,
@@ -170,8 +177,10 @@ def lost_text(results: dict) -> str:
     if not lost:
         return ""
     where = ", ".join(f"{c['group']} T{c['task_number']} {c['lost']}" for c in results["tasks"] if c.get("lost"))
-    return (f"{lost} episode(s) lost to crashed evaluation workers ({where}) are not counted in any success rate; "
-            f"{RERUN_HINT}")
+    return (
+        f"{lost} episode(s) lost to crashed evaluation workers ({where}) are not counted in any success rate; "
+        f"{RERUN_HINT}"
+    )
 
 
 def level_table(level: str, entries: Sequence[tuple[str, dict, str | None]]) -> list[list[str]]:
@@ -196,15 +205,23 @@ def level_table(level: str, entries: Sequence[tuple[str, dict, str | None]]) -> 
         table.append([label, *(_cell_text(cells[n], 0) if n in cells else "-" for n in numbers), mean])
         if paper_row is not None:
             rates = PAPER_TASK_RATES.get(level, {}) if paper_row == PER_TASK_PAPER_ROW else {}
-            table.append([f"paper (reference): {paper_row}", *(_fmt(rates.get(n)) or "-" for n in numbers),
-                          _fmt(PAPER_ROW_MEANS.get(paper_row, {}).get(level)) or "-"])
+            table.append(
+                [
+                    f"paper (reference): {paper_row}",
+                    *(_fmt(rates.get(n)) or "-" for n in numbers),
+                    _fmt(PAPER_ROW_MEANS.get(paper_row, {}).get(level)) or "-",
+                ]
+            )
     return table
 
 
 def markdown_table(rows: list[list[str]]) -> list[str]:
     """Markdown lines of a table whose first row is the header."""
-    return ["| " + " | ".join(rows[0]) + " |", "|---|" + "---|" * (len(rows[0]) - 1),
-            *("| " + " | ".join(r) + " |" for r in rows[1:])]
+    return [
+        "| " + " | ".join(rows[0]) + " |",
+        "|---|" + "---|" * (len(rows[0]) - 1),
+        *("| " + " | ".join(r) + " |" for r in rows[1:]),
+    ]
 
 
 def markdown(results: dict) -> str:
@@ -237,7 +254,10 @@ def markdown(results: dict) -> str:
         lines.append(f"- **{key}**: {s[key]}")
     limits = {f"T{c['task_number']}": c["step_limit"] for c in results["tasks"] if c["step_limit"] is not None}
     if limits:
-        lines.append("- **step limit per task**: " + ", ".join(f"{k} {v}" for k, v in sorted(limits.items(), key=lambda kv: int(kv[0][1:]))))
+        lines.append(
+            "- **step limit per task**: "
+            + ", ".join(f"{k} {v}" for k, v in sorted(limits.items(), key=lambda kv: int(kv[0][1:])))
+        )
     t = results["timing"]
     lines.append(f"- **run**: {t['episodes']} episodes in {t['wall_seconds']} s with {s['workers']} worker(s) × "
                  f"{s['envs_per_worker']} envs; worker crashes: {t['worker_crashes']} "
@@ -248,14 +268,22 @@ def markdown(results: dict) -> str:
     lines += ["", "## Paper reference sources", ""]
     lines += [f"- {g}: {src}" for g, src in results["paper_reference"]["sources"].items()]
 
-    lines += ["", "## Outcomes per task", "", "| Group | Task | Outcomes | Mean steps | Errors (first reasons) |", "|---|---|---|---|---|"]
+    lines += [
+        "",
+        "## Outcomes per task",
+        "",
+        "| Group | Task | Outcomes | Mean steps | Errors (first reasons) |",
+        "|---|---|---|---|---|",
+    ]
     for c in results["tasks"]:
         if c["status"] != "ok":
             lines.append(f"| {c['group']} | T{c['task_number']} {c['task']} | not implemented: {c['reason']} | | |")
             continue
         outcomes = ", ".join(f"{k} {v}" for k, v in c["outcomes"].items())
         errors = "; ".join(f"{e['episodes']}× {e['reason']}" for e in c["error_reasons"]).replace("|", "/")
-        lines.append(f"| {c['group']} | T{c['task_number']} {c['task']} | {outcomes} | {_fmt(c['mean_steps'], 2)} | {errors} |")
+        lines.append(
+            f"| {c['group']} | T{c['task_number']} {c['task']} | {outcomes} | {_fmt(c['mean_steps'], 2)} | {errors} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -265,8 +293,15 @@ def csv_text(results: dict) -> str:
     buf = io.StringIO()
     w = csv.writer(buf)
     # The lost columns come last, so the columns files written before them had keep their places.
-    w.writerow(["task_number", "task"] + [f"{g}_{k}" for g in groups for k in ("success_pct", "ci95_low", "ci95_high", "episodes", "status", "paper_pct")]
-               + [f"{g}_lost" for g in groups])
+    w.writerow(
+        ["task_number", "task"]
+        + [
+            f"{g}_{k}"
+            for g in groups
+            for k in ("success_pct", "ci95_low", "ci95_high", "episodes", "status", "paper_pct")
+        ]
+        + [f"{g}_lost" for g in groups]
+    )
     for num, name in tasks:
         row: list = [num, name]
         for g in groups:
@@ -275,11 +310,25 @@ def csv_text(results: dict) -> str:
                 row += ["", "", "", "", "", ""]
                 continue
             lo, hi = c["ci95_pct"] or ("", "")
-            row += [_fmt(c["success_pct"], 2), _fmt(lo, 2) if lo != "" else "", _fmt(hi, 2) if hi != "" else "", c["episodes"], c["status"], _fmt(c["paper_pct"])]
+            row += [
+                _fmt(c["success_pct"], 2),
+                _fmt(lo, 2) if lo != "" else "",
+                _fmt(hi, 2) if hi != "" else "",
+                c["episodes"],
+                c["status"],
+                _fmt(c["paper_pct"]),
+            ]
         w.writerow(row + [cells[(g, num)].get("lost", 0) if (g, num) in cells else "" for g in groups])
     row = ["", "mean"]
     for g in results["groups"]:
-        row += [_fmt(g["mean_success_pct"], 2), "", "", g["episodes"], f"{g['tasks_evaluated']}/{g['tasks_planned']} tasks", _fmt(g["paper_mean_same_tasks_pct"])]
+        row += [
+            _fmt(g["mean_success_pct"], 2),
+            "",
+            "",
+            g["episodes"],
+            f"{g['tasks_evaluated']}/{g['tasks_planned']} tasks",
+            _fmt(g["paper_mean_same_tasks_pct"]),
+        ]
     w.writerow(row + [g.get("lost", 0) for g in results["groups"]])
     return buf.getvalue()
 
@@ -310,8 +359,9 @@ def plot_groups(results: dict, out_dir: Path) -> list[Path]:
         err_hi = [c["ci95_pct"][1] - c["success_pct"] if c["ci95_pct"] else 0.0 for c in cells]
         fig, ax = plt.subplots(figsize=(max(6.0, 0.75 * len(cells) + 3.5), 4.6))
         ax.bar(xs, rates, color="#4C72B0", label="this run")
-        ax.errorbar(xs, rates, yerr=[err_lo, err_hi], fmt="none", capsize=3, ecolor="#444444",
-                    label="95% Wilson\ninterval")
+        ax.errorbar(
+            xs, rates, yerr=[err_lo, err_hi], fmt="none", capsize=3, ecolor="#444444", label="95% Wilson\ninterval"
+        )
         px = [x for x, c in zip(xs, cells) if c["paper_pct"] is not None]
         py = [c["paper_pct"] for c in cells if c["paper_pct"] is not None]
         if px:
@@ -330,9 +380,11 @@ def plot_groups(results: dict, out_dir: Path) -> list[Path]:
         name = LEVEL_LONG_NAMES.get(level, "").replace("_", " ")
         head = f"{g['group']}" + (f" ({level})" if level != g["group"] else "") + (f": {name}" if name else "")
         paper = g.get("paper_mean_same_tasks_pct")
-        detail = (f"policy {settings['policy']}, {settings['episodes_per_task']} episodes per task; mean "
-                  f"{_fmt(g['mean_success_pct'])}% over {g['tasks_evaluated']}/{g['tasks_planned']} tasks"
-                  + (f" (paper {_fmt(paper)}% on the same tasks)" if paper is not None else ""))
+        detail = (
+            f"policy {settings['policy']}, {settings['episodes_per_task']} episodes per task; mean "
+            f"{_fmt(g['mean_success_pct'])}% over {g['tasks_evaluated']}/{g['tasks_planned']} tasks"
+            + (f" (paper {_fmt(paper)}% on the same tasks)" if paper is not None else "")
+        )
         ax.set_title(f"{head}\n{detail}", fontsize=10, loc="left")
         ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
         path = out_dir / "plots" / f"{g['group']}.png"

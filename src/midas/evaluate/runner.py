@@ -27,14 +27,15 @@ import sys
 import time
 import traceback
 from collections import OrderedDict, deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from multiprocessing import connection, get_context
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
-from midas.errors import MidasError
 from midas.contract import EVAL_SEED_BASE
+from midas.errors import MidasError
 from midas.evaluate.backends import EvalEnv, get_backend
 from midas.evaluate.policies import ActionError, PolicySpec, error_summary, parse_policy_spec
 from midas.evaluate.results import CRASHED
@@ -89,8 +90,17 @@ def _env_seconds(slot: _Slot, since: tuple[float, float]) -> tuple[float, float]
     return max(wall - video_wall, 0.0), max(cpu - video_cpu, 0.0)
 
 
-def episode_record(item: EvalItem, outcome: str, reason: str, steps: int = 0, step_limit: int = 0, seconds: float = 0.0,
-                   cpu_seconds: float = 0.0, video: str = "", policy_cpu_seconds: float = 0.0) -> dict:
+def episode_record(
+    item: EvalItem,
+    outcome: str,
+    reason: str,
+    steps: int = 0,
+    step_limit: int = 0,
+    seconds: float = 0.0,
+    cpu_seconds: float = 0.0,
+    video: str = "",
+    policy_cpu_seconds: float = 0.0,
+) -> dict:
     """The per-episode row of results.json. `outcome` is one of success, task failure, step limit, terminated,
     no action, error, worker crashed; `reason` says more (the traceback summary for errors). `seconds` is wall
     time and `cpu_seconds` this worker's CPU time (env plus its share of each batched policy call): on a shared
@@ -150,7 +160,9 @@ def _write_video(recorder: Recorder, slot: _Slot, outcome: str, video_dir: Path)
     return f"videos/{name}"
 
 
-def run_job(policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Path | None, emit: Callable[[dict], None]) -> None:
+def run_job(
+    policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Path | None, emit: Callable[[dict], None]
+) -> None:
     """Run `items` (episodes of one task and level) in lock-step, calling `emit` with each finished episode's row.
 
     Every failure is contained to the episodes it concerns: a reset or step that raises fails that episode, an
@@ -167,9 +179,17 @@ def run_job(policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Pa
                 raise RuntimeError(why)
             prompt, assets = transform(item.task, env.prompt, env.prompt_assets)
             slot = _Slot(item, env, obs, prompt, assets, int(env.step_limit))
-        except Exception as err:  # noqa: BLE001 - one bad scene must not stop the run
+        except Exception as err:  # one bad scene must not stop the run
             wall, cpu = _elapsed(t0)
-            emit(episode_record(item, "error", f"episode setup (env.reset, prompt transform) raised {error_summary(err)}", seconds=wall, cpu_seconds=cpu))
+            emit(
+                episode_record(
+                    item,
+                    "error",
+                    f"episode setup (env.reset, prompt transform) raised {error_summary(err)}",
+                    seconds=wall,
+                    cpu_seconds=cpu,
+                )
+            )
             continue
         slot.charge(_elapsed(t0))
         if item.record_video and video_dir is not None:
@@ -186,10 +206,21 @@ def run_job(policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Pa
         if slot.recorder is not None and video_dir is not None:
             try:
                 video = _write_video(slot.recorder, slot, outcome, video_dir)
-            except Exception as err:  # noqa: BLE001 - a broken GIF must not turn a result into an error
+            except Exception as err:  # a broken GIF must not turn a result into an error
                 reason = f"{reason}; video not written: {error_summary(err)}"
-        emit(episode_record(slot.item, outcome, reason, slot.steps, slot.step_limit, slot.seconds, slot.cpu_seconds, video,
-                            slot.policy_cpu_seconds))
+        emit(
+            episode_record(
+                slot.item,
+                outcome,
+                reason,
+                slot.steps,
+                slot.step_limit,
+                slot.seconds,
+                slot.cpu_seconds,
+                video,
+                slot.policy_cpu_seconds,
+            )
+        )
         slot.obs = None
 
     def fail_live(reason: str) -> None:
@@ -203,7 +234,7 @@ def run_job(policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Pa
     t0 = _now()
     try:
         policy.reset_batch([(s.prompt, s.assets, s.env.meta_info) for s in slots])
-    except Exception as err:  # noqa: BLE001
+    except Exception as err:
         fail_live(f"policy.reset_batch raised {error_summary(err)}")
         return
     spent = _elapsed(t0)
@@ -215,7 +246,7 @@ def run_job(policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Pa
         t0 = _now()
         try:
             actions = list(policy.act_batch([s.obs for s in slots]))
-        except Exception as err:  # noqa: BLE001
+        except Exception as err:
             fail_live(f"policy.act_batch raised {error_summary(err)}")
             return
         spent = _elapsed(t0)
@@ -235,7 +266,7 @@ def run_job(policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Pa
             t1 = _now()
             try:
                 obs, _, terminated, truncated, info = (slot.recorder or slot.env).step(action)
-            except Exception as err:  # noqa: BLE001 - e.g. an out-of-bounds action fails that episode only
+            except Exception as err:  # e.g. an out-of-bounds action fails that episode only
                 slot.charge(_env_seconds(slot, t1))
                 finish(slot, "error", f"env.step raised {error_summary(err)}")
                 continue
@@ -252,7 +283,9 @@ def run_job(policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Pa
                 finish(slot, "terminated", "the env ended the episode without success or failure")
 
 
-def _worker_main(conn: connection.Connection, spec: PolicySpec, backend: str, video_dir: str | None, threads: int) -> None:
+def _worker_main(
+    conn: connection.Connection, spec: PolicySpec, backend: str, video_dir: str | None, threads: int
+) -> None:
     """Worker process: build the policy once, then run jobs until told to stop."""
     os.environ.setdefault("OMP_NUM_THREADS", str(threads))
     os.environ.setdefault("MKL_NUM_THREADS", str(threads))
@@ -261,7 +294,7 @@ def _worker_main(conn: connection.Connection, spec: PolicySpec, backend: str, vi
         if "torch" in sys.modules:
             sys.modules["torch"].set_num_threads(threads)
         pool = EnvPool(backend)
-    except BaseException as err:  # noqa: BLE001 - reported to the parent, which stops the run with it
+    except BaseException as err:  # reported to the parent, which stops the run with it
         # An expected failure (a damaged checkpoint: exit 3) goes up as itself, so the run ends with its one line.
         conn.send(("fatal", None, (traceback.format_exc(), err if isinstance(err, MidasError) else None)))
         return
@@ -274,8 +307,8 @@ def _worker_main(conn: connection.Connection, spec: PolicySpec, backend: str, vi
                 break
             _, job_id, items = msg
             try:
-                run_job(policy, pool, items, vdir, lambda rec: conn.send(("episode", job_id, rec)))
-            except Exception as err:  # noqa: BLE001 - an evaluator bug fails the job's remaining episodes only
+                run_job(policy, pool, items, vdir, lambda rec, job_id=job_id: conn.send(("episode", job_id, rec)))
+            except Exception as err:  # an evaluator bug fails the job's remaining episodes only
                 conn.send(("job_error", job_id, f"evaluator error {error_summary(err)}"))
             conn.send(("done", job_id, None))
     finally:
@@ -314,21 +347,26 @@ class _Progress:
     def __init__(self, total: int, label: str, enabled: bool, resumed: Sequence[dict] = ()) -> None:
         from tqdm import tqdm
 
-        self.bar = tqdm(total=total, initial=len(resumed), desc=f"eval {label}", unit="ep", disable=not enabled,
-                        dynamic_ncols=True)
+        self.bar = tqdm(
+            total=total, initial=len(resumed), desc=f"eval {label}", unit="ep", disable=not enabled, dynamic_ncols=True
+        )
         self.done, self.successes = len(resumed), sum(bool(r["success"]) for r in resumed)
 
     def add(self, row: dict) -> None:
         self.done += 1
         self.successes += bool(row["success"])
         self.bar.update(1)
-        self.bar.set_postfix_str(f"success {100 * self.successes / self.done:.1f}% ({row['group']} T{row['task_number']})")
+        self.bar.set_postfix_str(
+            f"success {100 * self.successes / self.done:.1f}% ({row['group']} T{row['task_number']})"
+        )
 
     def close(self) -> None:
         self.bar.close()
 
 
-def _run_in_process(spec: PolicySpec, backend: str, jobs: list[list[EvalItem]], video_dir: Path | None, emit: Callable[[dict], None]) -> None:
+def _run_in_process(
+    spec: PolicySpec, backend: str, jobs: list[list[EvalItem]], video_dir: Path | None, emit: Callable[[dict], None]
+) -> None:
     if not jobs:
         return
     policy = spec.build()
@@ -360,7 +398,11 @@ def _run_workers(
 
     def spawn() -> None:
         parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_worker_main, args=(child, spec, backend, str(video_dir) if video_dir else None, threads), daemon=True)
+        proc = ctx.Process(
+            target=_worker_main,
+            args=(child, spec, backend, str(video_dir) if video_dir else None, threads),
+            daemon=True,
+        )
         proc.start()
         child.close()
         live.append(_Worker(proc, parent))
@@ -430,9 +472,13 @@ def _run_workers(
                     if pending and crashes <= max_restarts:
                         spawn()
             if not live and pending:
-                for job_id, job in pending:
+                for _, job in pending:
                     for item in job:
-                        emit(episode_record(item, CRASHED, f"{CRASHED}: too many worker crashes ({crashes}), job never ran"))
+                        emit(
+                            episode_record(
+                                item, CRASHED, f"{CRASHED}: too many worker crashes ({crashes}), job never ran"
+                            )
+                        )
                 pending.clear()
     finally:
         for w in live:
@@ -445,8 +491,14 @@ def _run_workers(
 def git_commit(short: bool = True) -> str | None:
     """The commit of this source tree (None outside a git checkout): results and model cards record it."""
     try:
-        out = subprocess.run(["git", "rev-parse", *(["--short"] if short else []), "HEAD"], check=False,
-                             cwd=Path(__file__).parent, capture_output=True, text=True, timeout=5)
+        out = subprocess.run(
+            ["git", "rev-parse", *(["--short"] if short else []), "HEAD"],
+            check=False,
+            cwd=Path(__file__).parent,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
     except (OSError, subprocess.SubprocessError):
         return None
     return out.stdout.strip() or None if out.returncode == 0 else None
@@ -494,11 +546,16 @@ class EpisodeLog:
             head, rows = json.loads(lines[0]), [json.loads(ln) for ln in lines[1:]]
         except json.JSONDecodeError as err:
             raise ValueError(f"{self.path} is corrupt ({err}); delete it to evaluate from scratch") from None
-        differ = [f"{k} {head.get('plan', {}).get(k)!r} -> {v!r}" for k, v in self.header["plan"].items()
-                  if head.get("plan", {}).get(k) != v]
+        differ = [
+            f"{k} {head.get('plan', {}).get(k)!r} -> {v!r}"
+            for k, v in self.header["plan"].items()
+            if head.get("plan", {}).get(k) != v
+        ]
         if differ:
-            raise ValueError(f"{self.path} holds episodes of another evaluation ({'; '.join(differ)}); "
-                             "use another out folder or delete it")
+            raise ValueError(
+                f"{self.path} holds episodes of another evaluation ({'; '.join(differ)}); "
+                "use another out folder or delete it"
+            )
         return {_key(r): r for r in rows}, head.get("started")
 
     def _start(self) -> None:
@@ -618,5 +675,16 @@ def evaluate(
     return results
 
 
-__all__ = ["CRASHED", "EPISODE_LOG", "EVAL_SEED_BASE", "EnvPool", "EpisodeLog", "episode_record", "evaluate", "git_commit",
-           "make_jobs", "policy_fingerprint", "run_job"]
+__all__ = [
+    "CRASHED",
+    "EPISODE_LOG",
+    "EVAL_SEED_BASE",
+    "EnvPool",
+    "EpisodeLog",
+    "episode_record",
+    "evaluate",
+    "git_commit",
+    "make_jobs",
+    "policy_fingerprint",
+    "run_job",
+]

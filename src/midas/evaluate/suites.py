@@ -8,8 +8,8 @@ of an error, so partial benchmarks still produce a full-shaped table."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 LEVELS = ("L1", "L2", "L3", "L4")
 SUITES = ("all", "icl", "new", "text")
@@ -183,7 +183,17 @@ def plan(
             if wanted is not None and task not in wanted:
                 continue
             if task not in available:
-                cells.append(Cell(group, level, task, numbers[task], mode, "not implemented", f"task {task} is not implemented by the backend yet"))
+                cells.append(
+                    Cell(
+                        group,
+                        level,
+                        task,
+                        numbers[task],
+                        mode,
+                        "not implemented",
+                        f"task {task} is not implemented by the backend yet",
+                    )
+                )
                 continue
             if transform is None:
                 cells.append(Cell(group, level, task, numbers[task], mode, "not implemented", why))

@@ -17,10 +17,26 @@ from midas.policy.collate import Batch, ObservationInputs, PromptInputs, collate
 from midas.policy.config import PRESETS, PolicyConfig, preset
 from midas.policy.prompt_tokenizer import PromptTokenizer
 
-_MODEL_HOMES = {"PolicyRunner": "inference", "load_policy": "inference", "DecodeState": "model", "Policy": "model",
-                "PolicyOutput": "model", "count_parameters": "model"}
-__all__ = ["ActionTokenizer", "Batch", "ObservationInputs", "PromptInputs", "collate", "PRESETS", "PolicyConfig",
-           "preset", "PromptTokenizer", *_MODEL_HOMES]
+_MODEL_HOMES = {
+    "PolicyRunner": "inference",
+    "load_policy": "inference",
+    "DecodeState": "model",
+    "Policy": "model",
+    "PolicyOutput": "model",
+    "count_parameters": "model",
+}
+__all__ = [
+    "ActionTokenizer",
+    "Batch",
+    "ObservationInputs",
+    "PromptInputs",
+    "collate",
+    "PRESETS",
+    "PolicyConfig",
+    "preset",
+    "PromptTokenizer",
+    *_MODEL_HOMES,
+]
 
 
 def __getattr__(name: str) -> Any:

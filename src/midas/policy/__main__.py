@@ -24,8 +24,10 @@ def preset_table() -> list[tuple[str, PolicyConfig, int, int]]:
 def main() -> None:
     print(f"{'preset':>6} {'E':>4} {'L':>3} {'H':>3} {'ViT w/L':>8} {'params w/o LM':>14} {'decoder':>12}")
     for label, cfg, total, decoder in preset_table():
-        print(f"{label:>6} {cfg.embed_dim:>4} {cfg.n_layers:>3} {cfg.n_heads:>3} "
-              f"{cfg.vit_width:>4}/{cfg.vit_layers:<3} {total / 1e6:>13.2f}M {decoder / 1e6:>11.2f}M")
+        print(
+            f"{label:>6} {cfg.embed_dim:>4} {cfg.n_layers:>3} {cfg.n_heads:>3} "
+            f"{cfg.vit_width:>4}/{cfg.vit_layers:<3} {total / 1e6:>13.2f}M {decoder / 1e6:>11.2f}M"
+        )
 
 
 if __name__ == "__main__":

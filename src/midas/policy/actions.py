@@ -11,8 +11,8 @@ numbers stay comparable with VIMA; the error is below one grid step everywhere."
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 import numpy as np
 import torch
@@ -48,8 +48,12 @@ def _rot(key: str, comps: Sequence[int]) -> list[ActionDim]:
     return [ActionDim(key, i, ROTATION_BINS) for i in comps]
 
 
-DIMS_12 = (*_pos("pose0_position"), *_rot("pose0_rotation", range(4)),
-           *_pos("pose1_position"), *_rot("pose1_rotation", range(4)))
+DIMS_12 = (
+    *_pos("pose0_position"),
+    *_rot("pose0_rotation", range(4)),
+    *_pos("pose1_position"),
+    *_rot("pose1_rotation", range(4)),
+)
 DIMS_6 = (*_pos("pose0_position"), *_pos("pose1_position"), *_rot("pose1_rotation", (2, 3)))
 IDENTITY_QUATERNION = np.array([0.0, 0.0, 0.0, 1.0], np.float32)
 
@@ -64,8 +68,9 @@ def canonical_quaternion(q: np.ndarray) -> np.ndarray:
 class ActionTokenizer:
     """Maps action dicts to LongTensor bins (T, D) and bins back to env.step-ready float32 arrays."""
 
-    def __init__(self, low: Sequence[float] = tuple(ACTION_LOW), high: Sequence[float] = tuple(ACTION_HIGH),
-                 action_dims: int = 6) -> None:
+    def __init__(
+        self, low: Sequence[float] = tuple(ACTION_LOW), high: Sequence[float] = tuple(ACTION_HIGH), action_dims: int = 6
+    ) -> None:
         if action_dims not in (6, 12):
             raise ValueError(f"action_dims must be 6 or 12, got {action_dims}")
         # Dataset bounds are 3-D (z up to 0.32); z is never predicted, so keep x and y.
@@ -75,7 +80,7 @@ class ActionTokenizer:
         self.bins: tuple[int, ...] = tuple(d.bins for d in self.dims)
 
     @classmethod
-    def from_meta_info(cls, meta_info: Mapping, action_dims: int = 6) -> "ActionTokenizer":
+    def from_meta_info(cls, meta_info: Mapping, action_dims: int = 6) -> ActionTokenizer:
         bounds = meta_info["action_bounds"]
         return cls(bounds["low"], bounds["high"], action_dims)
 

@@ -8,8 +8,8 @@ one (object, view) crop, which is exactly the interleaved sequence the prompt en
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 import numpy as np
 import torch
@@ -22,8 +22,9 @@ from midas.policy.prompt_tokenizer import PromptTokenizer
 
 def _to(data: object, device: torch.device | str) -> object:
     """A tensor dataclass with every field moved to `device`."""
-    return dataclasses.replace(data, **{f.name: getattr(data, f.name).to(device, non_blocking=True)
-                                        for f in dataclasses.fields(data)})
+    return dataclasses.replace(
+        data, **{f.name: getattr(data, f.name).to(device, non_blocking=True) for f in dataclasses.fields(data)}
+    )
 
 
 @dataclass
@@ -37,7 +38,7 @@ class PromptInputs:
     bboxes: torch.Tensor  # float32 (B, P, 4)
     views: torch.Tensor  # long (B, P): which view each object token comes from
 
-    def to(self, device: torch.device | str) -> "PromptInputs":
+    def to(self, device: torch.device | str) -> PromptInputs:
         return _to(self, device)
 
 
@@ -50,7 +51,7 @@ class ObservationInputs:
     mask: torch.Tensor  # bool (B, T, N, V)
     ee: torch.Tensor  # long (B,): 0 suction, 1 spatula
 
-    def to(self, device: torch.device | str) -> "ObservationInputs":
+    def to(self, device: torch.device | str) -> ObservationInputs:
         return _to(self, device)
 
 
@@ -72,7 +73,7 @@ class Batch:
     actions: torch.Tensor  # long (B, T, D) bins
     step_valid: torch.Tensor  # bool (B, T)
 
-    def to(self, device: torch.device | str) -> "Batch":
+    def to(self, device: torch.device | str) -> Batch:
         return _to(self, device)
 
     @property
@@ -81,16 +82,23 @@ class Batch:
 
     @property
     def prompt(self) -> PromptInputs:
-        return PromptInputs(self.prompt_ids, self.prompt_is_obj, self.prompt_valid, self.prompt_crops,
-                            self.prompt_bboxes, self.prompt_views)
+        return PromptInputs(
+            self.prompt_ids,
+            self.prompt_is_obj,
+            self.prompt_valid,
+            self.prompt_crops,
+            self.prompt_bboxes,
+            self.prompt_views,
+        )
 
     @property
     def observations(self) -> ObservationInputs:
         return ObservationInputs(self.obs_crops, self.obs_bboxes, self.obs_mask, self.ee)
 
 
-def prompt_arrays(prompt: str, assets: Mapping[str, PromptAssetObjects], tokenizer: PromptTokenizer,
-                  max_tokens: int) -> dict[str, np.ndarray]:
+def prompt_arrays(
+    prompt: str, assets: Mapping[str, PromptAssetObjects], tokenizer: PromptTokenizer, max_tokens: int
+) -> dict[str, np.ndarray]:
     """One prompt as flat token rows. A placeholder expands to its valid (object, view) pairs, all front
     tokens before all top tokens (VIMA's order); a scene expands to all of its objects."""
     ids: list[int] = []
@@ -120,17 +128,26 @@ def prompt_arrays(prompt: str, assets: Mapping[str, PromptAssetObjects], tokeniz
                 add(0, objects.crops[i, v], objects.bboxes[i, v], v, True)
     if len(ids) > max_tokens:
         raise ValueError(f"prompt has {len(ids)} tokens, more than max_prompt_tokens={max_tokens}: {prompt!r}")
-    return {"ids": np.array(ids, np.int64), "is_obj": np.array(is_obj, bool), "crops": np.stack(crops),
-            "bboxes": np.stack(bboxes).astype(np.float32), "views": np.array(views, np.int64)}
+    return {
+        "ids": np.array(ids, np.int64),
+        "is_obj": np.array(is_obj, bool),
+        "crops": np.stack(crops),
+        "bboxes": np.stack(bboxes).astype(np.float32),
+        "views": np.array(views, np.int64),
+    }
 
 
 def pad_prompts(rows: Sequence[dict[str, np.ndarray]]) -> PromptInputs:
     """Stack `prompt_arrays` outputs into (B, P, ...) tensors, padding masked out."""
     b, p = len(rows), max(len(r["ids"]) for r in rows)
-    out = PromptInputs(ids=torch.zeros(b, p, dtype=torch.long), is_obj=torch.zeros(b, p, dtype=torch.bool),
-                       valid=torch.zeros(b, p, dtype=torch.bool),
-                       crops=torch.zeros(b, p, 3, CROP_SIZE, CROP_SIZE, dtype=torch.uint8),
-                       bboxes=torch.zeros(b, p, 4), views=torch.zeros(b, p, dtype=torch.long))
+    out = PromptInputs(
+        ids=torch.zeros(b, p, dtype=torch.long),
+        is_obj=torch.zeros(b, p, dtype=torch.bool),
+        valid=torch.zeros(b, p, dtype=torch.bool),
+        crops=torch.zeros(b, p, 3, CROP_SIZE, CROP_SIZE, dtype=torch.uint8),
+        bboxes=torch.zeros(b, p, 4),
+        views=torch.zeros(b, p, dtype=torch.long),
+    )
     for j, r in enumerate(rows):
         n = len(r["ids"])
         out.ids[j, :n] = torch.from_numpy(r["ids"])
@@ -142,8 +159,9 @@ def pad_prompts(rows: Sequence[dict[str, np.ndarray]]) -> PromptInputs:
     return out
 
 
-def pad_objects(crops: Sequence[np.ndarray], bboxes: Sequence[np.ndarray], masks: Sequence[np.ndarray]
-                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def pad_objects(
+    crops: Sequence[np.ndarray], bboxes: Sequence[np.ndarray], masks: Sequence[np.ndarray]
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Per-sample (T_i, N_i, V, ...) object arrays -> (B, T, N, V, ...) tensors, padding masked out."""
     b = len(crops)
     t, n = max(c.shape[0] for c in crops), max(c.shape[1] for c in crops)
@@ -159,23 +177,39 @@ def pad_objects(crops: Sequence[np.ndarray], bboxes: Sequence[np.ndarray], masks
     return out_c, out_b, out_m
 
 
-def collate(samples: Sequence[Sample], action_tokenizer: ActionTokenizer, prompt_tokenizer: PromptTokenizer,
-            max_prompt_tokens: int = 256) -> Batch:
+def collate(
+    samples: Sequence[Sample],
+    action_tokenizer: ActionTokenizer,
+    prompt_tokenizer: PromptTokenizer,
+    max_prompt_tokens: int = 256,
+) -> Batch:
     """The policy sees observations 0..T-1 (the final one follows the last action and has nothing to predict)
     and the T actions as bins. Action bounds are the tokenizer's (VIMA-Bench has one workspace)."""
-    prompt = pad_prompts([prompt_arrays(s.prompt, s.prompt_assets, prompt_tokenizer, max_prompt_tokens)
-                          for s in samples])
+    prompt = pad_prompts(
+        [prompt_arrays(s.prompt, s.prompt_assets, prompt_tokenizer, max_prompt_tokens) for s in samples]
+    )
     steps = [s.n_steps for s in samples]
-    obs_c, obs_b, obs_m = pad_objects([s.obs_crops[:t] for s, t in zip(samples, steps)],
-                                      [s.obs_bboxes[:t] for s, t in zip(samples, steps)],
-                                      [s.obs_mask[:t] for s, t in zip(samples, steps)])
+    obs_c, obs_b, obs_m = pad_objects(
+        [s.obs_crops[:t] for s, t in zip(samples, steps)],
+        [s.obs_bboxes[:t] for s, t in zip(samples, steps)],
+        [s.obs_mask[:t] for s, t in zip(samples, steps)],
+    )
     actions = torch.zeros(len(samples), max(steps), action_tokenizer.n_dims, dtype=torch.long)
     step_valid = torch.zeros(len(samples), max(steps), dtype=torch.bool)
     for j, (s, t) in enumerate(zip(samples, steps)):
         actions[j, :t] = action_tokenizer.encode(s.actions)
         step_valid[j, :t] = True
-    return Batch(prompt_ids=prompt.ids, prompt_is_obj=prompt.is_obj, prompt_valid=prompt.valid,
-                 prompt_crops=prompt.crops, prompt_bboxes=prompt.bboxes, prompt_views=prompt.views,
-                 obs_crops=obs_c, obs_bboxes=obs_b, obs_mask=obs_m,
-                 ee=torch.tensor([int(s.ee) for s in samples], dtype=torch.long),
-                 actions=actions, step_valid=step_valid)
+    return Batch(
+        prompt_ids=prompt.ids,
+        prompt_is_obj=prompt.is_obj,
+        prompt_valid=prompt.valid,
+        prompt_crops=prompt.crops,
+        prompt_bboxes=prompt.bboxes,
+        prompt_views=prompt.views,
+        obs_crops=obs_c,
+        obs_bboxes=obs_b,
+        obs_mask=obs_m,
+        ee=torch.tensor([int(s.ee) for s in samples], dtype=torch.long),
+        actions=actions,
+        step_valid=step_valid,
+    )

@@ -72,15 +72,32 @@ class PolicyConfig:
         _check_choice("lm_freeze", self.lm_freeze, LM_FREEZE)
         _check("action_dims", self.action_dims in (6, 12), "6 or 12", self.action_dims)
         _check("bbox_fourier", self.bbox_fourier >= 0, ">= 0", self.bbox_fourier)
-        for name in ("embed_dim", "n_layers", "n_heads", "vit_width", "vit_layers", "vit_heads", "head_hidden",
-                     "max_prompt_tokens", "max_stream_tokens"):
+        for name in (
+            "embed_dim",
+            "n_layers",
+            "n_heads",
+            "vit_width",
+            "vit_layers",
+            "vit_heads",
+            "head_hidden",
+            "max_prompt_tokens",
+            "max_stream_tokens",
+        ):
             _check(name, getattr(self, name) >= 1, ">= 1", getattr(self, name))
         _check("lm_train_last_k", self.lm_train_last_k >= 0, ">= 0", self.lm_train_last_k)
         _check("dropout", 0 <= self.dropout < 1, "in [0, 1)", self.dropout)
-        _check("embed_dim", self.embed_dim % self.n_heads == 0, f"a multiple of policy.n_heads={self.n_heads}",
-               self.embed_dim)
-        _check("vit_width", self.vit_width % self.vit_heads == 0, f"a multiple of policy.vit_heads={self.vit_heads}",
-               self.vit_width)
+        _check(
+            "embed_dim",
+            self.embed_dim % self.n_heads == 0,
+            f"a multiple of policy.n_heads={self.n_heads}",
+            self.embed_dim,
+        )
+        _check(
+            "vit_width",
+            self.vit_width % self.vit_heads == 0,
+            f"a multiple of policy.vit_heads={self.vit_heads}",
+            self.vit_width,
+        )
         if self.residual_connection is None:
             self.residual_connection = self.variant in RESIDUAL_VARIANTS
         if self.autoregressive_actions is None:
@@ -94,7 +111,7 @@ class PolicyConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "PolicyConfig":
+    def from_dict(cls, data: dict[str, Any]) -> PolicyConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
@@ -105,7 +122,7 @@ class PolicyConfig:
         Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
 
     @classmethod
-    def load(cls, path: str | Path) -> "PolicyConfig":
+    def load(cls, path: str | Path) -> PolicyConfig:
         return cls.from_dict(json.loads(Path(path).read_text()))
 
 
@@ -119,10 +136,18 @@ def _check(name: str, ok: bool, rule: str, value: object) -> None:
         raise ConfigError(f"policy.{name} must be {rule}, got {value!r}")
 
 
-def _preset(embed_dim: int, n_layers: int, n_heads: int, vit_width: int, vit_layers: int, vit_heads: int,
-            head_hidden: int) -> PolicyConfig:
-    return PolicyConfig(embed_dim=embed_dim, n_layers=n_layers, n_heads=n_heads, vit_width=vit_width,
-                        vit_layers=vit_layers, vit_heads=vit_heads, head_hidden=head_hidden)
+def _preset(
+    embed_dim: int, n_layers: int, n_heads: int, vit_width: int, vit_layers: int, vit_heads: int, head_hidden: int
+) -> PolicyConfig:
+    return PolicyConfig(
+        embed_dim=embed_dim,
+        n_layers=n_layers,
+        n_heads=n_heads,
+        vit_width=vit_width,
+        vit_layers=vit_layers,
+        vit_heads=vit_heads,
+        head_hidden=head_hidden,
+    )
 
 
 # Size label = parameters without the prompt LM, for the default variant "midas" with 6 action dims.

@@ -68,8 +68,9 @@ class Attention(nn.Module):
         b, n, d = x.shape
         return x.view(b, n, self.n_heads, d // self.n_heads).transpose(1, 2)
 
-    def forward(self, x: torch.Tensor, source: torch.Tensor, mask: torch.Tensor | None,
-                cache: dict | None) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, source: torch.Tensor, mask: torch.Tensor | None, cache: dict | None
+    ) -> torch.Tensor:
         """x (B, Lq, E) queries; source (B, Lk, E) keys/values input; mask bool (B, 1|Lq, Lk), True = attend,
         or None when every query may see every key (one query after an all-valid sequence)."""
         q = self._heads(self.q(x))
@@ -81,8 +82,13 @@ class Attention(nn.Module):
             k, v = cache["k"], cache["v"]
         else:
             k, v = self._append(self.kv(source), cache)
-        y = F.scaled_dot_product_attention(q, k, v, attn_mask=None if mask is None else mask.unsqueeze(1),
-                                           dropout_p=self.dropout if self.training else 0.0)
+        y = F.scaled_dot_product_attention(
+            q,
+            k,
+            v,
+            attn_mask=None if mask is None else mask.unsqueeze(1),
+            dropout_p=self.dropout if self.training else 0.0,
+        )
         return F.dropout(self.proj(y.transpose(1, 2).flatten(2)), self.dropout, self.training)
 
     def _append(self, kv: torch.Tensor, cache: dict) -> tuple[torch.Tensor, torch.Tensor]:
@@ -127,8 +133,14 @@ class Block(nn.Module):
         self.ln_2 = nn.LayerNorm(dim)
         self.mlp = GEGLU(dim, dropout)
 
-    def forward(self, x: torch.Tensor, mask: torch.Tensor | None, memory: torch.Tensor | None,
-                memory_mask: torch.Tensor | None, cache: dict | None) -> torch.Tensor:
+    def forward(
+        self,
+        x: torch.Tensor,
+        mask: torch.Tensor | None,
+        memory: torch.Tensor | None,
+        memory_mask: torch.Tensor | None,
+        cache: dict | None,
+    ) -> torch.Tensor:
         h = self.ln_1(x)
         if self.cross:
             x = x + self.attn(h, memory, memory_mask, cache)
@@ -143,12 +155,19 @@ class Decoder(nn.Module):
     def __init__(self, config: PolicyConfig) -> None:
         super().__init__()
         e, h, p = config.embed_dim, config.n_heads, config.dropout
-        self.blocks = nn.ModuleList(Block(e, h, p, cross=config.cross_attention and i % 2 == 0)
-                                    for i in range(2 * config.n_layers))
+        self.blocks = nn.ModuleList(
+            Block(e, h, p, cross=config.cross_attention and i % 2 == 0) for i in range(2 * config.n_layers)
+        )
         self.ln_f = nn.LayerNorm(e)
 
-    def forward(self, x: torch.Tensor, mask: torch.Tensor | None, memory: torch.Tensor | None = None,
-                memory_mask: torch.Tensor | None = None, cache: list[dict] | None = None) -> torch.Tensor:
+    def forward(
+        self,
+        x: torch.Tensor,
+        mask: torch.Tensor | None,
+        memory: torch.Tensor | None = None,
+        memory_mask: torch.Tensor | None = None,
+        cache: list[dict] | None = None,
+    ) -> torch.Tensor:
         for i, block in enumerate(self.blocks):
             x = block(x, mask, memory, memory_mask, None if cache is None else cache[i])
         return self.ln_f(x)
@@ -231,8 +250,9 @@ class Policy(nn.Module):
         e = config.embed_dim
         self.dims = DIMS_6 if config.action_dims == 6 else DIMS_12
         self.bins = [d.bins for d in self.dims]
-        self.object_encoder = ObjectEncoder(e, config.vit_width, config.vit_layers, config.vit_heads,
-                                            config.dropout, bbox_fourier=config.bbox_fourier)
+        self.object_encoder = ObjectEncoder(
+            e, config.vit_width, config.vit_layers, config.vit_heads, config.dropout, bbox_fourier=config.bbox_fourier
+        )
         self.prompt_encoder = PromptEncoder(config, pretrained=load_lm)
         # Tool type (suction / spatula), appended to every observation token as VIMA does.
         self.ee_embed = nn.Embedding(2, 2)
@@ -249,7 +269,8 @@ class Policy(nn.Module):
         self.decoder = Decoder(config)
         self.heads = nn.ModuleList(
             nn.Sequential(nn.Linear(e, config.head_hidden), nn.ReLU(), nn.Linear(config.head_hidden, n))
-            for n in self.bins)
+            for n in self.bins
+        )
         self._init_weights()
 
     def _init_weights(self) -> None:
@@ -305,8 +326,9 @@ class Policy(nn.Module):
         if offset is not None:
             pos = pos + offset[:, None]
         if int(pos.max()) >= self.config.max_stream_tokens:
-            raise ValueError(f"sequence needs {int(pos.max()) + 1} positions > max_stream_tokens="
-                             f"{self.config.max_stream_tokens}")
+            raise ValueError(
+                f"sequence needs {int(pos.max()) + 1} positions > max_stream_tokens={self.config.max_stream_tokens}"
+            )
         return pos.clamp(min=0)
 
     def action_logits(self, h: torch.Tensor, dim: int) -> torch.Tensor:
@@ -314,8 +336,9 @@ class Policy(nn.Module):
 
     # ---------------------------------------------------------------------------------- sequence building
 
-    def _context(self, prompt: torch.Tensor, prompt_valid: torch.Tensor
-                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+    def _context(
+        self, prompt: torch.Tensor, prompt_valid: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
         """Where the prompt goes: (sequence prefix, its validity, cross-attention memory, memory mask). The
         encoder-decoder variants read it as memory and start the sequence empty; the others prefix it."""
         if self.config.cross_attention:
@@ -323,8 +346,9 @@ class Policy(nn.Module):
             return empty, prompt_valid[:, :0], self.drop(prompt), prompt_valid[:, None]
         return prompt, prompt_valid, None, None
 
-    def _positioned(self, tokens: torch.Tensor, valid: torch.Tensor, offset: torch.Tensor | None = None
-                    ) -> torch.Tensor:
+    def _positioned(
+        self, tokens: torch.Tensor, valid: torch.Tensor, offset: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """Observation/action tokens with their stream positions added (`offset`: positions already used)."""
         return tokens + self.stream_pos(self.stream_positions(valid, offset))
 
@@ -389,16 +413,26 @@ class Policy(nn.Module):
         tokens = self.embed_prompt(prompt)
         prefix, prefix_valid, memory, memory_mask = self._context(tokens, prompt.valid)
         b = tokens.shape[0]
-        state = DecodeState(memory, memory_mask, cache=[{} for _ in self.decoder.blocks] if use_cache else None,
-                            key_valid=prefix_valid[:, :0], n_stream=prompt.valid.new_zeros(b, dtype=torch.long),
-                            last_hidden=tokens.new_zeros(b, self.config.embed_dim))
+        state = DecodeState(
+            memory,
+            memory_mask,
+            cache=[{} for _ in self.decoder.blocks] if use_cache else None,
+            key_valid=prefix_valid[:, :0],
+            n_stream=prompt.valid.new_zeros(b, dtype=torch.long),
+            last_hidden=tokens.new_zeros(b, self.config.embed_dim),
+        )
         if memory is None:  # the prompt is the sequence's prefix
             self._feed(state, prefix, prefix_valid)
         return state
 
     @torch.inference_mode()
-    def decode_step(self, state: DecodeState, obs: ObservationInputs, temperature: float = 0.0,
-                    generator: torch.Generator | None = None) -> torch.Tensor:
+    def decode_step(
+        self,
+        state: DecodeState,
+        obs: ObservationInputs,
+        temperature: float = 0.0,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
         """Append one observation (T = 1) per episode and decode its action: (B, D) bins.
 
         Autoregressive variants decode dimension by dimension, feeding each chosen bin back before reading the
@@ -412,8 +446,10 @@ class Policy(nn.Module):
         self._feed_stream(state, chunk, valid)
         n_dims = len(self.bins)
         if not self.config.autoregressive_actions:
-            bins = torch.stack([sample_bins(self.action_logits(state.last_hidden, d), temperature, generator)
-                                for d in range(n_dims)], dim=-1)
+            bins = torch.stack(
+                [sample_bins(self.action_logits(state.last_hidden, d), temperature, generator) for d in range(n_dims)],
+                dim=-1,
+            )
             state.pending = self.embed_actions(bins)
             return bins
         chosen = []
@@ -480,15 +516,22 @@ class Policy(nn.Module):
         package/path; with it (default) a reload is bit-identical even if the LM files change."""
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
-        state = {k: v.detach().cpu().clone().contiguous() for k, v in self.state_dict().items()
-                 if include_prompt_lm or not k.startswith(LM_PREFIX)}
-        save_file(state, directory / "model.safetensors",
-                  metadata={"format": "midas-policy", "include_prompt_lm": str(include_prompt_lm)})
+        state = {
+            k: v.detach().cpu().clone().contiguous()
+            for k, v in self.state_dict().items()
+            if include_prompt_lm or not k.startswith(LM_PREFIX)
+        }
+        save_file(
+            state,
+            directory / "model.safetensors",
+            metadata={"format": "midas-policy", "include_prompt_lm": str(include_prompt_lm)},
+        )
         self.config.save(directory / "config.json")
 
     @classmethod
-    def from_pretrained(cls, directory: str | Path, config: PolicyConfig | None = None,
-                        map_location: str = "cpu") -> "Policy":
+    def from_pretrained(
+        cls, directory: str | Path, config: PolicyConfig | None = None, map_location: str = "cpu"
+    ) -> Policy:
         """Load a `save_pretrained` directory. Passing `config` loads the weights into that config instead
         and fails, naming keys and shapes, if they do not fit. Whatever loads a policy (evaluation, `--init`)
         gets the same checks: a missing or unreadable file is DamagedError (exit 3) naming it, and in a training
@@ -516,17 +559,22 @@ class Policy(nn.Module):
         own = self.state_dict()
         missing = [k for k in own if k not in state and not (allow_missing_lm and k.startswith(LM_PREFIX))]
         unexpected = [k for k in state if k not in own]
-        shapes = [f"{k}: checkpoint {tuple(state[k].shape)} vs model {tuple(own[k].shape)}"
-                  for k in state if k in own and state[k].shape != own[k].shape]
+        shapes = [
+            f"{k}: checkpoint {tuple(state[k].shape)} vs model {tuple(own[k].shape)}"
+            for k in state
+            if k in own and state[k].shape != own[k].shape
+        ]
         if missing or unexpected or shapes:
-            raise ValueError("checkpoint does not fit this PolicyConfig:\n"
-                             f"  missing keys: {missing}\n  unexpected keys: {unexpected}\n"
-                             f"  shape mismatches: {shapes}")
+            raise ValueError(
+                "checkpoint does not fit this PolicyConfig:\n"
+                f"  missing keys: {missing}\n  unexpected keys: {unexpected}\n"
+                f"  shape mismatches: {shapes}"
+            )
         self.load_state_dict(state, strict=False)
 
 
 def count_parameters(module: nn.Module, exclude_prompt_lm: bool = True) -> int:
     """Parameter count; by default without the pretrained prompt LM (VIMA's and the paper's practice)."""
-    return sum(p.numel() for name, p in module.named_parameters()
-               if not (exclude_prompt_lm and name.startswith(LM_PREFIX)))
-
+    return sum(
+        p.numel() for name, p in module.named_parameters() if not (exclude_prompt_lm and name.startswith(LM_PREFIX))
+    )

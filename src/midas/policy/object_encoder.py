@@ -42,8 +42,9 @@ class CropViT(nn.Module):
         self.cls = nn.Parameter(torch.zeros(1, 1, width))
         self.pos = nn.Parameter(torch.randn(1, n_patches + 1, width) * 0.02)
         self.ln_pre = nn.LayerNorm(width)
-        layer = nn.TransformerEncoderLayer(width, heads, 4 * width, dropout, activation="gelu",
-                                           batch_first=True, norm_first=True)
+        layer = nn.TransformerEncoderLayer(
+            width, heads, 4 * width, dropout, activation="gelu", batch_first=True, norm_first=True
+        )
         self.encoder = nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
         self.ln_post = nn.LayerNorm(width)
 
@@ -65,22 +66,34 @@ class ObjectEncoder(nn.Module):
     """(crop, bbox, view) -> object token of width `embed_dim`. ViT shared across views; the bbox MLP and the
     fusion MLP are per view (as VIMA), since the same pixel box means different places in front and top."""
 
-    def __init__(self, embed_dim: int, vit_width: int, vit_layers: int, vit_heads: int, dropout: float,
-                 n_views: int = len(VIEWS), bbox_fourier: int = 0) -> None:
+    def __init__(
+        self,
+        embed_dim: int,
+        vit_width: int,
+        vit_layers: int,
+        vit_heads: int,
+        dropout: float,
+        n_views: int = len(VIEWS),
+        bbox_fourier: int = 0,
+    ) -> None:
         super().__init__()
         self.vit = CropViT(vit_width, vit_layers, vit_heads, dropout)
         self.register_buffer("bbox_scale", torch.tensor(BBOX_SCALE), persistent=False)
         self.bbox_mlp = nn.ModuleList(
-            nn.Sequential(nn.Linear(4, vit_width), nn.ReLU(), nn.Linear(vit_width, vit_width))
-            for _ in range(n_views))
+            nn.Sequential(nn.Linear(4, vit_width), nn.ReLU(), nn.Linear(vit_width, vit_width)) for _ in range(n_views)
+        )
         self.fusion = nn.ModuleList(
             nn.Sequential(nn.Linear(2 * vit_width, vit_width), nn.ReLU(), nn.Linear(vit_width, embed_dim))
-            for _ in range(n_views))
+            for _ in range(n_views)
+        )
         self.embed_dim = embed_dim
         # Octaves 1, 2, 4, ... of pi * box; the raw box is kept too. Empty when bbox_fourier == 0 (VIMA's design).
         self.register_buffer("freqs", (2.0 ** torch.arange(bbox_fourier)) * torch.pi, persistent=False)
-        self.position = nn.ModuleList(nn.Linear(4 + 8 * bbox_fourier, embed_dim) for _ in range(n_views)) \
-            if bbox_fourier > 0 else None
+        self.position = (
+            nn.ModuleList(nn.Linear(4 + 8 * bbox_fourier, embed_dim) for _ in range(n_views))
+            if bbox_fourier > 0
+            else None
+        )
 
     def forward(self, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor) -> torch.Tensor:
         """crops uint8 (M, 3, 32, 32), bboxes (M, 4) pixels, views long (M,) -> (M, embed_dim)."""
@@ -106,8 +119,9 @@ class ObjectEncoder(nn.Module):
             return self.position[view](torch.cat([where, z.sin().flatten(-2), z.cos().flatten(-2)], -1))
 
 
-def encode_valid(encoder: ObjectEncoder, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor,
-                 valid: torch.Tensor) -> torch.Tensor:
+def encode_valid(
+    encoder: ObjectEncoder, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor, valid: torch.Tensor
+) -> torch.Tensor:
     """Encode the entries of an arbitrary layout (*S, 3, 32, 32) where `valid` (*S) is True; zeros elsewhere.
     Flattens once and runs the encoder a single time over just the valid entries."""
     shape = valid.shape

@@ -60,20 +60,21 @@ class PromptEncoder(nn.Module):
         if config.lm_freeze == "last_k":
             encoder = self.lm.encoder
             layers = encoder.layer if hasattr(encoder, "layer") else encoder.block
-            for layer in layers[len(layers) - config.lm_train_last_k:]:
+            for layer in layers[len(layers) - config.lm_train_last_k :]:
                 layer.requires_grad_(True)
             if hasattr(encoder, "final_layer_norm"):  # T5's last norm belongs to the trained top
                 encoder.final_layer_norm.requires_grad_(True)
 
-    def train(self, mode: bool = True) -> "PromptEncoder":
+    def train(self, mode: bool = True) -> PromptEncoder:
         """A fully frozen LM stays in eval mode: its dropout would only add noise to fixed features."""
         super().train(mode)
         if self.freeze == "frozen":
             self.lm.eval()
         return self
 
-    def forward(self, word_ids: torch.Tensor, obj_tokens: torch.Tensor, is_obj: torch.Tensor,
-                valid: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, word_ids: torch.Tensor, obj_tokens: torch.Tensor, is_obj: torch.Tensor, valid: torch.Tensor
+    ) -> torch.Tensor:
         """word_ids long (B, P), obj_tokens (B, P, E) (ignored where not is_obj), is_obj/valid bool (B, P)
         -> (B, P, E). Gradients flow through a frozen LM into the object tokens."""
         words = self.lm.get_input_embeddings()(word_ids)

@@ -49,7 +49,7 @@ class PromptTokenizer:
         self._cache: dict[str, list[int]] = {}
 
     @classmethod
-    def from_config(cls, config: PolicyConfig) -> "PromptTokenizer":
+    def from_config(cls, config: PolicyConfig) -> PromptTokenizer:
         return cls(lm_path(config))
 
     def _text(self, piece: str) -> list[int]:
@@ -62,7 +62,7 @@ class PromptTokenizer:
         out: list[Segment] = list(self.prefix)
         pos = 0
         for match in PLACEHOLDER.finditer(prompt):
-            out.extend(self._text(prompt[pos:match.start()]))
+            out.extend(self._text(prompt[pos : match.start()]))
             out.append(match.group(1))
             pos = match.end()
         out.extend(self._text(prompt[pos:]))

@@ -36,8 +36,9 @@ def _objects(rng: np.random.Generator, n: int, lead: tuple[int, ...] = ()) -> tu
     return crops, bboxes, mask
 
 
-def synthetic_sample(rng: np.random.Generator, n_steps: int | None = None, n_objects: int | None = None,
-                     prompt: str = PROMPT) -> Sample:
+def synthetic_sample(
+    rng: np.random.Generator, n_steps: int | None = None, n_objects: int | None = None, prompt: str = PROMPT
+) -> Sample:
     t = int(n_steps if n_steps is not None else rng.integers(1, 4))
     n = int(n_objects if n_objects is not None else rng.integers(2, 5))
     obs_crops, obs_bboxes, obs_mask = _objects(rng, n, (t + 1,))
@@ -51,8 +52,16 @@ def synthetic_sample(rng: np.random.Generator, n_steps: int | None = None, n_obj
         "pose1_position": np.stack([rng.uniform(0.25, 0.75, t), rng.uniform(-0.5, 0.5, t)], -1).astype(np.float32),
         "pose1_rotation": _yaw_quaternions(rng, t),
     }
-    return Sample(task="synthetic", prompt=prompt, prompt_assets=assets, obs_crops=obs_crops,
-                  obs_bboxes=obs_bboxes, obs_mask=obs_mask, ee=int(rng.integers(0, 2)), actions=actions)
+    return Sample(
+        task="synthetic",
+        prompt=prompt,
+        prompt_assets=assets,
+        obs_crops=obs_crops,
+        obs_bboxes=obs_bboxes,
+        obs_mask=obs_mask,
+        ee=int(rng.integers(0, 2)),
+        actions=actions,
+    )
 
 
 def _draw(rng: np.random.Generator, ids: list[int], background: int) -> tuple[dict, dict]:
@@ -64,7 +73,7 @@ def _draw(rng: np.random.Generator, ids: list[int], background: int) -> tuple[di
         seg = np.full((h, w), background, np.uint8)
         for oid in ids:
             y, x = int(rng.integers(0, h - 12)), int(rng.integers(0, w - 12))
-            seg[y:y + int(rng.integers(3, 12)), x:x + int(rng.integers(3, 12))] = oid
+            seg[y : y + int(rng.integers(3, 12)), x : x + int(rng.integers(3, 12))] = oid
         segm[view] = seg
     return rgb, segm
 
@@ -97,6 +106,7 @@ class SyntheticEpisode:
 
 def tiny_config(**overrides: Any) -> PolicyConfig:
     """A policy small enough for unit tests on two CPU cores (the prompt LM is still the real MiniLM)."""
-    base = dict(embed_dim=32, n_layers=1, n_heads=2, vit_width=16, vit_layers=1, vit_heads=2, head_hidden=32,
-                dropout=0.0)
+    base = dict(
+        embed_dim=32, n_layers=1, n_heads=2, vit_width=16, vit_layers=1, vit_heads=2, head_hidden=32, dropout=0.0
+    )
     return PolicyConfig(**{**base, **overrides})

@@ -12,7 +12,7 @@ batches, and every rank takes its own micro-batch of the same global batch (rank
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from torch.utils.data import DistributedSampler
@@ -20,19 +20,26 @@ from torch.utils.data import DistributedSampler
 BATCH_GROUPINGS = ("task", "none")
 
 
-def epoch_batches(keys: Sequence[str], micro: int, world_size: int, rank: int, seed: int, epoch: int,
-                  grouping: str) -> list[list[int]]:
+def epoch_batches(
+    keys: Sequence[str], micro: int, world_size: int, rank: int, seed: int, epoch: int, grouping: str
+) -> list[list[int]]:
     """Micro-batches of dataset indices for `rank` in `epoch`. `keys[i]` is the group of index i (its task).
 
     "none": DistributedSampler's shuffled order cut into consecutive micro-batches (every batch mixes tasks).
     "task": each task's indices shuffled and cut into global batches (world_size * micro), the remainder of each
     task dropped, the global batches shuffled together; each rank reads its slice of every global batch."""
     if grouping == "none":
-        sampler = DistributedSampler(range(len(keys)), num_replicas=world_size, rank=rank, shuffle=True,  # type: ignore[arg-type]
-                                     seed=seed, drop_last=True)
+        sampler = DistributedSampler(
+            range(len(keys)),
+            num_replicas=world_size,
+            rank=rank,
+            shuffle=True,  # type: ignore[arg-type]
+            seed=seed,
+            drop_last=True,
+        )
         sampler.set_epoch(epoch)
         idx = list(sampler)
-        return [idx[k:k + micro] for k in range(0, len(idx) - micro + 1, micro)]
+        return [idx[k : k + micro] for k in range(0, len(idx) - micro + 1, micro)]
     if grouping != "task":
         raise ValueError(f"batch grouping must be one of {BATCH_GROUPINGS}, got {grouping!r}")
     # Seeded by the pair, not seed + epoch: the trainer passes seed = config.seed + stage id, and a sum would give
@@ -46,6 +53,6 @@ def epoch_batches(keys: Sequence[str], micro: int, world_size: int, rank: int, s
     for k in sorted(by_key):
         members = by_key[k]
         order = [members[j] for j in rng.permutation(len(members)).tolist()]
-        global_batches += [order[s:s + size] for s in range(0, len(order) - size + 1, size)]
+        global_batches += [order[s : s + size] for s in range(0, len(order) - size + 1, size)]
     shuffled = [global_batches[j] for j in rng.permutation(len(global_batches)).tolist()]
-    return [b[rank * micro:(rank + 1) * micro] for b in shuffled]
+    return [b[rank * micro : (rank + 1) * micro] for b in shuffled]

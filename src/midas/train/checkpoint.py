@@ -25,9 +25,10 @@ import os
 import random
 import re
 import shutil
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 import torch
@@ -72,8 +73,10 @@ def step_dir(stage_dir: Path, step: int) -> Path:
 def _rng_state() -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
     version, state, gauss = random.getstate()
     np_state = np.random.get_state()
-    meta = {"python": [version, list(state), gauss],
-            "numpy": [np_state[0], np_state[1].tolist(), int(np_state[2]), int(np_state[3]), float(np_state[4])]}
+    meta = {
+        "python": [version, list(state), gauss],
+        "numpy": [np_state[0], np_state[1].tolist(), int(np_state[2]), int(np_state[3]), float(np_state[4])],
+    }
     tensors = {"rng.torch": torch.get_rng_state()}
     if torch.cuda.is_available():
         for i, s in enumerate(torch.cuda.get_rng_state_all()):
@@ -117,8 +120,14 @@ def _load_optimizer_state(opt: torch.optim.Optimizer, meta: dict[str, Any], tens
     opt.load_state_dict({"state": state, "param_groups": groups})
 
 
-def save_checkpoint(path: Path, policy: Policy, config: TrainConfig, optimizer: torch.optim.Optimizer,
-                    scheduler: torch.optim.lr_scheduler.LRScheduler, progress: Progress) -> Path:
+def save_checkpoint(
+    path: Path,
+    policy: Policy,
+    config: TrainConfig,
+    optimizer: torch.optim.Optimizer,
+    scheduler: torch.optim.lr_scheduler.LRScheduler,
+    progress: Progress,
+) -> Path:
     """Write atomically (temp dir + rename), trainer_state.json last with the checksums. A failed save (a full
     disk) removes its temp dir, so the space comes back and no half-written folder stays behind. A frozen
     prompt LM is not stored: it reloads from its package."""
@@ -134,8 +143,13 @@ def save_checkpoint(path: Path, policy: Policy, config: TrainConfig, optimizer: 
             save_file({**opt_tensors, **rng_tensors}, tmp / STATE_TENSORS)
             sched = {k: v for k, v in scheduler.state_dict().items() if k != "lr_lambdas"}
             sums = {f.relative_to(tmp).as_posix(): sha256_file(f) for f in sorted(tmp.rglob("*")) if f.is_file()}
-            state = {"progress": asdict(progress), "optimizer": opt_meta, "scheduler": sched, "rng": rng_meta,
-                     SHA256: sums}
+            state = {
+                "progress": asdict(progress),
+                "optimizer": opt_meta,
+                "scheduler": sched,
+                "rng": rng_meta,
+                SHA256: sums,
+            }
             sums[STATE_JSON] = _state_digest(state)
             (tmp / STATE_JSON).write_text(json.dumps(state, indent=1) + "\n")
     except BaseException:
@@ -238,12 +252,20 @@ def check_config(path: Path, config: TrainConfig) -> None:
     saved = _read_json(path, CONFIG_JSON)
     diff = config_diff(saved, config.to_dict(), ignore=RESUME_MAY_CHANGE)
     if diff:
-        raise ConfigError(f"checkpoint {path} was made with a different config; differing fields:\n  "
-                          + "\n  ".join(diff) + "\n(use another `out` directory, or the original config)")
+        raise ConfigError(
+            f"checkpoint {path} was made with a different config; differing fields:\n  "
+            + "\n  ".join(diff)
+            + "\n(use another `out` directory, or the original config)"
+        )
 
 
-def load_checkpoint(path: Path, policy: Policy, optimizer: torch.optim.Optimizer,
-                    scheduler: torch.optim.lr_scheduler.LRScheduler, restore_rng: bool = True) -> Progress:
+def load_checkpoint(
+    path: Path,
+    policy: Policy,
+    optimizer: torch.optim.Optimizer,
+    scheduler: torch.optim.lr_scheduler.LRScheduler,
+    restore_rng: bool = True,
+) -> Progress:
     """Verify, then restore weights, optimizer, scheduler and (optionally) RNG states into existing objects."""
     state = verify_checkpoint(path)
     policy.load_weights(load_file(path / "model.safetensors"), allow_missing_lm=True)
@@ -288,8 +310,11 @@ def resume_point(stage_dir: Path) -> tuple[Path | None, list[CheckpointError]]:
             continue
         return path, damaged
     if damaged:
-        raise CheckpointError(f"no usable checkpoint in {stage_dir}: " + "; ".join(map(str, damaged))
-                              + f"; move {stage_dir} away to train this stage again from its start")
+        raise CheckpointError(
+            f"no usable checkpoint in {stage_dir}: "
+            + "; ".join(map(str, damaged))
+            + f"; move {stage_dir} away to train this stage again from its start"
+        )
     return None, []
 
 

@@ -15,9 +15,10 @@ import dataclasses
 import json
 import types
 import typing
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Collection, Sequence
+from typing import Any
 
 import yaml
 
@@ -161,14 +162,22 @@ class TrainConfig:
         if not (p.enabled or f.enabled):
             raise ConfigError("pretrain.enabled and finetune.enabled are both false: nothing to train")
         if p.enabled and f.enabled and f.init is not None:
-            raise ConfigError("finetune.init is used only when pretraining is off (pretrain.enabled=false, as in "
-                              "`midas finetune --init`); with it on, fine-tuning starts from the pretrained policy")
+            raise ConfigError(
+                "finetune.init is used only when pretraining is off (pretrain.enabled=false, as in "
+                "`midas finetune --init`); with it on, fine-tuning starts from the pretrained policy"
+            )
         if d.tasks is not None and not d.tasks:
             raise ConfigError("data.tasks is an empty list; leave it out (null) to train on every task")
-        at_least_one = [("threads", self.threads), ("optim.batch_size", o.batch_size),
-                        ("optim.grad_accum", o.grad_accum), ("log.log_every", log.log_every),
-                        ("log.eval_every", log.eval_every), ("log.val_batches", log.val_batches),
-                        ("log.checkpoint_every", log.checkpoint_every), ("log.keep_last", log.keep_last)]
+        at_least_one = [
+            ("threads", self.threads),
+            ("optim.batch_size", o.batch_size),
+            ("optim.grad_accum", o.grad_accum),
+            ("log.log_every", log.log_every),
+            ("log.eval_every", log.eval_every),
+            ("log.val_batches", log.val_batches),
+            ("log.checkpoint_every", log.checkpoint_every),
+            ("log.keep_last", log.keep_last),
+        ]
         at_least_one += [("pretrain.steps", p.steps)] if p.enabled else []
         at_least_one += [("pretrain.two_step_steps", p.two_step_steps)] if p.enabled and p.two_step else []
         at_least_one += [("finetune.steps", f.steps)] if f.enabled else []
@@ -185,10 +194,12 @@ class TrainConfig:
         # Fractions of a whole: 1 would leave no training data / no decay after the warm-up.
         for key, value in (("data.val_fraction", d.val_fraction), ("optim.warmup_fraction", o.warmup_fraction)):
             _check(key, value, 0 <= value < 1, "in [0, 1)")
-        for key, value in (("pretrain.modified_ft_prob", p.modified_ft_prob),
-                           ("finetune.modified_ft_prob", f.modified_ft_prob),
-                           ("pretrain.grayscale_prob", p.grayscale_prob),
-                           ("pretrain.color_jitter", p.color_jitter)):  # > 1 would invert colours
+        for key, value in (
+            ("pretrain.modified_ft_prob", p.modified_ft_prob),
+            ("finetune.modified_ft_prob", f.modified_ft_prob),
+            ("pretrain.grayscale_prob", p.grayscale_prob),
+            ("pretrain.color_jitter", p.color_jitter),
+        ):  # > 1 would invert colours
             _check(key, value, 0 <= value <= 1, "in [0, 1]")
         _check("pretrain.bbox_shift_px", p.bbox_shift_px, p.bbox_shift_px >= 0, ">= 0")
         if o.batch_size % o.grad_accum:
@@ -198,19 +209,20 @@ class TrainConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
         return _build(cls, data, "")
 
     def save(self, path: str | Path) -> None:
         Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
 
     @classmethod
-    def load(cls, path: str | Path, overrides: Sequence[str] = ()) -> "TrainConfig":
+    def load(cls, path: str | Path, overrides: Sequence[str] = ()) -> TrainConfig:
         """A YAML or JSON file (by content: JSON is YAML), then `key.sub=value` overrides."""
         path = Path(path)
         if not path.is_file():
-            raise FileNotFoundError(f"config file {path} does not exist" if not path.exists() else
-                                    f"config file {path} is not a file")
+            raise FileNotFoundError(
+                f"config file {path} does not exist" if not path.exists() else f"config file {path} is not a file"
+            )
         try:
             data = yaml.safe_load(path.read_text()) or {}
         except UnicodeDecodeError as err:
@@ -295,8 +307,10 @@ def _build(cls: type, data: Any, where: str) -> Any:
     names = [f.name for f in dataclasses.fields(cls)]
     unknown = sorted(set(data) - set(names))
     if unknown:
-        raise ConfigError(f"unknown key(s) {[f'{where}{k}' for k in unknown]}; valid keys"
-                         f"{' of ' + where.rstrip('.') if where else ''}: {names}")
+        raise ConfigError(
+            f"unknown key(s) {[f'{where}{k}' for k in unknown]}; valid keys"
+            f"{' of ' + where.rstrip('.') if where else ''}: {names}"
+        )
     kwargs = {}
     for name, value in data.items():
         tp, key = hints[name], f"{where}{name}"

@@ -21,9 +21,10 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -73,7 +74,7 @@ class StopRequest:
         self.signum: int | None = None
         self._previous: dict[int, Any] = {}
 
-    def __enter__(self) -> "StopRequest":
+    def __enter__(self) -> StopRequest:
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGTERM, signal.SIGINT):
                 self._previous[sig] = signal.signal(sig, self._handle)
@@ -94,9 +95,14 @@ def plan_stages(config: TrainConfig) -> list[Stage]:
     stages: list[Stage] = []
     p = config.pretrain
     if p.enabled:
-        t = SampleTransform(rewrite_inverse_dynamics=p.objective != "imitation", modified_ft_prob=p.modified_ft_prob,
-                            augment=p.augment, color_jitter=p.color_jitter, grayscale_prob=p.grayscale_prob,
-                            bbox_shift_px=p.bbox_shift_px)
+        t = SampleTransform(
+            rewrite_inverse_dynamics=p.objective != "imitation",
+            modified_ft_prob=p.modified_ft_prob,
+            augment=p.augment,
+            color_jitter=p.color_jitter,
+            grayscale_prob=p.grayscale_prob,
+            bbox_shift_px=p.bbox_shift_px,
+        )
         attn = "masked" if p.objective == "masked" else "causal"
         stages.append(Stage("pretrain", p.steps, attn, t))
         if p.two_step:
@@ -172,8 +178,7 @@ def check_dataset(config: TrainConfig) -> list[str]:
     root = config.data.path
     if not os.path.isdir(root):
         raise DatasetError(f"dataset folder {root} does not exist (generate one with `midas data generate`)")
-    errors = [str(p) for p in validate_dataset(root, checksums=config.data.validate_checksums)
-              if p.severity == "error"]
+    errors = [str(p) for p in validate_dataset(root, checksums=config.data.validate_checksums) if p.severity == "error"]
     if errors:
         raise DatasetError(f"dataset {root} is not usable:\n  " + "\n  ".join(errors[:20]))
     counts = read_manifest(root).counts
@@ -211,11 +216,15 @@ class Logger:
             try:
                 import wandb
             except ImportError:
-                print("midas train: log.wandb=true but wandb is not installed (pip install wandb); "
-                      "logging to TensorBoard and metrics.jsonl only", file=sys.stderr)
+                print(
+                    "midas train: log.wandb=true but wandb is not installed (pip install wandb); "
+                    "logging to TensorBoard and metrics.jsonl only",
+                    file=sys.stderr,
+                )
             else:
-                self.wandb = wandb.init(project=config.log.wandb_project, mode=config.log.wandb_mode,
-                                        dir=str(out), config=config.to_dict())
+                self.wandb = wandb.init(
+                    project=config.log.wandb_project, mode=config.log.wandb_mode, dir=str(out), config=config.to_dict()
+                )
 
     def truncate(self, keep: set[str], stage: str, step: int) -> None:
         """After a resume: drop records written after the checkpoint (the run is about to redo them), and lines
@@ -231,8 +240,11 @@ class Logger:
             elif record["stage"] in keep or (record["stage"] == stage and record["step"] <= step):
                 kept.append(line)
         if torn:
-            print(f"midas train: {self.path}: dropped line(s) {', '.join(map(str, torn))}, not a complete record "
-                  "(a write cut short)", file=sys.stderr)
+            print(
+                f"midas train: {self.path}: dropped line(s) {', '.join(map(str, torn))}, not a complete record "
+                "(a write cut short)",
+                file=sys.stderr,
+            )
         tmp = self.path.with_name(self.path.name + ".tmp")
         try:
             with ckpt.writing(tmp):
@@ -302,23 +314,35 @@ class Trainer:
         o = self.config.optim
         per = o.batch_size // (o.grad_accum * self.dist.world_size)
         if per < 1 or per * o.grad_accum * self.dist.world_size != o.batch_size:
-            raise ConfigError(f"optim.batch_size={o.batch_size} does not split into grad_accum={o.grad_accum} x "
-                              f"world_size={self.dist.world_size} equal micro-batches")
+            raise ConfigError(
+                f"optim.batch_size={o.batch_size} does not split into grad_accum={o.grad_accum} x "
+                f"world_size={self.dist.world_size} equal micro-batches"
+            )
         return per
 
     def _batches(self, ds: StageDataset, seed: int, epoch: int, skip: int, micro: int) -> list[list[int]]:
-        batches = epoch_batches(ds.tasks, micro, self.dist.world_size, self.dist.rank, seed, epoch,
-                                self.config.data.batch_grouping)
+        batches = epoch_batches(
+            ds.tasks, micro, self.dist.world_size, self.dist.rank, seed, epoch, self.config.data.batch_grouping
+        )
         if not batches:
-            raise ConfigError(f"{len(ds)} training trajectories cannot fill one micro-batch of {micro} per rank "
-                              f"({self.dist.world_size} ranks); lower optim.batch_size")
+            raise ConfigError(
+                f"{len(ds)} training trajectories cannot fill one micro-batch of {micro} per rank "
+                f"({self.dist.world_size} ranks); lower optim.batch_size"
+            )
         return batches[skip:]
 
     def _loader(self, ds: Dataset, batches: list[list[int]], collator: Collator) -> DataLoader:
         w = self.config.data.workers
-        return DataLoader(ds, batch_sampler=batches, collate_fn=collator, num_workers=w,
-                          generator=torch.Generator(), persistent_workers=False, pin_memory=self.dist.device.type == "cuda",
-                          prefetch_factor=4 if w > 0 else None)
+        return DataLoader(
+            ds,
+            batch_sampler=batches,
+            collate_fn=collator,
+            num_workers=w,
+            generator=torch.Generator(),
+            persistent_workers=False,
+            pin_memory=self.dist.device.type == "cuda",
+            prefetch_factor=4 if w > 0 else None,
+        )
 
     def _build_policy(self, stage: Stage, previous: Path | None, stage_index: int) -> Policy:
         torch.manual_seed(self.config.seed + 1000 * stage_index)
@@ -342,8 +366,11 @@ class Trainer:
         stages = plan_stages(config)
         with contextlib.ExitStack() as held:
             if self.dist.is_main:  # two runs writing one folder would interleave their checkpoints and metrics
-                held.enter_context(FolderLock(out / LOCK_NAME, "another training run",
-                                              "wait for it to finish, or choose another `out`"))
+                held.enter_context(
+                    FolderLock(
+                        out / LOCK_NAME, "another training run", "wait for it to finish, or choose another `out`"
+                    )
+                )
             starts = self._resume_points(stages)
             if self.dist.is_main:
                 with ckpt.writing(out / "train_config.json"):
@@ -354,20 +381,25 @@ class Trainer:
             held.callback(logger.close)
             o = config.optim
             if self.dist.is_main:
-                print(f"midas train: {len(tasks)} tasks, effective batch {o.batch_size} = {self._micro_batch()} "
-                      f"per micro-batch x {o.grad_accum} accumulation x {self.dist.world_size} ranks, "
-                      f"device {self.dist.device}, {describe(config.precision, self.precision, self.dist.device)}",
-                      file=sys.stderr)
+                print(
+                    f"midas train: {len(tasks)} tasks, effective batch {o.batch_size} = {self._micro_batch()} "
+                    f"per micro-batch x {o.grad_accum} accumulation x {self.dist.world_size} ranks, "
+                    f"device {self.dist.device}, {describe(config.precision, self.precision, self.dist.device)}",
+                    file=sys.stderr,
+                )
             held.enter_context(self.stop)
             previous: Path | None = None
             for i, stage in enumerate(stages):
                 try:
-                    previous = self._run_stage(stage, i, previous, starts.get(stage.name), tasks, logger,
-                                               [s.name for s in stages[:i]])
+                    previous = self._run_stage(
+                        stage, i, previous, starts.get(stage.name), tasks, logger, [s.name for s in stages[:i]]
+                    )
                 except torch.cuda.OutOfMemoryError as err:
-                    raise EnvironmentFault(f"out of GPU memory in {stage.name} with micro-batches of "
-                                           f"{self._micro_batch()}: raise optim.grad_accum (the same recipe in "
-                                           "smaller micro-batches) or lower optim.batch_size") from err
+                    raise EnvironmentFault(
+                        f"out of GPU memory in {stage.name} with micro-batches of "
+                        f"{self._micro_batch()}: raise optim.grad_accum (the same recipe in "
+                        "smaller micro-batches) or lower optim.batch_size"
+                    ) from err
         assert previous is not None
         return previous
 
@@ -378,8 +410,10 @@ class Trainer:
         if not self.resume:
             existing = [p for s in stages for p in ckpt.checkpoints(self.out / s.name)]
             if existing:
-                raise ConfigError(f"{self.out} already holds checkpoints ({existing[0]}); pass --resume to continue "
-                                  "that run or choose another `out`")
+                raise ConfigError(
+                    f"{self.out} already holds checkpoints ({existing[0]}); pass --resume to continue "
+                    "that run or choose another `out`"
+                )
             return {}
         points = {}
         for s in stages:
@@ -391,12 +425,21 @@ class Trainer:
             ckpt.check_config(path, self.config)
             points[s.name] = path
         if not points and self.dist.is_main:
-            print(f"midas train: --resume: no checkpoint in {self.out} yet, starting from the beginning",
-                  file=sys.stderr)
+            print(
+                f"midas train: --resume: no checkpoint in {self.out} yet, starting from the beginning", file=sys.stderr
+            )
         return points
 
-    def _run_stage(self, stage: Stage, index: int, previous: Path | None, resume_from: Path | None,
-                   tasks: list[str], logger: Logger, earlier: list[str]) -> Path:
+    def _run_stage(
+        self,
+        stage: Stage,
+        index: int,
+        previous: Path | None,
+        resume_from: Path | None,
+        tasks: list[str],
+        logger: Logger,
+        earlier: list[str],
+    ) -> Path:
         config, dist = self.config, self.dist
         stage_dir = self.out / stage.name
         if resume_from is not None and ckpt.read_progress(resume_from).done:
@@ -406,10 +449,12 @@ class Trainer:
 
         policy = self._build_policy(stage, previous, index).to(dist.device)
         params = [p for p in policy.parameters() if p.requires_grad]
-        opt = torch.optim.AdamW(params, lr=config.optim.lr, betas=config.optim.betas,
-                                weight_decay=config.optim.weight_decay)
+        opt = torch.optim.AdamW(
+            params, lr=config.optim.lr, betas=config.optim.betas, weight_decay=config.optim.weight_decay
+        )
         sched = torch.optim.lr_scheduler.LambdaLR(
-            opt, lr_lambda(stage.steps, config.optim.warmup_fraction, config.optim.lr, config.optim.min_lr))
+            opt, lr_lambda(stage.steps, config.optim.warmup_fraction, config.optim.lr, config.optim.min_lr)
+        )
         progress = ckpt.Progress(stage.name)
         if resume_from is not None:
             progress = ckpt.load_checkpoint(resume_from, policy, opt, sched)
@@ -419,8 +464,11 @@ class Trainer:
         model: torch.nn.Module = policy
         if dist.enabled:
             # find_unused_parameters: the masked objective skips the prompt encoder, causal skips mask_token.
-            model = DistributedDataParallel(policy, device_ids=[dist.device.index] if dist.device.type == "cuda"
-                                            else None, find_unused_parameters=True)
+            model = DistributedDataParallel(
+                policy,
+                device_ids=[dist.device.index] if dist.device.type == "cuda" else None,
+                find_unused_parameters=True,
+            )
 
         base_train, base_val = self._loaders_base(tasks)
         sid = STAGE_IDS[stage.name]
@@ -434,12 +482,18 @@ class Trainer:
 
         def batches_from(epoch: int, skip: int) -> Iterator[Batch]:
             train_ds.epoch = epoch
-            return iter(self._loader(train_ds, self._batches(train_ds, config.seed + sid, epoch, skip, micro),
-                                     collator))
+            return iter(
+                self._loader(train_ds, self._batches(train_ds, config.seed + sid, epoch, skip, micro), collator)
+            )
 
         it = batches_from(progress.epoch, progress.batch_in_epoch)
-        bar = tqdm(total=stage.steps, initial=progress.step, desc=stage.name, disable=not (dist.is_main and
-                   config.log.progress), dynamic_ncols=True)
+        bar = tqdm(
+            total=stage.steps,
+            initial=progress.step,
+            desc=stage.name,
+            disable=not (dist.is_main and config.log.progress),
+            dynamic_ncols=True,
+        )
         model.train()
         wait_s, t_log, n_log = 0.0, time.perf_counter(), 0
         while progress.step < stage.steps:
@@ -456,7 +510,7 @@ class Trainer:
                 wait_s += time.perf_counter() - t0
                 progress.batch_in_epoch += 1
                 sync = micro_i == accum - 1 or not dist.enabled
-                with (contextlib.nullcontext() if sync else model.no_sync()), autocast(self.precision, dist.device):
+                with contextlib.nullcontext() if sync else model.no_sync(), autocast(self.precision, dist.device):
                     loss = model(batch, attention=stage.attention).loss / accum
                 loss.backward()
                 total += loss.detach()
@@ -473,8 +527,17 @@ class Trainer:
                 mean_loss = float(distributed.all_reduce_mean(total, dist))
                 dt = time.perf_counter() - t_log
                 rate = n_log * samples_per_step / dt if dt > 0 else 0.0
-                logger.log(stage.name, step, {"loss": mean_loss, "lr": lr, "grad_norm": float(grad_norm),
-                                              "samples_per_s": rate, "data_wait_frac": wait_s / dt if dt else 0.0})
+                logger.log(
+                    stage.name,
+                    step,
+                    {
+                        "loss": mean_loss,
+                        "lr": lr,
+                        "grad_norm": float(grad_norm),
+                        "samples_per_s": rate,
+                        "data_wait_frac": wait_s / dt if dt else 0.0,
+                    },
+                )
                 bar.set_postfix(loss=f"{mean_loss:.4f}", lr=f"{lr:.2e}", sps=f"{rate:.1f}")
                 wait_s, t_log, n_log = 0.0, time.perf_counter(), 0
             last = step == stage.steps
@@ -494,15 +557,23 @@ class Trainer:
             if step % config.log.checkpoint_every == 0 or last:
                 progress.done = last
                 if dist.is_main:
-                    path = ckpt.save_checkpoint(stage_dir / ckpt.FINAL if last else ckpt.step_dir(stage_dir, step),
-                                                policy, config, opt, sched, progress)
+                    path = ckpt.save_checkpoint(
+                        stage_dir / ckpt.FINAL if last else ckpt.step_dir(stage_dir, step),
+                        policy,
+                        config,
+                        opt,
+                        sched,
+                        progress,
+                    )
                     if improved:
                         ckpt.copy_as(path, stage_dir / ckpt.BEST)
                     ckpt.prune(stage_dir, config.log.keep_last)
                 distributed.barrier(dist)
             elif improved and dist.is_main:
-                ckpt.copy_as(ckpt.save_checkpoint(ckpt.step_dir(stage_dir, step), policy, config, opt, sched,
-                                                  progress), stage_dir / ckpt.BEST)
+                ckpt.copy_as(
+                    ckpt.save_checkpoint(ckpt.step_dir(stage_dir, step), policy, config, opt, sched, progress),
+                    stage_dir / ckpt.BEST,
+                )
                 ckpt.prune(stage_dir, config.log.keep_last)
             if step == kill_at:
                 os.kill(os.getpid(), signal.SIGKILL)
@@ -515,8 +586,12 @@ class Trainer:
                 distributed.barrier(dist)
                 if dist.is_main:
                     bar.close()
-                    print(f"midas train: {signal.Signals(self.stop.signum).name}: saved checkpoint {path} at {stage.name} "
-                          f"step {step}/{stage.steps}; continue with --resume", file=sys.stderr, flush=True)
+                    print(
+                        f"midas train: {signal.Signals(self.stop.signum).name}: saved checkpoint {path} at {stage.name} "
+                        f"step {step}/{stage.steps}; continue with --resume",
+                        file=sys.stderr,
+                        flush=True,
+                    )
                 raise SystemExit(128 + self.stop.signum)
         bar.close()
         self.policy = policy
@@ -529,8 +604,8 @@ class Trainer:
         if len(ds) == 0:
             return None
         micro = self._micro_batch()
-        order = list(range(len(ds)))[self.dist.rank::self.dist.world_size]
-        batches = [order[k:k + micro] for k in range(0, len(order), micro)][: self.config.log.val_batches]
+        order = list(range(len(ds)))[self.dist.rank :: self.dist.world_size]
+        batches = [order[k : k + micro] for k in range(0, len(order), micro)][: self.config.log.val_batches]
         model.eval()
         total = torch.zeros((), device=self.dist.device)
         n = 0

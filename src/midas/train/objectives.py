@@ -67,22 +67,22 @@ def _jitter_crops(crops: np.ndarray, strength: float, grayscale_prob: float, rng
     x = x * b
     mean = x.mean(axis=(-3, -2, -1), keepdims=True)
     x = (x - mean) * c + mean
-    gray = (0.299 * x[..., 0:1, :, :] + 0.587 * x[..., 1:2, :, :] + 0.114 * x[..., 2:3, :, :])
+    gray = 0.299 * x[..., 0:1, :, :] + 0.587 * x[..., 1:2, :, :] + 0.114 * x[..., 2:3, :, :]
     x = (x - gray) * s + gray
     if rng.random() < grayscale_prob:
-        gray = (0.299 * x[..., 0:1, :, :] + 0.587 * x[..., 1:2, :, :] + 0.114 * x[..., 2:3, :, :])
+        gray = 0.299 * x[..., 0:1, :, :] + 0.587 * x[..., 1:2, :, :] + 0.114 * x[..., 2:3, :, :]
         x = np.broadcast_to(gray, x.shape)
     return np.clip(np.rint(x), 0, 255).astype(np.uint8)
 
 
-def augment_prompt_images(sample: Sample, strength: float, grayscale_prob: float,
-                          rng: np.random.Generator) -> Sample:
+def augment_prompt_images(sample: Sample, strength: float, grayscale_prob: float, rng: np.random.Generator) -> Sample:
     """Colour jitter and grayscale on prompt crops only: observations stay as the robot will see them."""
     assets = {}
     for name, a in sample.prompt_assets.items():
         o = a.objects
         assets[name] = dataclasses.replace(
-            a, objects=ObjectView(_jitter_crops(o.crops, strength, grayscale_prob, rng), o.bboxes, o.mask))
+            a, objects=ObjectView(_jitter_crops(o.crops, strength, grayscale_prob, rng), o.bboxes, o.mask)
+        )
     return dataclasses.replace(sample, prompt_assets=assets)
 
 
@@ -94,9 +94,10 @@ def shift_bboxes(sample: Sample, max_shift: float, rng: np.random.Generator) -> 
         return sample
     shift = np.zeros(4, np.float32)
     shift[:2] = rng.uniform(-max_shift, max_shift, 2)
-    assets = {n: dataclasses.replace(a, objects=ObjectView(a.objects.crops, a.objects.bboxes + shift,
-                                                           a.objects.mask))
-              for n, a in sample.prompt_assets.items()}
+    assets = {
+        n: dataclasses.replace(a, objects=ObjectView(a.objects.crops, a.objects.bboxes + shift, a.objects.mask))
+        for n, a in sample.prompt_assets.items()
+    }
     return dataclasses.replace(sample, obs_bboxes=sample.obs_bboxes + shift, prompt_assets=assets)
 
 

@@ -38,7 +38,7 @@ def cpu_bf16_speedup() -> float:
 
 
 def resolve_precision(requested: str, device: torch.device) -> str:
-    """"bf16" or "fp32" for `requested` in PRECISIONS on `device`. An explicit choice is kept as asked (a GPU
+    """ "bf16" or "fp32" for `requested` in PRECISIONS on `device`. An explicit choice is kept as asked (a GPU
     without bf16 is refused, since there bf16 cannot run at all)."""
     if requested not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {requested!r}")

@@ -282,9 +282,7 @@ def _extrude(rings: Rings, z0: float, z1: float) -> Built:
     return triangles, [(_with_z(piece, z0), _with_z(piece, z1)) for piece in _convex_pieces(points, tris)]
 
 
-def _wall_segments(
-    r_bottom: float, r_top: float, width: float, height: float, scale: np.ndarray, n: int
-) -> list[Part]:
+def _wall_segments(r_bottom: float, r_top: float, width: float, height: float, scale: np.ndarray, n: int) -> list[Part]:
     """n convex pieces of a (possibly flared) circular wall of radial ``width``, from z = 0 to ``height``.
 
     Each piece joins a trapezoid at the bottom radius to one at the top radius, all stretched by ``scale``. An

@@ -56,7 +56,6 @@ class ShapeSpec:
         return low + rng.uniform() * (high - low)
 
 
-
 def _spec(name: str, kind: str, low: Size, high: Size | None = None, *, symmetry: float | None = None,
           profile: str | None = None, hollow: bool = False, alias: tuple[str, ...] = (),
           novel_name: tuple[str, ...] = ()) -> ShapeSpec:  # fmt: skip
@@ -117,7 +116,14 @@ _LETTERS_TRAIN = ("letter A", "letter E", "letter G", "letter M", "letter T", "l
 
 # Named sets from §4, in the order §4 lists them.
 TRAIN_DRAGGED: tuple[str, ...] = _LETTERS_TRAIN + (
-    "block", "cross", "triangle", "flower", "heart", "ring", "pentagon", "L-shaped block",
+    "block",
+    "cross",
+    "triangle",
+    "flower",
+    "heart",
+    "ring",
+    "pentagon",
+    "L-shaped block",
 )
 TRAIN_ASYMMETRIC: tuple[str, ...] = _LETTERS_TRAIN + ("heart", "L-shaped block")
 TRAIN_BASE: tuple[str, ...] = ("bowl", "frame", "container", "square")

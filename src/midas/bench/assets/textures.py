@@ -141,12 +141,10 @@ NEVER_IN_TRAIN: tuple[str, ...] = (
 # T6 train: red, green, yellow and set 1's stripes, polka dots and swirls (all red/yellow/green based), each
 # followed by its dark version. The L2 set does the same for set 2's blue/purple-based entries and cyan.
 T6_TRAIN: tuple[str, ...] = _with_dark(
-    ("red", "green", "yellow")
-    + tuple(n for n in COLOR_SET_1 if TEXTURES[n].kind in ("stripe", "polka dot", "swirl"))
+    ("red", "green", "yellow") + tuple(n for n in COLOR_SET_1 if TEXTURES[n].kind in ("stripe", "polka dot", "swirl"))
 )
 T6_L2: tuple[str, ...] = _with_dark(
-    ("blue", "purple", "cyan")
-    + tuple(n for n in COLOR_SET_2 if TEXTURES[n].kind in ("stripe", "polka dot", "swirl"))
+    ("blue", "purple", "cyan") + tuple(n for n in COLOR_SET_2 if TEXTURES[n].kind in ("stripe", "polka dot", "swirl"))
 )
 DEFAULT_DRAGGED: tuple[str, ...] = BASE_ORDER[:24]
 DEFAULT_BASE: tuple[str, ...] = BASE_ORDER[24:]

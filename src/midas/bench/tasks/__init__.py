@@ -29,16 +29,34 @@ from midas.contract import TASK_NUMBERS
 TASKS: dict[str, type[Task]] = {
     cls.name: cls
     for cls in (
-        VisualManipulation, Rotate, Rearrange, SweepWithoutExceeding,
-        SceneUnderstanding, RearrangeThenRestore, NovelAdj, NovelNoun, NovelAdjAndNoun, SameTexture, SameShape,
-        ManipulateOldNeighbor, PickInOrderThenRestore,
-        Twist, FollowMotion, FollowOrder, SweepWithoutTouching, MoveThenRotate, RotateThenMove, MoveThenStack,
+        VisualManipulation,
+        Rotate,
+        Rearrange,
+        SweepWithoutExceeding,
+        SceneUnderstanding,
+        RearrangeThenRestore,
+        NovelAdj,
+        NovelNoun,
+        NovelAdjAndNoun,
+        SameTexture,
+        SameShape,
+        ManipulateOldNeighbor,
+        PickInOrderThenRestore,
+        Twist,
+        FollowMotion,
+        FollowOrder,
+        SweepWithoutTouching,
+        MoveThenRotate,
+        RotateThenMove,
+        MoveThenStack,
         StackThenMove,
     )  # fmt: skip
 }
 
 if set(TASKS) != set(TASK_NUMBERS):  # the registry and the contract name the same 21 tasks, or nothing runs
-    raise ImportError(f"task classes and midas.contract.TASK_NUMBERS disagree: {sorted(set(TASKS) ^ set(TASK_NUMBERS))}")
+    raise ImportError(
+        f"task classes and midas.contract.TASK_NUMBERS disagree: {sorted(set(TASKS) ^ set(TASK_NUMBERS))}"
+    )
 
 
 def resolve_task(name: str) -> str:

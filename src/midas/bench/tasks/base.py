@@ -7,8 +7,9 @@ only through constructor arguments (shape and texture sets), exactly as VIMA-Ben
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Sequence
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -42,7 +43,7 @@ class ObjectDraw:
     z: float | None = None  # centre height; None rests it on the table (stacked frames need it higher)
 
     @staticmethod
-    def of(obj: WorldObject, world: World, **kw: Any) -> "ObjectDraw":
+    def of(obj: WorldObject, world: World, **kw: Any) -> ObjectDraw:
         pos, yaw = world.pose(obj.body_id)
         return ObjectDraw(obj.shape, obj.texture, obj.size, (float(pos[0]), float(pos[1])), yaw, **kw)
 
@@ -69,7 +70,9 @@ class Scene:
         Free space is approximated by discs of the objects' half-diagonals: simpler than VIMA's eroded heightmap
         and conservative, so objects never start touching or inside a hollow base."""
         radius = float(np.hypot(size[0], size[1]) / 2)
-        (x0, x1), (y0, y1) = region if region else ((WORKSPACE_LOW[0], WORKSPACE_HIGH[0]), (WORKSPACE_LOW[1], WORKSPACE_HIGH[1]))
+        (x0, x1), (y0, y1) = (
+            region if region else ((WORKSPACE_LOW[0], WORKSPACE_HIGH[0]), (WORKSPACE_LOW[1], WORKSPACE_HIGH[1]))
+        )
         margin = min(radius, 0.5 * (x1 - x0) - 1e-3, 0.5 * (y1 - y0) - 1e-3) if region is None else 0.0
         for _ in range(tries):
             x = float(self.rng.uniform(x0 + margin, x1 - margin))
@@ -78,7 +81,7 @@ class Scene:
                 if reserve:
                     self.occupied.append((x, y, radius))
                 return x, y
-        raise SamplingError("no free space left for an object of size %s" % np.round(size, 3).tolist())
+        raise SamplingError(f"no free space left for an object of size {np.round(size, 3).tolist()}")
 
     def reserve(self, xy: Sequence[float], size: np.ndarray) -> None:
         self.occupied.append((float(xy[0]), float(xy[1]), float(np.hypot(size[0], size[1]) / 2)))
@@ -111,7 +114,9 @@ class Scene:
         cached = _OBJECT_ASSET_CACHE.get(key)
         if cached is None:
             self.studio.reset()
-            self.studio.spawn(draw.shape, draw.texture, draw.size, (0.5, 0.0), np.pi / 2, fixed=True, grey=draw.grey, scale=draw.scale)
+            self.studio.spawn(
+                draw.shape, draw.texture, draw.size, (0.5, 0.0), np.pi / 2, fixed=True, grey=draw.grey, scale=draw.scale
+            )
             rgb, segm = {}, {}
             for view in ("front", "top"):
                 rgb[view], segm[view] = self.studio.render_object_view(view)
@@ -129,7 +134,9 @@ class Scene:
         self.studio.reset()
         info = []
         for d in draws:
-            o = self.studio.spawn(d.shape, d.texture, d.size, d.xy, d.yaw, fixed=True, grey=d.grey, scale=d.scale, z=d.z)
+            o = self.studio.spawn(
+                d.shape, d.texture, d.size, d.xy, d.yaw, fixed=True, grey=d.grey, scale=d.scale, z=d.z
+            )
             info.append({"obj_id": o.body_id, "obj_name": d.shape.name, "obj_color": d.texture.name})
         rgb, segm = {}, {}
         for view in ("top", "front"):
@@ -192,7 +199,9 @@ def pick_place_action(world: World, body: int, goal_xy: Sequence[float], delta_y
     pick = pick_point(world, body)
     offset = world.xy(body) - pick
     c, s = np.cos(delta_yaw), np.sin(delta_yaw)
-    place = np.asarray(goal_xy, dtype=np.float64) - np.array([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1]])
+    place = np.asarray(goal_xy, dtype=np.float64) - np.array(
+        [c * offset[0] - s * offset[1], s * offset[0] + c * offset[1]]
+    )
     return make_action(pick, (0.0, 0.0, 0.0, 1.0), place, yaw_quat(delta_yaw))
 
 

@@ -16,7 +16,15 @@ import numpy as np
 
 from midas.bench.constants import WORKSPACE_CENTER
 from midas.bench.tasks.base import (
-    ROT_EPS, Action, SamplingError, Scene, Task, in_workspace, pick_place_action, rotation_error, wrap_angle,
+    ROT_EPS,
+    Action,
+    SamplingError,
+    Scene,
+    Task,
+    in_workspace,
+    pick_place_action,
+    rotation_error,
+    wrap_angle,
 )  # fmt: skip
 from midas.bench.world import World, WorldObject
 

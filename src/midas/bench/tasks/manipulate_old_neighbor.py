@@ -40,7 +40,10 @@ class ManipulateOldNeighbor(PutIntoTask):
         filled = [cell for cell in cells if cell != empty]
         # Every (first object, direction) whose neighbouring cell holds an object is a valid instruction.
         options = [
-            (cell, word) for cell in filled for word, (dr, dc) in DIRECTIONS.items() if (cell[0] + dr, cell[1] + dc) in filled
+            (cell, word)
+            for cell in filled
+            for word, (dr, dc) in DIRECTIONS.items()
+            if (cell[0] + dr, cell[1] + dc) in filled
         ]
         first_cell, word = options[int(scene.rng.integers(len(options)))]
         dr, dc = DIRECTIONS[word]
@@ -51,7 +54,10 @@ class ManipulateOldNeighbor(PutIntoTask):
         if len(pairs) < N_OBJECTS:
             raise SamplingError("fewer distinct shape/texture pairs than grid objects")
         picks = scene.rng.choice(len(pairs), size=N_OBJECTS, replace=False)
-        base_shape, base_texture = scene.choice(self.shapes("base_shapes")), scene.choice(self.textures("base_textures"))
+        base_shape, base_texture = (
+            scene.choice(self.shapes("base_shapes")),
+            scene.choice(self.textures("base_textures")),
+        )
         base = scene.spawn(base_shape, base_texture, fixed=True, role="base", xy=BASE_XY)
         by_cell = {}
         for cell, k in zip(filled, picks):

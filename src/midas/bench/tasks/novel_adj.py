@@ -8,8 +8,8 @@ without the property."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -83,7 +83,10 @@ class NovelAdj(PutIntoTask):
         dragged_shapes = self.shapes("dragged_shapes")
         adj, prop = scene.choice(ADJECTIVES), scene.choice(PROPERTIES)
         less = bool(scene.rng.random() < 0.5)
-        base_shape, base_texture = scene.choice(self.shapes("base_shapes")), scene.choice(self.textures("base_textures"))
+        base_shape, base_texture = (
+            scene.choice(self.shapes("base_shapes")),
+            scene.choice(self.textures("base_textures")),
+        )
         base = scene.spawn(base_shape, base_texture, fixed=True, role="base")
         shape = scene.choice(dragged_shapes)
         nominal = shape.sample_size(scene.rng)

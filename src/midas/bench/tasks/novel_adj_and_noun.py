@@ -30,7 +30,12 @@ class NovelAdjAndNoun(NovelAdj):
         textures = self.textures("dragged_textures") + self.textures("base_textures")
         unlike = [a.target.shape, a.base.shape]
         geometric = [
-            scene.spawn(scene.choice(self.shapes("dragged_shapes"), exclude=unlike), scene.choice(textures), fixed=False, role="distractor")
+            scene.spawn(
+                scene.choice(self.shapes("dragged_shapes"), exclude=unlike),
+                scene.choice(textures),
+                fixed=False,
+                role="distractor",
+            )
             for _ in range(N_GEOMETRIC)
         ]
         self.setup_put(scene, a.base, [a.target], [a.twin, *geometric])

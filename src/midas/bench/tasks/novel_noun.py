@@ -41,7 +41,9 @@ class NovelNoun(PutIntoTask):
         base = scene.spawn(base_shape, base_texture, fixed=True, role="base")
         shape, texture = scene.choice(dragged_shapes), scene.choice(dragged_tex)
         dragged = scene.spawn(shape, texture, fixed=False, role="dragged")
-        pairs = [(s, t) for s in dragged_shapes + base_shapes if s not in (shape, base_shape) for t in dragged_tex + base_tex]
+        pairs = [
+            (s, t) for s in dragged_shapes + base_shapes if s not in (shape, base_shape) for t in dragged_tex + base_tex
+        ]
         if not pairs:
             raise SamplingError("no distractor shape differs from both the dragged object and the base")
         d_shape, d_tex = pairs[int(scene.rng.integers(len(pairs)))]

@@ -42,7 +42,9 @@ class PickInOrderThenRestore(Task):
         size = base_shape.sample_size(scene.rng)
         picks = scene.rng.choice(len(base_tex), size=len(GRID), replace=False)
         self.containers = [
-            scene.spawn(base_shape, base_tex[int(k)], fixed=True, role="base", size=size, xy=xy, yaw=quarter_turns(scene))
+            scene.spawn(
+                base_shape, base_tex[int(k)], fixed=True, role="base", size=size, xy=xy, yaw=quarter_turns(scene)
+            )
             for xy, k in zip(GRID, picks)
         ]
         start, first, second, *others = (self.containers[int(k)] for k in scene.rng.permutation(len(GRID)))
@@ -78,7 +80,8 @@ class PickInOrderThenRestore(Task):
         if any(self.within(world, self.obj, world.xy(c.body_id), self.pos_eps) for c in self.empty):
             return False, True
         here = next(
-            (k for k, c in enumerate(self.goals) if self.within(world, self.obj, world.xy(c.body_id), self.pos_eps)), None
+            (k for k, c in enumerate(self.goals) if self.within(world, self.obj, world.xy(c.body_id), self.pos_eps)),
+            None,
         )
         if here is not None:
             if here == self.stage:

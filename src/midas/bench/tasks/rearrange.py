@@ -31,9 +31,7 @@ class Rearrange(Task):
         self.goals = []
         for _, _, size in specs:
             self.goals.append((np.array(scene.sample_xy(size)), scene.yaw()))
-        self.dragged = [
-            scene.spawn(shape, tex, size=size, fixed=False, role="dragged") for shape, tex, size in specs
-        ]
+        self.dragged = [scene.spawn(shape, tex, size=size, fixed=False, role="dragged") for shape, tex, size in specs]
         self.distractors = []
         self.conflict = False
         if n == 1:
@@ -44,12 +42,17 @@ class Rearrange(Task):
             self.conflict = bool(scene.rng.random() < CONFLICT_RATE)
             if self.conflict:
                 goal_xy = self.goals[0][0]
-                d = scene.spawn(shape, tex, size=size, xy=(float(goal_xy[0]), float(goal_xy[1])), fixed=False, role="distractor")
+                d = scene.spawn(
+                    shape, tex, size=size, xy=(float(goal_xy[0]), float(goal_xy[1])), fixed=False, role="distractor"
+                )
             else:
                 d = scene.spawn(shape, tex, size=size, fixed=False, role="distractor")
             self.distractors.append(d)
         self.scene_image = scene.scene_asset(
-            [ObjectDraw(o.shape, o.texture, o.size, (float(g[0]), float(g[1])), yaw) for o, (g, yaw) in zip(self.dragged, self.goals)]
+            [
+                ObjectDraw(o.shape, o.texture, o.size, (float(g[0]), float(g[1])), yaw)
+                for o, (g, yaw) in zip(self.dragged, self.goals)
+            ]
         )
 
     def reset(self, scene: Scene) -> None:
@@ -76,7 +79,9 @@ class Rearrange(Task):
         for obj, (goal, goal_yaw) in zip(self.dragged, self.goals):
             if not self.within(world, obj, goal, self.pos_eps * 0.5):
                 _, yaw = world.pose(obj.body_id)
-                return pick_place_action(world, obj.body_id, goal, symmetric_delta(goal_yaw - yaw, obj.shape.symmetry or 2 * np.pi))
+                return pick_place_action(
+                    world, obj.body_id, goal, symmetric_delta(goal_yaw - yaw, obj.shape.symmetry or 2 * np.pi)
+                )
         return None
 
     def oracle(self, scene: Scene) -> Action | None:

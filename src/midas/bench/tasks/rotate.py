@@ -10,7 +10,15 @@ import numpy as np
 from midas.bench.assets import shapes as S
 from midas.bench.assets import textures as X
 from midas.bench.tasks.base import (
-    ROT_EPS, Action, ObjectDraw, Scene, Task, in_workspace, pick_place_action, rotation_error, wrap_angle,
+    ROT_EPS,
+    Action,
+    ObjectDraw,
+    Scene,
+    Task,
+    in_workspace,
+    pick_place_action,
+    rotation_error,
+    wrap_angle,
 )  # fmt: skip
 
 ANGLES = (30, 60, 90, 120, 150)
@@ -28,7 +36,9 @@ class Rotate(Task):
         self.angle = int(scene.choice(ANGLES))
         self.target = scene.spawn(shape, texture, fixed=False, role="dragged")
         d_shape = scene.choice(self.shapes("dragged_shapes"))
-        self.distractor = scene.spawn(d_shape, scene.choice(textures, exclude=[texture]), fixed=False, role="distractor")
+        self.distractor = scene.spawn(
+            d_shape, scene.choice(textures, exclude=[texture]), fixed=False, role="distractor"
+        )
         pos, yaw = scene.world.pose(self.target.body_id)
         self.goal_xy, self.goal_yaw = pos[:2].copy(), wrap_angle(yaw - np.deg2rad(self.angle))
         self.prompt = f"Rotate the {{dragged_obj}} {self.angle} degrees."

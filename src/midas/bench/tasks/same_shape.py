@@ -32,7 +32,10 @@ class SameShape(PutAllMatching):
         base_shape = scene.choice(bases)
         base = scene.spawn(base_shape, scene.choice(self.textures("base_textures")), fixed=True, role="base")
         same = [s for s in shapes if s.profile == base_shape.profile]
-        targets = [scene.spawn(scene.choice(same), scene.choice(textures), fixed=False, role="dragged") for _ in range(N_MATCHES)]
+        targets = [
+            scene.spawn(scene.choice(same), scene.choice(textures), fixed=False, role="dragged")
+            for _ in range(N_MATCHES)
+        ]
         different = [s for s in shapes if s.profile != base_shape.profile]
         distractor = scene.spawn(scene.choice(different), scene.choice(textures), fixed=False, role="distractor")
         self.setup_matching(scene, base, targets, [distractor])

@@ -6,7 +6,7 @@ within 0.125 m of the base centre (0.0875 m for a bowl, which is smaller); the o
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 from midas.bench.assets import shapes as S
 from midas.bench.assets import textures as X
@@ -29,7 +29,9 @@ class PutAllMatching(PutIntoTask):
     oracle_max_steps = 4
     pos_eps = 0.125
 
-    def setup_matching(self, scene: Scene, base: WorldObject, matches: list[WorldObject], distractors: list[WorldObject]) -> None:
+    def setup_matching(
+        self, scene: Scene, base: WorldObject, matches: list[WorldObject], distractors: list[WorldObject]
+    ) -> None:
         # VIMA lowers ε to 0.0875 m once a bowl has been drawn and keeps it for every later episode of the task
         # object (§11.7); we decide it per episode, so an episode's outcome depends on its seed alone.
         self.pos_eps = BOWL_EPS if base.shape.name == "bowl" else type(self).pos_eps

@@ -32,7 +32,9 @@ class SceneUnderstanding(PutIntoTask):
         base = scene.spawn(base_shape, base_texture, fixed=True, role="base")
         dragged = scene.spawn(shape, texture, fixed=False, role="dragged")
         if scene.rng.random() < 0.5:
-            distractor = scene.spawn(scene.choice(dragged_shapes, exclude=[shape]), texture, fixed=False, role="distractor")
+            distractor = scene.spawn(
+                scene.choice(dragged_shapes, exclude=[shape]), texture, fixed=False, role="distractor"
+            )
         else:
             other = scene.choice(base_tex, exclude=[base_texture])
             distractor = scene.spawn(base_shape, other, fixed=True, role="distractor")
@@ -52,6 +54,9 @@ class SceneUnderstanding(PutIntoTask):
         success, failure = super().check(scene)
         world = scene.world
         wrong_base = any(
-            self.within(world, o, world.xy(d.body_id), self.pos_eps) for o in self.dragged for d in self.distractors if d.fixed
+            self.within(world, o, world.xy(d.body_id), self.pos_eps)
+            for o in self.dragged
+            for d in self.distractors
+            if d.fixed
         )
         return success and not wrong_base, failure or wrong_base

@@ -6,7 +6,7 @@ the strip between the rectangle's open edge and a line, never letting a block to
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -44,7 +44,12 @@ class SweepTask(Task):
     verb = "exceeding"
     rect_scale: tuple[float, float] = (1.35, 1.35)
     rect_x = 0.41
-    default_sets = {"swept_textures": X.DEFAULT_DRAGGED, "distractor_textures": X.DEFAULT_DRAGGED, "bounds_textures": X.DEFAULT_BASE, "constraint_textures": X.DEFAULT_BASE}
+    default_sets = {
+        "swept_textures": X.DEFAULT_DRAGGED,
+        "distractor_textures": X.DEFAULT_DRAGGED,
+        "bounds_textures": X.DEFAULT_BASE,
+        "constraint_textures": X.DEFAULT_BASE,
+    }
 
     # geometry hooks ------------------------------------------------------------------------------------------
     def place_constraint(self, scene: Scene) -> None:
@@ -54,7 +59,12 @@ class SweepTask(Task):
         self.line_x = open_x - depth
         self.line_len = 1.35 * 0.25
         self.zone = (self.line_x + self.line_width / 2, open_x, -self.rect_half[1], self.rect_half[1])
-        self.line_box = (self.line_x - self.line_width / 2, self.line_x + self.line_width / 2, -self.line_len / 2, self.line_len / 2)
+        self.line_box = (
+            self.line_x - self.line_width / 2,
+            self.line_x + self.line_width / 2,
+            -self.line_len / 2,
+            self.line_len / 2,
+        )
 
     def reset(self, scene: Scene) -> None:
         block = get_shape("small block")
@@ -67,9 +77,13 @@ class SweepTask(Task):
         self.place_constraint(scene)
         bounds_tex = scene.choice(self.textures("bounds_textures"))
         constraint_tex = scene.choice(self.textures("constraint_textures"), exclude=[bounds_tex])
-        self.bounds = scene.world.spawn(rect, bounds_tex, rect_size, (self.rect_x, 0.0), -np.pi / 2, fixed=True, role="bounds")
+        self.bounds = scene.world.spawn(
+            rect, bounds_tex, rect_size, (self.rect_x, 0.0), -np.pi / 2, fixed=True, role="bounds"
+        )
         line_size = np.array([self.line_len, self.line_width, line.size_low[2]])
-        self.line = scene.world.spawn(line, constraint_tex, line_size, (self.line_x, 0.0), np.pi / 2, fixed=True, role="constraint")
+        self.line = scene.world.spawn(
+            line, constraint_tex, line_size, (self.line_x, 0.0), np.pi / 2, fixed=True, role="constraint"
+        )
         scene.occupied.append((self.rect_x, 0.0, float(np.hypot(*self.rect_half))))
         n = int(scene.rng.choice([1, 2, 3], p=[0.5, 0.25, 0.25]))
         swept_tex = scene.choice(self.textures("swept_textures"))
@@ -79,7 +93,9 @@ class SweepTask(Task):
         if scene.rng.random() < 0.5:
             corners.reverse()
         self.blocks = self._pile(scene, block, swept_tex, size, n, corners[0], 0.18, "target")
-        self.distractor_blocks = self._pile(scene, block, distractor_tex, size, n, corners[1], self.distractor_extent, "distractor")
+        self.distractor_blocks = self._pile(
+            scene, block, distractor_tex, size, n, corners[1], self.distractor_extent, "distractor"
+        )
         choices = [d for d, k in DETERMINERS.items() if k is None or k <= n]
         self.det = str(scene.choice(choices))
         self.target_count = n if DETERMINERS[self.det] is None else int(DETERMINERS[self.det])
@@ -94,7 +110,9 @@ class SweepTask(Task):
 
     distractor_extent = 0.09
 
-    def _pile(self, scene: Scene, shape, tex, size, n: int, corner: Sequence[float], extent: float, role: str) -> list[WorldObject]:
+    def _pile(
+        self, scene: Scene, shape, tex, size, n: int, corner: Sequence[float], extent: float, role: str
+    ) -> list[WorldObject]:
         region = ((corner[0], min(corner[0] + extent, 0.74)), (corner[1], corner[1] + extent))
         out = []
         for _ in range(n):
@@ -177,6 +195,7 @@ class SweepTask(Task):
             if self._path_clear(scene, world.xy(b.body_id), slot, b):
                 return self.push_toward(scene, b, slot)
         return self.push_toward(scene, *todo[0])
+
 
 class SweepWithoutExceeding(SweepTask):
     name = "sweep_without_exceeding"

@@ -14,7 +14,15 @@ import numpy as np
 from midas.bench.assets import shapes as S
 from midas.bench.assets import textures as X
 from midas.bench.tasks.base import (
-    ROT_EPS, Action, ObjectDraw, Scene, Task, in_workspace, pick_place_action, rotation_error, wrap_angle,
+    ROT_EPS,
+    Action,
+    ObjectDraw,
+    Scene,
+    Task,
+    in_workspace,
+    pick_place_action,
+    rotation_error,
+    wrap_angle,
 )  # fmt: skip
 
 ANGLES = tuple(range(30, 331, 30))
@@ -40,7 +48,9 @@ class Twist(Task):
             target_shapes.append(scene.choice(shapes, exclude=target_shapes))
         self.targets = [scene.spawn(s, target_tex, fixed=False, role="dragged") for s in target_shapes]
         self.distractors = [
-            scene.spawn(scene.choice(shapes), scene.choice(textures, exclude=[target_tex]), fixed=False, role="distractor")
+            scene.spawn(
+                scene.choice(shapes), scene.choice(textures, exclude=[target_tex]), fixed=False, role="distractor"
+            )
             for _ in range(N_OBJECTS - n_targets)
         ]
         self.goals = []

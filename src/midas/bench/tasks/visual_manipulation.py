@@ -6,7 +6,16 @@ import numpy as np
 
 from midas.bench.assets import shapes as S
 from midas.bench.assets import textures as X
-from midas.bench.tasks.base import Action, ObjectDraw, SamplingError, Scene, Task, in_workspace, pick_place_action, symmetric_delta
+from midas.bench.tasks.base import (
+    Action,
+    ObjectDraw,
+    SamplingError,
+    Scene,
+    Task,
+    in_workspace,
+    pick_place_action,
+    symmetric_delta,
+)
 
 
 class PutIntoTask(Task):
@@ -59,7 +68,9 @@ class VisualManipulation(PutIntoTask):
         dragged = scene.spawn(shape, texture, fixed=False, role="dragged")
         # Distractor: any (shape, texture) of the union of both sets, except the two pairs already used.
         used = {(base_shape.name, base_texture.name), (shape.name, texture.name)}
-        pairs = [(s, t) for s in dragged_shapes + base_shapes for t in dragged_tex + base_tex if (s.name, t.name) not in used]
+        pairs = [
+            (s, t) for s in dragged_shapes + base_shapes for t in dragged_tex + base_tex if (s.name, t.name) not in used
+        ]
         if not pairs:
             raise SamplingError("no distractor pair left")
         d_shape, d_tex = pairs[int(scene.rng.integers(len(pairs)))]
