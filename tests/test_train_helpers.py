@@ -31,6 +31,22 @@ def write_tiny_dataset(
     return root
 
 
+def kill_after_step_code(step: int) -> str:
+    """Python source that makes the process SIGKILL itself once a stage has taken optimizer step `step` and
+    logged, validated and checkpointed after it: the crash the resume tests inject, installed by them (a wrapper
+    around Trainer._after_step in their subprocess) rather than shipped in midas as a hook."""
+    return (
+        "import os, signal\n"
+        "from midas.train.loop import Trainer\n"
+        "_after_step = Trainer._after_step\n"
+        "def _after_step_then_kill(self, run, *args):\n"
+        "    _after_step(self, run, *args)\n"
+        f"    if run.progress.step == {step}:\n"
+        "        os.kill(os.getpid(), signal.SIGKILL)\n"
+        "Trainer._after_step = _after_step_then_kill\n"
+    )
+
+
 def tiny_train_config(
     data_path: str, out: str | Path, pretrain_steps: int = 4, finetune_steps: int = 4, **sections
 ) -> TrainConfig:

@@ -3,20 +3,19 @@
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-from test_train_helpers import tiny_train_config, write_tiny_dataset
+from test_train_helpers import kill_after_step_code, tiny_train_config, write_tiny_dataset
 
 from midas.data.format import DatasetError
 from midas.errors import ConfigError
 from midas.policy.model import Policy
 from midas.train import TrainConfig, train
-from midas.train.loop import KILL_ENV, Trainer, plan_stages
+from midas.train.loop import Trainer, plan_stages
 
 
 @pytest.fixture(scope="module")
@@ -51,16 +50,15 @@ def test_pretrain_then_finetune_loss_falls(data, tmp_path):
         assert (tmp_path / "run" / stage / "best" / "model.safetensors").is_file()
 
 
-def _run_cli(cfg: TrainConfig, tmp_path: Path, resume: bool, env: dict[str, str] | None = None) -> int:
+def _run_cli(cfg: TrainConfig, tmp_path: Path, resume: bool, kill_after: int | None = None) -> int:
     path = tmp_path / "cfg.json"
     cfg.save(path)
-    code = (
+    code = kill_after_step_code(kill_after) if kill_after is not None else ""
+    code += (
         "import sys, torch; torch.set_num_threads(1); from midas.train import TrainConfig, train; "
         f"train(TrainConfig.load({str(path)!r}), resume={resume})"
     )
-    proc = subprocess.run(
-        [sys.executable, "-c", code], env={**os.environ, **(env or {})}, capture_output=True, text=True, timeout=300
-    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     return proc.returncode if proc.returncode == 0 or proc.returncode == -9 else pytest.fail(proc.stderr[-3000:])
 
 
@@ -69,7 +67,7 @@ def test_resume_after_sigkill_reproduces_loss_curve(data, tmp_path):
     ref = tiny_train_config(data, tmp_path / "ref", pretrain_steps=6, finetune_steps=2)
     train(ref)
     cut = tiny_train_config(data, tmp_path / "cut", pretrain_steps=6, finetune_steps=2)
-    assert _run_cli(cut, tmp_path, False, {KILL_ENV: "3"}) == -9  # killed after step 3; checkpoint at 2
+    assert _run_cli(cut, tmp_path, False, kill_after=3) == -9  # killed after step 3; checkpoint at 2
     assert not (tmp_path / "cut" / "pretrain" / "final").exists()
     train(cut, resume=True)
 

@@ -10,9 +10,7 @@ import subprocess
 import sys
 import time
 
-from test_train_helpers import tiny_train_config, write_tiny_dataset
-
-from midas.train.loop import KILL_ENV
+from test_train_helpers import kill_after_step_code, tiny_train_config, write_tiny_dataset
 
 
 def test_sigterm_saves_a_checkpoint_and_resume_continues_from_it(tmp_path):
@@ -46,9 +44,10 @@ def test_sigterm_saves_a_checkpoint_and_resume_continues_from_it(tmp_path):
     step = int(found.group(2))
     assert os.path.isdir(found.group(1)) and found.group(1).endswith(f"step_{step:08d}")
 
+    main = "import sys; from midas.cli import main; sys.exit(main(sys.argv[1:]))"
     again = subprocess.run(
-        [*cmd, "--resume"],
-        env={**env, KILL_ENV: str(step + 1)},
+        [sys.executable, "-c", kill_after_step_code(step + 1) + main, *cmd[3:], "--resume"],
+        env=env,
         capture_output=True,
         text=True,
         timeout=240,

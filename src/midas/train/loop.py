@@ -22,7 +22,7 @@ import sys
 import threading
 import time
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -50,7 +50,6 @@ from midas.train.config import TrainConfig
 from midas.train.objectives import SampleTransform
 from midas.train.precision import autocast, describe, resolve_precision
 
-KILL_ENV = "MIDAS_TRAIN_KILL_AFTER_STEP"  # test hook: SIGKILL self after this global step (crash injection)
 LOCK_NAME = ".lock"
 STAGE_IDS = {"pretrain": 1, "pretrain2": 2, "finetune": 3}
 
@@ -147,7 +146,15 @@ class Collator:
 
 
 def lr_lambda(steps: int, warmup_fraction: float, lr: float, min_lr: float):
-    """Linear warm-up over `warmup_fraction * steps`, then cosine from `lr` to `min_lr` at the last step."""
+    """Linear warm-up over `warmup_fraction * steps` (step 0 already at lr / warm-up steps), then cosine from `lr`
+    towards `min_lr`, which it would reach at step `steps` (one past the last).
+
+    Kept rather than transformers' schedules, because neither gives the same LR at every step, and a changed LR
+    would make a resumed run (its config unchanged, so check_config cannot notice) and every rerun with the same
+    seed follow another loss curve than the runs already made (compared over the 103,160 / 51,580 / 200 / 12-step
+    schedules of our configs): `get_cosine_with_min_lr_schedule_with_warmup` has the same cosine bit for bit but
+    a warm-up one step behind (LR 0 at step 0: an optimizer step that moves nothing), and
+    `get_cosine_with_min_lr_schedule_with_warmup_lr_rate` has this warm-up but its cosine one step ahead."""
     warmup = max(1, round(warmup_fraction * steps))
     floor = min_lr / lr
 
@@ -196,11 +203,6 @@ def check_dataset(config: TrainConfig) -> list[str]:
     if not tasks:
         raise ConfigError(f"no tasks left after data.exclude_tasks={config.data.exclude_tasks}")
     return tasks
-
-
-def _autocast(config: TrainConfig, device: torch.device) -> contextlib.AbstractContextManager:
-    """The autocast context of `config.precision` on `device`, for callers outside a Trainer (benchmarks)."""
-    return autocast(resolve_precision(config.precision, device), device)
 
 
 class Logger:
@@ -284,6 +286,39 @@ def _record(line: str) -> dict[str, Any] | None:
         return None
     ok = isinstance(record, dict) and isinstance(record.get("stage"), str) and isinstance(record.get("step"), int)
     return record if ok else None
+
+
+@dataclass
+class StepResult:
+    """What one optimizer step reports to its logging: the summed micro-batch loss (this rank), the gradient norm
+    before clipping, and the learning rate the step used."""
+
+    loss: torch.Tensor
+    grad_norm: float
+    lr: float
+
+
+@dataclass
+class StageRun:
+    """A stage under way: the state its named steps (`Trainer._open_stage`, `_train_step`, `_after_step`) share,
+    and the throughput counters since the last metrics record."""
+
+    stage: Stage
+    dir: Path
+    policy: Policy
+    model: torch.nn.Module  # `policy`, or the DDP wrapper around it
+    params: list[torch.nn.Parameter]
+    opt: torch.optim.Optimizer
+    sched: torch.optim.lr_scheduler.LambdaLR
+    progress: ckpt.Progress
+    train_ds: StageDataset
+    val_ds: StageDataset
+    collator: Collator
+    bar: tqdm
+    batches: Iterator[Batch] = field(default_factory=lambda: iter(()))  # set by Trainer._open_stage
+    wait_s: float = 0.0
+    t_log: float = field(default_factory=time.perf_counter)
+    n_log: int = 0
 
 
 class Trainer:
@@ -440,27 +475,37 @@ class Trainer:
         logger: Logger,
         earlier: list[str],
     ) -> Path:
-        config, dist = self.config, self.dist
-        stage_dir = self.out / stage.name
+        """Open the stage, take optimizer steps until it is done, each followed by its logging, validation and
+        checkpointing, and return its final checkpoint."""
         if resume_from is not None and ckpt.read_progress(resume_from).done:
-            if dist.is_main:
+            if self.dist.is_main:
                 print(f"midas train: stage {stage.name} already finished ({resume_from})", file=sys.stderr)
             return resume_from
+        run = self._open_stage(stage, index, previous, resume_from, tasks)
+        logger.truncate(set(earlier), stage.name, run.progress.step)
+        run.model.train()
+        while run.progress.step < stage.steps:
+            self._after_step(run, self._train_step(run), logger)
+        run.bar.close()
+        self.policy = run.policy
+        return run.dir / ckpt.FINAL
 
+    def _open_stage(
+        self, stage: Stage, index: int, previous: Path | None, resume_from: Path | None, tasks: list[str]
+    ) -> StageRun:
+        """The stage's model, optimizer and schedule, restored from `resume_from` when given, and its data from
+        the position the checkpoint recorded."""
+        config, dist = self.config, self.dist
         policy = self._build_policy(stage, previous, index).to(dist.device)
         params = [p for p in policy.parameters() if p.requires_grad]
-        opt = torch.optim.AdamW(
-            params, lr=config.optim.lr, betas=config.optim.betas, weight_decay=config.optim.weight_decay
-        )
-        sched = torch.optim.lr_scheduler.LambdaLR(
-            opt, lr_lambda(stage.steps, config.optim.warmup_fraction, config.optim.lr, config.optim.min_lr)
-        )
+        o = config.optim
+        opt = torch.optim.AdamW(params, lr=o.lr, betas=o.betas, weight_decay=o.weight_decay)
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, lr_lambda(stage.steps, o.warmup_fraction, o.lr, o.min_lr))
         progress = ckpt.Progress(stage.name)
         if resume_from is not None:
             progress = ckpt.load_checkpoint(resume_from, policy, opt, sched)
             if dist.is_main:
                 print(f"midas train: resuming {stage.name} at step {progress.step} from {resume_from}", file=sys.stderr)
-        logger.truncate(set(earlier), stage.name, progress.step)
         model: torch.nn.Module = policy
         if dist.enabled:
             # find_unused_parameters: the masked objective skips the prompt encoder, causal skips mask_token.
@@ -469,24 +514,8 @@ class Trainer:
                 device_ids=[dist.device.index] if dist.device.type == "cuda" else None,
                 find_unused_parameters=True,
             )
-
         base_train, base_val = self._loaders_base(tasks)
         sid = STAGE_IDS[stage.name]
-        train_ds = StageDataset(base_train, stage.transform, config.seed, sid, train=True)
-        val_ds = StageDataset(base_val, stage.transform, config.seed, sid, train=False)
-        collator = Collator(config)
-        micro = self._micro_batch()
-        accum = config.optim.grad_accum
-        samples_per_step = micro * accum * dist.world_size
-        kill_at = int(os.environ.get(KILL_ENV, "-1"))
-
-        def batches_from(epoch: int, skip: int) -> Iterator[Batch]:
-            train_ds.epoch = epoch
-            return iter(
-                self._loader(train_ds, self._batches(train_ds, config.seed + sid, epoch, skip, micro), collator)
-            )
-
-        it = batches_from(progress.epoch, progress.batch_in_epoch)
         bar = tqdm(
             total=stage.steps,
             initial=progress.step,
@@ -494,108 +523,136 @@ class Trainer:
             disable=not (dist.is_main and config.log.progress),
             dynamic_ncols=True,
         )
-        model.train()
-        wait_s, t_log, n_log = 0.0, time.perf_counter(), 0
-        while progress.step < stage.steps:
-            total = torch.zeros((), device=dist.device)
-            for micro_i in range(accum):
-                t0 = time.perf_counter()
-                try:
-                    batch = next(it)
-                except StopIteration:
-                    progress.epoch, progress.batch_in_epoch = progress.epoch + 1, 0
-                    it = batches_from(progress.epoch, 0)
-                    batch = next(it)
-                batch = batch.to(dist.device)
-                wait_s += time.perf_counter() - t0
-                progress.batch_in_epoch += 1
-                sync = micro_i == accum - 1 or not dist.enabled
-                with contextlib.nullcontext() if sync else model.no_sync(), autocast(self.precision, dist.device):
-                    loss = model(batch, attention=stage.attention).loss / accum
-                loss.backward()
-                total += loss.detach()
-            grad_norm = torch.nn.utils.clip_grad_norm_(params, config.optim.grad_clip)
-            lr = sched.get_last_lr()[0]
-            opt.step()
-            sched.step()
-            opt.zero_grad(set_to_none=True)
-            progress.step += 1
-            n_log += 1
-            bar.update(1)
-            step = progress.step
-            if step % config.log.log_every == 0 or step == stage.steps:
-                mean_loss = float(distributed.all_reduce_mean(total, dist))
-                dt = time.perf_counter() - t_log
-                rate = n_log * samples_per_step / dt if dt > 0 else 0.0
-                logger.log(
-                    stage.name,
-                    step,
-                    {
-                        "loss": mean_loss,
-                        "lr": lr,
-                        "grad_norm": float(grad_norm),
-                        "samples_per_s": rate,
-                        "data_wait_frac": wait_s / dt if dt else 0.0,
-                    },
-                )
-                bar.set_postfix(loss=f"{mean_loss:.4f}", lr=f"{lr:.2e}", sps=f"{rate:.1f}")
-                wait_s, t_log, n_log = 0.0, time.perf_counter(), 0
-            last = step == stage.steps
-            if step % config.log.eval_every == 0 or last:
-                val = self._validate(policy, val_ds, collator, stage)
-                if val is not None:
-                    logger.log(stage.name, step, {"val_loss": val})
-                    if dist.is_main:
-                        bar.write(f"{stage.name} step {step}: val_loss {val:.4f}")
-                    improved = progress.best_val_loss is None or val < progress.best_val_loss
-                    progress.best_val_loss = val if improved else progress.best_val_loss
-                else:
-                    improved = False
-                model.train()
-            else:
-                improved = False
-            if step % config.log.checkpoint_every == 0 or last:
-                progress.done = last
-                if dist.is_main:
-                    path = ckpt.save_checkpoint(
-                        stage_dir / ckpt.FINAL if last else ckpt.step_dir(stage_dir, step),
-                        policy,
-                        config,
-                        opt,
-                        sched,
-                        progress,
-                    )
-                    if improved:
-                        ckpt.copy_as(path, stage_dir / ckpt.BEST)
-                    ckpt.prune(stage_dir, config.log.keep_last)
-                distributed.barrier(dist)
-            elif improved and dist.is_main:
-                ckpt.copy_as(
-                    ckpt.save_checkpoint(ckpt.step_dir(stage_dir, step), policy, config, opt, sched, progress),
-                    stage_dir / ckpt.BEST,
-                )
-                ckpt.prune(stage_dir, config.log.keep_last)
-            if step == kill_at:
-                os.kill(os.getpid(), signal.SIGKILL)
-            if self.stop.signum is not None:
-                saved = step % config.log.checkpoint_every == 0 or last or improved
-                path = stage_dir / ckpt.FINAL if last else ckpt.step_dir(stage_dir, step)
-                if dist.is_main and not saved:
-                    ckpt.save_checkpoint(path, policy, config, opt, sched, progress)
-                    ckpt.prune(stage_dir, config.log.keep_last)
-                distributed.barrier(dist)
-                if dist.is_main:
-                    bar.close()
-                    print(
-                        f"midas train: {signal.Signals(self.stop.signum).name}: saved checkpoint {path} at {stage.name} "
-                        f"step {step}/{stage.steps}; continue with --resume",
-                        file=sys.stderr,
-                        flush=True,
-                    )
-                raise SystemExit(128 + self.stop.signum)
-        bar.close()
-        self.policy = policy
-        return stage_dir / ckpt.FINAL
+        run = StageRun(
+            stage=stage,
+            dir=self.out / stage.name,
+            policy=policy,
+            model=model,
+            params=params,
+            opt=opt,
+            sched=sched,
+            progress=progress,
+            train_ds=StageDataset(base_train, stage.transform, config.seed, sid, train=True),
+            val_ds=StageDataset(base_val, stage.transform, config.seed, sid, train=False),
+            collator=Collator(config),
+            bar=bar,
+        )
+        run.batches = self._epoch_iter(run, progress.epoch, progress.batch_in_epoch)
+        return run
+
+    def _epoch_iter(self, run: StageRun, epoch: int, skip: int) -> Iterator[Batch]:
+        """The micro-batches of `epoch` after the first `skip` (those a resumed run has already trained on)."""
+        run.train_ds.epoch = epoch
+        seed, micro = self.config.seed + STAGE_IDS[run.stage.name], self._micro_batch()
+        return iter(self._loader(run.train_ds, self._batches(run.train_ds, seed, epoch, skip, micro), run.collator))
+
+    def _next_batch(self, run: StageRun) -> Batch:
+        """The next micro-batch on the device, starting the next epoch when this one is used up; the time spent
+        waiting for it counts towards `data_wait_frac`."""
+        t0 = time.perf_counter()
+        try:
+            batch = next(run.batches)
+        except StopIteration:
+            run.progress.epoch, run.progress.batch_in_epoch = run.progress.epoch + 1, 0
+            run.batches = self._epoch_iter(run, run.progress.epoch, 0)
+            batch = next(run.batches)
+        batch = batch.to(self.dist.device)
+        run.wait_s += time.perf_counter() - t0
+        run.progress.batch_in_epoch += 1
+        return batch
+
+    def _train_step(self, run: StageRun) -> StepResult:
+        """One optimizer step over `grad_accum` micro-batches; DDP synchronises gradients on the last only."""
+        accum, dist = self.config.optim.grad_accum, self.dist
+        total = torch.zeros((), device=dist.device)
+        for micro_i in range(accum):
+            batch = self._next_batch(run)
+            sync = micro_i == accum - 1 or not dist.enabled
+            with contextlib.nullcontext() if sync else run.model.no_sync(), autocast(self.precision, dist.device):
+                loss = run.model(batch, attention=run.stage.attention).loss / accum
+            loss.backward()
+            total += loss.detach()
+        grad_norm = torch.nn.utils.clip_grad_norm_(run.params, self.config.optim.grad_clip)
+        lr = run.sched.get_last_lr()[0]  # the LR this step used, before the schedule moves on
+        run.opt.step()
+        run.sched.step()
+        run.opt.zero_grad(set_to_none=True)
+        run.progress.step += 1
+        run.n_log += 1
+        run.bar.update(1)
+        return StepResult(total, float(grad_norm), lr)
+
+    def _after_step(self, run: StageRun, result: StepResult, logger: Logger) -> None:
+        """What follows an optimizer step: its metrics record, validation, one checkpoint when anything asks
+        for one, and the exit a SIGTERM / Ctrl-C asked for once that checkpoint is on disk."""
+        step, log, last = run.progress.step, self.config.log, run.progress.step == run.stage.steps
+        if step % log.log_every == 0 or last:
+            self._log_step(run, result, logger)
+        improved = (step % log.eval_every == 0 or last) and self._validate_step(run, logger)
+        stopping = self.stop.signum is not None
+        if step % log.checkpoint_every == 0 or last or improved or stopping:
+            path = self._checkpoint(run, best=improved)
+            if stopping:
+                self._stop(run, path)
+
+    def _log_step(self, run: StageRun, result: StepResult, logger: Logger) -> None:
+        """One metrics record: the loss of this step (mean over ranks) and the throughput since the last one."""
+        mean_loss = float(distributed.all_reduce_mean(result.loss, self.dist))
+        dt = time.perf_counter() - run.t_log
+        samples = run.n_log * self.config.optim.batch_size  # the global batch: every rank, every micro-batch
+        rate = samples / dt if dt > 0 else 0.0
+        values = {
+            "loss": mean_loss,
+            "lr": result.lr,
+            "grad_norm": result.grad_norm,
+            "samples_per_s": rate,
+            "data_wait_frac": run.wait_s / dt if dt else 0.0,
+        }
+        logger.log(run.stage.name, run.progress.step, values)
+        run.bar.set_postfix(loss=f"{mean_loss:.4f}", lr=f"{result.lr:.2e}", sps=f"{rate:.1f}")
+        run.wait_s, run.t_log, run.n_log = 0.0, time.perf_counter(), 0
+
+    def _validate_step(self, run: StageRun, logger: Logger) -> bool:
+        """Log the validation loss; True when it is the stage's best so far (the checkpoint becomes `best`)."""
+        val = self._validate(run.policy, run.val_ds, run.collator, run.stage)
+        run.model.train()
+        if val is None:
+            return False
+        step = run.progress.step
+        logger.log(run.stage.name, step, {"val_loss": val})
+        if self.dist.is_main:
+            run.bar.write(f"{run.stage.name} step {step}: val_loss {val:.4f}")
+        improved = run.progress.best_val_loss is None or val < run.progress.best_val_loss
+        run.progress.best_val_loss = val if improved else run.progress.best_val_loss
+        return improved
+
+    def _checkpoint(self, run: StageRun, best: bool) -> Path:
+        """The one place a stage saves: `final` after the last step, else `step_XXXXXXXX` (older ones pruned to
+        `log.keep_last`), copied to `best` when validation improved. Rank 0 writes; every rank waits for it."""
+        progress, config = run.progress, self.config
+        progress.done = progress.step == run.stage.steps
+        path = run.dir / ckpt.FINAL if progress.done else ckpt.step_dir(run.dir, progress.step)
+        if self.dist.is_main:
+            ckpt.save_checkpoint(path, run.policy, config, run.opt, run.sched, progress)
+            if best:
+                ckpt.copy_as(path, run.dir / ckpt.BEST)
+            ckpt.prune(run.dir, config.log.keep_last)
+        distributed.barrier(self.dist)
+        return path
+
+    def _stop(self, run: StageRun, path: Path) -> None:
+        """Exit with 128 + the signal number after a SIGTERM / Ctrl-C, naming the checkpoint to resume from."""
+        signum = self.stop.signum
+        assert signum is not None
+        if self.dist.is_main:
+            run.bar.close()
+            print(
+                f"midas train: {signal.Signals(signum).name}: saved checkpoint {path} at {run.stage.name} "
+                f"step {run.progress.step}/{run.stage.steps}; continue with --resume",
+                file=sys.stderr,
+                flush=True,
+            )
+        raise SystemExit(128 + signum)
 
     @torch.no_grad()
     def _validate(self, model: torch.nn.Module, ds: StageDataset, collator: Collator, stage: Stage) -> float | None:
