@@ -484,30 +484,26 @@ def release(name: str, out: Path, root: Path = ROOT) -> Path:
 
 def model_card(name: str, config: TrainConfig, policy: Policy, results: dict, out: Path, root: Path = ROOT) -> str:
     """The release's README.md, written from the row's own config and results so it cannot drift from them."""
-    from midas.bench.tasks import TASK_NUMBERS
-    from midas.evaluate.paper_numbers import PAPER_ROW_MEANS
-    from midas.evaluate.runner import git_commit
     from midas.policy.model import count_parameters
-    from midas.train.config import apply_overrides
-    from midas.train.loop import plan_stages
 
     scale, exp = load_experiment(name, root)
-    d, c, o, s = data_section(scale, exp), config.policy, config.optim, results["settings"]
+    d = data_section(scale, exp)
     size = f"{count_parameters(policy) / 1e6:.1f}M"
-    preset = json.dumps(apply_overrides(scale["train"], exp.get("overrides", [])).get("policy"))
-    overrides = f"`{shlex.join(exp['overrides'])}`" if exp.get("overrides") else "none"
-    paper_row = exp.get("paper_row") or "this method"
-    paper = PAPER_ROW_MEANS.get(paper_row, {})
-    levels = "\n".join(
-        f"| {g['group']} | {g['mean_success_pct']:.1f} | {g['tasks_evaluated']}/{g['tasks_planned']} | "
-        f"{g['episodes']} | {paper.get(g['group'], '-')} |"
-        for g in results["groups"]
-        if g["mean_success_pct"] is not None
+    return (
+        _card_intro(name, scale, exp, config, size, out)
+        + _card_data_and_training(name, scale, exp, config, d, results["settings"], root)
+        + _card_results(name, exp, results)
+        + _card_reproduce(name, results["settings"], out, root)
+        + _card_limits(d, size)
     )
-    tasks = ", ".join(f"T{TASK_NUMBERS[t]} {t}" for t in d["tasks"])
-    stages = ", then ".join(f"{st.name} {st.steps} steps" for st in plan_stages(config))
-    command = root / "results" / name / "command.txt"
-    how = f"How it was run:\n\n```\n{command.read_text().strip()}\n```\n" if command.is_file() else ""
+
+
+def _card_intro(name: str, scale: dict, exp: dict, config: TrainConfig, size: str, out: Path) -> str:
+    """Title, what the policy is and how to load it."""
+    from midas.train.config import apply_overrides
+
+    c = config.policy
+    preset = json.dumps(apply_overrides(scale["train"], exp.get("overrides", [])).get("policy"))
     return f"""# {out.name}: {exp.get("description", name)}
 
 A {c.variant} policy (preset {preset}: {size} parameters without the prompt LM, embed {c.embed_dim}, {c.n_layers}
@@ -520,7 +516,22 @@ from midas.policy.model import Policy
 policy = Policy.from_pretrained("{out}")
 ```
 
-## Data
+"""
+
+
+def _card_data_and_training(
+    name: str, scale: dict, exp: dict, config: TrainConfig, d: dict, settings: dict, root: Path
+) -> str:
+    """The demonstrations it learnt from, the stages and recipe, and the commits of release and evaluation."""
+    from midas.bench.tasks import TASK_NUMBERS
+    from midas.evaluate.runner import git_commit
+    from midas.train.loop import plan_stages
+
+    o = config.optim
+    tasks = ", ".join(f"T{TASK_NUMBERS[t]} {t}" for t in d["tasks"])
+    stages = ", then ".join(f"{st.name} {st.steps} steps" for st in plan_stages(config))
+    overrides = f"`{shlex.join(exp['overrides'])}`" if exp.get("overrides") else "none"
+    return f"""## Data
 
 {d["episodes_per_task"]} oracle demonstrations per task, `{d["partition"]}` partition, {len(d["tasks"])} tasks: {tasks}.
 
@@ -530,9 +541,25 @@ policy = Policy.from_pretrained("{out}")
 {config.precision}, seed {config.seed}, batch grouping `{config.data.batch_grouping}`. Scale
 `{root / scale_of(exp)}.yaml`, overrides {overrides}.
 
-Released at commit `{git_commit(short=False)}`; evaluated at commit `{s.get("git_commit")}`.
+Released at commit `{git_commit(short=False)}`; evaluated at commit `{settings.get("git_commit")}`.
 
-## Results
+"""
+
+
+def _card_results(name: str, exp: dict, results: dict) -> str:
+    """Success per level beside the paper's figure for the same row, which is a reference and not a result."""
+    from midas.evaluate.paper_numbers import PAPER_ROW_MEANS
+
+    s = results["settings"]
+    paper_row = exp.get("paper_row") or "this method"
+    paper = PAPER_ROW_MEANS.get(paper_row, {})
+    levels = "\n".join(
+        f"| {g['group']} | {g['mean_success_pct']:.1f} | {g['tasks_evaluated']}/{g['tasks_planned']} | "
+        f"{g['episodes']} | {paper.get(g['group'], '-')} |"
+        for g in results["groups"]
+        if g["mean_success_pct"] is not None
+    )
+    return f"""## Results
 
 {s["episodes_per_task"]} episodes per task-level (seeds from {s["seed_base"]}, the env's step cap as in VIMA); a level's
 success % is the mean over its tasks. Per task, with 95% Wilson intervals: `experiments/results/{name}/results.md`.
@@ -543,16 +570,28 @@ reference, not a result of this project.
 |---|---|---|---|---|
 {levels}
 
-## Reproduce
+"""
+
+
+def _card_reproduce(name: str, settings: dict, out: Path, root: Path) -> str:
+    """The commands that remake the row, then the exact command line it was run with when one was recorded."""
+    command = root / "results" / name / "command.txt"
+    how = f"How it was run:\n\n```\n{command.read_text().strip()}\n```\n" if command.is_file() else ""
+    return f"""## Reproduce
 
 ```bash
 midas experiment run {name}
 midas experiment release {name} --out {out}
-midas eval --checkpoint {out} --partition {s["partition"]} --episodes-per-task {s["episodes_per_task"]}
+midas eval --checkpoint {out} --partition {settings["partition"]} --episodes-per-task {settings["episodes_per_task"]}
 ```
 
 {how}
-## Limits
+"""
+
+
+def _card_limits(d: dict, size: str) -> str:
+    """What the numbers do not say."""
+    return f"""## Limits
 
 - Trained and measured on midas.bench, a clean-room re-implementation of VIMA-Bench in pybullet, not on the original
   benchmark: the numbers frame, but are not interchangeable with, the paper's.

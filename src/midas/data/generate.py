@@ -18,7 +18,7 @@ import numpy as np
 
 from midas.data.format import Episode
 from midas.data.manifest import Manifest, write_manifest
-from midas.data.parallel import WorkerContext, open_output, resolve, run_workers
+from midas.data.parallel import Output, WorkerContext, open_output, resolve, run_workers
 from midas.data.seeds import CHUNK_EPISODES, SEED_INFLATION, TRAIN_SEED_BASE, check_train_seed
 from midas.errors import ConfigError
 
@@ -246,12 +246,8 @@ def generate(
     seed_offset + (unit range); they must stay below EVAL_SEED_BASE. chunk_episodes sets the unit size (a
     resume must use the same). `tasks`: names, aliases or T-numbers, or None / ["all"] for the partition's
     tasks; they are resolved (and a bad one refused) before the output folder is created."""
-    for name, value in (
-        ("episodes_per_task", episodes_per_task),
-        ("workers", workers),
-        ("shard_size", shard_size),
-        ("chunk_episodes", chunk_episodes),
-    ):
+    sizes = {"episodes_per_task": episodes_per_task, "workers": workers, "shard_size": shard_size}
+    for name, value in {**sizes, "chunk_episodes": chunk_episodes}.items():
         if value < 1:
             raise ConfigError(f"{name} must be >= 1, got {value}")
     partition, task_list = resolve_tasks(partition, tasks)
@@ -273,40 +269,44 @@ def generate(
             task_list, episodes_per_task, seed_base, _stored(output.manifest), chunk_episodes, output.manifest.lost
         )
         report = GenerateReport(out, already_present=output.manifest.total, repaired=output.repaired)
-        todo = sum(u.target - u.done for u in units)
-        if not units:
-            return report
-        n = min(workers, len(units))
-        payloads = [
-            {
-                "units": [asdict(u) for u in units[w::n]],
-                "partition": partition,
-                "env_factory": env_factory,
-                "env_kwargs": env_kwargs or {},
-            }
-            for w in range(n)
-        ]
-        t0 = time.monotonic()
-        res = run_workers(
-            output, "midas.data.generate:generate_worker", payloads, todo, f"generate {partition}", shard_size
-        )
-        report.seconds = time.monotonic() - t0
-        for r in res.results.values():
-            report.generated += r["episodes"]
-            report.failed_attempts += r["failed"]
-            report.shortfalls += r["shortfalls"]
-            report.per_worker_episodes_per_s.append(r["episodes"] / r["seconds"] if r["seconds"] else 0.0)
-        if output.manifest.lost:  # lost seeds now stored again are repaired; the rest wait for the next run
-            stored = _stored(output.manifest)
-            output.manifest.lost = {
-                t: left
-                for t, seeds in output.manifest.lost.items()
-                if (left := sorted(set(seeds) - set(stored.get(t, []))))
-            }
-            write_manifest(out, output.manifest)
+        if units:
+            payload = {"partition": partition, "env_factory": env_factory, "env_kwargs": env_kwargs or {}}
+            _run_units(output, units, payload, workers, shard_size, report)
+            _forget_repaired(out, output.manifest)
         return report
     finally:
         output.close()
+
+
+def _run_units(
+    output: Output, units: list[Unit], payload: dict, workers: int, shard_size: int, report: GenerateReport
+) -> None:
+    """Deal the units round-robin to at most `workers` processes, run them, and add what they made to `report`."""
+    n = min(workers, len(units))
+    payloads = [{"units": [asdict(u) for u in units[w::n]], **payload} for w in range(n)]
+    todo = sum(u.target - u.done for u in units)
+    t0 = time.monotonic()
+    res = run_workers(
+        output, "midas.data.generate:generate_worker", payloads, todo, f"generate {payload['partition']}", shard_size
+    )
+    report.seconds = time.monotonic() - t0
+    for r in res.results.values():
+        report.generated += r["episodes"]
+        report.failed_attempts += r["failed"]
+        report.shortfalls += r["shortfalls"]
+        report.per_worker_episodes_per_s.append(r["episodes"] / r["seconds"] if r["seconds"] else 0.0)
+
+
+def _forget_repaired(out: str, manifest: Manifest) -> None:
+    """Lost seeds that are stored again are repaired: drop them from the manifest's `lost`; the rest wait for the
+    next run."""
+    if not manifest.lost:
+        return
+    stored = _stored(manifest)
+    manifest.lost = {
+        t: left for t, seeds in manifest.lost.items() if (left := sorted(set(seeds) - set(stored.get(t, []))))
+    }
+    write_manifest(out, manifest)
 
 
 def _stored(manifest: Manifest) -> dict[str, list[int]]:

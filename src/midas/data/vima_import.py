@@ -153,8 +153,30 @@ def convert(src: str, rel: str) -> Episode:
     n = traj["steps"]
     if not isinstance(n, int) or n < 1:
         raise TrajectoryImportError(f"steps = {n!r}")
+    actions, segm, ee = _arrays(obs, act, n)
+    rgb = {v: _frames(os.path.join(folder, f"rgb_{v}"), n + 1) for v in VIEWS}
+    meta = _meta(traj, raw, rel, task)
+    return Episode(
+        prompt=str(traj["prompt"]),
+        prompt_assets=_assets(traj["prompt_assets"]),
+        meta_info=meta,
+        observations=[
+            {"rgb": {v: rgb[v][t] for v in VIEWS}, "segm": {v: segm[v][t] for v in VIEWS}, "ee": int(ee[t])}
+            for t in range(n + 1)
+        ],
+        actions=[{k: actions[k][t] for k in ACTION_KEYS} for t in range(n)],
+        success=bool(traj.get("success", True)),
+        task=task,
+        partition="train",
+        seed=int(traj.get("seed", -1)),
+        source=rel,
+    )
+
+
+def _arrays(obs: dict, act: dict, n: int) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
+    """The actions, segmentation frames and end-effector ids of an `n`-step trajectory, their shapes checked."""
     try:
-        actions_arr = {k: _xy(act[k], k, n) for k in ACTION_KEYS}
+        actions = {k: _xy(act[k], k, n) for k in ACTION_KEYS}
         segm = {v: np.asarray(obs["segm"][v], np.uint8) for v in VIEWS}
         ee = np.asarray(obs["ee"]).reshape(-1)
     except KeyError as exc:
@@ -164,8 +186,12 @@ def convert(src: str, rel: str) -> Episode:
             raise TrajectoryImportError(f"obs segm {v} has shape {segm[v].shape}, expected {(n + 1, *IMAGE_SHAPE)}")
     if ee.shape != (n + 1,):
         raise TrajectoryImportError(f"obs ee has shape {ee.shape}, expected ({n + 1},)")
-    rgb = {v: _frames(os.path.join(folder, f"rgb_{v}"), n + 1) for v in VIEWS}
+    return actions, segm, ee
 
+
+def _meta(traj: dict, raw: dict, rel: str, task: str) -> dict[str, Any]:
+    """The trajectory's meta info as midas stores it: the action bounds as float32 x/y, where it came from (and
+    its task's released name when that differs from ours), and VIMA's generator config when it has one."""
     bounds = traj["action_bounds"]
     meta = {k: v for k, v in traj.items() if k not in ("prompt", "prompt_assets", "steps", "action_bounds")}
     meta["action_bounds"] = {k: np.asarray(bounds[k], np.float32)[:2] for k in ("low", "high")}
@@ -177,9 +203,13 @@ def convert(src: str, rel: str) -> Episode:
         meta["vima_generator_config"] = config
     if not isinstance(meta.get("obj_id_to_info"), dict):
         raise TrajectoryImportError("obj_id_to_info is not a dict")
+    return meta
 
+
+def _assets(prompt_assets: dict) -> dict[str, dict]:
+    """The prompt's image crops per view as uint8, with their object info and placeholder type."""
     assets = {}
-    for name, asset in traj["prompt_assets"].items():
+    for name, asset in prompt_assets.items():
         try:
             assets[name] = {
                 "rgb": {v: np.asarray(asset["rgb"][v], np.uint8) for v in VIEWS},
@@ -191,21 +221,7 @@ def convert(src: str, rel: str) -> Episode:
             }
         except (KeyError, TypeError, AttributeError) as exc:
             raise TrajectoryImportError(f"prompt asset {name!r} malformed: {exc!r}") from exc
-    return Episode(
-        prompt=str(traj["prompt"]),
-        prompt_assets=assets,
-        meta_info=meta,
-        observations=[
-            {"rgb": {v: rgb[v][t] for v in VIEWS}, "segm": {v: segm[v][t] for v in VIEWS}, "ee": int(ee[t])}
-            for t in range(n + 1)
-        ],
-        actions=[{k: actions_arr[k][t] for k in ACTION_KEYS} for t in range(n)],
-        success=bool(traj.get("success", True)),
-        task=task,
-        partition="train",
-        seed=int(traj.get("seed", -1)),
-        source=rel,
-    )
+    return assets
 
 
 def import_worker(payload: dict, ctx: WorkerContext) -> int:
