@@ -264,16 +264,14 @@ def load_checkpoint(
     policy: Policy,
     optimizer: torch.optim.Optimizer,
     scheduler: torch.optim.lr_scheduler.LRScheduler,
-    restore_rng: bool = True,
 ) -> Progress:
-    """Verify, then restore weights, optimizer, scheduler and (optionally) RNG states into existing objects."""
+    """Verify, then restore weights, optimizer, scheduler and the RNG states into existing objects."""
     state = verify_checkpoint(path)
     policy.load_weights(load_file(path / "model.safetensors"), allow_missing_lm=True)
     tensors = load_file(path / STATE_TENSORS)
     _load_optimizer_state(optimizer, state["optimizer"], tensors)
     scheduler.load_state_dict({**scheduler.state_dict(), **state["scheduler"]})
-    if restore_rng:
-        _set_rng_state(state["rng"], tensors)
+    _set_rng_state(state["rng"], tensors)
     return Progress(**state["progress"])
 
 

@@ -7,7 +7,15 @@ hardware runs it fast (`precision: auto`, midas.train.precision). The warm-up is
 
 Configs load from YAML/JSON and take `--override key.sub=value`; every value is type-checked against the
 dataclass annotations and unknown keys are refused with the list of valid ones, because a typo that silently
-falls back to a default trains a different model than the one asked for."""
+falls back to a default trains a different model than the one asked for.
+
+The coercion (`_build`, `_coerce`) is our own rather than draccus' or dacite's, because both were measured
+(draccus 0.11.6, dacite 1.9.3; docs/training.md, "Why not a config library") to make errors worse on this file's
+configs: an unknown key loses the list of valid keys (both) or its dotted path (dacite), `seed: true` trains
+with seed 1 (draccus) or True (dacite), YAML 1.1's `lr: 1e-4` (a string) is refused (dacite), and an int for a
+float field stays an int (dacite), which changes train_config.json. The preset-or-mapping `policy` field and the
+`--override key=value` syntax would stay ours either way, so a library would save ~60 lines for 1-4 new
+dependencies."""
 
 from __future__ import annotations
 
