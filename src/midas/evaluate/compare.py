@@ -45,62 +45,18 @@ def compare(paths: Sequence[str | Path], test: str = "ztest") -> dict:
     runs = [load_results(p) for p in paths]
     labels = _labels(paths)
     cells = [{(c["group"], c["task_number"]): c for c in r["tasks"]} for r in runs]
-    keys: list[tuple[str, int]] = []
-    for r in runs:
-        for c in r["tasks"]:
-            if (c["group"], c["task_number"]) not in keys:
-                keys.append((c["group"], c["task_number"]))
+    keys = list(dict.fromkeys((c["group"], c["task_number"]) for r in runs for c in r["tasks"]))
     group_order = list(dict.fromkeys(g for g, _ in keys))
     keys.sort(key=lambda k: (group_order.index(k[0]), k[1]))
-
-    def entry(c: dict | None) -> dict | None:
-        if c is None or c["status"] != "ok" or not c["episodes"]:
-            return None
-        return {
-            "successes": c["successes"],
-            "episodes": c["episodes"],
-            "success_pct": c["success_pct"],
-            "ci95_pct": c["ci95_pct"],
-        }
-
     rows = []
     for group, num in keys:
         some = next(cs[(group, num)] for cs in cells if (group, num) in cs)
         rows.append({"group": group, "task_number": num, "task": some["task"], "kind": "task",
-                     "runs": [entry(cs.get((group, num))) for cs in cells]})  # fmt: skip
-    for group in group_order:
-        # The mean over the tasks every run evaluated, with pooled counts for the test.
-        common = [num for g, num in keys if g == group and all(entry(cs.get((g, num))) for cs in cells)]
-        per_run = []
-        for cs in cells:
-            es = [entry(cs[(group, n)]) for n in common]
-            if not es:
-                per_run.append(None)
-                continue
-            s, n = sum(e["successes"] for e in es), sum(e["episodes"] for e in es)
-            lo, hi = wilson_interval(s, n)
-            per_run.append({"successes": s, "episodes": n, "success_pct": round(sum(e["success_pct"] for e in es) / len(es), 2),
-                            "ci95_pct": [round(100 * lo, 2), round(100 * hi, 2)]})  # fmt: skip
-        rows.append(
-            {
-                "group": group,
-                "task_number": None,
-                "task": f"mean over {len(common)} common tasks",
-                "kind": "mean",
-                "runs": per_run,
-            }
-        )
+                     "runs": [_entry(cs.get((group, num))) for cs in cells]})  # fmt: skip
+    rows += [_mean_row(group, [num for g, num in keys if g == group], cells) for group in group_order]
     for row in rows:
         base = row["runs"][0]
-        row["diffs"] = []
-        for other in row["runs"][1:]:
-            if base is None or other is None:
-                row["diffs"].append(None)
-                continue
-            row["diffs"].append({
-                "points": round(other["success_pct"] - base["success_pct"], 2),
-                "beyond_noise": beyond_noise(base["successes"], base["episodes"], other["successes"], other["episodes"], test),
-            })  # fmt: skip
+        row["diffs"] = [_diff(base, other, test) for other in row["runs"][1:]]
     warnings = []
     for key in SETTINGS_THAT_MATTER:
         values = [r["settings"].get(key) for r in runs]
@@ -108,6 +64,49 @@ def compare(paths: Sequence[str | Path], test: str = "ztest") -> dict:
             warnings.append(f"setting {key!r} differs: " + ", ".join(f"{lab}={v!r}" for lab, v in zip(labels, values)))
     return {"labels": labels, "paths": [str(p) for p in paths], "test": test, "test_description": TESTS[test],
             "policies": [r["settings"]["policy"] for r in runs], "warnings": warnings, "rows": rows}  # fmt: skip
+
+
+def _entry(c: dict | None) -> dict | None:
+    """A run's counts in one cell, or None where it has no measured episodes there."""
+    if c is None or c["status"] != "ok" or not c["episodes"]:
+        return None
+    return {
+        "successes": c["successes"],
+        "episodes": c["episodes"],
+        "success_pct": c["success_pct"],
+        "ci95_pct": c["ci95_pct"],
+    }
+
+
+def _mean_row(group: str, numbers: list[int], cells: list[dict]) -> dict:
+    """The mean over the tasks every run evaluated, with pooled counts for the test."""
+    common = [num for num in numbers if all(_entry(cs.get((group, num))) for cs in cells)]
+    per_run = []
+    for cs in cells:
+        es = [_entry(cs[(group, n)]) for n in common]
+        if not es:
+            per_run.append(None)
+            continue
+        s, n = sum(e["successes"] for e in es), sum(e["episodes"] for e in es)
+        lo, hi = wilson_interval(s, n)
+        per_run.append({"successes": s, "episodes": n, "success_pct": round(sum(e["success_pct"] for e in es) / len(es), 2),
+                        "ci95_pct": [round(100 * lo, 2), round(100 * hi, 2)]})  # fmt: skip
+    return {
+        "group": group,
+        "task_number": None,
+        "task": f"mean over {len(common)} common tasks",
+        "kind": "mean",
+        "runs": per_run,
+    }
+
+
+def _diff(base: dict | None, other: dict | None, test: str) -> dict | None:
+    if base is None or other is None:
+        return None
+    return {
+        "points": round(other["success_pct"] - base["success_pct"], 2),
+        "beyond_noise": beyond_noise(base["successes"], base["episodes"], other["successes"], other["episodes"], test),
+    }
 
 
 def compare_markdown(cmp: dict) -> str:

@@ -226,6 +226,11 @@ def markdown_table(rows: list[list[str]]) -> list[str]:
 
 def markdown(results: dict) -> str:
     """results.md: the task x group table with the paper column beside each group, then settings and failures."""
+    lines = _markdown_table(results) + _markdown_settings(results) + _markdown_outcomes(results)
+    return "\n".join(lines) + "\n"
+
+
+def _markdown_table(results: dict) -> list[str]:
     groups, tasks, cells = _task_rows(results)
     s = results["settings"]
     lines = [f"# Evaluation: {s['policy']} on {s['partition']} ({s['backend']} backend)", ""]
@@ -247,9 +252,12 @@ def markdown(results: dict) -> str:
         if g["tasks_evaluated"] < g["tasks_planned"]:
             m += f" ({g['tasks_evaluated']}/{g['tasks_planned']} tasks)"
         mean_row += [m, paper_mean_text(g)]
-    lines += ["| " + " | ".join(mean_row) + " |", ""]
+    return lines + ["| " + " | ".join(mean_row) + " |", ""]
 
-    lines += ["## Settings that change numbers between papers", ""]
+
+def _markdown_settings(results: dict) -> list[str]:
+    s = results["settings"]
+    lines = ["## Settings that change numbers between papers", ""]
     for key in ("episodes_per_task", "seeds", "step_cap", "segmentation", "backend", "policy", "pure_text"):
         lines.append(f"- **{key}**: {s[key]}")
     limits = {f"T{c['task_number']}": c["step_limit"] for c in results["tasks"] if c["step_limit"] is not None}
@@ -266,9 +274,11 @@ def markdown(results: dict) -> str:
     if lost_text(results):
         lines.append(f"- **lost episodes**: {lost_text(results)}")
     lines += ["", "## Paper reference sources", ""]
-    lines += [f"- {g}: {src}" for g, src in results["paper_reference"]["sources"].items()]
+    return lines + [f"- {g}: {src}" for g, src in results["paper_reference"]["sources"].items()]
 
-    lines += [
+
+def _markdown_outcomes(results: dict) -> list[str]:
+    lines = [
         "",
         "## Outcomes per task",
         "",
@@ -284,7 +294,7 @@ def markdown(results: dict) -> str:
         lines.append(
             f"| {c['group']} | T{c['task_number']} {c['task']} | {outcomes} | {_fmt(c['mean_steps'], 2)} | {errors} |"
         )
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def csv_text(results: dict) -> str:
