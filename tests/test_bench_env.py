@@ -67,7 +67,7 @@ def test_oracle_solves_a_few_seeds(env):
 
 def test_bad_actions_raise_clear_errors(env):
     env.reset(seed=0)
-    good = random_action(env, np.random.default_rng(0))
+    good = random_action(np.random.default_rng(0))
     bad = dict(good, pose0_position=np.array([0.9, 0.0], np.float32))
     with pytest.raises(ValueError, match=r"pose0_position.*outside the bounds.*0\.25"):
         env.step(bad)
@@ -86,7 +86,7 @@ def test_bad_actions_raise_clear_errors(env):
 def test_a_non_unit_rotation_is_taken_as_its_direction(env):
     """VIMA's decoded quaternions are not unit (w = 1 decodes to 0.96): they must run, and give finite poses."""
     env.reset(seed=0)
-    action = dict(random_action(env, np.random.default_rng(1)), pose1_rotation=np.array([0, 0, 0.16, 0.96], np.float32))
+    action = dict(random_action(np.random.default_rng(1)), pose1_rotation=np.array([0, 0, 0.16, 0.96], np.float32))
     obs, *_ = env.step(action)
     assert env.observation_space.contains(obs)
 
@@ -97,7 +97,7 @@ def test_clip_actions_clips_to_the_bounds_where_the_default_refuses():
         env = MidasEnv("visual_manipulation", "L1", clip_actions=clip)
         try:
             env.reset(seed=0)
-            action = random_action(env, np.random.default_rng(0))
+            action = random_action(np.random.default_rng(0))
             action["pose1_position"] = np.array([5.0, -5.0], np.float32)
             if not clip:
                 with pytest.raises(ValueError, match="outside the bounds"):
@@ -115,7 +115,7 @@ def test_random_actions_never_crash_or_hang(env):
     rng = np.random.default_rng(1)
     env.reset(seed=1)
     for _ in range(60):
-        obs, _, terminated, truncated, info = env.step(random_action(env, rng))
+        obs, _, terminated, truncated, info = env.step(random_action(rng))
         assert info["sim_steps"] < 5000  # the simulated-step cap holds
         assert env.observation_space.contains(obs)
         if terminated or truncated:

@@ -10,12 +10,11 @@ import pytest
 from midas.evaluate.cli import add_eval_commands
 from midas.evaluate.policies import (
     ActionError,
-    LoopedBatchPolicy,
-    OraclePolicy,
+    LoopedBatchAgent,
+    OracleAgent,
     PolicySpec,
-    RandomPolicy,
-    as_batch_policy,
-    load_checkpoint_policy,
+    RandomAgent,
+    as_batch_agent,
     parse_policy_spec,
 )
 
@@ -53,19 +52,10 @@ def test_eval_command_runs_and_returns_zero(tmp_path, capsys) -> None:
 
 def test_policy_specs() -> None:
     assert parse_policy_spec("oracle") == PolicySpec("oracle")
-    assert isinstance(parse_policy_spec("random").build(), RandomPolicy)
-    assert parse_policy_spec(RandomPolicy).kind == "factory"
+    assert isinstance(parse_policy_spec("random").build(), RandomAgent)
+    assert parse_policy_spec(RandomAgent).kind == "factory"
     with pytest.raises(FileNotFoundError):
         parse_policy_spec("/definitely/not/a/checkpoint")
-
-
-def test_checkpoint_loading_is_clear_when_midas_policy_lacks_it(tmp_path, monkeypatch) -> None:
-    import sys
-    import types
-
-    monkeypatch.setitem(sys.modules, "midas.policy", types.ModuleType("midas.policy"))  # a build without load_policy
-    with pytest.raises(RuntimeError, match="load_policy is not available"):
-        load_checkpoint_policy(str(tmp_path))
 
 
 class _Single:
@@ -82,22 +72,22 @@ class _Single:
 
 
 def test_looping_adapter_keeps_one_state_per_slot_and_contains_errors() -> None:
-    policy = as_batch_policy(_Single())
-    assert isinstance(policy, LoopedBatchPolicy)
+    policy = as_batch_agent(_Single())
+    assert isinstance(policy, LoopedBatchAgent)
     policy.reset_batch([("p", {}, {"seed": 1}), ("p", {}, {"seed": 2}), ("p", {}, {"seed": 3})])
     out = policy.act_batch([{"x": 10}, {"x": 20}, None])
     assert out[0] == {"seed": 1, "obs": 10}
     assert isinstance(out[1], ActionError) and "KeyError" in out[1].reason and "policy.reset raised" in out[1].reason
     assert out[2] is None
     assert policy.act_batch([None, None, {"x": 30}]) == [None, None, {"seed": 3, "obs": 30}]
-    assert as_batch_policy(RandomPolicy()).__class__ is RandomPolicy  # already batched: used as is
+    assert as_batch_agent(RandomAgent()).__class__ is RandomAgent  # already batched: used as is
     with pytest.raises(TypeError):
-        as_batch_policy(object())
+        as_batch_agent(object())
 
 
 def test_random_policy_is_per_episode_reproducible_and_in_bounds() -> None:
     meta = {"seed": 7, "action_bounds": {"low": [0.25, -0.5], "high": [0.75, 0.5]}}
-    a, b = RandomPolicy(), RandomPolicy()
+    a, b = RandomAgent(), RandomAgent()
     a.reset_batch([("", {}, dict(meta, seed=5)), ("", {}, meta)])
     b.reset("", {}, meta)  # the same episode alone, unbatched
     act_a = a.act_batch([{}, {}])[1]
@@ -113,7 +103,7 @@ def test_oracle_needs_bound_envs() -> None:
         def oracle_action(self) -> dict:
             return {"ok": 1}
 
-    oracle = OraclePolicy()
+    oracle = OracleAgent()
     with pytest.raises(RuntimeError, match="bind_envs"):
         oracle.reset_batch([("", {}, {})])
     oracle.bind_envs([Env(), Env()])

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from midas.evaluate.policies import PolicySpec, RandomPolicy
+from midas.evaluate.policies import PolicySpec, RandomAgent
 from midas.evaluate.runner import EPISODE_LOG, evaluate, policy_fingerprint
 
 TASKS = "T1,T3"  # one-step oracle tasks: the cheapest episodes
@@ -25,7 +25,7 @@ class CountingRandom:
     stop_after: int | None = None
 
     def __init__(self) -> None:
-        self.inner = RandomPolicy()
+        self.inner = RandomAgent()
 
     def reset(self, prompt: str, prompt_assets: dict, meta_info: dict) -> None:
         if CountingRandom.stop_after is not None and CountingRandom.started >= CountingRandom.stop_after:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from midas.evaluate.policies import RandomPolicy
+from midas.evaluate.policies import RandomAgent
 from midas.evaluate.results import lost_text
 from midas.evaluate.runner import CRASHED, EVAL_SEED_BASE, evaluate, make_jobs
 from midas.evaluate.suites import plan
@@ -23,7 +23,7 @@ class RaisesOnSomeSeeds:
     """Single-env policy (no batch methods, so the looping adapter is exercised) that raises on every third seed."""
 
     def __init__(self) -> None:
-        self.inner = RandomPolicy()
+        self.inner = RandomAgent()
         self.seed = -1
 
     def reset(self, prompt: str, prompt_assets: dict, meta_info: dict) -> None:
@@ -211,21 +211,46 @@ def test_oracle_is_the_ceiling_and_random_the_floor(tmp_path) -> None:
     assert all(e["steps"] <= e["step_limit"] for e in floor["episodes"])
 
 
-@pytest.mark.parametrize("suite,attr", [("icl", "edit_for_icl"), ("text", "to_pure_text")])
-def test_suites_without_their_prompt_transform_are_not_implemented_rows(suite: str, attr: str) -> None:
-    try:
-        import midas.bench.prompts as prompts
-    except ImportError:
-        prompts = None
+@pytest.mark.parametrize("suite,mode", [("icl", "icl"), ("text", "pure_text")])
+def test_suites_with_a_prompt_transform_run_every_task_the_benchmark_has(suite: str, mode: str) -> None:
     from midas.bench.tasks import TASKS as IMPLEMENTED
 
     cells, items = plan(suite, None, 2, 0, 0)
-    assert cells and {c.prompt_mode for c in cells} == {"icl" if suite == "icl" else "pure_text"}
-    if getattr(prompts, attr, None) is None:
-        assert all(c.status == "not implemented" for c in cells) and items == []
-        assert all(attr in c.reason for c in cells if c.task in IMPLEMENTED)
-    else:
-        assert {c.task for c in cells if c.status == "ok"} == {c.task for c in cells} & set(IMPLEMENTED)
+    assert cells and {c.prompt_mode for c in cells} == {mode}
+    assert {c.task for c in cells if c.status == "ok"} == {c.task for c in cells} & set(IMPLEMENTED)
+    assert {it.prompt_mode for it in items} == {mode}
+
+
+def test_an_episode_record_is_todays_row() -> None:
+    """episodes.jsonl and results.json keep their format: the record's JSON is the row written before it was typed."""
+    import json
+
+    from midas.evaluate.runner import EpisodeRecord
+
+    _, items = plan("L1", "T3", 1, EVAL_SEED_BASE, 1)
+    record = EpisodeRecord.of(items[0], "step limit", "no success within 5 steps", 5, 5, 1.23456, 0.98765,
+                              0.12345, "videos/L1_T03_rotate_10000000.gif")  # fmt: skip
+    assert json.dumps(record.as_row()) == json.dumps({
+        "group": "L1", "level": "L1", "task": "rotate", "task_number": 3, "index": 0, "seed": EVAL_SEED_BASE,
+        "prompt_mode": "original", "success": False, "outcome": "step limit", "reason": "no success within 5 steps",
+        "steps": 5, "step_limit": 5, "seconds": 1.2346, "cpu_seconds": 0.9877, "policy_cpu_seconds": 0.1235,
+        "video": "videos/L1_T03_rotate_10000000.gif",
+    })  # fmt: skip
+    assert EpisodeRecord(**json.loads(json.dumps(record.as_row()))) == record  # what resuming reads back
+
+
+def test_eval_and_bench_play_the_same_random_floor() -> None:
+    """One random baseline: the evaluator's random agent draws what `midas bench run --policy random` draws."""
+    import numpy as np
+
+    from midas.bench.runner import random_action, random_generator
+
+    agent = RandomAgent()
+    agent.reset_batch([("", {}, {"seed": 7}), ("", {}, {"seed": 8})])
+    ours, rngs = agent.act_batch([{}, {}]), [random_generator(7), random_generator(8)]
+    for got, rng in zip(ours, rngs):
+        want = random_action(rng)
+        assert all(np.array_equal(got[k], want[k]) for k in want)
 
 
 def test_new_tasks_suite_reports_missing_tasks() -> None:

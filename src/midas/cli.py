@@ -124,16 +124,14 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _add_commands(sub: argparse._SubParsersAction, module: str, hook: str) -> None:
-    """Register a package's verbs. Each package owns its own argument parsing next to its code."""
+    """Register a package's verbs. Each package owns its own argument parsing next to its code.
+
+    An import error propagates: every verb module is part of the core install (the optional extras, torch and
+    wandb, are imported by the handlers that need them, never at registration), so a module that fails to import
+    is a broken package, not a missing verb."""
     import importlib
 
-    try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as err:
-        if err.name != module:
-            raise
-        return
-    getattr(mod, hook)(sub)
+    getattr(importlib.import_module(module), hook)(sub)
 
 
 def build_parser() -> argparse.ArgumentParser:

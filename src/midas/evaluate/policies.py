@@ -1,29 +1,28 @@
-"""The policy interface the evaluator drives, its batched form, and the two reference policies.
+"""The agent interface the evaluator drives, its batched form, and the two reference agents.
 
-A policy sees what a VIMA agent sees: the prompt, its image assets and the meta info at reset, then one
-observation per step. The evaluator runs several envs of one task in lock-step, so it talks to the batched form;
-`as_batch_policy` turns any single-env policy into it by looping. The oracle (ceiling row) is the only policy that
-needs the env itself, which it receives through `bind_envs` before each batch."""
+An agent is whatever acts in the benchmark: a trained policy (midas.policy's `Policy` is the model; its runner is
+an agent), the oracle or the random floor. It sees what a VIMA agent sees: the prompt, its image assets and the
+meta info at reset, then one observation per step. The evaluator runs several envs of one task in lock-step, so it
+talks to the batched form; `as_batch_agent` turns any single-env agent into it by looping. The oracle (ceiling
+row) is the only agent that needs the env itself, which it receives through `bind_envs` before each batch."""
 
 from __future__ import annotations
 
 import copy
-import math
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
-import numpy as np
-
+from midas.bench.runner import random_action, random_generator
 from midas.contract import ACTION_HIGH, ACTION_LOW
 
 PromptContext = tuple[str, dict, dict]  # (prompt, prompt_assets, meta_info)
 
 
 @runtime_checkable
-class Policy(Protocol):
+class Agent(Protocol):
     """One env at a time. `act` returns an env action dict (pose0/pose1 position and rotation), or None to stop."""
 
     def reset(self, prompt: str, prompt_assets: dict, meta_info: dict) -> None: ...
@@ -32,7 +31,7 @@ class Policy(Protocol):
 
 
 @runtime_checkable
-class BatchPolicy(Protocol):
+class BatchAgent(Protocol):
     """Several envs in lock-step. `reset_batch` starts one episode per slot; `act_batch` gets one entry per slot,
     in the same order, with None for slots whose episode has already ended (return None there). A slot's entry in
     the returned list may be an `ActionError` to fail that episode alone; raising fails every live slot."""
@@ -57,14 +56,14 @@ def error_summary(err: BaseException, frames: int = 3) -> str:
     return f"{msg} (at {where})" if where else msg
 
 
-class LoopedBatchPolicy:
-    """The batched interface over a single-env policy, by looping over the slots.
+class LoopedBatchAgent:
+    """The batched interface over a single-env agent, by looping over the slots.
 
-    A single-env policy keeps one episode's state, so each slot gets its own copy: the given object serves slot 0
+    A single-env agent keeps one episode's state, so each slot gets its own copy: the given object serves slot 0
     and slots 1.. get deep copies made before any episode starts (a loaded checkpoint is read from disk once)."""
 
-    def __init__(self, policy: Policy) -> None:
-        self._slots: list[Policy] = [policy]
+    def __init__(self, agent: Agent) -> None:
+        self._slots: list[Agent] = [agent]
         self._errors: list[str | None] = []
         self._envs: Sequence[Any] = ()
 
@@ -76,12 +75,12 @@ class LoopedBatchPolicy:
             self._slots.append(copy.deepcopy(self._slots[0]))
         self._errors = []
         for k, (prompt, assets, meta) in enumerate(contexts):
-            policy = self._slots[k]
-            bind = getattr(policy, "bind_envs", None)
+            agent = self._slots[k]
+            bind = getattr(agent, "bind_envs", None)
             if callable(bind):
                 bind(list(self._envs[k : k + 1]))
             try:
-                policy.reset(prompt, assets, meta)
+                agent.reset(prompt, assets, meta)
                 self._errors.append(None)
             except Exception as err:  # a broken episode must not stop the run
                 self._errors.append(f"policy.reset raised {error_summary(err)}")
@@ -102,16 +101,16 @@ class LoopedBatchPolicy:
         return actions
 
 
-def as_batch_policy(policy: Any) -> Any:
-    """`policy` itself when it has reset_batch/act_batch; otherwise a `LoopedBatchPolicy` around it."""
-    if callable(getattr(policy, "reset_batch", None)) and callable(getattr(policy, "act_batch", None)):
-        return policy
-    if not (callable(getattr(policy, "reset", None)) and callable(getattr(policy, "act", None))):
-        raise TypeError(f"{type(policy).__name__} is not a policy: it needs reset()/act() or reset_batch()/act_batch()")
-    return LoopedBatchPolicy(policy)
+def as_batch_agent(agent: Any) -> Any:
+    """`agent` itself when it has reset_batch/act_batch; otherwise a `LoopedBatchAgent` around it."""
+    if callable(getattr(agent, "reset_batch", None)) and callable(getattr(agent, "act_batch", None)):
+        return agent
+    if not (callable(getattr(agent, "reset", None)) and callable(getattr(agent, "act", None))):
+        raise TypeError(f"{type(agent).__name__} is not a policy: it needs reset()/act() or reset_batch()/act_batch()")
+    return LoopedBatchAgent(agent)
 
 
-class OraclePolicy:
+class OracleAgent:
     """The task oracle of each bound env: the ceiling row of every table. Its actions depend only on the env state,
     so it needs `bind_envs` (the evaluator calls it) rather than the observation."""
 
@@ -124,7 +123,7 @@ class OraclePolicy:
     def reset_batch(self, contexts: Sequence[PromptContext]) -> None:
         if len(self._envs) < len(contexts):
             raise RuntimeError(
-                f"OraclePolicy has {len(self._envs)} bound envs for {len(contexts)} episodes; call bind_envs first"
+                f"OracleAgent has {len(self._envs)} bound envs for {len(contexts)} episodes; call bind_envs first"
             )
 
     def act_batch(self, observations: Sequence[dict | None]) -> list[Any]:
@@ -149,44 +148,30 @@ class OraclePolicy:
         return action
 
 
-class RandomPolicy:
+class RandomAgent:
     """Uniform pick and place points in the action bounds and a uniform place yaw: the floor row.
 
     Each episode's generator is seeded from its own env seed (`meta_info["seed"]`), so results do not depend on
     how episodes are batched or spread over workers."""
 
     def __init__(self) -> None:
-        self._rngs: list[np.random.Generator] = []
-        self._bounds: list[tuple[np.ndarray, np.ndarray]] = []
+        self._rngs: list[Any] = []
+        self._bounds: list[tuple[Any, Any]] = []
 
     def reset_batch(self, contexts: Sequence[PromptContext]) -> None:
         self._rngs, self._bounds = [], []
         for _, _, meta in contexts:
             if "seed" not in meta:
-                raise ValueError("RandomPolicy needs meta_info['seed'] to stay reproducible")
+                raise ValueError("RandomAgent needs meta_info['seed'] to stay reproducible")
             bounds = meta.get("action_bounds", {"low": ACTION_LOW, "high": ACTION_HIGH})
-            low = np.asarray(bounds["low"], np.float64)[:2]
-            high = np.asarray(bounds["high"], np.float64)[:2]
-            self._rngs.append(np.random.default_rng([int(meta["seed"]), 0x52414E44]))
-            self._bounds.append((low, high))
+            self._rngs.append(random_generator(int(meta["seed"])))
+            self._bounds.append((bounds["low"], bounds["high"]))
 
     def act_batch(self, observations: Sequence[dict | None]) -> list[Any]:
-        actions: list[Any] = []
-        for k, obs in enumerate(observations):
-            if obs is None:
-                actions.append(None)
-                continue
-            rng, (low, high) = self._rngs[k], self._bounds[k]
-            yaw = rng.uniform(-math.pi, math.pi)
-            actions.append(
-                {
-                    "pose0_position": rng.uniform(low, high).astype(np.float32),
-                    "pose0_rotation": np.array([0.0, 0.0, 0.0, 1.0], np.float32),
-                    "pose1_position": rng.uniform(low, high).astype(np.float32),
-                    "pose1_rotation": np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)], np.float32),
-                }
-            )
-        return actions
+        return [
+            None if obs is None else random_action(rng, *bounds)
+            for obs, rng, bounds in zip(observations, self._rngs, self._bounds, strict=True)
+        ]
 
     def reset(self, prompt: str, prompt_assets: dict, meta_info: dict) -> None:
         self.reset_batch([(prompt, prompt_assets, meta_info)])
@@ -215,15 +200,15 @@ class PolicySpec:
         return self.kind
 
     def build(self) -> Any:
-        """The batched policy this spec names (called inside the worker)."""
+        """The batched agent this spec names (called inside the worker)."""
         if self.kind == "oracle":
-            return OraclePolicy()
+            return OracleAgent()
         if self.kind == "random":
-            return RandomPolicy()
+            return RandomAgent()
         if self.kind == "checkpoint":
-            return as_batch_policy(load_checkpoint_policy(self.checkpoint or ""))
+            return as_batch_agent(load_checkpoint_policy(self.checkpoint or ""))
         if self.kind == "factory" and self.factory is not None:
-            return as_batch_policy(self.factory())
+            return as_batch_agent(self.factory())
         raise ValueError(f"unknown policy spec {self!r}")
 
 
@@ -246,11 +231,6 @@ def load_checkpoint_policy(checkpoint_dir: str) -> Any:
     Loading checks the files (`Policy.from_pretrained`): a training checkpoint's weights and config must match
     the sha256 recorded when it was saved, so damaged weights stop the run as DamagedError (exit 3) naming the
     file instead of being measured as a policy; a released checkpoint (no record) must parse."""
-    try:
-        from midas.policy import load_policy
-    except ImportError as err:
-        raise RuntimeError(
-            "cannot evaluate a checkpoint: midas.policy.load_policy is not available in this build "
-            f"({err}); use --policy oracle|random until the policy package provides it"
-        ) from err
+    from midas.policy import load_policy
+
     return load_policy(checkpoint_dir)

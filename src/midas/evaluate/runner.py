@@ -1,4 +1,5 @@
-"""Run an evaluation: K spawned worker processes, each with its own policy and envs, several envs in lock-step.
+"""Run an evaluation: K spawned worker processes (`WorkerPool`), each with its own agent and envs, several envs
+in lock-step (`LockstepJob`), each finished episode an `EpisodeRecord`.
 
 Why this shape:
 - Spawned workers (not forked) so a policy holding torch threads or pybullet clients never inherits a parent's
@@ -9,7 +10,9 @@ Why this shape:
   rerunning the evaluation with the same `out` runs the lost episodes again.
 - Work is handed out one job at a time (up to `envs_per_worker` episodes of one task), so a crash costs at most one
   job and a slow task does not leave the other worker idle.
-- Inside a job the envs advance in lock-step so the policy sees one batch per step (`BatchPolicy`).
+- Inside a job the envs advance in lock-step so the agent sees one batch per step (`BatchAgent`); each env is
+  stepped through the benchmark's `Rollout`, the one rule for how a step ends an episode (`midas bench run`
+  uses it too).
 - Episode i of every cell uses seed `seed_base + i`; jobs are cut from the episode list the same way whatever the
   number of workers, and the reference policies draw from per-episode generators, so a rerun reproduces every
   episode (timings aside).
@@ -28,49 +31,110 @@ import time
 import traceback
 from collections import OrderedDict, deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from datetime import datetime, timezone
 from multiprocessing import connection, get_context
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+from midas.bench.runner import NO_ACTION, Rollout
 from midas.contract import EVAL_SEED_BASE
 from midas.errors import MidasError
 from midas.evaluate.backends import EvalEnv, get_backend
 from midas.evaluate.policies import ActionError, PolicySpec, error_summary, parse_policy_spec
 from midas.evaluate.results import CRASHED
-from midas.evaluate.suites import EvalItem, plan, prompt_transform
-
-if TYPE_CHECKING:
-    from midas.bench.video import Recorder  # imported when a video is recorded: it loads pybullet
+from midas.evaluate.suites import EvalItem, PromptTransform, plan, prompt_transform
 
 ENV_CACHE_KEYS = 2  # (task, level) env sets a worker keeps open; jobs arrive grouped by task, so 2 covers a switch
 EPISODE_LOG = "episodes.jsonl"
 
+EpisodeKey = tuple[str, str, int]  # (group, task, index): what names an episode in the log
 
-@dataclass
-class _Slot:
-    """One live episode inside a lock-step job."""
 
-    item: EvalItem
-    env: EvalEnv
-    obs: dict | None
-    prompt: str = ""
-    assets: dict = field(default_factory=dict)
-    step_limit: int = 0
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """One finished episode: a line of episodes.jsonl and a row of results.json's `episodes` (`as_row`, in this
+    field order). `outcome` is one of success, task failure, step limit, terminated, no action, error, worker
+    crashed; `reason` says more (the traceback summary for errors). `seconds` is wall time and `cpu_seconds` this
+    worker's CPU time (env plus its share of each batched agent call): on a shared machine the second is the one
+    that predicts run time; `policy_cpu_seconds` is the agent's part of it (the rest is the simulator and the
+    runner)."""
+
+    group: str
+    level: str
+    task: str
+    task_number: int
+    index: int
+    seed: int
+    prompt_mode: str
+    success: bool
+    outcome: str
+    reason: str
     steps: int = 0
+    step_limit: int = 0
     seconds: float = 0.0
     cpu_seconds: float = 0.0
     policy_cpu_seconds: float = 0.0
-    recorder: Recorder | None = None  # only for an episode whose video is recorded
+    video: str = ""
+
+    @classmethod
+    def of(
+        cls, item: EvalItem, outcome: str, reason: str, steps: int = 0, step_limit: int = 0,
+        seconds: float = 0.0, cpu_seconds: float = 0.0, policy_cpu_seconds: float = 0.0, video: str = "",
+    ) -> EpisodeRecord:  # fmt: skip
+        """The record of `item`'s episode; times are rounded to 0.1 ms, as the files keep them."""
+        return cls(
+            item.group, item.level, item.task, item.task_number, item.index, item.seed, item.prompt_mode,
+            outcome == "success", outcome, reason, steps, step_limit, round(seconds, 4), round(cpu_seconds, 4),
+            round(policy_cpu_seconds, 4), video,
+        )  # fmt: skip
+
+    @property
+    def key(self) -> EpisodeKey:
+        return self.group, self.task, self.index
+
+    def as_row(self) -> dict:
+        return asdict(self)
+
+
+def episode_record(item: EvalItem, outcome: str, reason: str) -> dict:
+    """The results row of an episode with no steps or timings: for tables built by hand (tests, report fixtures)."""
+    return EpisodeRecord.of(item, outcome, reason).as_row()
+
+
+Emit = Callable[[EpisodeRecord], None]
+
+
+@dataclass
+class _Slot:
+    """One live episode inside a lock-step job; `obs` is None once it has ended."""
+
+    item: EvalItem
+    rollout: Rollout
+    obs: dict | None
+    prompt: str = ""
+    assets: dict = field(default_factory=dict)
+    seconds: float = 0.0
+    cpu_seconds: float = 0.0
+    policy_cpu_seconds: float = 0.0
+
+    @property
+    def env(self) -> EvalEnv:
+        return self.rollout.env
 
     def charge(self, spent: tuple[float, float], share: int = 1, policy: bool = False) -> None:
         """Add (wall, CPU) seconds, split evenly over the `share` episodes that were served together; `policy`
-        marks the policy's calls, so a run can say how its CPU time splits between policy and simulator."""
+        marks the agent's calls, so a run can say how its CPU time splits between agent and simulator."""
         self.seconds += spent[0] / share
         self.cpu_seconds += spent[1] / share
         if policy:
             self.policy_cpu_seconds += spent[1] / share
+
+    def record(self, outcome: str, reason: str, video: str = "") -> EpisodeRecord:
+        return EpisodeRecord.of(
+            self.item, outcome, reason, self.rollout.steps, self.rollout.step_limit, self.seconds, self.cpu_seconds,
+            self.policy_cpu_seconds, video,
+        )  # fmt: skip
 
 
 def _now() -> tuple[float, float]:
@@ -84,46 +148,10 @@ def _elapsed(since: tuple[float, float]) -> tuple[float, float]:
 def _env_seconds(slot: _Slot, since: tuple[float, float]) -> tuple[float, float]:
     """(wall, CPU) of an env step without the recorder's rendering, so a recorded episode is timed like the rest."""
     wall, cpu = _elapsed(since)
-    if slot.recorder is None:
+    if slot.rollout.recorder is None:
         return wall, cpu
-    video_wall, video_cpu = slot.recorder.take_overhead()
+    video_wall, video_cpu = slot.rollout.recorder.take_overhead()
     return max(wall - video_wall, 0.0), max(cpu - video_cpu, 0.0)
-
-
-def episode_record(
-    item: EvalItem,
-    outcome: str,
-    reason: str,
-    steps: int = 0,
-    step_limit: int = 0,
-    seconds: float = 0.0,
-    cpu_seconds: float = 0.0,
-    video: str = "",
-    policy_cpu_seconds: float = 0.0,
-) -> dict:
-    """The per-episode row of results.json. `outcome` is one of success, task failure, step limit, terminated,
-    no action, error, worker crashed; `reason` says more (the traceback summary for errors). `seconds` is wall
-    time and `cpu_seconds` this worker's CPU time (env plus its share of each batched policy call): on a shared
-    machine the second is the one that predicts run time; `policy_cpu_seconds` is the policy's part of it (the rest
-    is the simulator and the runner)."""
-    return {
-        "group": item.group,
-        "level": item.level,
-        "task": item.task,
-        "task_number": item.task_number,
-        "index": item.index,
-        "seed": item.seed,
-        "prompt_mode": item.prompt_mode,
-        "success": outcome == "success",
-        "outcome": outcome,
-        "reason": reason,
-        "steps": steps,
-        "step_limit": step_limit,
-        "seconds": round(seconds, 4),
-        "cpu_seconds": round(cpu_seconds, 4),
-        "policy_cpu_seconds": round(policy_cpu_seconds, 4),
-        "video": video,
-    }
 
 
 class EnvPool:
@@ -152,145 +180,132 @@ class EnvPool:
         self._sets.clear()
 
 
-def _write_video(recorder: Recorder, slot: _Slot, outcome: str, video_dir: Path) -> str:
-    item = slot.item
-    name = f"{item.group}_T{item.task_number:02d}_{item.task}_{item.seed}.gif"
-    title = f"{item.group} T{item.task_number} {item.task} seed {item.seed}"
-    recorder.write(video_dir / name, slot.prompt, slot.assets, title, outcome)
-    return f"videos/{name}"
-
-
-def run_job(
-    policy: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Path | None, emit: Callable[[dict], None]
-) -> None:
-    """Run `items` (episodes of one task and level) in lock-step, calling `emit` with each finished episode's row.
+class LockstepJob:
+    """Episodes of one task and level stepped together, so the agent gets one batch per step.
 
     Every failure is contained to the episodes it concerns: a reset or step that raises fails that episode, an
     ActionError fails its slot, and a batched call that raises fails the episodes still running."""
-    first = items[0]
-    transform, why = prompt_transform(first.prompt_mode)
-    envs = pool.get(first.task, first.level, len(items))
-    slots: list[_Slot] = []
-    for item, env in zip(items, envs):
+
+    def __init__(self, agent: Any, items: Sequence[EvalItem], video_dir: Path | None, emit: Emit) -> None:
+        self.agent, self.items, self.video_dir, self.emit = agent, items, video_dir, emit
+        self.slots: list[_Slot] = []
+
+    def run(self, pool: EnvPool) -> None:
+        first = self.items[0]
+        envs = pool.get(first.task, first.level, len(self.items))
+        transform = prompt_transform(first.prompt_mode)
+        self.slots = [s for s in (self._open(it, env, transform) for it, env in zip(self.items, envs)) if s]
+        if not self.slots or not self._reset_agent():
+            return
+        while any(s.obs is not None for s in self.slots) and self._step():
+            pass
+
+    def _open(self, item: EvalItem, env: EvalEnv, transform: PromptTransform) -> _Slot | None:
+        """Reset the env and transform its prompt; a failure is that episode's error record."""
         t0 = _now()
         try:
             obs, _ = env.reset(seed=item.seed)
-            if transform is None:
-                raise RuntimeError(why)
             prompt, assets = transform(item.task, env.prompt, env.prompt_assets)
-            slot = _Slot(item, env, obs, prompt, assets, int(env.step_limit))
+            slot = _Slot(item, Rollout(env, int(env.step_limit)), obs, prompt, assets)
         except Exception as err:  # one bad scene must not stop the run
             wall, cpu = _elapsed(t0)
-            emit(
-                episode_record(
-                    item,
-                    "error",
-                    f"episode setup (env.reset, prompt transform) raised {error_summary(err)}",
-                    seconds=wall,
-                    cpu_seconds=cpu,
-                )
-            )
-            continue
+            reason = f"episode setup (env.reset, prompt transform) raised {error_summary(err)}"
+            self.emit(EpisodeRecord.of(item, "error", reason, seconds=wall, cpu_seconds=cpu))
+            return None
         slot.charge(_elapsed(t0))
-        if item.record_video and video_dir is not None:
+        if item.record_video and self.video_dir is not None:
             from midas.bench.video import Recorder
 
-            slot.recorder = Recorder(env)
-            slot.recorder.start(obs)
-        slots.append(slot)
-    if not slots:
-        return
+            slot.rollout.recorder = Recorder(env)
+            slot.rollout.recorder.start(obs)
+        return slot
 
-    def finish(slot: _Slot, outcome: str, reason: str) -> None:
+    def _finish(self, slot: _Slot, outcome: str, reason: str) -> None:
         video = ""
-        if slot.recorder is not None and video_dir is not None:
+        recorder = slot.rollout.recorder
+        if recorder is not None and self.video_dir is not None:
+            item = slot.item
+            name = f"{item.group}_T{item.task_number:02d}_{item.task}_{item.seed}.gif"
+            title = f"{item.group} T{item.task_number} {item.task} seed {item.seed}"
             try:
-                video = _write_video(slot.recorder, slot, outcome, video_dir)
+                recorder.write(self.video_dir / name, slot.prompt, slot.assets, title, outcome)
+                video = f"videos/{name}"
             except Exception as err:  # a broken GIF must not turn a result into an error
                 reason = f"{reason}; video not written: {error_summary(err)}"
-        emit(
-            episode_record(
-                slot.item,
-                outcome,
-                reason,
-                slot.steps,
-                slot.step_limit,
-                slot.seconds,
-                slot.cpu_seconds,
-                video,
-                slot.policy_cpu_seconds,
-            )
-        )
+        self.emit(slot.record(outcome, reason, video))
         slot.obs = None
 
-    def fail_live(reason: str) -> None:
-        for slot in slots:
+    def _fail_live(self, reason: str) -> None:
+        for slot in self.slots:
             if slot.obs is not None:
-                finish(slot, "error", reason)
+                self._finish(slot, "error", reason)
 
-    bind = getattr(policy, "bind_envs", None)
-    if callable(bind):
-        bind([s.env for s in slots])
-    t0 = _now()
-    try:
-        policy.reset_batch([(s.prompt, s.assets, s.env.meta_info) for s in slots])
-    except Exception as err:
-        fail_live(f"policy.reset_batch raised {error_summary(err)}")
-        return
-    spent = _elapsed(t0)
-    for s in slots:
-        s.charge(spent, len(slots), policy=True)
-
-    while any(s.obs is not None for s in slots):
-        live = [s for s in slots if s.obs is not None]
+    def _reset_agent(self) -> bool:
+        bind = getattr(self.agent, "bind_envs", None)
+        if callable(bind):
+            bind([s.env for s in self.slots])
         t0 = _now()
         try:
-            actions = list(policy.act_batch([s.obs for s in slots]))
+            self.agent.reset_batch([(s.prompt, s.assets, s.env.meta_info) for s in self.slots])
         except Exception as err:
-            fail_live(f"policy.act_batch raised {error_summary(err)}")
-            return
+            self._fail_live(f"policy.reset_batch raised {error_summary(err)}")
+            return False
         spent = _elapsed(t0)
-        if len(actions) != len(slots):
-            fail_live(f"policy.act_batch returned {len(actions)} actions for {len(slots)} slots")
+        for s in self.slots:
+            s.charge(spent, len(self.slots), policy=True)
+        return True
+
+    def _step(self) -> bool:
+        """One batched agent call and one env step per live slot; False when the batch call failed them all."""
+        live = [s for s in self.slots if s.obs is not None]
+        t0 = _now()
+        try:
+            actions = list(self.agent.act_batch([s.obs for s in self.slots]))
+        except Exception as err:
+            self._fail_live(f"policy.act_batch raised {error_summary(err)}")
+            return False
+        spent = _elapsed(t0)
+        if len(actions) != len(self.slots):
+            self._fail_live(f"policy.act_batch returned {len(actions)} actions for {len(self.slots)} slots")
+            return False
+        for slot, action in zip(self.slots, actions):
+            if slot.obs is not None:
+                slot.charge(spent, len(live), policy=True)
+                self._act(slot, action)
+        return True
+
+    def _act(self, slot: _Slot, action: Any) -> None:
+        if isinstance(action, ActionError):
+            self._finish(slot, "error", action.reason)
             return
-        for slot, action in zip(slots, actions):
-            if slot.obs is None:
-                continue
-            slot.charge(spent, len(live), policy=True)
-            if isinstance(action, ActionError):
-                finish(slot, "error", action.reason)
-                continue
-            if action is None:
-                finish(slot, "no action", "the policy returned no action")
-                continue
-            t1 = _now()
-            try:
-                obs, _, terminated, truncated, info = (slot.recorder or slot.env).step(action)
-            except Exception as err:  # e.g. an out-of-bounds action fails that episode only
-                slot.charge(_env_seconds(slot, t1))
-                finish(slot, "error", f"env.step raised {error_summary(err)}")
-                continue
-            slot.charge(_env_seconds(slot, t1))
-            slot.steps += 1
-            slot.obs = obs
-            if info.get("success"):
-                finish(slot, "success", "success")
-            elif info.get("failure"):
-                finish(slot, "task failure", "the task's failure condition fired")
-            elif truncated or slot.steps >= slot.step_limit:
-                finish(slot, "step limit", f"no success within {slot.step_limit} steps")
-            elif terminated:
-                finish(slot, "terminated", "the env ended the episode without success or failure")
+        if action is None:
+            self._finish(slot, *NO_ACTION)
+            return
+        t0 = _now()
+        try:
+            slot.obs, ended = slot.rollout.step(action)
+        except Exception as err:  # e.g. an out-of-bounds action fails that episode only
+            slot.charge(_env_seconds(slot, t0))
+            self._finish(slot, "error", f"env.step raised {error_summary(err)}")
+            return
+        slot.charge(_env_seconds(slot, t0))
+        if ended is not None:
+            self._finish(slot, *ended)
+
+
+def run_job(agent: Any, pool: EnvPool, items: Sequence[EvalItem], video_dir: Path | None, emit: Emit) -> None:
+    """Run `items` (episodes of one task and level) in lock-step, calling `emit` with each finished episode."""
+    LockstepJob(agent, items, video_dir, emit).run(pool)
 
 
 def _worker_main(
     conn: connection.Connection, spec: PolicySpec, backend: str, video_dir: str | None, threads: int
 ) -> None:
-    """Worker process: build the policy once, then run jobs until told to stop."""
+    """Worker process: build the agent once, then run jobs until told to stop."""
     os.environ.setdefault("OMP_NUM_THREADS", str(threads))
     os.environ.setdefault("MKL_NUM_THREADS", str(threads))
     try:
-        policy = spec.build()
+        agent = spec.build()
         if "torch" in sys.modules:
             sys.modules["torch"].set_num_threads(threads)
         pool = EnvPool(backend)
@@ -307,27 +322,12 @@ def _worker_main(
                 break
             _, job_id, items = msg
             try:
-                run_job(policy, pool, items, vdir, lambda rec, job_id=job_id: conn.send(("episode", job_id, rec)))
+                run_job(agent, pool, items, vdir, lambda rec, job_id=job_id: conn.send(("episode", job_id, rec)))
             except Exception as err:  # an evaluator bug fails the job's remaining episodes only
                 conn.send(("job_error", job_id, f"evaluator error {error_summary(err)}"))
             conn.send(("done", job_id, None))
     finally:
         pool.close()
-
-
-@dataclass
-class _Worker:
-    proc: Any
-    conn: connection.Connection
-    job: tuple[int, list[EvalItem]] | None = None
-    outstanding: dict[tuple[str, str, int], EvalItem] = field(default_factory=dict)
-    stopping: bool = False
-
-
-def _key(row: dict | EvalItem) -> tuple[str, str, int]:
-    if isinstance(row, EvalItem):
-        return row.group, row.task, row.index
-    return row["group"], row["task"], row["index"]
 
 
 def make_jobs(items: Sequence[EvalItem], envs_per_worker: int) -> list[list[EvalItem]]:
@@ -341,23 +341,159 @@ def make_jobs(items: Sequence[EvalItem], envs_per_worker: int) -> list[list[Eval
     return jobs
 
 
+@dataclass
+class _Worker:
+    """A worker process as the pool sees it: its pipe, its current job and that job's unfinished episodes."""
+
+    proc: Any
+    conn: connection.Connection
+    job: tuple[int, list[EvalItem]] | None = None
+    outstanding: dict[EpisodeKey, EvalItem] = field(default_factory=dict)
+    stopping: bool = False
+
+
+class WorkerPool:
+    """Spawned worker processes over a queue of jobs, one job per worker at a time.
+
+    A worker that dies takes only its job down: the pool counts the crash, starts a replacement while restarts
+    are left, and queues each of the job's unfinished episodes as a job of its own (ids from len(jobs) on). An
+    episode whose rerun crashes too is recorded as CRASHED ("lost"); when no worker is left, the jobs never run
+    are recorded as CRASHED too. A worker that cannot build its agent stops the run with that error."""
+
+    def __init__(
+        self, spec: PolicySpec, backend: str, jobs: list[list[EvalItem]], video_dir: Path | None, emit: Emit,
+        threads: int, max_restarts: int,
+    ) -> None:  # fmt: skip
+        self.spec, self.backend, self.video_dir, self.emit = spec, backend, video_dir, emit
+        self.threads, self.max_restarts = threads, max_restarts
+        self.pending = deque(enumerate(jobs))
+        self.first_rerun_id = len(jobs)
+        self.live: list[_Worker] = []
+        self.crashes = 0
+        self.reruns: set[int] = set()  # ids of the one-episode jobs that rerun an episode lost to a crash
+        self._ctx = get_context("spawn")
+
+    def run(self, workers: int) -> tuple[int, int]:
+        """Drive `workers` processes until every job has an outcome; returns (worker crashes, episodes rerun)."""
+        for _ in range(min(workers, len(self.pending))):
+            self._spawn()
+        try:
+            while self.live:
+                connection.wait([w.conn for w in self.live] + [w.proc.sentinel for w in self.live], timeout=1.0)
+                for w in list(self.live):
+                    self._serve(w)
+                if not self.live and self.pending:
+                    self._give_up()
+        finally:
+            for w in self.live:
+                if w.proc.is_alive():
+                    w.proc.terminate()
+                w.proc.join(timeout=5)
+        return self.crashes, len(self.reruns)
+
+    def _spawn(self) -> None:
+        parent, child = self._ctx.Pipe()
+        video_dir = str(self.video_dir) if self.video_dir else None
+        proc = self._ctx.Process(
+            target=_worker_main, args=(child, self.spec, self.backend, video_dir, self.threads), daemon=True
+        )
+        proc.start()
+        child.close()
+        self.live.append(_Worker(proc, parent))
+
+    def _serve(self, w: _Worker) -> None:
+        """Handle what `w` sent; a worker found dead is reaped."""
+        dead = False
+        try:
+            while w.conn.poll():
+                kind, _, payload = w.conn.recv()
+                self._handle(w, kind, payload)
+        except (EOFError, ConnectionResetError, BrokenPipeError):
+            dead = True
+        if dead or not w.proc.is_alive():
+            self._reap(w)
+
+    def _handle(self, w: _Worker, kind: str, payload: Any) -> None:
+        if kind == "fatal":
+            text, expected = payload
+            if expected is not None:
+                raise expected
+            raise RuntimeError(f"a worker could not build the policy {self.spec.label!r}:\n{text}")
+        if kind == "ready":
+            self._assign(w)
+        elif kind == "episode":
+            w.outstanding.pop(payload.key, None)
+            self.emit(payload)
+        elif kind == "job_error":
+            self._settle(w, "error", payload)
+        elif kind == "done":
+            w.job = None
+            self._assign(w)
+
+    def _assign(self, w: _Worker) -> None:
+        if self.pending:
+            job_id, job = self.pending.popleft()
+            w.job = (job_id, job)
+            w.outstanding = {it.key: it for it in job}
+            w.conn.send(("job", job_id, job))
+        elif not w.stopping:
+            w.stopping = True
+            w.conn.send(("stop", None, None))
+
+    def _settle(self, w: _Worker, outcome: str, reason: str) -> None:
+        for item in w.outstanding.values():
+            self.emit(EpisodeRecord.of(item, outcome, reason))
+        w.outstanding, w.job = {}, None
+
+    def _reap(self, w: _Worker) -> None:
+        """A finished or dead worker: a crash when it died with work (or before being told to stop)."""
+        w.proc.join(timeout=5)
+        self.live.remove(w)
+        if w.outstanding:
+            self.crashes += 1
+            self._rerun_or_lose(w)
+        elif w.job is not None or not w.stopping:
+            self.crashes += 1
+        if self.pending and self.crashes <= self.max_restarts:
+            self._spawn()
+
+    def _rerun_or_lose(self, w: _Worker) -> None:
+        """A crashed worker's unfinished episodes: each rerun once, alone; lost if that rerun crashes too."""
+        assert w.job is not None
+        if w.job[0] in self.reruns:
+            self._settle(w, CRASHED, f"{CRASHED} (exit code {w.proc.exitcode}) twice: in its job, then rerun alone")
+            return
+        for item in reversed(list(w.outstanding.values())):
+            job_id = self.first_rerun_id + len(self.reruns)
+            self.reruns.add(job_id)
+            self.pending.appendleft((job_id, [item]))
+        w.outstanding, w.job = {}, None
+
+    def _give_up(self) -> None:
+        reason = f"{CRASHED}: too many worker crashes ({self.crashes}), job never ran"
+        for _, job in self.pending:
+            for item in job:
+                self.emit(EpisodeRecord.of(item, CRASHED, reason))
+        self.pending.clear()
+
+
 class _Progress:
     """tqdm bar over episodes with the running success rate."""
 
-    def __init__(self, total: int, label: str, enabled: bool, resumed: Sequence[dict] = ()) -> None:
+    def __init__(self, total: int, label: str, enabled: bool, resumed: Sequence[EpisodeRecord] = ()) -> None:
         from tqdm import tqdm
 
         self.bar = tqdm(
             total=total, initial=len(resumed), desc=f"eval {label}", unit="ep", disable=not enabled, dynamic_ncols=True
         )
-        self.done, self.successes = len(resumed), sum(bool(r["success"]) for r in resumed)
+        self.done, self.successes = len(resumed), sum(r.success for r in resumed)
 
-    def add(self, row: dict) -> None:
+    def add(self, record: EpisodeRecord) -> None:
         self.done += 1
-        self.successes += bool(row["success"])
+        self.successes += record.success
         self.bar.update(1)
         self.bar.set_postfix_str(
-            f"success {100 * self.successes / self.done:.1f}% ({row['group']} T{row['task_number']})"
+            f"success {100 * self.successes / self.done:.1f}% ({record.group} T{record.task_number})"
         )
 
     def close(self) -> None:
@@ -365,127 +501,17 @@ class _Progress:
 
 
 def _run_in_process(
-    spec: PolicySpec, backend: str, jobs: list[list[EvalItem]], video_dir: Path | None, emit: Callable[[dict], None]
+    spec: PolicySpec, backend: str, jobs: list[list[EvalItem]], video_dir: Path | None, emit: Emit
 ) -> None:
     if not jobs:
         return
-    policy = spec.build()
+    agent = spec.build()
     pool = EnvPool(backend)
     try:
         for job in jobs:
-            run_job(policy, pool, job, video_dir, emit)
+            run_job(agent, pool, job, video_dir, emit)
     finally:
         pool.close()
-
-
-def _run_workers(
-    spec: PolicySpec,
-    backend: str,
-    jobs: list[list[EvalItem]],
-    workers: int,
-    video_dir: Path | None,
-    emit: Callable[[dict], None],
-    threads: int,
-    max_restarts: int,
-) -> tuple[int, int]:
-    """Drive `workers` processes over `jobs`; returns how many workers crashed and how many episodes were rerun
-    after a crash. Rerun jobs get ids from len(jobs) on."""
-    ctx = get_context("spawn")
-    pending = deque(enumerate(jobs))
-    live: list[_Worker] = []
-    crashes = 0
-    reruns: set[int] = set()  # ids of the one-episode jobs that rerun an episode lost to a crash
-
-    def spawn() -> None:
-        parent, child = ctx.Pipe()
-        proc = ctx.Process(
-            target=_worker_main,
-            args=(child, spec, backend, str(video_dir) if video_dir else None, threads),
-            daemon=True,
-        )
-        proc.start()
-        child.close()
-        live.append(_Worker(proc, parent))
-
-    def assign(w: _Worker) -> None:
-        if pending:
-            job_id, job = pending.popleft()
-            w.job = (job_id, job)
-            w.outstanding = {_key(it): it for it in job}
-            w.conn.send(("job", job_id, job))
-        elif not w.stopping:
-            w.stopping = True
-            w.conn.send(("stop", None, None))
-
-    def settle_job(w: _Worker, outcome: str, reason: str) -> None:
-        for item in w.outstanding.values():
-            emit(episode_record(item, outcome, reason))
-        w.outstanding, w.job = {}, None
-
-    def rerun_or_lose(w: _Worker) -> None:
-        """A crashed worker's unfinished episodes: each rerun once, alone; lost if that rerun crashes too."""
-        assert w.job is not None
-        if w.job[0] in reruns:
-            settle_job(w, CRASHED, f"{CRASHED} (exit code {w.proc.exitcode}) twice: in its job, then rerun alone")
-            return
-        for item in reversed(list(w.outstanding.values())):
-            job_id = len(jobs) + len(reruns)
-            reruns.add(job_id)
-            pending.appendleft((job_id, [item]))
-        w.outstanding, w.job = {}, None
-
-    for _ in range(min(workers, len(jobs))):
-        spawn()
-    try:
-        while live:
-            connection.wait([w.conn for w in live] + [w.proc.sentinel for w in live], timeout=1.0)
-            for w in list(live):
-                dead = False
-                try:
-                    while w.conn.poll():
-                        kind, _, payload = w.conn.recv()
-                        if kind == "fatal":
-                            text, expected = payload
-                            if expected is not None:
-                                raise expected
-                            raise RuntimeError(f"a worker could not build the policy {spec.label!r}:\n{text}")
-                        if kind == "ready":
-                            assign(w)
-                        elif kind == "episode":
-                            w.outstanding.pop(_key(payload), None)
-                            emit(payload)
-                        elif kind == "job_error":
-                            settle_job(w, "error", payload)
-                        elif kind == "done":
-                            w.job = None
-                            assign(w)
-                except (EOFError, ConnectionResetError, BrokenPipeError):
-                    dead = True
-                if dead or not w.proc.is_alive():
-                    w.proc.join(timeout=5)
-                    live.remove(w)
-                    if w.outstanding:
-                        crashes += 1
-                        rerun_or_lose(w)
-                    elif w.job is not None or not w.stopping:
-                        crashes += 1
-                    if pending and crashes <= max_restarts:
-                        spawn()
-            if not live and pending:
-                for _, job in pending:
-                    for item in job:
-                        emit(
-                            episode_record(
-                                item, CRASHED, f"{CRASHED}: too many worker crashes ({crashes}), job never ran"
-                            )
-                        )
-                pending.clear()
-    finally:
-        for w in live:
-            if w.proc.is_alive():
-                w.proc.terminate()
-            w.proc.join(timeout=5)
-    return crashes, len(reruns)
 
 
 def git_commit(short: bool = True) -> str | None:
@@ -527,7 +553,7 @@ class EpisodeLog:
     def __init__(self, path: Path, header: dict) -> None:
         self.path, self.header = path, header
 
-    def load(self) -> tuple[dict[tuple[str, str, int], dict], str | None]:
+    def load(self) -> tuple[dict[EpisodeKey, EpisodeRecord], str | None]:
         """The recorded episodes by key (a rerun job's later record wins) and when the log was started; an absent
         log is started now."""
         if not self.path.is_file():
@@ -556,122 +582,163 @@ class EpisodeLog:
                 f"{self.path} holds episodes of another evaluation ({'; '.join(differ)}); "
                 "use another out folder or delete it"
             )
-        return {_key(r): r for r in rows}, head.get("started")
+        records = [EpisodeRecord(**r) for r in rows]
+        return {r.key: r for r in records}, head.get("started")
 
     def _start(self) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.path.write_text(json.dumps(self.header) + "\n")
 
-    def append(self, row: dict) -> None:
+    def append(self, record: EpisodeRecord) -> None:
         with self.path.open("a") as f:
-            f.write(json.dumps(row) + "\n")
+            f.write(json.dumps(record.as_row()) + "\n")
             f.flush()
 
 
-def evaluate(
-    policy_spec: PolicySpec | str | Callable[[], Any],
-    partition: str = "all",
-    tasks: str | list[str] | None = None,
-    episodes_per_task: int = 100,
-    workers: int = 2,
-    out: str | Path | None = None,
-    seed_base: int = EVAL_SEED_BASE,
-    videos_per_task: int = 2,
-    pure_text: bool = False,
-    envs_per_worker: int = 4,
-    backend: str = "midas",
-    progress: bool = True,
-    threads_per_worker: int = 1,
-    max_worker_restarts: int | None = None,
-) -> dict:
+@dataclass(frozen=True)
+class EvalSettings:
+    """The knobs of an evaluation (`evaluate`'s arguments after the policy); see `evaluate` for what they do."""
+
+    partition: str = "all"
+    tasks: str | list[str] | None = None
+    episodes_per_task: int = 100
+    workers: int = 2
+    out: str | Path | None = None
+    seed_base: int = EVAL_SEED_BASE
+    videos_per_task: int = 2
+    pure_text: bool = False
+    envs_per_worker: int = 4
+    backend: str = "midas"
+    progress: bool = True
+    threads_per_worker: int = 1
+    max_worker_restarts: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.workers < 0 or self.envs_per_worker < 1:
+            raise ValueError(
+                f"need workers >= 0 and envs_per_worker >= 1, got {self.workers} and {self.envs_per_worker}"
+            )
+
+    @property
+    def out_dir(self) -> Path | None:
+        return Path(self.out) if self.out is not None else None
+
+    @property
+    def videos(self) -> int:
+        """GIFs per cell: none without an out folder to hold them."""
+        return self.videos_per_task if self.out else 0
+
+    @property
+    def video_dir(self) -> Path | None:
+        return self.out_dir / "videos" if self.out_dir is not None and self.videos_per_task > 0 else None
+
+    @property
+    def tasks_text(self) -> str | None:
+        return self.tasks if isinstance(self.tasks, str) or self.tasks is None else ",".join(self.tasks)
+
+    @property
+    def restarts(self) -> int:
+        return self.max_worker_restarts if self.max_worker_restarts is not None else 2 * self.workers + 2
+
+    def plan(self, fingerprint: str) -> dict:
+        """What the episode log checks on resume: everything that changes which episodes run, or how."""
+        return {"policy": fingerprint, "backend": self.backend, "partition": self.partition, "tasks": self.tasks_text,
+                "episodes_per_task": self.episodes_per_task, "seed_base": self.seed_base,
+                "videos_per_task": self.videos, "pure_text": self.pure_text,
+                "envs_per_worker": self.envs_per_worker}  # fmt: skip
+
+    def described(self, label: str, fingerprint: str, started: str) -> dict:
+        """results.json's `settings`: the knobs and the protocol facts that make numbers differ between papers."""
+        seeds = (f"episode i of every task uses seed {self.seed_base} + i (i = 0..{self.episodes_per_task - 1}); "
+                 f"training seeds are below {EVAL_SEED_BASE}")  # fmt: skip
+        return {
+            "policy": label, "policy_fingerprint": fingerprint, "backend": self.backend,
+            "partition": self.partition, "tasks": self.tasks_text, "episodes_per_task": self.episodes_per_task,
+            "seed_base": self.seed_base, "seeds": seeds,
+            "step_cap": "the env's step_limit (oracle max steps + 2), as VIMA's evaluation",
+            "segmentation": "ground truth: observations carry the simulator's segmentation masks (as in the paper)",
+            "pure_text": self.pure_text, "workers": self.workers, "envs_per_worker": self.envs_per_worker,
+            "videos_per_task": self.videos, "started": started, "git_commit": git_commit(),
+            "python": sys.version.split()[0],
+        }  # fmt: skip
+
+
+def _resume(
+    jobs: list[list[EvalItem]], recorded: dict[EpisodeKey, EpisodeRecord]
+) -> tuple[list[EpisodeRecord], list[list[EvalItem]]]:
+    """(the recorded episodes of finished jobs, the jobs to run). A job is finished when each of its episodes has
+    an outcome; one lost to a crashed worker is run again, and so is a half-finished job, whole."""
+    done = [all(it.key in recorded and recorded[it.key].outcome != CRASHED for it in job) for job in jobs]
+    rows = [recorded[it.key] for job, ok in zip(jobs, done) if ok for it in job]
+    return rows, [job for job, ok in zip(jobs, done) if not ok]
+
+
+def _run_jobs(spec: PolicySpec, settings: EvalSettings, jobs: list[list[EvalItem]], emit: Emit) -> tuple[int, int]:
+    """Run `jobs` in this process (`workers=0`) or a `WorkerPool`; returns (worker crashes, episodes rerun)."""
+    if settings.workers == 0:
+        _run_in_process(spec, settings.backend, jobs, settings.video_dir, emit)
+        return 0, 0
+    pool = WorkerPool(
+        spec, settings.backend, jobs, settings.video_dir, emit, settings.threads_per_worker, settings.restarts
+    )
+    return pool.run(settings.workers)
+
+
+def evaluate(policy_spec: PolicySpec | str | Callable[[], Any], *args: Any, **knobs: Any) -> dict:
     """Evaluate a policy on a partition (L1..L4, all) or suite (icl, new, text) and return the results dict.
 
     `policy_spec`: "oracle", "random", a checkpoint directory, a `PolicySpec`, or a picklable zero-argument
-    callable returning a policy. `workers=0` runs in this process (no crash isolation; for profiling). When `out`
-    is given, results.json/.md/.csv, plots and `videos_per_task` GIFs per cell are written there, and finished
+    callable returning an agent. The rest is an `EvalSettings`, or its fields as arguments (partition and tasks
+    may come positionally). `workers=0` runs in this process (no crash isolation; for profiling). When `out` is
+    given, results.json/.md/.csv, plots and `videos_per_task` GIFs per cell are written there, and finished
     episodes go to `out/episodes.jsonl` as they finish: calling again with the same out, policy and plan resumes
     (same results, timings aside); a changed policy or plan is refused (`EpisodeLog`)."""
     from midas.evaluate.results import build_results, write_outputs
 
     spec = parse_policy_spec(policy_spec)
-    if workers < 0 or envs_per_worker < 1:
-        raise ValueError(f"need workers >= 0 and envs_per_worker >= 1, got {workers} and {envs_per_worker}")
-    be = get_backend(backend)
-    videos = videos_per_task if out else 0
-    cells, items = plan(partition, tasks, episodes_per_task, seed_base, videos, pure_text, be.available_tasks())
-    out_dir = Path(out) if out is not None else None
-    video_dir = out_dir / "videos" if out_dir is not None and videos_per_task > 0 else None
-    if video_dir is not None:
-        video_dir.mkdir(parents=True, exist_ok=True)
-    jobs = make_jobs(items, envs_per_worker)
+    if args and isinstance(args[0], EvalSettings):
+        settings = replace(args[0], **knobs)
+    else:
+        settings = EvalSettings(*args, **knobs)
+    be = get_backend(settings.backend)
+    s = settings
+    cells, items = plan(s.partition, s.tasks, s.episodes_per_task, s.seed_base, s.videos, s.pure_text,
+                        be.available_tasks())  # fmt: skip
+    if s.video_dir is not None:
+        s.video_dir.mkdir(parents=True, exist_ok=True)
+    jobs = make_jobs(items, s.envs_per_worker)
     started = datetime.now(timezone.utc).isoformat(timespec="seconds")
     fingerprint = policy_fingerprint(spec)
-    tasks_text = tasks if isinstance(tasks, str) or tasks is None else ",".join(tasks)
-    log = None
-    recorded: dict[tuple[str, str, int], dict] = {}
-    if out_dir is not None:
-        log = EpisodeLog(out_dir / EPISODE_LOG, {"plan": {
-            "policy": fingerprint, "backend": backend, "partition": partition, "tasks": tasks_text,
-            "episodes_per_task": episodes_per_task, "seed_base": seed_base, "videos_per_task": videos,
-            "pure_text": pure_text, "envs_per_worker": envs_per_worker}, "started": started})  # fmt: skip
+    log, recorded = None, {}
+    if s.out_dir is not None:
+        log = EpisodeLog(s.out_dir / EPISODE_LOG, {"plan": s.plan(fingerprint), "started": started})
         recorded, first_started = log.load()
         started = first_started or started
-    # A job is done when each of its episodes has an outcome; one lost to a crashed worker is run again.
-    finished = [all(_key(it) in recorded and recorded[_key(it)]["outcome"] != CRASHED for it in job) for job in jobs]
-    rows = [recorded[_key(it)] for job, done in zip(jobs, finished) if done for it in job]
-    todo = [job for job, done in zip(jobs, finished) if not done]
+    rows, todo = _resume(jobs, recorded)
     resumed = len(rows)
-    bar = _Progress(len(items), spec.label, progress, rows)
+    bar = _Progress(len(items), spec.label, s.progress, rows)
 
-    def emit(row: dict) -> None:
-        rows.append(row)
+    def emit(record: EpisodeRecord) -> None:
+        rows.append(record)
         if log is not None:
-            log.append(row)
-        bar.add(row)
+            log.append(record)
+        bar.add(record)
 
     t0 = time.perf_counter()
-    crashes = rerun = 0
     try:
-        if workers == 0:
-            _run_in_process(spec, backend, todo, video_dir, emit)
-        else:
-            restarts = max_worker_restarts if max_worker_restarts is not None else 2 * workers + 2
-            crashes, rerun = _run_workers(spec, backend, todo, workers, video_dir, emit, threads_per_worker, restarts)
+        crashes, rerun = _run_jobs(spec, s, todo, emit)
     finally:
         bar.close()
     wall = time.perf_counter() - t0
-    settings = {
-        "policy": spec.label,
-        "policy_fingerprint": fingerprint,
-        "backend": backend,
-        "partition": partition,
-        "tasks": tasks_text,
-        "episodes_per_task": episodes_per_task,
-        "seed_base": seed_base,
-        "seeds": f"episode i of every task uses seed {seed_base} + i (i = 0..{episodes_per_task - 1}); training seeds are below {EVAL_SEED_BASE}",
-        "step_cap": "the env's step_limit (oracle max steps + 2), as VIMA's evaluation",
-        "segmentation": "ground truth: observations carry the simulator's segmentation masks (as in the paper)",
-        "pure_text": pure_text,
-        "workers": workers,
-        "envs_per_worker": envs_per_worker,
-        "videos_per_task": videos,
-        "started": started,
-        "git_commit": git_commit(),
-        "python": sys.version.split()[0],
-    }
     ran = len(rows) - resumed
     timing = {
-        "wall_seconds": round(wall, 2),
-        "episodes": len(rows),
-        "episodes_resumed": resumed,
-        "episodes_per_second": round(ran / wall, 3) if wall > 0 and ran else None,
-        "worker_crashes": crashes,
-        "episodes_rerun_after_crash": rerun,
-        "episodes_lost": sum(r["outcome"] == CRASHED for r in rows),
-    }
-    results = build_results(cells, rows, settings, timing)
-    if out_dir is not None:
-        write_outputs(results, out_dir)
+        "wall_seconds": round(wall, 2), "episodes": len(rows), "episodes_resumed": resumed,
+        "episodes_per_second": round(ran / wall, 3) if wall > 0 and ran else None, "worker_crashes": crashes,
+        "episodes_rerun_after_crash": rerun, "episodes_lost": sum(r.outcome == CRASHED for r in rows),
+    }  # fmt: skip
+    results = build_results(cells, [r.as_row() for r in rows], s.described(spec.label, fingerprint, started), timing)
+    if s.out_dir is not None:
+        write_outputs(results, s.out_dir)
     return results
 
 
@@ -681,6 +748,10 @@ __all__ = [
     "EVAL_SEED_BASE",
     "EnvPool",
     "EpisodeLog",
+    "EpisodeRecord",
+    "EvalSettings",
+    "LockstepJob",
+    "WorkerPool",
     "episode_record",
     "evaluate",
     "git_commit",

@@ -3,8 +3,8 @@
 A group is a column of the results table. The four generalisation levels are groups of their own; the paper's
 extra suites become groups too: `icl` (T9, T10, T11 with edited prompts), `new` (T18-T21) and `text-L1..L3`
 (pure-text prompts for T1, T3, T16, T17). Task lists come from the benchmark (`LEVEL_TASKS`), never from a copy
-here, and a task or prompt transform the benchmark does not provide yet becomes a "not implemented" cell instead
-of an error, so partial benchmarks still produce a full-shaped table."""
+here, and a task the backend does not provide (VIMA-Bench has no T18-T21) becomes a "not implemented" cell instead
+of an error, so every backend produces a full-shaped table."""
 
 from __future__ import annotations
 
@@ -55,6 +55,11 @@ class EvalItem:
     @property
     def env_key(self) -> tuple[str, str, str]:
         return self.group, self.task, self.level
+
+    @property
+    def key(self) -> tuple[str, str, int]:
+        """What names an episode in the episode log (`EpisodeRecord.key` is the same triple)."""
+        return self.group, self.task, self.index
 
 
 def _task_numbers() -> dict[str, int]:
@@ -111,19 +116,14 @@ def _level_name(name: str) -> str:
     return key
 
 
-def prompt_transform(mode: str) -> tuple[PromptTransform | None, str]:
-    """The prompt transform for a mode and, when the benchmark lacks it, why (the cell becomes "not implemented")."""
+def prompt_transform(mode: str) -> PromptTransform:
+    """The prompt transform for a mode: the benchmark's own edits (midas.bench.prompts) for icl and pure_text."""
     if mode == "original":
-        return (lambda task, prompt, assets: (prompt, assets)), ""
-    attr = {"icl": "edit_for_icl", "pure_text": "to_pure_text"}[mode]
-    try:
-        import midas.bench.prompts as prompts
-    except ImportError:
-        return None, f"midas.bench.prompts.{attr} does not exist yet"
-    fn = getattr(prompts, attr, None)
-    if fn is None:
-        return None, f"midas.bench.prompts.{attr} does not exist yet"
-    return (lambda task, prompt, assets: _as_prompt_pair(fn(task, prompt, assets), assets)), ""
+        return lambda task, prompt, assets: (prompt, assets)
+    from midas.bench import prompts
+
+    fn = {"icl": prompts.edit_for_icl, "pure_text": prompts.to_pure_text}[mode]
+    return lambda task, prompt, assets: _as_prompt_pair(fn(task, prompt, assets), assets)
 
 
 def _as_prompt_pair(out: str | tuple[str, dict], assets: dict) -> tuple[str, dict]:
@@ -178,7 +178,6 @@ def plan(
             bad = ", ".join(f"T{numbers[t]} {t}" for t in missing)
             raise ValueError(f"{bad} not evaluated in partition {partition!r} (its tasks: {listed})")
     for group, level, group_tasks, mode in specs:
-        transform, why = prompt_transform(mode)
         for task in sorted(group_tasks, key=numbers.__getitem__):
             if wanted is not None and task not in wanted:
                 continue
@@ -194,9 +193,6 @@ def plan(
                         f"task {task} is not implemented by the backend yet",
                     )
                 )
-                continue
-            if transform is None:
-                cells.append(Cell(group, level, task, numbers[task], mode, "not implemented", why))
                 continue
             cells.append(Cell(group, level, task, numbers[task], mode, "ok"))
             for i in range(episodes_per_task):
