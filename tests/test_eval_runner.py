@@ -59,14 +59,12 @@ def _no_times(results: dict) -> list[dict]:
 
 def test_plan_seeds_jobs_and_missing_tasks() -> None:
     from midas.bench.partitions import LEVEL_TASKS
-    from midas.bench.tasks import TASKS as IMPLEMENTED
 
     cells, items = plan("L1", None, 3, 500, 1)
     assert [c.task for c in cells] == sorted(
         LEVEL_TASKS["L1"], key=lambda t: next(c.task_number for c in cells if c.task == t)
     )
-    missing = {c.task for c in cells if c.status == "not implemented"}
-    assert missing == set(LEVEL_TASKS["L1"]) - set(IMPLEMENTED)
+    assert all(c.status == "ok" for c in cells)  # midas.bench has every task
     assert {it.seed for it in items} == {500, 501, 502}
     assert all(it.record_video == (it.index == 0) for it in items)
     jobs = make_jobs(items, 2)
@@ -253,12 +251,16 @@ def test_eval_and_bench_play_the_same_random_floor() -> None:
         assert all(np.array_equal(got[k], want[k]) for k in want)
 
 
-def test_new_tasks_suite_reports_missing_tasks() -> None:
-    from midas.bench.tasks import TASKS as IMPLEMENTED
+def test_a_backend_without_a_task_gets_a_not_implemented_cell_and_no_episodes() -> None:
+    """The original VIMA-Bench has no T18-T21: the new-tasks suite on it is a table of 'not implemented' cells,
+    not an error and not episodes that cannot run."""
+    from midas.contract import VIMA_TASKS
 
-    cells, _ = plan("new", None, 1, 0, 0)
+    cells, items = plan("new", None, 1, 0, 0, available=set(VIMA_TASKS))
     assert [c.task_number for c in cells] == [18, 19, 20, 21] and {c.group for c in cells} == {"new"}
-    assert all((c.status == "ok") == (c.task in IMPLEMENTED) for c in cells)
+    assert all(c.status == "not implemented" for c in cells) and items == []
+    cells, items = plan("new", None, 1, 0, 0)
+    assert all(c.status == "ok" for c in cells) and len(items) == 4
 
 
 def test_unbuildable_policy_is_a_clear_error(tmp_path) -> None:
