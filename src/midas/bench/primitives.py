@@ -80,7 +80,10 @@ def pick_place(
     pose0's to pose1's orientation, lower until contact, release, let the scene settle.
 
     The object keeps its offset from the suction point, so it rotates about that point (as a real suction cup
-    does) and lands where the tool goes; oracles account for this when they choose pose1."""
+    does) and lands where the tool goes; oracles account for this when they choose pose1.
+
+    Longer than 60 lines on purpose (the one exception in src/): it is one physical sequence whose phases share
+    the grasp transform and the step count, and reads best as the motion it performs, top to bottom."""
     start_steps = world.sim_steps
     body, hit_z = world.ray_down(float(pose0_xy[0]), float(pose0_xy[1]))
     obj = world.objects.get(body)
