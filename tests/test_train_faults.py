@@ -19,10 +19,10 @@ from test_train_helpers import tiny_train_config, write_tiny_dataset
 
 from midas.cli import main
 from midas.errors import ConfigError, EnvironmentFault, exit_code
+from midas.files import LOCK_NAME
 from midas.train import TrainConfig, train
 from midas.train import checkpoint as ckpt
 from midas.train.config import apply_overrides
-from midas.train.loop import LOCK_NAME
 
 
 @pytest.fixture(scope="module")

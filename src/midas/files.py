@@ -17,6 +17,7 @@ from pathlib import Path
 
 from midas.errors import DamagedError, EnvironmentFault
 
+LOCK_NAME = ".lock"  # the whole-job lock in a dataset folder (generation) or a run folder (training)
 LOCK_POLL_S = 0.1
 # A training checkpoint's trainer_state.json records, under "sha256", the digest of every file of its folder
 # (midas.train.checkpoint writes it). Whoever loads a file from such a folder checks it against that record:

@@ -10,14 +10,14 @@ from __future__ import annotations
 import base64
 import html
 import io
-import re
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
-_PLACEHOLDER = re.compile(r"\{([^{}]+)\}")
+from midas.bench.prompts import PLACEHOLDER_RE
+
 EVAL_LEVELS = ("L1", "L2", "L3", "L4")
 
 
@@ -45,7 +45,7 @@ def _png(rgb_chw: np.ndarray, height: int | None = None) -> str:
 def _prompt_html(prompt: str, assets: dict) -> str:
     """The prompt text with each placeholder replaced by its asset's top view ."""
     out, pos = [], 0
-    for m in _PLACEHOLDER.finditer(prompt):
+    for m in PLACEHOLDER_RE.finditer(prompt):
         out.append(html.escape(prompt[pos : m.start()]))
         asset = assets.get(m.group(1))
         if asset is None:

@@ -19,7 +19,7 @@ import numpy as np
 
 Assets = dict[str, dict]
 
-_PLACEHOLDER = re.compile(r"\{([^{}]+)\}")
+PLACEHOLDER_RE = re.compile(r"\{([^{}]+)\}")
 # An article right before a placeholder ("Put the {dragged_obj}"): the description then drops its own "the".
 _WITH_ARTICLE = r"(?:(?<![\w])(the|The|a|A|an|An) )?\{%s\}"
 SCENE_VIEWS = ("top", "front")  # VIMA's insertion order for scene assets (§11.2)
@@ -32,7 +32,7 @@ ICL_UNCHANGED = ("follow_motion", "move_then_rotate", "rotate_then_move", "move_
 
 def placeholders(prompt: str) -> list[str]:
     """Placeholder names in order of appearance (with repeats)."""
-    return _PLACEHOLDER.findall(prompt)
+    return PLACEHOLDER_RE.findall(prompt)
 
 
 def describe_asset(asset: Mapping[str, Any]) -> str:

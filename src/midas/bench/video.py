@@ -21,6 +21,7 @@ from PIL import Image, ImageDraw, ImageFont
 
 from midas.bench import camera as cam
 from midas.bench.constants import IMAGE_HEIGHT, IMAGE_WIDTH, SPATULA
+from midas.bench.prompts import PLACEHOLDER_RE
 from midas.contract import VIEWS
 
 MOTION_EVERY = 5  # sim steps between frames rendered during an action: ~11 per pick-and-place, ~30 per push
@@ -38,7 +39,6 @@ PICK_RGB = (255, 200, 0)
 PLACE_RGB = (0, 225, 255)
 TEXT_RGB = (20, 20, 20)
 CAPTION_RGB = (40, 40, 160)
-_PLACEHOLDER = re.compile(r"\{([^}]+)\}")
 
 Pixel = tuple[float, float]  # (row, col)
 Marks = dict[str, tuple[Pixel, Pixel]]  # view -> (pick pixel, place pixel)
@@ -98,7 +98,7 @@ def prompt_strip(prompt: str, assets: Mapping[str, dict], width: int = FRAME_W) 
     text_h = 20
     items: list[str | Image.Image] = []
     for tok in (t for t in re.split(r"(\{[^}]+\}|\s+)", prompt) if t and not t.isspace()):
-        m = _PLACEHOLDER.match(tok)
+        m = PLACEHOLDER_RE.match(tok)
         if m and m.group(1) in assets:
             items.append(thumbnail(assets[m.group(1)]))
             if tok[m.end() :]:

@@ -37,9 +37,8 @@ from midas.errors import (
     describe,
     exit_code,
 )
-from midas.files import lock_holder, take_lock
+from midas.files import LOCK_NAME, lock_holder, take_lock
 
-LOCK_NAME = ".lock"
 ORPHAN_WAIT_S = 300.0  # an orphaned worker finishes at most its current episode before it notices
 MANIFEST_INTERVAL_S = 2.0
 

@@ -38,7 +38,7 @@ from midas.data.reader import TrajectoryDataset
 from midas.data.sample import Sample
 from midas.data.validate import validate_dataset
 from midas.errors import ConfigError, EnvironmentFault
-from midas.files import FolderLock
+from midas.files import LOCK_NAME, FolderLock
 from midas.policy.actions import ActionTokenizer
 from midas.policy.collate import Batch, collate
 from midas.policy.model import Policy
@@ -50,7 +50,6 @@ from midas.train.config import TrainConfig
 from midas.train.objectives import SampleTransform
 from midas.train.precision import autocast, describe, resolve_precision
 
-LOCK_NAME = ".lock"
 STAGE_IDS = {"pretrain": 1, "pretrain2": 2, "finetune": 3}
 
 
