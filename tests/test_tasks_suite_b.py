@@ -14,7 +14,7 @@ from midas.bench.env import MidasEnv
 from midas.bench.partitions import ICL_TRAIN_TASKS, SUITES, TRAIN_TASKS, resolve_partition, resolve_suite, task_kwargs
 from midas.bench.runner import EVAL_SEED_BASE, run_episode
 from midas.bench.tasks import TASKS
-from midas.bench.tasks.follow_order import move_sequences
+from midas.bench.tasks.follow_order import apply_move, move_sequences
 
 NEW = ("move_then_rotate", "rotate_then_move", "move_then_stack", "stack_then_move")
 TEMPLATES = {
@@ -107,14 +107,52 @@ def test_follow_order_draws_from_all_twelve_stacking_sequences():
 def test_follow_order_layout(envs):
     env = envs("follow_order")
     env.reset(seed=EVAL_SEED_BASE + 2)
-    blocks = env.task.blocks
-    assert {b.shape.name for b in blocks} == {"block"} and len({b.texture.name for b in blocks}) == 3
-    ys = sorted(float(env.world.xy(b.body_id)[1]) for b in blocks)
+    pieces = env.task.pieces
+    name = pieces[0].shape.name
+    assert {p.shape.name for p in pieces} == {name} and len({p.texture.name for p in pieces}) == 3
+    ys = sorted(float(env.world.xy(p.body_id)[1]) for p in pieces)
     assert np.allclose(ys, [-0.25, 0.0, 0.25], atol=0.005)
-    assert all(abs(env.world.xy(b.body_id)[0] - 0.5) < 0.005 for b in blocks)
-    assert env.task.distractor.shape.name != "block"
-    for name in ("frame_0", "frame_1", "frame_2"):  # the frames show the blocks only
-        assert [o["obj_name"] for o in env.prompt_assets[name]["segm"]["obj_info"]] == ["block"] * 3
+    assert all(abs(env.world.xy(p.body_id)[0] - 0.5) < 0.005 for p in pieces)
+    assert env.task.distractor.shape.name != name
+    for frame in ("frame_0", "frame_1", "frame_2"):  # the frames show the three pieces only
+        assert [o["obj_name"] for o in env.prompt_assets[frame]["segm"]["obj_info"]] == [name] * 3
+
+
+@pytest.mark.parametrize("level", ["L1", "L3"])
+def test_follow_order_stacks_the_partitions_shapes_as_vima_does(envs, level):
+    """VIMA-Bench stacks three copies of one of the partition's dragged shapes (its L1 data stacks letters,
+    flowers, crosses...), not always blocks: over a few seeds several shapes, mostly not the block, appear."""
+    env = envs("follow_order", level)
+    allowed = set(S.TRAIN_DRAGGED if level == "L1" else S.L3_DRAGGED)
+    seen = set()
+    for k in range(12):
+        env.reset(seed=EVAL_SEED_BASE + k)
+        seen.add(env.task.pieces[0].shape.name)
+    assert seen <= allowed and len(seen) >= 4 and seen - {"block"}, seen
+
+
+@pytest.mark.parametrize("shape", ["letter V", "ring", "flower"])
+def test_follow_order_oracle_stacks_hollow_and_flat_shapes(envs, shape):
+    """Letters, rings and flowers stack: the oracle succeeds and its towers stand at their levels, untilted."""
+    env = envs("follow_order")
+    seed = next(EVAL_SEED_BASE + k for k in range(500) if _t11_shape(env, EVAL_SEED_BASE + k) == shape)
+    result, _ = run_episode(env, seed)
+    assert result.success, result
+    task = env.task
+    piles = tuple((k,) for k in range(3))
+    for m in task.moves:
+        piles = apply_move(piles, m)
+    height = task.pieces[0].size[2]
+    for pile in piles:
+        for level, k in enumerate(pile):
+            pos, _ = env.world.pose(task.pieces[k].body_id)
+            assert abs(pos[2] - height * (level + 0.5)) < 0.25 * height, (shape, level, pos)
+            assert abs(env.world.quat(task.pieces[k].body_id)[:2]).max() < 0.05  # not tilted
+
+
+def _t11_shape(env: MidasEnv, seed: int) -> str:
+    env.reset(seed=seed)
+    return env.task.pieces[0].shape.name
 
 
 # -- partitions -----------------------------------------------------------------------------------------------
@@ -208,8 +246,8 @@ def test_follow_order_rejects_stacking_in_the_wrong_order(envs):
     env.reset(seed=EVAL_SEED_BASE + 4)
     task = env.task
     (i, j), _ = task.moves
-    mover = [b for b in task.blocks if np.allclose(env.world.xy(b.body_id), (0.5, (i - 1) * 0.25), atol=0.01)][0]
-    under = [b for b in task.blocks if np.allclose(env.world.xy(b.body_id), (0.5, (j - 1) * 0.25), atol=0.01)][0]
+    mover = [b for b in task.pieces if np.allclose(env.world.xy(b.body_id), (0.5, (i - 1) * 0.25), atol=0.01)][0]
+    under = [b for b in task.pieces if np.allclose(env.world.xy(b.body_id), (0.5, (j - 1) * 0.25), atol=0.01)][0]
     _lift(env, under, env.world.xy(mover.body_id), z=0.105)  # the right pair, stacked the other way round
     assert task.check(env.scene) == (False, True)
     env.reset(seed=EVAL_SEED_BASE + 4)

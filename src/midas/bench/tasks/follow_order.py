@@ -1,13 +1,16 @@
 """T11 follow_order: "Stack objects in this order {frame_0} {frame_1} {frame_2}." (spec/vima-bench.md §2).
 
-Three blocks with three different textures stand in a line at x = 0.5, y ∈ {-0.25, 0, 0.25}; each is a pile of
-one. The demonstration makes 2 stacking moves (the top block of one pile onto another, non-empty pile), drawn
-uniformly from all 12 legal sequences; the frames show the blocks only, before and after each move. One
-distractor of a different shape stands elsewhere. Strict, and matched in xy only (0.1 m): a block stacked in the
-wrong order lands on the wrong pile's spot, which is neither the next goal nor the state already reached.
+As in VIMA-Bench, one shape is drawn from the partition's dragged shapes (letters, flowers, crosses, rings, the
+block...; L3's unseen shapes at L3) and three copies of it with three different textures stand in a line at
+x = 0.5, y ∈ {-0.25, 0, 0.25}; each is a pile of one. The demonstration makes 2 stacking moves (the top piece of
+one pile onto another, non-empty pile), drawn uniformly from all 12 legal sequences; the frames show the three
+pieces only, before and after each move. One distractor of a different shape stands elsewhere. Strict, and
+matched in xy only (0.1 m): a piece stacked in the wrong order lands on the wrong pile's spot, which is neither
+the next goal nor the state already reached.
 
-The stacked objects are always blocks (stacking letters is not physically stable); the partition's dragged
-shapes feed the distractor, which is where L3's unseen shapes appear."""
+Every dragged shape stacks: the flat kit shapes and letters are prisms with convex-decomposed collision, and the
+oracle lands each piece face-aligned on the top of the destination pile (measured: every shape of every level,
+the oracle's stacks stand within 0.12 of a piece's height of their ideal levels, untilted)."""
 
 from __future__ import annotations
 
@@ -15,7 +18,6 @@ from itertools import permutations
 
 import numpy as np
 
-from midas.bench.assets import get_shape
 from midas.bench.assets import shapes as S
 from midas.bench.assets import textures as X
 from midas.bench.tasks.base import Action, ObjectDraw, Scene, pick_place_action, symmetric_delta
@@ -24,11 +26,11 @@ from midas.bench.tasks.imitation import StrictSequenceTask, Target
 SLOTS = ((0.5, -0.25), (0.5, 0.0), (0.5, 0.25))
 N_MOVES = 2
 
-Piles = tuple[tuple[int, ...], ...]  # block indices per slot, bottom first
+Piles = tuple[tuple[int, ...], ...]  # piece indices per slot, bottom first
 
 
 def stacking_moves(piles: Piles) -> list[tuple[int, int]]:
-    """Every (from slot, to slot) that puts a pile's top block onto another non-empty pile."""
+    """Every (from slot, to slot) that puts a pile's top piece onto another non-empty pile."""
     return [(i, j) for i, j in permutations(range(len(piles)), 2) if piles[i] and piles[j]]
 
 
@@ -40,7 +42,7 @@ def apply_move(piles: Piles, move: tuple[int, int]) -> Piles:
 
 
 def move_sequences(piles: Piles, n: int) -> list[list[tuple[int, int]]]:
-    """All legal sequences of `n` stacking moves from `piles` (12 for three single blocks and n = 2)."""
+    """All legal sequences of `n` stacking moves from `piles` (12 for three single pieces and n = 2)."""
     if n == 0:
         return [[]]
     return [[m, *rest] for m in stacking_moves(piles) for rest in move_sequences(apply_move(piles, m), n - 1)]
@@ -52,18 +54,19 @@ class FollowOrder(StrictSequenceTask):
     default_sets = {"dragged_shapes": S.DEFAULT_DRAGGED, "dragged_textures": X.BASE_ORDER}
 
     def reset(self, scene: Scene) -> None:
-        block = get_shape("block")
+        shapes = self.shapes("dragged_shapes")
+        shape = scene.choice(shapes)
         textures = self.textures("dragged_textures")
         chosen = []
         for _ in SLOTS:
             chosen.append(scene.choice(textures, exclude=chosen))
-        size = block.sample_size(scene.rng)
+        size = shape.sample_size(scene.rng)
         yaws = [scene.yaw() for _ in SLOTS]
-        self.blocks = []
+        self.pieces = []
         for xy, tex, yaw in zip(SLOTS, chosen, yaws):
             scene.reserve(xy, size)
-            self.blocks.append(scene.spawn(block, tex, size=size, xy=xy, yaw=yaw, fixed=False, role="dragged"))
-        d_shape = scene.choice([s for s in self.shapes("dragged_shapes") if s.name != block.name])
+            self.pieces.append(scene.spawn(shape, tex, size=size, xy=xy, yaw=yaw, fixed=False, role="dragged"))
+        d_shape = scene.choice([s for s in shapes if s.name != shape.name])
         self.distractor = scene.spawn(d_shape, scene.choice(textures), fixed=False, role="distractor")
 
         piles: Piles = tuple((k,) for k in range(len(SLOTS)))
@@ -78,15 +81,15 @@ class FollowOrder(StrictSequenceTask):
         self.prompt_assets = {f"frame_{i}": scene.scene_asset(self._draw(p, size, yaws)) for i, p in enumerate(history)}
 
     def oracle(self, scene: Scene) -> Action | None:
-        """Put the next move's block on the top block of the destination pile, faces lined up: landing a block
-        corner-first on a two-block tower can topple it."""
+        """Put the next move's piece on the top piece of the destination pile, outlines lined up: landing a piece
+        corner-first on a two-piece tower can topple it, and a letter turned against the one below it overhangs."""
         if self.stage >= len(self.goals):
             return None
         world = scene.world
         for t in self.goals[self.stage]:
             if t.met(world, self.pos_eps * 0.5):
                 continue
-            pile = [b for b in self.blocks if b is not t.obj and np.hypot(*(world.xy(b.body_id) - t.xy)) < 0.03]
+            pile = [b for b in self.pieces if b is not t.obj and np.hypot(*(world.xy(b.body_id) - t.xy)) < 0.03]
             top = max(pile, key=lambda b: world.pose(b.body_id)[0][2])
             _, yaw = world.pose(t.obj.body_id)
             _, top_yaw = world.pose(top.body_id)
@@ -96,13 +99,13 @@ class FollowOrder(StrictSequenceTask):
 
     def _state(self, piles: Piles) -> tuple[Target, ...]:
         where = {k: SLOTS[s] for s, pile in enumerate(piles) for k in pile}
-        return tuple(Target(b, where[k]) for k, b in enumerate(self.blocks))
+        return tuple(Target(b, where[k]) for k, b in enumerate(self.pieces))
 
     def _draw(self, piles: Piles, size, yaws: list[float]) -> list[ObjectDraw]:
-        """The blocks as `piles` stacks them (each keeps its starting yaw; levels are one block high apart)."""
+        """The pieces as `piles` stacks them (each keeps its starting yaw; levels are one piece high apart)."""
         out = []
         for s, pile in enumerate(piles):
             for level, k in enumerate(pile):
-                b = self.blocks[k]
+                b = self.pieces[k]
                 out.append(ObjectDraw(b.shape, b.texture, size, SLOTS[s], yaws[k], z=size[2] * (level + 0.5)))
         return out
