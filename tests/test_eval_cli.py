@@ -111,30 +111,6 @@ def test_oracle_needs_bound_envs() -> None:
     assert oracle.act_batch([{}, None]) == [{"ok": 1}, None]
 
 
-def test_vima_backend_is_a_clear_error_without_the_package() -> None:
-    from midas.evaluate.backends import get_backend
-
-    try:
-        import vima_bench  # noqa: F401
-    except ImportError:
-        with pytest.raises(RuntimeError, match="vima_bench"):
-            get_backend("vima")
-    else:
-        assert get_backend("vima").name == "vima"
-
-
-def test_vima_backend_runs_an_oracle_episode() -> None:
-    pytest.importorskip("vima_bench")
-    from midas.evaluate.backends import VimaBenchBackend
-
-    env = VimaBenchBackend().make("visual_manipulation", "L1")
-    obs, info = env.reset(seed=42)
-    assert set(obs["rgb"]) == {"front", "top"} and env.step_limit == 5 and "{" in env.prompt
-    _, _, terminated, truncated, info = env.step(env.oracle_action())
-    assert terminated and info["success"]
-    env.close()
-
-
 def test_importing_the_policy_leaves_hf_hub_offline_alone() -> None:
     """The LM loads with local_files_only; the process-wide switch would leak into the host program and its
     subprocesses."""

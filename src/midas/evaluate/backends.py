@@ -12,6 +12,9 @@ from typing import Any, Protocol
 import numpy as np
 
 from midas.contract import BONUS_STEPS, LEVEL_LONG_NAMES, VIMA_TASKS
+from midas.errors import ConfigError, EnvironmentFault
+
+RESET_TRIES = 10  # the original evaluation's reset retries, seed + 1 each (its ResetFaultToleranceWrapper)
 
 
 class EvalEnv(Protocol):
@@ -35,6 +38,7 @@ class MidasBackend:
     """The midas benchmark: one `MidasEnv` per (task, level), reset with each episode's seed."""
 
     name = "midas"
+    max_live_envs: int | None = None  # each MidasEnv passes its own pybullet client everywhere: no cap
 
     def available_tasks(self) -> set[str]:
         from midas.bench.tasks import TASKS
@@ -48,29 +52,47 @@ class MidasBackend:
 
 
 class VimaBenchEnv:
-    """The original VIMA-Bench env behind the `EvalEnv` surface.
+    """The original VIMA-Bench env behind the `EvalEnv` surface, run the way the original's own scripts run it.
 
     VIMA seeds at construction and again through `env.seed(s)` before `reset()`, so the env is built at the first
     reset and re-seeded for later episodes. The step cap is read when the env is built, as VIMA's TimeLimitWrapper
-    does (so Follow Motion gets 4 + 2 = 6 steps even though its oracle needs 2 after reset)."""
+    does (so Follow Motion gets 4 + 2 = 6 steps even though its oracle needs 2 after reset).
+
+    Three rules come from the original, and each changes results when broken:
+    - its end effectors call pybullet without a `physicsClientId`, so they act on client 0 and only the env that
+      owns client 0 can pick anything up: an env built on another client is refused (`EnvironmentFault`), and the
+      backend declares `max_live_envs = 1` so the evaluator's `EnvPool` never builds a second one;
+    - pose sampling can fail (`ValueError`) and the original's evaluation then retries with seed + 1, up to
+      `RESET_TRIES` times; `info["reset_seed"]` tells which seed the episode ran;
+    - its scripts step the oracle's actions with `skip_oracle=False`, which advances the oracle-only goals (e.g.
+      moving a distractor out of the way in Rearrange); a policy's action keeps the default `skip_oracle=True`."""
 
     def __init__(self, task: str, level: str) -> None:
         self.task_name, self.level = task, level
         self._env: Any = None
         self._steps = 0
         self._oracle: Any = None
+        self._oracle_given: dict | None = None
         self._last_obs: dict | None = None
         self.step_limit = 0
 
     def _build(self, seed: int) -> None:
-        import vima_bench
-
+        vima_bench = import_vima_bench()
         specs = getattr(vima_bench, "PARTITION_TO_SPECS", None)
         if specs is None:
             from vima_bench.tasks import PARTITION_TO_SPECS as specs
         kwargs = specs["test"][LEVEL_LONG_NAMES[self.level]].get(self.task_name) or {}
-        self._env = vima_bench.make(self.task_name, modalities=["rgb", "segm"], task_kwargs=kwargs, seed=seed)
-        self.step_limit = int(self._env.task.oracle_max_steps) + BONUS_STEPS
+        env = vima_bench.make(self.task_name, modalities=["rgb", "segm"], task_kwargs=kwargs, seed=seed)
+        client = getattr(env, "client_id", 0)
+        if client != 0:
+            env.close()
+            raise EnvironmentFault(
+                f"the original VIMA-Bench env for {self.task_name} got pybullet client {client}, not 0: its end "
+                "effectors act on client 0 only, so another pybullet client is open in this process; keep one VIMA "
+                "env per process and build it before any other pybullet env"
+            )
+        self._env = env
+        self.step_limit = int(env.task.oracle_max_steps) + BONUS_STEPS
 
     @property
     def prompt(self) -> str:
@@ -85,51 +107,86 @@ class VimaBenchEnv:
         return self._env.meta_info
 
     def reset(self, *, seed: int) -> tuple[dict, dict]:
-        if self._env is None:
-            self._build(seed)
-        else:
-            self._env.seed(seed)
-        obs = self._env.reset()
-        self._steps = 0
-        self._oracle = None
-        self._last_obs = obs
-        return obs, {"prompt": self.prompt, "success": False, "failure": False}
+        """Reset with `seed`, or the next seeds when the scene cannot be sampled, as the original's evaluation does."""
+        errors: list[str] = []
+        for k in range(RESET_TRIES):
+            try:
+                if self._env is None:
+                    self._build(seed + k)
+                else:
+                    self._env.seed(seed + k)
+                obs = self._env.reset()
+            except EnvironmentFault:
+                raise
+            except Exception as err:  # the original retries on any reset error, whatever its type
+                errors.append(f"seed {seed + k}: {type(err).__name__}: {err}")
+                continue
+            self._steps = 0
+            self._oracle = self._oracle_given = None
+            self._last_obs = obs
+            return obs, {"prompt": self.prompt, "success": False, "failure": False, "reset_seed": seed + k}
+        raise RuntimeError(f"VIMA-Bench reset failed {RESET_TRIES} times (seeds {seed}..{seed + RESET_TRIES - 1}); "
+                           f"last: {errors[-1]}")  # fmt: skip
 
     def step(self, action: dict) -> tuple[dict, float, bool, bool, dict]:
-        obs, reward, done, info = self._env.step(action)
+        skip_oracle = not _same_action(action, self._oracle_given)
+        self._oracle_given = None
+        obs, reward, done, info = self._env.step(action, skip_oracle=skip_oracle)
         self._steps += 1
         self._last_obs = obs
         truncated = not done and self._steps >= self.step_limit
         return obs, float(reward), bool(done), truncated, dict(info)
 
     def oracle_action(self) -> dict | None:
-        """VIMA's scripted oracle for the current state, clipped into the action space as VIMA's own scripts do."""
+        """VIMA's scripted oracle for the current state, clipped into the action space as VIMA's own scripts do;
+        remembered so that stepping it passes `skip_oracle=False`, as those scripts do."""
         if self._oracle is None:
             self._oracle = self._env.task.oracle(self._env)
         action = self._oracle.act(self._last_obs)
         if action is None:
             return None
         space = self._env.action_space
-        return {k: np.clip(np.asarray(v, np.float32), space[k].low, space[k].high) for k, v in action.items()}
+        self._oracle_given = {
+            k: np.clip(np.asarray(v, np.float32), space[k].low, space[k].high) for k, v in action.items()
+        }
+        return self._oracle_given
 
     def close(self) -> None:
         if self._env is not None:
             self._env.close()
+            self._env = None
+
+
+def _same_action(action: dict, oracle: dict | None) -> bool:
+    """Whether `action` is the oracle action handed out last (by value: a recorder or a wrapper may copy it)."""
+    if oracle is None or set(action) != set(oracle):
+        return False
+    return all(np.array_equal(np.asarray(action[k]), oracle[k]) for k in oracle)
+
+
+def import_vima_bench() -> Any:
+    """The original package, or a one-line `ConfigError` saying it is missing (and what failed to import)."""
+    try:
+        import vima_bench
+    except ImportError as err:
+        raise ConfigError(
+            f"backend 'vima' needs the original VIMA-Bench (`vima_bench` package), which cannot be imported here "
+            f"({err}); install it beside midas (docs/evaluation.md) or use --backend midas"
+        ) from err
+    return vima_bench
 
 
 class VimaBenchBackend:
-    """VIMA-Bench's 17 tasks at its four test levels (it has no T18-T21 and no midas prompt transforms)."""
+    """VIMA-Bench's 17 tasks at its four test levels (it has no T18-T21 and no midas prompt transforms).
+
+    `max_live_envs = 1`: the original's end effectors act on pybullet client 0, so one live env per process is
+    all that works; `EnvPool` closes the others before building and refuses a job of several at once."""
 
     name = "vima"
+    max_live_envs: int | None = 1
 
     def __init__(self) -> None:
-        try:
-            import vima_bench  # noqa: F401
-        except ImportError as err:
-            raise RuntimeError(
-                "backend 'vima' needs the original VIMA-Bench (`vima_bench` package), which is not installed; "
-                "see docs/evaluation.md"
-            ) from err
+        import_vima_bench()
 
     def available_tasks(self) -> set[str]:
         return set(VIMA_TASKS)
@@ -143,4 +200,4 @@ def get_backend(name: str) -> MidasBackend | VimaBenchBackend:
         return MidasBackend()
     if name == "vima":
         return VimaBenchBackend()
-    raise ValueError(f"unknown backend {name!r}; valid backends: midas, vima")
+    raise ConfigError(f"unknown backend {name!r}; valid backends: midas, vima")

@@ -39,7 +39,7 @@ from typing import Any
 
 from midas.bench.runner import NO_ACTION, Rollout
 from midas.contract import EVAL_SEED_BASE
-from midas.errors import MidasError
+from midas.errors import ConfigError, MidasError
 from midas.evaluate.backends import EvalEnv, get_backend
 from midas.evaluate.policies import ActionError, PolicySpec, error_summary, parse_policy_spec
 from midas.evaluate.results import CRASHED
@@ -155,23 +155,39 @@ def _env_seconds(slot: _Slot, since: tuple[float, float]) -> tuple[float, float]
 
 
 class EnvPool:
-    """The envs a worker owns, per (task, level), reused across jobs; the least recently used set is closed."""
+    """The envs a worker owns, per (task, level), reused across jobs; the least recently used set is closed.
+
+    A backend may cap the envs alive in one process (`max_live_envs`; the original VIMA-Bench's end effectors act
+    on pybullet client 0, so only one of its envs works per process). The pool then closes the other sets before
+    building one, and refuses a job that needs more envs at once than the cap rather than run broken envs."""
 
     def __init__(self, backend_name: str, keep: int = ENV_CACHE_KEYS) -> None:
         self.backend = get_backend(backend_name)
         self.keep = keep
+        self.max_live: int | None = getattr(self.backend, "max_live_envs", None)
         self._sets: OrderedDict[tuple[str, str], list[EvalEnv]] = OrderedDict()
 
     def get(self, task: str, level: str, n: int) -> list[EvalEnv]:
+        if self.max_live is not None and n > self.max_live:
+            raise ConfigError(
+                f"backend {self.backend.name!r} runs at most {self.max_live} live env(s) per process, but a job "
+                f"needs {n} at once; evaluate with envs_per_worker={self.max_live} (--envs-per-worker {self.max_live})"
+            )
         key = (task, level)
         envs = self._sets.pop(key, [])
+        if self.max_live is not None:
+            while self._sets and sum(map(len, self._sets.values())) + max(n, len(envs)) > self.max_live:
+                self._close_oldest()
         while len(envs) < n:
             envs.append(self.backend.make(task, level))
         self._sets[key] = envs
         while len(self._sets) > self.keep:
-            for env in self._sets.popitem(last=False)[1]:
-                env.close()
+            self._close_oldest()
         return envs[:n]
+
+    def _close_oldest(self) -> None:
+        for env in self._sets.popitem(last=False)[1]:
+            env.close()
 
     def close(self) -> None:
         for envs in self._sets.values():
