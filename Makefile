@@ -21,7 +21,7 @@ demo: $(STAMP)
 	$(BIN)/midas demo
 
 test: $(STAMP) lint
-	$(BIN)/python -m pytest -q -n 2
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 # ruff: lint (pyproject's [tool.ruff]) and the formatter's check; `make format` rewrites the files.
 lint: $(STAMP)
@@ -33,7 +33,7 @@ format: $(STAMP)
 	$(BIN)/python -m ruff format src tests benchmarks
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 -m slow
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup -m slow
 
 clean:
 	rm -rf $(VENV) reports .cache

@@ -14,6 +14,7 @@ import yaml
 
 from midas import experiment
 from midas.bench.partitions import TRAIN_TASKS
+from midas.errors import ConfigError
 from midas.evaluate.results import SCHEMA, build_results
 from midas.evaluate.runner import EVAL_SEED_BASE, episode_record
 from midas.evaluate.suites import plan
@@ -113,12 +114,22 @@ def test_report_has_one_table_per_group_with_the_paper_row(tmp_path: Path) -> No
 
 def test_a_queue_checks_every_row_before_running_the_first(monkeypatch: pytest.MonkeyPatch) -> None:
     ran: list[str] = []
-    monkeypatch.setattr(experiment, "run_experiment", lambda name, root: ran.append(name))
+    monkeypatch.setattr(experiment, "run_experiment", lambda name, root, *engine: ran.append((name, *engine)))
     with pytest.raises(ValueError, match="unknown experiment 'midas_pretrian'"):
         experiment.run_experiments(["midas_pretrain", "midas_pretrian"], REPO_EXPERIMENTS)
+    with pytest.raises(ConfigError, match="unknown executor 'spark'"):
+        experiment.run_experiments(["midas_pretrain"], REPO_EXPERIMENTS, executor="spark")
     assert ran == []
     experiment.run_experiments(["midas_pretrain", "vima"], REPO_EXPERIMENTS)
-    assert ran == ["midas_pretrain", "vima"]
+    assert ran == [("midas_pretrain", None, None), ("vima", None, None)]
+
+
+def test_the_executor_comes_from_the_command_line_then_the_scale() -> None:
+    assert experiment.executor_of({}) == ("local", None)
+    assert experiment.executor_of({"executor": "ray", "ray_address": "auto"}) == ("ray", "auto")
+    assert experiment.executor_of({"executor": "ray"}, "local") == ("local", None)
+    with pytest.raises(ConfigError, match="needs --executor ray"):
+        experiment.executor_of({"ray_address": "auto"})
 
 
 @pytest.mark.parametrize("name", FULL_ROWS)

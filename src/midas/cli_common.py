@@ -92,6 +92,23 @@ def add_workers(p: argparse.ArgumentParser, default: int, help: str = "worker pr
     p.add_argument("--workers", type=int, default=default, help=help)
 
 
+def add_executor(p: argparse.ArgumentParser, default: str | None = "local") -> None:
+    """`--executor local|ray` and `--ray-address`: where the work runs (docs/scaling.md)."""
+    p.add_argument(
+        "--executor",
+        choices=["local", "ray"],
+        default=default,
+        help="local: worker processes here; ray: Ray tasks (needs midas-robot[ray])",
+    )
+    p.add_argument(
+        "--ray-address",
+        default=None,
+        metavar="ADDR",
+        help="the Ray cluster to join (auto: the one `ray start` made this machine part of; or HOST:6379); "
+        "default: a new local Ray instance of --workers CPUs",
+    )
+
+
 def add_videos(p: argparse.ArgumentParser, default: int, help: str) -> None:
     p.add_argument("--videos", type=int, default=default, metavar="N", help=help)
 

@@ -260,9 +260,20 @@ def plan_text(name: str, root: Path = ROOT) -> str:
     return "\n".join(lines)
 
 
-def run_experiment(name: str, root: Path = ROOT) -> Path:
+def executor_of(scale: dict, executor: str | None = None, ray_address: str | None = None) -> tuple[str, str | None]:
+    """Where a scale's generation and evaluation run: the command line's choice, else the scale's `executor:`
+    and `ray_address:` keys, else here. Not part of the data's identity (`data_dir`): both executors make the
+    same trajectories, so a folder either one filled is shared."""
+    from midas.cluster import check_executor
+
+    address = ray_address or scale.get("ray_address")
+    return check_executor(executor or scale.get("executor", "local"), address), address
+
+
+def run_experiment(name: str, root: Path = ROOT, executor: str | None = None, ray_address: str | None = None) -> Path:
     """Generate (or reuse) the shared data, train with the row's overrides, evaluate, write results; each step
-    resumes from what an earlier session left in the run folder (evaluation from its episode log)."""
+    resumes from what an earlier session left in the run folder (evaluation from its episode log). Generation
+    and evaluation run on `executor_of(scale, executor, ray_address)`; training is torchrun's (docs/scaling.md)."""
     from midas.data.generate import generate
     from midas.evaluate.runner import evaluate
     from midas.train import train
@@ -271,6 +282,7 @@ def run_experiment(name: str, root: Path = ROOT) -> Path:
     scale, exp = load_experiment(name, root)
     config = train_config(name, root)
     d = data_section(scale, exp)
+    engine = dict(zip(("executor", "ray_address"), executor_of(scale, executor, ray_address)))
     run = Path(config.out)
     stages = plan_stages(config)
     print(plan_text(name, root), flush=True)
@@ -283,6 +295,7 @@ def run_experiment(name: str, root: Path = ROOT) -> Path:
             tasks=d["tasks"],
             episodes_per_task=d["episodes_per_task"],
             workers=d["workers"],
+            **engine,
         )
     print(f"=== {name}: train ({run}) ===", flush=True)
     final = run / stages[-1].name / "final"
@@ -301,6 +314,7 @@ def run_experiment(name: str, root: Path = ROOT) -> Path:
             workers=e["workers"],
             out=run / "eval",
             videos_per_task=e["videos_per_task"],
+            **engine,
         )
     out = root / "results" / name
     _publish(run / "eval", out)
@@ -602,12 +616,15 @@ def _card_limits(d: dict, size: str) -> str:
 """
 
 
-def run_experiments(names: list[str], root: Path = ROOT) -> list[Path]:
+def run_experiments(
+    names: list[str], root: Path = ROOT, executor: str | None = None, ray_address: str | None = None
+) -> list[Path]:
     """Several rows in order, never in parallel (two CPU jobs at once slow each several-fold). Every row's config
     is built first, so a misspelt last name or override fails now rather than an hour into the queue."""
     for name in names:
         train_config(name, root)
-    return [run_experiment(name, root) for name in names]
+        executor_of(load_experiment(name, root)[0], executor)
+    return [run_experiment(name, root, executor, ray_address) for name in names]
 
 
 def row_status(name: str, root: Path = ROOT) -> str:
@@ -626,13 +643,14 @@ def _list_line(name: str) -> str:
 
 
 def add_experiment_commands(sub: argparse._SubParsersAction) -> None:
-    from midas.cli_common import add_verb
+    from midas.cli_common import add_executor, add_verb
 
     p = add_verb(sub, "experiment", "the paper's comparison rows as one-command experiments")
     esub = p.add_subparsers(dest="experiment_cmd", required=True)
     r = add_verb(esub, "run", "data -> train -> evaluate experiments, one after another (resumable)")
     r.add_argument("names", nargs="+", metavar="name", help="experiments to run, in this order")
-    r.set_defaults(func=lambda a: (run_experiments(a.names), 0)[1])
+    add_executor(r, default=None)  # None: the scale's `executor:` key, else local
+    r.set_defaults(func=lambda a: (run_experiments(a.names, executor=a.executor, ray_address=a.ray_address), 0)[1])
     ls = add_verb(esub, "list", "the available experiments, each marked done / partial / not run")
     ls.set_defaults(func=lambda a: (print("\n".join(_list_line(n) for n in experiment_names())), 0)[1])
     rep = add_verb(esub, "report", "all finished experiments side by side (report.md, report_<scale>.md)")

@@ -7,6 +7,7 @@ import argparse
 
 from midas.cli_common import (
     add_episodes,
+    add_executor,
     add_quiet,
     add_seed,
     add_tasks,
@@ -30,6 +31,8 @@ def _generate(args: argparse.Namespace) -> int:
         workers=args.workers,
         seed_offset=args.seed - TRAIN_SEED_BASE,
         shard_size=args.shard_size,
+        executor=args.executor,
+        ray_address=args.ray_address,
     )
     print(report)
     return 1 if report.shortfalls else 0
@@ -93,7 +96,8 @@ def add_data_commands(subparsers: argparse._SubParsersAction) -> None:
         "13 training tasks; L3: 12; L4: its 4) (default: all)",
     )
     add_episodes(g, 1000, "successful episodes per task")
-    add_workers(g, 1)
+    add_workers(g, 1, "worker processes (with --executor ray and no --ray-address: the local Ray instance's CPUs)")
+    add_executor(g)
     add_seed(g, 0, "first training seed; seeds stay below the evaluation range (10,000,000)", old="--seed-offset")
     g.add_argument("--shard-size", type=int, default=256, help="trajectories per HDF5 shard")
     add_quiet(g)

@@ -11,12 +11,13 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from midas.data.format import Episode
+from midas.cluster import check_executor
+from midas.data.format import Episode, ShardInfo
 from midas.data.manifest import Manifest, write_manifest
 from midas.data.parallel import Output, WorkerContext, open_output, resolve, run_workers
 from midas.data.seeds import CHUNK_EPISODES, SEED_INFLATION, TRAIN_SEED_BASE, check_train_seed
@@ -172,13 +173,25 @@ def run_episode(env: Any, task: str, partition: str, seed: int) -> Episode | Non
     return None
 
 
+def continue_after(u: Unit, published: Sequence[ShardInfo]) -> Unit:
+    """`u` once the trajectories an earlier attempt of it published are counted: it goes on after the largest
+    of their seeds, so a retried unit makes each trajectory once."""
+    seeds = [
+        t.seed for s in published for t in s.trajectories if t.task == u.task and u.seed_start <= t.seed < u.seed_stop
+    ]
+    if not seeds:
+        return u
+    return replace(u, done=u.done + len(seeds), next_seed=max(max(seeds) + 1, u.next_seed))
+
+
 def generate_worker(payload: dict, ctx: WorkerContext) -> dict:
-    """Worker body (runs in a spawned process): work through its units, one env per task, kept open."""
+    """Worker body (a spawned process, or a Ray task): work through its units, one env per task, kept open."""
     factory = resolve(payload["env_factory"])
     envs: dict[str, Any] = {}
-    t0, made, failed, shortfalls = time.monotonic(), 0, 0, []
+    made = sum(len(s.trajectories) for s in ctx.published_before)  # an earlier attempt's count as this run's
+    t0, failed, shortfalls = time.monotonic(), 0, []
     try:
-        for u in (Unit(**d) for d in payload["units"]):
+        for u in (continue_after(Unit(**d), ctx.published_before) for d in payload["units"]):
             done, seed, skip = u.done, u.next_seed, set(u.skip)
             while done < u.target and seed < u.seed_stop:
                 if ctx.orphaned():
@@ -240,16 +253,21 @@ def generate(
     env_factory: str = DEFAULT_ENV_FACTORY,
     env_kwargs: dict | None = None,
     chunk_episodes: int = CHUNK_EPISODES,
+    executor: str = "local",
+    ray_address: str | None = None,
 ) -> GenerateReport:
     """Fill `out` until every task holds `episodes_per_task` successful oracle episodes; rerunning with the same
     arguments after an interruption continues without duplicating a seed. Seeds are TRAIN_SEED_BASE +
     seed_offset + (unit range); they must stay below EVAL_SEED_BASE. chunk_episodes sets the unit size (a
     resume must use the same). `tasks`: names, aliases or T-numbers, or None / ["all"] for the partition's
-    tasks; they are resolved (and a bad one refused) before the output folder is created."""
+    tasks; they are resolved (and a bad one refused) before the output folder is created. `executor`: "local"
+    (`workers` processes here) or "ray" (one Ray task per unit on the cluster at `ray_address`, or on a local
+    Ray instance of `workers` CPUs; the same trajectories either way, and either may resume the other's run)."""
     sizes = {"episodes_per_task": episodes_per_task, "workers": workers, "shard_size": shard_size}
     for name, value in {**sizes, "chunk_episodes": chunk_episodes}.items():
         if value < 1:
             raise ConfigError(f"{name} must be >= 1, got {value}")
+    check_executor(executor, ray_address)
     partition, task_list = resolve_tasks(partition, tasks)
     seed_base = TRAIN_SEED_BASE + seed_offset
     origin = {
@@ -271,7 +289,7 @@ def generate(
         report = GenerateReport(out, already_present=output.manifest.total, repaired=output.repaired)
         if units:
             payload = {"partition": partition, "env_factory": env_factory, "env_kwargs": env_kwargs or {}}
-            _run_units(output, units, payload, workers, shard_size, report)
+            _run_units(output, units, payload, workers, shard_size, report, executor, ray_address)
             _forget_repaired(out, output.manifest)
         return report
     finally:
@@ -279,16 +297,23 @@ def generate(
 
 
 def _run_units(
-    output: Output, units: list[Unit], payload: dict, workers: int, shard_size: int, report: GenerateReport
-) -> None:
-    """Deal the units round-robin to at most `workers` processes, run them, and add what they made to `report`."""
-    n = min(workers, len(units))
-    payloads = [{"units": [asdict(u) for u in units[w::n]], **payload} for w in range(n)]
+    output: Output, units: list[Unit], payload: dict, workers: int, shard_size: int, report: GenerateReport,
+    executor: str = "local", ray_address: str | None = None,
+) -> None:  # fmt: skip
+    """Run the units, dealt round-robin to at most `workers` local processes or one Ray task each, and add what
+    they made to `report`."""
     todo = sum(u.target - u.done for u in units)
+    desc, worker = f"generate {payload['partition']}", "midas.data.generate:generate_worker"
     t0 = time.monotonic()
-    res = run_workers(
-        output, "midas.data.generate:generate_worker", payloads, todo, f"generate {payload['partition']}", shard_size
-    )
+    if executor == "ray":
+        from midas.data.ray_executor import run_ray_tasks
+
+        payloads = [{"units": [asdict(u)], **payload} for u in units]
+        res = run_ray_tasks(output, worker, payloads, todo, desc, shard_size, ray_address, workers)
+    else:
+        n = min(workers, len(units))
+        payloads = [{"units": [asdict(u) for u in units[w::n]], **payload} for w in range(n)]
+        res = run_workers(output, worker, payloads, todo, desc, shard_size)
     report.seconds = time.monotonic() - t0
     for r in res.results.values():
         report.generated += r["episodes"]

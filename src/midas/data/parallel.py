@@ -17,6 +17,7 @@ import queue
 import signal
 import time
 import traceback
+import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -39,6 +40,7 @@ from midas.errors import (
 )
 from midas.files import LOCK_NAME, lock_holder, take_lock
 
+RUN_TOKEN = ".run-token"  # rewritten by every run that opens the folder; a Ray task of an older run then stops
 ORPHAN_WAIT_S = 300.0  # an orphaned worker finishes at most its current episode before it notices
 MANIFEST_INTERVAL_S = 2.0
 
@@ -61,6 +63,7 @@ class Output:
     manifest: Manifest
     lock_fd: int
     repaired: list[str] = field(default_factory=list)  # damaged shards dropped on opening (`drop_damaged`)
+    token: str = ""  # this run's RUN_TOKEN
 
     def close(self) -> None:
         os.close(self.lock_fd)
@@ -110,10 +113,31 @@ def open_output(
         reconcile(root, manifest, log=tqdm.write)
         repaired = drop_damaged(root, manifest, log=tqdm.write)
         write_manifest(root, manifest)
-        return Output(root, manifest, fd, repaired)
+        return Output(root, manifest, fd, repaired, _new_token(root))
     except BaseException:
         os.close(fd)
         raise
+
+
+def _new_token(root: str) -> str:
+    """Mark the folder as this run's. Local workers notice a dead parent by their own means; a Ray task cannot
+    (its driver may be on another machine), so it checks that the folder's token is still its run's before it
+    publishes (`run_token`)."""
+    token = uuid.uuid4().hex
+    tmp = os.path.join(root, RUN_TOKEN + ".tmp")
+    with open(tmp, "w") as f:
+        f.write(token)
+    os.replace(tmp, os.path.join(root, RUN_TOKEN))
+    return token
+
+
+def run_token(root: str) -> str | None:
+    """The token of the run that last opened `root` (None if unreadable)."""
+    try:
+        with open(os.path.join(root, RUN_TOKEN)) as f:
+            return f.read()
+    except OSError:
+        return None
 
 
 class ShardSink:
@@ -156,12 +180,14 @@ class ShardSink:
 
 @dataclass
 class WorkerContext:
-    """Passed to a worker function: the sink for episodes, a way to report progress / skips, and an orphan
-    check to call between episodes."""
+    """Passed to a worker function: the sink for episodes, a way to report progress / skips, an orphan check to
+    call between episodes, and the shards an earlier attempt of this same work already published (a Ray task
+    retried after its worker died: the function continues after them instead of making them again)."""
 
     sink: ShardSink
     send: Callable[[tuple], None]
     orphaned: Callable[[], bool]
+    published_before: list[ShardInfo] = field(default_factory=list)
 
     def progress(self, ok: int = 0, failed: int = 0) -> None:
         self.send(("progress", ok, failed))
@@ -252,18 +278,24 @@ def run_workers(out: Output, fn_ref: str, payloads: list[Any], total: int, desc:
                 p.terminate()
             p.join()
         write_manifest(out.root, out.manifest)
-    if errors:
-        raise RuntimeError("; ".join(f"worker {w} failed:\n{tb}" for w, tb in sorted(errors.items())))
-    if faults:
-        code = max(c for c, _ in faults.values())
-        what = "; ".join(f"worker {w}: {line}" for w, (_, line) in sorted(faults.items()))
-        raise _FAULTS.get(code, MidasError)(
-            f"{what} (in {out.root}; finished shards are kept, rerun the same command to resume)"
-        )
+    raise_failures(out.root, errors, faults)
     return res
 
 
 _FAULTS: dict[int, type[MidasError]] = {ENVIRONMENT: EnvironmentFault, BAD_INPUT: ConfigError, DAMAGED: DamagedError}
+
+
+def raise_failures(root: str, errors: dict[int, str], faults: dict[int, tuple[int, str]], who: str = "worker") -> None:
+    """After every worker (or Ray task) finished: raise bugs as RuntimeError with their tracebacks, else the
+    expected failures as one line of the gravest kind; nothing if all went well. Finished shards stay listed."""
+    if errors:
+        raise RuntimeError("; ".join(f"{who} {w} failed:\n{tb}" for w, tb in sorted(errors.items())))
+    if faults:
+        code = max(c for c, _ in faults.values())
+        what = "; ".join(f"{who} {w}: {line}" for w, (_, line) in sorted(faults.items()))
+        raise _FAULTS.get(code, MidasError)(
+            f"{what} (in {root}; finished shards are kept, rerun the same command to resume)"
+        )
 
 
 def _death(exitcode: int) -> str:

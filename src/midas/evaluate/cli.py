@@ -10,6 +10,7 @@ from pathlib import Path
 
 from midas.cli_common import (
     add_episodes,
+    add_executor,
     add_quiet,
     add_seed,
     add_tasks,
@@ -39,6 +40,8 @@ def _eval(args: argparse.Namespace) -> int:
             envs_per_worker=args.envs_per_worker,
             backend=args.backend,
             progress=not args.quiet,
+            executor=args.executor,
+            ray_address=args.ray_address,
         )
     except RuntimeError as err:  # a policy that cannot be built, a missing backend
         return fail(args, err)
@@ -81,7 +84,8 @@ def add_eval_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--partition", default="all", help="L1|L2|L3|L4|all (the 42 task-levels) or a suite: icl|new|text")
     add_tasks(p, "all (every task of the partition), or a comma list of names or T-numbers, e.g. T1,T3", default="all")
     add_episodes(p, 100, "episodes per task and level (VIMA: 100; paper: 200); the defaults run 42 x 100 = 4,200")
-    add_workers(p, 2, "worker processes (0 = in this process)")
+    add_workers(p, 2, "worker processes, or Ray actors with --executor ray (0 = in this process)")
+    add_executor(p)
     p.add_argument(
         "--envs-per-worker", type=int, default=4, help="envs each worker steps in lock-step (the policy batch)"
     )

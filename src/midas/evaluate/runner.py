@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from midas.bench.runner import NO_ACTION, Rollout
+from midas.cluster import check_executor
 from midas.contract import EVAL_SEED_BASE
 from midas.errors import ConfigError, MidasError
 from midas.evaluate.backends import EvalEnv, get_backend
@@ -357,6 +358,58 @@ def make_jobs(items: Sequence[EvalItem], envs_per_worker: int) -> list[list[Eval
     return jobs
 
 
+class JobBook:
+    """The jobs of a run and what became of them, whoever runs them (`WorkerPool` here, `RayPool` on a cluster),
+    so both executors treat a crash the same way.
+
+    A crashed job's unfinished episodes are each queued again as a job of their own (ids from len(jobs) on), so
+    an episode that kills its worker every time takes no other episode with it; one whose rerun crashes too is
+    recorded as CRASHED ("lost"). When no worker is left, the jobs never run are recorded as CRASHED too."""
+
+    def __init__(self, jobs: list[list[EvalItem]], emit: Emit, max_restarts: int) -> None:
+        self.pending = deque(enumerate(jobs))
+        self.emit, self.max_restarts = emit, max_restarts
+        self.first_rerun_id = len(jobs)
+        self.crashes = 0
+        self.reruns: set[int] = set()  # ids of the one-episode jobs that rerun an episode lost to a crash
+
+    def take(self) -> tuple[int, list[EvalItem]] | None:
+        return self.pending.popleft() if self.pending else None
+
+    def settle(self, outstanding: dict[EpisodeKey, EvalItem], outcome: str, reason: str) -> None:
+        """Record every unfinished episode of a job with one outcome."""
+        for item in outstanding.values():
+            self.emit(EpisodeRecord.of(item, outcome, reason))
+
+    def crashed(self, job_id: int | None, outstanding: dict[EpisodeKey, EvalItem], how: str) -> None:
+        """A worker died (`how`: its exit code, or what Ray said), holding `outstanding` of job `job_id`."""
+        self.crashes += 1
+        if not outstanding:
+            return
+        if job_id in self.reruns:
+            self.settle(outstanding, CRASHED, f"{CRASHED} ({how}) twice: in its job, then rerun alone")
+            return
+        for item in reversed(list(outstanding.values())):
+            rerun_id = self.first_rerun_id + len(self.reruns)
+            self.reruns.add(rerun_id)
+            self.pending.appendleft((rerun_id, [item]))
+
+    @property
+    def may_replace(self) -> bool:
+        """Whether to start a replacement worker: work is left and the crash budget is not spent."""
+        return bool(self.pending) and self.crashes <= self.max_restarts
+
+    def give_up(self) -> None:
+        reason = f"{CRASHED}: too many worker crashes ({self.crashes}), job never ran"
+        while self.pending:
+            self.settle({it.key: it for it in self.pending.popleft()[1]}, CRASHED, reason)
+
+    @property
+    def result(self) -> tuple[int, int]:
+        """(worker crashes, episodes rerun), as `evaluate`'s timing reports them."""
+        return self.crashes, len(self.reruns)
+
+
 @dataclass
 class _Worker:
     """A worker process as the pool sees it: its pipe, its current job and that job's unfinished episodes."""
@@ -369,43 +422,37 @@ class _Worker:
 
 
 class WorkerPool:
-    """Spawned worker processes over a queue of jobs, one job per worker at a time.
-
-    A worker that dies takes only its job down: the pool counts the crash, starts a replacement while restarts
-    are left, and queues each of the job's unfinished episodes as a job of its own (ids from len(jobs) on). An
-    episode whose rerun crashes too is recorded as CRASHED ("lost"); when no worker is left, the jobs never run
-    are recorded as CRASHED too. A worker that cannot build its agent stops the run with that error."""
+    """Spawned worker processes over a `JobBook`, one job per worker at a time. A worker that dies takes only its
+    job down: the book reruns its episodes, and the pool starts a replacement while restarts are left. A worker
+    that cannot build its agent stops the run with that error."""
 
     def __init__(
         self, spec: PolicySpec, backend: str, jobs: list[list[EvalItem]], video_dir: Path | None, emit: Emit,
         threads: int, max_restarts: int,
     ) -> None:  # fmt: skip
-        self.spec, self.backend, self.video_dir, self.emit = spec, backend, video_dir, emit
-        self.threads, self.max_restarts = threads, max_restarts
-        self.pending = deque(enumerate(jobs))
-        self.first_rerun_id = len(jobs)
+        self.spec, self.backend, self.video_dir = spec, backend, video_dir
+        self.threads = threads
+        self.book = JobBook(jobs, emit, max_restarts)
         self.live: list[_Worker] = []
-        self.crashes = 0
-        self.reruns: set[int] = set()  # ids of the one-episode jobs that rerun an episode lost to a crash
         self._ctx = get_context("spawn")
 
     def run(self, workers: int) -> tuple[int, int]:
         """Drive `workers` processes until every job has an outcome; returns (worker crashes, episodes rerun)."""
-        for _ in range(min(workers, len(self.pending))):
+        for _ in range(min(workers, len(self.book.pending))):
             self._spawn()
         try:
             while self.live:
                 connection.wait([w.conn for w in self.live] + [w.proc.sentinel for w in self.live], timeout=1.0)
                 for w in list(self.live):
                     self._serve(w)
-                if not self.live and self.pending:
-                    self._give_up()
+                if not self.live and self.book.pending:
+                    self.book.give_up()
         finally:
             for w in self.live:
                 if w.proc.is_alive():
                     w.proc.terminate()
                 w.proc.join(timeout=5)
-        return self.crashes, len(self.reruns)
+        return self.book.result
 
     def _spawn(self) -> None:
         parent, child = self._ctx.Pipe()
@@ -431,66 +478,46 @@ class WorkerPool:
 
     def _handle(self, w: _Worker, kind: str, payload: Any) -> None:
         if kind == "fatal":
-            text, expected = payload
-            if expected is not None:
-                raise expected
-            raise RuntimeError(f"a worker could not build the policy {self.spec.label!r}:\n{text}")
+            raise_fatal(self.spec, *payload)
         if kind == "ready":
             self._assign(w)
         elif kind == "episode":
             w.outstanding.pop(payload.key, None)
-            self.emit(payload)
+            self.book.emit(payload)
         elif kind == "job_error":
-            self._settle(w, "error", payload)
+            self.book.settle(w.outstanding, "error", payload)
+            w.outstanding, w.job = {}, None
         elif kind == "done":
             w.job = None
             self._assign(w)
 
     def _assign(self, w: _Worker) -> None:
-        if self.pending:
-            job_id, job = self.pending.popleft()
-            w.job = (job_id, job)
-            w.outstanding = {it.key: it for it in job}
-            w.conn.send(("job", job_id, job))
+        job = self.book.take()
+        if job is not None:
+            w.job = job
+            w.outstanding = {it.key: it for it in job[1]}
+            w.conn.send(("job", *job))
         elif not w.stopping:
             w.stopping = True
             w.conn.send(("stop", None, None))
-
-    def _settle(self, w: _Worker, outcome: str, reason: str) -> None:
-        for item in w.outstanding.values():
-            self.emit(EpisodeRecord.of(item, outcome, reason))
-        w.outstanding, w.job = {}, None
 
     def _reap(self, w: _Worker) -> None:
         """A finished or dead worker: a crash when it died with work (or before being told to stop)."""
         w.proc.join(timeout=5)
         self.live.remove(w)
-        if w.outstanding:
-            self.crashes += 1
-            self._rerun_or_lose(w)
-        elif w.job is not None or not w.stopping:
-            self.crashes += 1
-        if self.pending and self.crashes <= self.max_restarts:
+        if w.outstanding or w.job is not None or not w.stopping:
+            self.book.crashed(w.job[0] if w.job else None, w.outstanding, f"exit code {w.proc.exitcode}")
+            w.outstanding, w.job = {}, None
+        if self.book.may_replace:
             self._spawn()
 
-    def _rerun_or_lose(self, w: _Worker) -> None:
-        """A crashed worker's unfinished episodes: each rerun once, alone; lost if that rerun crashes too."""
-        assert w.job is not None
-        if w.job[0] in self.reruns:
-            self._settle(w, CRASHED, f"{CRASHED} (exit code {w.proc.exitcode}) twice: in its job, then rerun alone")
-            return
-        for item in reversed(list(w.outstanding.values())):
-            job_id = self.first_rerun_id + len(self.reruns)
-            self.reruns.add(job_id)
-            self.pending.appendleft((job_id, [item]))
-        w.outstanding, w.job = {}, None
 
-    def _give_up(self) -> None:
-        reason = f"{CRASHED}: too many worker crashes ({self.crashes}), job never ran"
-        for _, job in self.pending:
-            for item in job:
-                self.emit(EpisodeRecord.of(item, CRASHED, reason))
-        self.pending.clear()
+def raise_fatal(spec: PolicySpec, text: str, expected: MidasError | None) -> None:
+    """A worker could not build its agent: stop the run with that error (an expected one, such as a damaged
+    checkpoint, as itself, so the run ends with its one line and exit code)."""
+    if expected is not None:
+        raise expected
+    raise RuntimeError(f"a worker could not build the policy {spec.label!r}:\n{text}")
 
 
 class _Progress:
@@ -628,12 +655,17 @@ class EvalSettings:
     progress: bool = True
     threads_per_worker: int = 1
     max_worker_restarts: int | None = None
+    executor: str = "local"
+    ray_address: str | None = None
 
     def __post_init__(self) -> None:
         if self.workers < 0 or self.envs_per_worker < 1:
             raise ValueError(
                 f"need workers >= 0 and envs_per_worker >= 1, got {self.workers} and {self.envs_per_worker}"
             )
+        check_executor(self.executor, self.ray_address)
+        if self.executor == "ray" and self.workers == 0:
+            raise ConfigError("--executor ray needs --workers >= 1 (the number of Ray actors)")
 
     @property
     def out_dir(self) -> Path | None:
@@ -674,7 +706,7 @@ class EvalSettings:
             "step_cap": "the env's step_limit (oracle max steps + 2), as VIMA's evaluation",
             "segmentation": "ground truth: observations carry the simulator's segmentation masks (as in the paper)",
             "pure_text": self.pure_text, "workers": self.workers, "envs_per_worker": self.envs_per_worker,
-            "videos_per_task": self.videos, "started": started, "git_commit": git_commit(),
+            "executor": self.executor, "videos_per_task": self.videos, "started": started, "git_commit": git_commit(),
             "python": sys.version.split()[0],
         }  # fmt: skip
 
@@ -690,14 +722,19 @@ def _resume(
 
 
 def _run_jobs(spec: PolicySpec, settings: EvalSettings, jobs: list[list[EvalItem]], emit: Emit) -> tuple[int, int]:
-    """Run `jobs` in this process (`workers=0`) or a `WorkerPool`; returns (worker crashes, episodes rerun)."""
-    if settings.workers == 0:
-        _run_in_process(spec, settings.backend, jobs, settings.video_dir, emit)
+    """Run `jobs` in this process (`workers=0`), a `WorkerPool` or, with executor "ray", a `RayPool`; returns
+    (worker crashes, episodes rerun)."""
+    s = settings
+    if s.workers == 0:
+        _run_in_process(spec, s.backend, jobs, s.video_dir, emit)
         return 0, 0
-    pool = WorkerPool(
-        spec, settings.backend, jobs, settings.video_dir, emit, settings.threads_per_worker, settings.restarts
-    )
-    return pool.run(settings.workers)
+    if s.executor == "ray":
+        from midas.evaluate.ray_pool import RayPool
+
+        ray_pool = RayPool(spec, s.backend, jobs, s.video_dir, emit, s.threads_per_worker, s.restarts, s.ray_address)
+        return ray_pool.run(s.workers)
+    pool = WorkerPool(spec, s.backend, jobs, s.video_dir, emit, s.threads_per_worker, s.restarts)
+    return pool.run(s.workers)
 
 
 def evaluate(policy_spec: PolicySpec | str | Callable[[], Any], *args: Any, **knobs: Any) -> dict:
@@ -766,6 +803,7 @@ __all__ = [
     "EpisodeLog",
     "EpisodeRecord",
     "EvalSettings",
+    "JobBook",
     "LockstepJob",
     "WorkerPool",
     "episode_record",
