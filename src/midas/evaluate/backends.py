@@ -95,6 +95,12 @@ class VimaBenchEnv:
         self.step_limit = int(env.task.oracle_max_steps) + BONUS_STEPS
 
     @property
+    def original(self) -> Any:
+        """The original env itself (None before the first reset), for measurements past the `EvalEnv` surface:
+        benchmarks/fidelity.py reads its pybullet client and object ids."""
+        return self._env
+
+    @property
     def prompt(self) -> str:
         return self._env.prompt
 
