@@ -15,9 +15,11 @@ collate, forward / backward / grad clip / AdamW. Printed per preset and precisio
 
     python benchmarks/train_speed.py [--presets 2M 20M] [--precisions auto fp32] [--steps 30] [--batch 16]
                                      [--objective finetune|pretrain] [--data DIR] [--src OTHER_CHECKOUT/src]
+                                     [--cache-gb GB]
 
 `--src` imports midas from another checkout (e.g. `git worktree add ../base bc7aa22`), so one session can time
-two commits alternately with this same script (`--no-parts` times the loop only). Without `--data` a 13-task
+two commits alternately with this same script (`--no-parts` times the loop only). `--cache-gb` fills the
+sample cache (`data.cache_gb`) before the timed loop, so it times an epoch after the first. Without `--data` a 13-task
 dataset of `--episodes` per task is generated once under ~/.cache/midas/bench/."""
 
 from __future__ import annotations
@@ -124,7 +126,14 @@ def run(args: argparse.Namespace) -> None:
 
     torch.set_num_threads(args.threads)
     data = args.data or default_data(args.episodes)
-    base = TrajectoryDataset(data, split="train", val_fraction=0.02)
+    cache = int(args.cache_gb * 2**30)
+    base = TrajectoryDataset(data, split="train", val_fraction=0.02, **({"cache_bytes": cache} if cache else {}))
+    if cache:  # the steady state of every epoch after the first: the timed batches find their samples cached
+        t0 = time.perf_counter()
+        for i in range(len(base)):
+            base[i]
+        print(f"sample cache: {base.cached_bytes / 2**20:.0f} MiB for {len(base._cache)} of {len(base)} trajectories, "
+              f"filled in {time.perf_counter() - t0:.1f} s (the first epoch's reads)")  # fmt: skip
     peak32, peak16 = matmul_peak(torch.float32), matmul_peak(torch.bfloat16)
     cpu = torch.backends.cpu.get_cpu_capability()
     print(
@@ -242,6 +251,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=100, help="episodes per task of the default dataset")
     ap.add_argument("--src", default=None, help="import midas from this src folder (time another commit)")
     ap.add_argument("--no-parts", dest="parts", action="store_false", help="time the loop only")
+    ap.add_argument("--cache-gb", type=float, default=0.0, help="time with the sample cache filled (data.cache_gb)")
     args = ap.parse_args()
     if args.src:
         sys.path.insert(0, os.path.abspath(args.src))

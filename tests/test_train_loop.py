@@ -125,3 +125,26 @@ def test_two_step_pretraining_keeps_only_object_encoder(data, tmp_path):
         assert torch.equal(p, start.object_encoder.state_dict()[name]), name
     assert not torch.equal(start.decoder.blocks[0].attn.q.weight, first.decoder.blocks[0].attn.q.weight)
     assert not torch.equal(start.heads[0][0].weight, first.heads[0][0].weight)
+
+
+def test_the_sample_cache_changes_no_loss_and_keeps_its_budget(data, tmp_path):
+    """Several epochs with decoded samples held in memory train exactly as reading every sample from disk: the
+    cache hands out samples that nothing downstream writes into (Modified FT and the pretraining rewrite run
+    on them every epoch)."""
+    from midas.data.reader import TrajectoryDataset, sample_nbytes
+
+    kw = dict(pretrain_steps=8, finetune_steps=8, finetune=dict(modified_ft_prob=0.5), log=dict(eval_every=4))
+    train(tiny_train_config(data, tmp_path / "disk", **kw))
+    train(tiny_train_config(data, tmp_path / "cached", data=dict(cache_gb=1.0), **kw))
+    losses = lambda run: [(r["step"], r.get("loss"), r.get("val_loss")) for r in _records(run)]  # noqa: E731
+    assert losses(tmp_path / "cached") == losses(tmp_path / "disk")
+    one = sample_nbytes(TrajectoryDataset(data)[0])
+    ds = TrajectoryDataset(data, cache_bytes=int(2.5 * one))
+    first = [ds[i] for i in range(len(ds))]
+    assert 0 < ds.cached_bytes <= 2.5 * one and len(ds._cache) == 2  # only what fits is kept
+    assert ds[0] is first[0] and ds[5] is not first[5]
+
+
+def test_the_sample_cache_needs_the_loader_in_process(data, tmp_path):
+    with pytest.raises(ConfigError, match="data.cache_gb=1 needs data.workers=0"):
+        tiny_train_config(data, tmp_path / "run", data=dict(cache_gb=1.0, workers=2)).validate()

@@ -186,11 +186,22 @@ def _entries(
     return entries, {s.name: s.bytes for s in manifest.shards}
 
 
+def sample_nbytes(sample: Sample) -> int:
+    """Bytes of a sample's arrays: what keeping it in memory costs (strings and small objects aside)."""
+    arrays = [sample.obs_crops, sample.obs_bboxes, sample.obs_mask, *sample.actions.values()]
+    for a in sample.prompt_assets.values():
+        arrays += [a.objects.crops, a.objects.bboxes, a.objects.mask]
+    return sum(x.nbytes for x in arrays)
+
+
 class TrajectoryDataset(Dataset):
     """Random access over the trajectories of a dataset folder, ordered by (seed, task).
 
     tasks: keep only these tasks. split: "train" / "val" keeps one side of the deterministic per-trajectory
-    split (`is_val` with val_fraction and split_seed); None keeps all."""
+    split (`is_val` with val_fraction and split_seed); None keeps all. cache_bytes: keep decoded samples in this
+    process's memory up to that many bytes (first come, first kept), so later epochs skip the HDF5 read and
+    decompression; a cached sample is returned itself, not a copy, which is safe because the training transforms
+    and collate build new arrays rather than write into a sample's."""
 
     def __init__(
         self,
@@ -201,11 +212,14 @@ class TrajectoryDataset(Dataset):
         val_fraction: float = 0.05,
         split_seed: int = 0,
         load_frames: bool = False,
+        cache_bytes: int = 0,
     ) -> None:
         self.root = os.fspath(root)
         self.load_frames = load_frames
         self.entries, sizes = _entries(self.root, tasks, split, val_fraction, split_seed)
         self._files = _ShardFiles(self.root, sizes)
+        self.cache_bytes, self.cached_bytes = cache_bytes, 0
+        self._cache: dict[int, Sample] = {}
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -214,8 +228,17 @@ class TrajectoryDataset(Dataset):
         return self.entries[index].record
 
     def __getitem__(self, index: int) -> Sample:
+        hit = self._cache.get(index)
+        if hit is not None:
+            return hit
         e = self.entries[index]
-        return read_sample(self._files.get(e.shard), e.shard, e.record.group, self.load_frames)
+        sample = read_sample(self._files.get(e.shard), e.shard, e.record.group, self.load_frames)
+        if self.cached_bytes < self.cache_bytes:
+            size = sample_nbytes(sample)
+            if self.cached_bytes + size <= self.cache_bytes:
+                self._cache[index] = sample
+                self.cached_bytes += size
+        return sample
 
     def close(self) -> None:
         self._files.close()

@@ -47,6 +47,7 @@ RESUME_MAY_CHANGE = {
     "out": "the run folder may be moved; a resume continues the folder it is given",
     "data.workers": "batches and per-sample seeds do not depend on the loader processes",
     "data.validate_checksums": "a check of the shards before the first step",
+    "data.cache_gb": "a cached sample is the very sample the disk gives",
     "log.log_every": "how often metrics.jsonl gets a record, not what is trained",
     "log.checkpoint_every": "which steps are saved; saving reads the RNG states without advancing them",
     "log.keep_last": "how many step checkpoints stay on disk",
@@ -76,6 +77,10 @@ class DataConfig:
     # 200 MB/s); about a minute for a ~70 GB full VIMA-size dataset, against hours of training. Off skips it
     # (shard sizes and schema are still checked).
     validate_checksums: bool = True
+    # Keep decoded training samples in memory, up to this many GiB (0 = off): every epoch after the first skips
+    # the HDF5 read and decompression. The cache lives in the training process, so it needs `workers: 0` (loader
+    # workers are started anew each epoch). Sizing: a full-suite trajectory decodes to ~0.2 MB (docs/training.md).
+    cache_gb: float = 0.0
 
 
 @dataclass
@@ -193,6 +198,12 @@ class TrainConfig:
         for key, value in at_least_one:
             _check(key, value, value >= 1, ">= 1")
         _check("data.workers", d.workers, d.workers >= 0, ">= 0")
+        _check("data.cache_gb", d.cache_gb, d.cache_gb >= 0, ">= 0")
+        if d.cache_gb > 0 and d.workers > 0:
+            raise ConfigError(
+                f"data.cache_gb={d.cache_gb:g} needs data.workers=0 (got {d.workers}): loader workers are started "
+                "anew each epoch, so their caches would be thrown away"
+            )
         _check("optim.lr", o.lr, o.lr > 0, "> 0")
         _check("optim.min_lr", o.min_lr, 0 <= o.min_lr <= o.lr, f"in [0, optim.lr={o.lr:g}]")
         _check("optim.weight_decay", o.weight_decay, o.weight_decay >= 0, ">= 0")

@@ -338,7 +338,8 @@ class Trainer:
 
     def _loaders_base(self, tasks: list[str]) -> tuple[TrajectoryDataset, TrajectoryDataset]:
         d = self.config.data
-        train = TrajectoryDataset(d.path, tasks, "train", val_fraction=d.val_fraction, split_seed=0)
+        cache = int(d.cache_gb * 2**30)
+        train = TrajectoryDataset(d.path, tasks, "train", val_fraction=d.val_fraction, split_seed=0, cache_bytes=cache)
         val = TrajectoryDataset(d.path, tasks, "val", val_fraction=d.val_fraction, split_seed=0)
         if d.max_trajectories is not None:
             train.entries = train.entries[: d.max_trajectories]
