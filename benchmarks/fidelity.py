@@ -7,7 +7,8 @@ exits 0 (CI has no copy of the original; docs/evaluation.md says how to install 
 and the four L4-only tasks at L4, it runs `--seeds` oracle episodes on each simulator, alternating the two in one
 process (so load from other jobs hits both alike and the CPU-time ratio stays fair), and compares:
 
-- the prompt template: the words that every prompt of the task has and the placeholder names it uses;
+- the prompt template: the words that every prompt of the task has and the placeholder names it uses
+  (`template_match`);
 - the scene at reset, over every object the task placed (containers and zones included): the number of objects,
   the median extent (the larger side of its xy AABB, in m; an object name that has no collision shape on either
   side, like the original's sweep zones, is left out of both), the median area in the top view (segmentation
@@ -76,21 +77,23 @@ def xy_extent(lo: Any, hi: Any) -> float | None:
     return extent if extent > 0.005 else None
 
 
-def template(prompts: list[str]) -> tuple[set[str], set[str]]:
-    """(words in every prompt, placeholder names in any prompt): the task's fixed text and its image slots, which
-    seed-drawn words (textures, angles, novel nouns) do not change."""
-    tokens = [TOKEN.findall(p) for p in prompts]
-    words = set.intersection(*(set(t for t in ts if not t.startswith("{")) for ts in tokens))
-    slots = set().union(*(set(t for t in ts if t.startswith("{")) for ts in tokens))
-    return words, slots
+def template(prompts: list[str]) -> tuple[set[str], set[str], set[str]]:
+    """(words in every prompt, words in any prompt, placeholder names in any prompt); numbers read as one word,
+    "#", since angles are drawn per seed."""
+    tokens = [{"#" if t.isdigit() else t for t in TOKEN.findall(p)} for p in prompts]
+    words = [{t for t in ts if not t.startswith("{")} for ts in tokens]
+    return set.intersection(*words), set.union(*words), set().union(*(ts - w for ts, w in zip(tokens, words)))
 
 
 def template_match(midas: list[str], vima: list[str]) -> str:
-    (mw, ms), (vw, vs) = template(midas), template(vima)
-    if (mw, ms) == (vw, vs):
+    """ "same", or the differences: "-w" for a word every original prompt has and some midas prompt lacks, "+w" for
+    a word every midas prompt has and no original prompt has, and the placeholder names only one side uses.
+    Words drawn per seed (textures, novel nouns, counts) are in neither set, whatever their share."""
+    (m_fixed, _, m_slots), (v_fixed, v_any, v_slots) = template(midas), template(vima)
+    extra, missing = (m_fixed - v_any) | (m_slots - v_slots), (v_fixed - m_fixed) | (v_slots - m_slots)
+    if not extra and not missing:
         return "same"
-    diff = [f"+{t}" for t in sorted((mw - vw) | (ms - vs))] + [f"-{t}" for t in sorted((vw - mw) | (vs - ms))]
-    return " ".join(diff)
+    return " ".join([f"+{t}" for t in sorted(extra)] + [f"-{t}" for t in sorted(missing)])
 
 
 def run_oracle(env: Any, seed: int, measure: Callable[[dict], None]) -> tuple[bool, float]:
