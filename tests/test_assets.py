@@ -183,7 +183,7 @@ def test_bowl_is_a_dish() -> None:
     assert len(geometry.collision_parts) <= 20
     # The middle of the bowl is open above its floor: no part reaches up there.
     covering = [q for q in geometry.collision_parts if _inside_part((0.0, 0.0), q)]
-    assert covering and max(q[:, 2].max() for q in covering) < -geometry.half_extents[2] + 0.01
+    assert covering and max(q[:, 2].max() for q in covering) < -geometry.half_extents[2] + 0.015  # floor 0.01 m
 
 
 @pytest.mark.parametrize("name", LETTERS)

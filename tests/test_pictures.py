@@ -92,7 +92,7 @@ def test_a_one_step_rollout_gif_has_the_motion_between_its_observations(tmp_path
 def test_projection_matches_the_cameras_pixel_mapping() -> None:
     for x, y in [(0.3, -0.4), (0.5, 0.0), (0.7, 0.35)]:
         assert cam.project(cam.TOP, (x, y, 0.0)) == pytest.approx(cam.world_to_top_pixel(x, y), abs=1e-3)
-        assert cam.project(cam.FRONT, (x, y, 0.0))[0] == pytest.approx(183 * x - 17, abs=1.0)
+        assert cam.project(cam.FRONT, (x, y, 0.0))[0] == pytest.approx(177.5 * x - 9.0, abs=1.0)  # the original's
         assert cam.project(cam.FRONT, (x, y, 0.05))[0] < cam.project(cam.FRONT, (x, y, 0.0))[0] - 5  # higher = up
 
 

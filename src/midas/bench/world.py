@@ -24,7 +24,7 @@ from midas.bench.constants import (
     SIM_HZ,
 )
 
-PLANE_RGBA = (0.85, 0.85, 0.85, 1.0)
+PLANE_RGBA = (1.0, 1.0, 1.0, 1.0)  # renders at 239 under camera.py's lighting, as the original's ground
 WORKSPACE_RGBA = (0.2, 0.2, 0.2, 1.0)
 DRAGGED_MASS = 0.1
 
@@ -66,7 +66,8 @@ def quat_yaw(q) -> float:
 
 @functools.cache
 def _background(view: str) -> tuple[np.ndarray, np.ndarray]:
-    """The empty table seen from `view`: light ground (id 0) around the dark workspace plate (id 1)."""
+    """The empty table seen from `view`: light ground (id 0) around the dark workspace plate (id 1). The
+    cameras see 0.51 x 1.02 m, so a band of ground a few pixels wide frames the 0.5 x 1 m plate, as in VIMA."""
     client = p.connect(p.DIRECT)
     try:
         ground = p.createVisualShape(
@@ -152,7 +153,11 @@ class World:
         neutral grey (novel-concept prompt images); `scale` enlarges it uniformly (the 7x swept-block image)."""
         size = np.asarray(size, dtype=np.float64) * scale
         geom = build_geometry(shape.name, size)
-        col = p.createCollisionShape(p.GEOM_MESH, fileName=geom.collision_path, physicsClientId=self.client)
+        col = (
+            p.createCollisionShape(p.GEOM_MESH, fileName=geom.collision_path, physicsClientId=self.client)
+            if shape.solid
+            else -1
+        )
         vis = p.createVisualShape(p.GEOM_MESH, fileName=geom.visual_path, physicsClientId=self.client)
         if z is None:
             z = geom.half_extents[2] + 1e-4

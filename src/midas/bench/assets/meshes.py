@@ -50,7 +50,7 @@ from matplotlib.textpath import TextPath
 from midas.bench.assets.shapes import get_shape
 
 # Bump whenever the generated geometry changes, so stale files in a shared cache are never reused.
-_VERSION = 1
+_VERSION = 2
 
 _FONT = FontProperties(family="DejaVu Sans", weight="bold")
 _CURVE_SAMPLES = 6  # points per quadratic/cubic glyph segment before simplification
@@ -61,7 +61,8 @@ _DISH_COLLISION_SEGMENTS = 16  # wall pieces of the bowl and the pan (physics co
 # Bar widths and wall thicknesses, in metres (see the shapes module docstring for the heights).
 _FRAME_BAR = 0.015
 _SQUARE_BAR = 0.04
-_RECTANGLE_BAR = 0.012
+# The three-sided rectangle's walls: 0.04 m, as wide as the original's (10 px in its top view, at T12 and T13 alike).
+RECTANGLE_BAR = 0.04
 _CONTAINER_WALL = 0.008
 _CONTAINER_FLOOR = 0.006
 _PALLET_DECK = 0.01
@@ -499,7 +500,7 @@ def _outline_with_hole(bar: float) -> Callable[[np.ndarray], Built]:
 
 def _three_sided(size: np.ndarray) -> Built:
     """Walls on -x, +x and -y; the +y side is open (see the module docstring for why +y)."""
-    x, y, w = size[0] / 2, size[1] / 2, _RECTANGLE_BAR
+    x, y, w = size[0] / 2, size[1] / 2, RECTANGLE_BAR
     ring = np.array([[-x, -y], [x, -y], [x, y], [x - w, y], [x - w, -y + w], [-x + w, -y + w], [-x + w, y], [-x, y]])
     return _extrude([ring], 0.0, size[2])
 
@@ -523,7 +524,7 @@ def _dish(rx: float, ry: float, height: float, wall: float, floor: float, flare:
 
 
 def _bowl(size: np.ndarray) -> Built:
-    return _dish(size[0] / 2, size[1] / 2, size[2], wall=0.008, floor=0.006, flare=0.7)
+    return _dish(size[0] / 2, size[1] / 2, size[2], wall=0.008, floor=0.01, flare=0.7)  # floor: the original's 0.011
 
 
 def _pan(size: np.ndarray) -> Built:

@@ -6,14 +6,22 @@ partitions and success checks refer to shapes by these exact names and numbers.
 Deliberate differences from the §4 table (our meshes are built procedurally, so every object needs a real
 volume, and a few §4 numbers describe a template rather than the object you see):
 
-- bowl: §4 gives z = 0; we use 0.05 m, a dish with a floor and a flared wall, so objects can sit "in" it.
-- frame: §4 gives z = 0; we use 0.01 m, a flat square outline with 0.015 m bars that objects can lie inside.
+Heights of the flat bases are the original's, measured on VIMABench 97e0af1 by casting rays down on its bodies
+(issue 21; its body origins are not at the geometry's centre, so their z says nothing about height):
+- bowl: §4 gives z = 0; the original's bowl rim is 0.057 m high and its floor 0.011 m: a dish with a floor and
+  a flared wall, so objects can sit "in" it.
+- frame: §4 gives z = 0; the original's is 0.0025 m high: a flat square outline with 0.015 m bars that objects
+  can lie inside.
 - square: §4 gives (0.2, 0.04, 0.001). We read 0.2 m as the side and 0.04 m as the bar width of a hollow square
-  outline, so the footprint is (0.2, 0.2) and the height 0.005 m. The pose sampler needs the real footprint:
-  with (0.2, 0.04) it would let objects land on the outline.
-- three-sided rectangle: §4 gives z = 0; we use 0.003 m walls. They stay low on purpose. In T13 the line spans
-  the whole opening, so swept blocks have to cross a marking, and 0.02 m walls would make the task impossible.
-- line: §4 gives z = 0.001 m; we use 0.003 m, the same as the rectangle, so the two markings look alike.
+  outline, so the footprint is (0.2, 0.2); the original's is 0.0015 m high. The pose sampler needs the real
+  footprint: with (0.2, 0.04) it would let objects land on the outline.
+- three-sided rectangle: §4 gives z = 0; we draw 0.0005 m, below the line, so that where they cross the line is
+  seen on top as in the original. Its walls are 0.04 m wide, centred on the nominal outline with the open side
+  flush with it, as the original's are (`midas.bench.tasks.sweep`).
+- line: §4's 0.001 m.
+- The rectangle has no collision, like the original's (`ShapeSpec.solid`): blocks cross its side wall into the
+  zone in T13, and its wide walls would otherwise catch blocks pushed along them. The line keeps its collision,
+  a 1 mm curb (see `midas.bench.tasks.sweep` for why); the original's has none.
 
 Sampled sizes use one scale factor for all three axes. §4's random ranges (hexagon, pentagon, star: 0.128-0.144
 with z 0.032-0.036; container: 0.15-0.17 square) all have the same low/high ratio on every axis. One factor
@@ -48,6 +56,9 @@ class ShapeSpec:
     hollow: bool = False
     alias: tuple[str, ...] = ()
     novel_name: tuple[str, ...] = ()
+    # False for the sweep rectangle: like the original's (its rays hit nothing on it), it is drawn and segmented
+    # but has no collision, so a pushed block slides over it.
+    solid: bool = True
 
     def sample_size(self, rng: np.random.Generator) -> np.ndarray:
         """Draw a size in [size_low, size_high] with one scale factor for all axes (see the module docstring)."""
@@ -58,9 +69,9 @@ class ShapeSpec:
 
 def _spec(name: str, kind: str, low: Size, high: Size | None = None, *, symmetry: float | None = None,
           profile: str | None = None, hollow: bool = False, alias: tuple[str, ...] = (),
-          novel_name: tuple[str, ...] = ()) -> ShapeSpec:  # fmt: skip
+          novel_name: tuple[str, ...] = (), solid: bool = True) -> ShapeSpec:  # fmt: skip
     """Table-row helper: ``high`` defaults to ``low`` for the many fixed-size shapes."""
-    return ShapeSpec(name, kind, low, high or low, symmetry, profile, hollow, alias, novel_name)
+    return ShapeSpec(name, kind, low, high or low, symmetry, profile, hollow, alias, novel_name, solid)
 
 
 _LETTER: Size = (0.144, 0.144, 0.036)
@@ -88,15 +99,15 @@ _TABLE: tuple[ShapeSpec, ...] = (
     _spec("L-shaped block", "dragged", _KIT, symmetry=TWO_PI, alias=("L-shape",)),
     _spec("ring", "dragged", _KIT, symmetry=0.0, profile="circle"),
     _spec("round", "dragged", _KIT, symmetry=None, profile="circle"),
-    _spec("bowl", "base", (0.17, 0.17, 0.05), symmetry=0.0, profile="circle"),
-    _spec("frame", "base", (0.225, 0.225, 0.01), profile="square", hollow=True, novel_name=("zone",)),
+    _spec("bowl", "base", (0.17, 0.17, 0.057), symmetry=0.0, profile="circle"),
+    _spec("frame", "base", (0.225, 0.225, 0.0025), profile="square", hollow=True, novel_name=("zone",)),
     _spec("container", "base", (0.15, 0.15, 0.05), (0.17, 0.17, 0.05), profile="square"),
-    _spec("square", "base", (0.2, 0.2, 0.005), profile="square", hollow=True),
+    _spec("square", "base", (0.2, 0.2, 0.0015), profile="square", hollow=True),
     _spec("pallet", "base", (0.21, 0.175, 0.035), profile="square"),
     _spec("pan", "base", (0.16, 0.24, 0.03), symmetry=0.0, profile="circle"),
     _spec("small block", "sweep", (0.03, 0.03, 0.03)),
-    _spec("three-sided rectangle", "sweep", (0.2, 0.2, 0.003)),
-    _spec("line", "sweep", (0.25, 0.04, 0.003)),
+    _spec("three-sided rectangle", "sweep", (0.2, 0.2, 0.0005), solid=False),
+    _spec("line", "sweep", (0.25, 0.04, 0.001)),
 )
 
 SHAPES: dict[str, ShapeSpec] = {spec.name: spec for spec in _TABLE}

@@ -2,7 +2,11 @@
 
 "Sweep <DET> {swept_obj} into {bounds} without exceeding {constraint}." A three-sided rectangle opens toward +x,
 where two piles of 3 cm blocks wait; the spatula must push exactly the requested number of target blocks into
-the strip between the rectangle's open edge and a line, never letting a block touch the line."""
+the strip between the rectangle's open edge and a line, never letting a block touch the line.
+
+As in VIMA-Bench the rectangle is a marking with 0.04 m walls and no collision. The line keeps a 1 mm collision
+curb, a deliberate difference: our pushes are fast and a block slides on ~2 cm after the paddle stops, and
+without the curb 27 of 75 oracle episodes let a block slide onto the line (measured, issue 21)."""
 
 from __future__ import annotations
 
@@ -12,6 +16,7 @@ import numpy as np
 
 from midas.bench.assets import get_shape
 from midas.bench.assets import textures as X
+from midas.bench.assets.meshes import RECTANGLE_BAR
 from midas.bench.tasks.base import Action, ObjectDraw, Scene, Task, in_workspace, make_action
 from midas.bench.world import WorldObject
 
@@ -19,6 +24,7 @@ DETERMINERS = {"any": 1, "one": 1, "two": 2, "three": 3, "all": None}
 PILE_CORNERS = ((0.57, -0.22), (0.58, 0.03))
 BLOCK_GRID = 0.02  # each block is represented by points on a 2 cm grid
 LINE_CHECK_EVERY = 50  # simulated steps between line-touch checks during a push (VIMA: every 50)
+LANE_GAP = 0.075  # m between oracle lanes: the 10 cm paddle pushing one block clears a 3 cm block in the next lane
 
 
 def block_points(world, obj: WorldObject) -> np.ndarray:
@@ -30,6 +36,19 @@ def block_points(world, obj: WorldObject) -> np.ndarray:
     c, s = np.cos(yaw), np.sin(yaw)
     local = np.stack([gx.ravel(), gy.ravel()], 1)
     return pos[:2] + local @ np.array([[c, s], [-s, c]])
+
+
+def path_clear(start: np.ndarray, end: np.ndarray, points: Sequence[np.ndarray]) -> bool:
+    """Whether a push from `start` to `end` passes no point (a block's centre) within 6 cm of its line."""
+    d = end - start
+    length = float(np.linalg.norm(d)) or 1.0
+    u = d / length
+    for point in points:
+        rel = np.asarray(point) - start
+        along, across = float(rel @ u), float(abs(rel[0] * u[1] - rel[1] * u[0]))
+        if -0.03 < along < length + 0.03 and across < 0.06:
+            return False
+    return True
 
 
 def inside(points: np.ndarray, box: tuple[float, float, float, float]) -> np.ndarray:
@@ -71,14 +90,17 @@ class SweepTask(Task):
         rect, line = get_shape("three-sided rectangle"), get_shape("line")
         rect_size = np.array(rect.size_low) * np.array([*self.rect_scale, 1.0])
         # The rectangle's mesh opens toward its body +y; at yaw -90° the opening faces world +x (the piles), and
-        # its body x/y extents become world y/x.
+        # its body x/y extents become world y/x. `rect_half` is the nominal outline the zone is measured on; as
+        # in VIMA-Bench the walls are centred on it with the open side flush, so the body is a bar wider and half
+        # a bar deeper, its centre a quarter bar toward the closed end.
         self.rect_half = (rect_size[1] / 2, rect_size[0] / 2)
+        body_size = rect_size + np.array([RECTANGLE_BAR, RECTANGLE_BAR / 2, 0.0])
         self.line_width = float(line.size_low[1])
         self.place_constraint(scene)
         bounds_tex = scene.choice(self.textures("bounds_textures"))
         constraint_tex = scene.choice(self.textures("constraint_textures"), exclude=[bounds_tex])
         self.bounds = scene.world.spawn(
-            rect, bounds_tex, rect_size, (self.rect_x, 0.0), -np.pi / 2, fixed=True, role="bounds"
+            rect, bounds_tex, body_size, (self.rect_x - RECTANGLE_BAR / 4, 0.0), -np.pi / 2, fixed=True, role="bounds"
         )
         line_size = np.array([self.line_len, self.line_width, line.size_low[2]])
         self.line = scene.world.spawn(
@@ -104,7 +126,7 @@ class SweepTask(Task):
         self.prompt = f"Sweep {self.det} {{swept_obj}} into {{bounds}} without {self.verb} {{constraint}}."
         self.prompt_assets = {
             "swept_obj": scene.object_asset(ObjectDraw(block, swept_tex, size, scale=7.0)),
-            "bounds": scene.object_asset(ObjectDraw(rect, bounds_tex, rect_size)),
+            "bounds": scene.object_asset(ObjectDraw(rect, bounds_tex, body_size)),
             "constraint": scene.object_asset(ObjectDraw(line, constraint_tex, line_size)),
         }
 
@@ -148,31 +170,29 @@ class SweepTask(Task):
 
     # oracle --------------------------------------------------------------------------------------------------
     def _plan(self, scene: Scene) -> list[tuple[WorldObject, np.ndarray]]:
-        """Which target blocks go where: the `target_count` blocks nearest the zone, matched in y order to evenly
-        spread lanes at mid-depth, so no push crosses another block's lane."""
+        """Which target blocks go where: the `target_count` blocks nearest the zone, each to a lane at mid-depth as
+        near its own y as the zone allows, lanes in the blocks' y order and `LANE_GAP` apart, so no push crosses
+        another block's lane and pushes stay short and straight (a long diagonal push drags the other pile
+        along; spreading lanes evenly across the zone did that on 2 of 75 seeds once the walls became markings)."""
         if self._planned is None:
             world = scene.world
             chosen = sorted(self.blocks, key=lambda b: world.xy(b.body_id)[0])[: self.target_count]
             chosen.sort(key=lambda b: world.xy(b.body_id)[1])
             x0, x1, y0, y1 = self.zone
-            k = len(chosen)
             half = min(0.09, (y1 - y0) / 2 - 0.035)
-            lanes = np.linspace(-half, half, k) if k > 1 else np.zeros(1)
+            lanes = np.clip([world.xy(b.body_id)[1] for b in chosen], -half, half)
+            for i in range(1, len(lanes)):
+                lanes[i] = max(lanes[i], lanes[i - 1] + LANE_GAP)
+            lanes[-1] = min(lanes[-1], half)
+            for i in range(len(lanes) - 2, -1, -1):
+                lanes[i] = min(lanes[i], lanes[i + 1] - LANE_GAP)
             x = (x0 + x1) / 2 + 0.003
             self._planned = [(b, np.array([x, y])) for b, y in zip(chosen, lanes)]
         return self._planned
 
     def _path_clear(self, scene: Scene, start: np.ndarray, end: np.ndarray, mover: WorldObject) -> bool:
         others = [o for o in self.blocks + self.distractor_blocks if o is not mover]
-        d = end - start
-        length = float(np.linalg.norm(d)) or 1.0
-        u = d / length
-        for o in others:
-            rel = scene.world.xy(o.body_id) - start
-            along, across = float(rel @ u), float(abs(rel[0] * u[1] - rel[1] * u[0]))
-            if -0.03 < along < length + 0.03 and across < 0.06:
-                return False
-        return True
+        return path_clear(start, end, [scene.world.xy(o.body_id) for o in others])
 
     def push_toward(self, scene: Scene, obj: WorldObject, goal: np.ndarray) -> Action:
         """A push that leaves the block's centre near `goal`: the paddle stops 2 cm (its half-thickness plus the
@@ -191,10 +211,13 @@ class SweepTask(Task):
         todo = [(b, slot) for b, slot in self._plan(scene) if not self._in_zone(scene, b)]
         if not todo:
             return None
-        for b, slot in todo:
-            if self._path_clear(scene, world.xy(b.body_id), slot, b):
+        # Prefer a push that is clear now and leaves every later push clear once this block sits in its lane.
+        clear_now = [(b, slot) for b, slot in todo if self._path_clear(scene, world.xy(b.body_id), slot, b)]
+        for b, slot in clear_now:
+            later = [(o, s) for o, s in todo if o is not b]
+            if all(path_clear(world.xy(o.body_id), s, [slot]) for o, s in later):
                 return self.push_toward(scene, b, slot)
-        return self.push_toward(scene, *todo[0])
+        return self.push_toward(scene, *(clear_now or todo)[0])
 
 
 class SweepWithoutExceeding(SweepTask):

@@ -4,9 +4,10 @@
 T12's scene with a narrow, deep rectangle (scale 0.86 x 1.5 at x = 0.39: 0.172 m wide, 0.30 m deep) whose
 opening is barred by a 0.75 x 0.25 m line; the whole rectangle is the zone. The line is 0.1875 m long, longer
 than the opening is wide, so no block can be pushed straight in: the oracle takes each block out of its pile
-sideways into a lane beside the rectangle, along the lane past the line, and then across the low side wall into
-the zone - three pushes a block, up to 14 steps. Failure rules are T12's (a target block touching the line at
-any time, a distractor in the zone, too many blocks in, a block leaving the workspace).
+sideways into a lane beside the rectangle, along the lane past the line, and then across the side wall (a
+marking without collision, as in the original) into the zone - three pushes a block, up to 14 steps. Failure
+rules are T12's (a target block touching the line at any time, a distractor in the zone, too many blocks in, a
+block leaving the workspace).
 
 The line lies just inside the opening (its outer edge on the rectangle's open edge), so blocks spawned at the
 pile corners (x >= 0.57) never start on it."""
@@ -60,7 +61,7 @@ class SweepWithoutTouching(SweepTask):
 
     def _next_push(self, scene: Scene, block: WorldObject) -> Action:
         """The push for where the block is now: sideways out of its pile into the lane, along the lane past the
-        line, then over the side wall into the zone. Blocks slide on for up to ~3 cm after the paddle stops, so
+        line, then across the side wall into the zone. Blocks slide on for up to ~3 cm after the paddle stops, so
         only the first push aims for the planned lane exactly (re-aiming would oscillate); later pushes keep the
         lane the block is in, unless it is too close to the line's end."""
         route = self._routes[block.body_id]
@@ -71,7 +72,7 @@ class SweepWithoutTouching(SweepTask):
             if abs(y) < LINE_CLEAR or (phase == 0 and abs(y - lane_y) > NEAR):
                 return self.push_toward(scene, block, np.array([x, lane_y]))  # sideways out of the pile
             return self.push_toward(scene, block, np.array([slot_x + SLIDE, y]))  # along the lane, past the line
-        return self.push_toward(scene, block, np.array([x, np.sign(lane_y) * SLIDE]))  # over the side wall
+        return self.push_toward(scene, block, np.array([x, np.sign(lane_y) * SLIDE]))  # across the side wall
 
     def oracle(self, scene: Scene) -> Action | None:
         world = scene.world
