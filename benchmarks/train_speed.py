@@ -61,6 +61,18 @@ def default_data(episodes: int) -> str:
     return str(out)
 
 
+def autocast_of(cfg: Any, device: Any) -> Any:
+    """The autocast context the trainer of the imported checkout uses for `cfg` (this one resolves the precision
+    once per run in midas.train.precision; older ones, such as bc7aa22, had `midas.train.loop._autocast`)."""
+    try:
+        from midas.train.precision import autocast, resolve_precision
+    except ImportError:
+        from midas.train.loop import _autocast
+
+        return _autocast(cfg, device)
+    return autocast(resolve_precision(cfg.precision, device), device)
+
+
 def counted(fn: Callable[[], Any]) -> tuple[Any, float, int]:
     """(result, seconds, FLOPs) of fn(); the FLOPs come from a second, counted run (counting slows it)."""
     from torch.utils.flop_counter import FlopCounterMode
@@ -121,7 +133,7 @@ def run(args: argparse.Namespace) -> None:
     from midas.policy.model import Policy
     from midas.train.batching import epoch_batches
     from midas.train.config import TrainConfig
-    from midas.train.loop import Collator, StageDataset, _autocast
+    from midas.train.loop import Collator, StageDataset
     from midas.train.objectives import SampleTransform
 
     torch.set_num_threads(args.threads)
@@ -159,7 +171,7 @@ def run(args: argparse.Namespace) -> None:
             policy = Policy(cfg.policy).to(device).train()
             params = [p for p in policy.parameters() if p.requires_grad]
             opt = torch.optim.AdamW(params, lr=cfg.optim.lr)
-            resolved = "fp32" if isinstance(_autocast(cfg, device), contextlib.nullcontext) else "bf16"
+            resolved = "fp32" if isinstance(autocast_of(cfg, device), contextlib.nullcontext) else "bf16"
             times: list[float] = []
             waits: list[float] = []
             tokens = 0
@@ -168,7 +180,7 @@ def run(args: argparse.Namespace) -> None:
                 t0 = time.perf_counter()
                 batch = next(it)
                 t1 = time.perf_counter()
-                with _autocast(cfg, device):
+                with autocast_of(cfg, device):
                     loss = policy(batch).loss
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(params, 1.0)
@@ -201,7 +213,7 @@ def run(args: argparse.Namespace) -> None:
                 batch = collator(samples)
                 parts_sec["data read"].append(t1 - t0)
                 parts_sec["collate"].append(time.perf_counter() - t1)
-                sec, flop = step_parts(policy, batch, functools.partial(_autocast, cfg, device))
+                sec, flop = step_parts(policy, batch, functools.partial(autocast_of, cfg, device))
                 t2 = time.perf_counter()
                 opt.step()
                 parts_sec["optimizer"].append(time.perf_counter() - t2)
