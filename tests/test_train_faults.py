@@ -334,6 +334,37 @@ def test_running_out_of_gpu_memory_says_what_to_change(data, tmp_path, monkeypat
         train(_config(data, tmp_path / "run2"))
 
 
+def test_a_loader_worker_killed_by_the_os_is_one_line_and_the_run_resumes(data, tmp_path, monkeypatch, capsys):
+    """A DataLoader worker SIGKILLed mid-run (what the OOM killer does): exit 5 with one line saying to resume,
+    not torch's traceback; the checkpoint before it is kept and `--resume` finishes the run."""
+    import os
+    import signal
+
+    from torch.utils.data import get_worker_info
+
+    from midas.data.reader import TrajectoryDataset
+
+    read = TrajectoryDataset.__getitem__
+    marker = tmp_path / "killed"
+
+    def dies_once_in_a_worker(self, index):
+        if get_worker_info() is not None and get_worker_info().id == 0 and not marker.exists():
+            if (tmp_path / "run" / "pretrain").is_dir() and any((tmp_path / "run" / "pretrain").glob("step_*")):
+                marker.touch()
+                os.kill(os.getpid(), signal.SIGKILL)
+        return read(self, index)
+
+    monkeypatch.setattr(TrajectoryDataset, "__getitem__", dies_once_in_a_worker)  # forked workers inherit it
+    cfg = _config(data, tmp_path / "run", data=dict(workers=1))
+    assert main(_cli(cfg, tmp_path)) == 5
+    line = _one_error_line(capsys)
+    assert marker.exists() and line.startswith("midas train: error: DataLoader worker (pid")
+    assert line.endswith("in pretrain (out of memory? killed by hand?); the last checkpoint is kept: rerun with "
+                         "--resume (data.workers=0 reads in this process)")  # fmt: skip
+    assert main(_cli(cfg, tmp_path, "--resume")) == 0
+    assert (tmp_path / "run" / "pretrain" / "final" / "model.safetensors").is_file()
+
+
 def test_a_damaged_init_checkpoint_is_named(finished, tmp_path, capsys):
     """`midas finetune --init` from a policy-only folder (like a released checkpoint) cut short."""
     init = tmp_path / "init"

@@ -435,6 +435,13 @@ class Trainer:
                         f"{self._micro_batch()}: raise optim.grad_accum (the same recipe in "
                         "smaller micro-batches) or lower optim.batch_size"
                     ) from err
+                except RuntimeError as err:
+                    if not is_loader_death(err):
+                        raise
+                    raise EnvironmentFault(
+                        f"{str(err).splitlines()[0].rstrip('. ')} in {stage.name} (out of memory? killed by hand?); "
+                        "the last checkpoint is kept: rerun with --resume (data.workers=0 reads in this process)"
+                    ) from err
         assert previous is not None
         return previous
 
@@ -671,6 +678,12 @@ class Trainer:
                 total += model(batch.to(self.dist.device), attention=stage.attention).loss.float()
             n += 1
         return float(distributed.all_reduce_mean(total / max(n, 1), self.dist))
+
+
+def is_loader_death(err: RuntimeError) -> bool:
+    """Whether torch raised `err` because a DataLoader worker process died (the OS killed it, a segfault): torch
+    says so only in its message, raised from `next()` or from its SIGCHLD handler wherever the step was."""
+    return str(err).startswith("DataLoader worker (pid")
 
 
 def train(config: TrainConfig, *, resume: bool = False) -> Path:
