@@ -22,12 +22,13 @@ act on pybullet client 0, so each task's VIMA env is built before the midas env,
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
 import statistics
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -156,38 +157,58 @@ def main() -> int:
     ap.add_argument("--tasks", default="all", help="comma list of VIMA task names, or all")
     args = ap.parse_args()
     try:
-        import vima_bench  # noqa: F401
+        with chatter_to_stderr():
+            import vima_bench  # noqa: F401
     except ImportError as err:
         print(f"fidelity: the original VIMA-Bench (`vima_bench`) is not importable here ({err}); nothing to compare")
         return 0
-    from midas.bench.env import MidasEnv
-    from midas.evaluate.backends import VimaBenchEnv
-
     cells = [(t, "L1") for t in LEVEL_TASKS["L1"]] + [(t, "L4") for t in LEVEL_TASKS["L4"]]
     cells = [(t, lv) for t, lv in cells if t in VIMA_TASKS and (args.tasks == "all" or t in args.tasks.split(","))]
     cells.sort(key=lambda c: (c[1], TASK_NUMBERS[c[0]]))
     t_start = time.perf_counter()
-    rows = []
-    for task, level in cells:
-        vima_env = VimaBenchEnv(task, level)  # first, so it gets pybullet client 0
-        midas_env = None
-        m, v = Side(), Side()
-        for i in range(args.seeds):
-            seed = EVAL_SEED_BASE + i
-            ok, cpu = run_oracle(vima_env, seed, measure_vima(vima_env, v))
-            v.wins, v.cpu = v.wins + ok, [*v.cpu, cpu]
-            if midas_env is None:
-                midas_env = MidasEnv(task, level)
-            ok, cpu = run_oracle(midas_env, seed, measure_midas(midas_env, m))
-            m.wins, m.cpu = m.wins + ok, [*m.cpu, cpu]
-        vima_env.close()
-        if midas_env is not None:
-            midas_env.close()
-        rows.append((task, level, m, v))
-        print(f"  T{TASK_NUMBERS[task]} {task} {level}: done", file=sys.stderr, flush=True)
+    with chatter_to_stderr():
+        rows = [compare(task, level, args.seeds) for task, level in cells]
     minutes = (time.perf_counter() - t_start) / 60
     print_tables(rows, args.seeds, minutes)
     return 0
+
+
+@contextlib.contextmanager
+def chatter_to_stderr() -> Iterator[None]:
+    """Send file descriptor 1 to stderr meanwhile: the original and pybullet print from C and Python as they
+    load and sample, and stdout is kept for the tables."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def compare(task: str, level: str, seeds: int) -> tuple[str, str, Side, Side]:
+    """Both simulators on one task, seed by seed."""
+    from midas.bench.env import MidasEnv
+    from midas.evaluate.backends import VimaBenchEnv
+
+    vima_env = VimaBenchEnv(task, level)  # built at its first reset, before the midas env: it gets client 0
+    midas_env = None
+    m, v = Side(), Side()
+    for i in range(seeds):
+        seed = EVAL_SEED_BASE + i
+        ok, cpu = run_oracle(vima_env, seed, measure_vima(vima_env, v))
+        v.wins, v.cpu = v.wins + ok, [*v.cpu, cpu]
+        if midas_env is None:
+            midas_env = MidasEnv(task, level)
+        ok, cpu = run_oracle(midas_env, seed, measure_midas(midas_env, m))
+        m.wins, m.cpu = m.wins + ok, [*m.cpu, cpu]
+    vima_env.close()
+    if midas_env is not None:
+        midas_env.close()
+    print(f"  T{TASK_NUMBERS[task]} {task} {level}: done", file=sys.stderr, flush=True)
+    return task, level, m, v
 
 
 def print_tables(rows: list[tuple[str, str, Side, Side]], seeds: int, minutes: float) -> None:
