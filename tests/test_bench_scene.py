@@ -85,3 +85,54 @@ def test_sweep_prompt_images_are_the_originals_size():
         for view, pixels in want.items():
             got = int((assets[name]["segm"][view] == 0).sum())
             assert got == pytest.approx(pixels, rel=0.1), (name, view, got)
+
+
+# -- speed-ups that must not change what is seen (issue 21) ------------------------------------------------------
+def test_studio_object_images_equal_a_fresh_worlds():
+    """The studio clears its objects without a reset (keeping textures) and has no collision shapes; its object
+    images must be exactly those of a freshly reset, physical world."""
+    from midas.bench.tasks.base import _OBJECT_ASSET_CACHE, ObjectDraw, Scene
+
+    studio, fresh = World(physics=False), World()
+    try:
+        draws = [
+            ObjectDraw(get_shape(s), get_texture(t), np.array(get_shape(s).size_low))
+            for s, t in (("letter G", "tiger"), ("bowl", "red and blue stripe"), ("letter G", "tiger"))
+        ]
+        for d in draws:
+            _OBJECT_ASSET_CACHE.clear()
+            got = Scene(studio, studio, np.random.default_rng(0)).object_asset(d)
+            _OBJECT_ASSET_CACHE.clear()
+            want = Scene(fresh, fresh, np.random.default_rng(0)).object_asset(d)
+            fresh.reset()
+            for view in ("front", "top"):
+                assert np.array_equal(got["rgb"][view], want["rgb"][view]), (d.shape.name, view)
+                assert np.array_equal(got["segm"][view], want["segm"][view]), (d.shape.name, view)
+        assert len(studio._textures) == 2  # loaded once each, kept between images
+    finally:
+        studio.close()
+        fresh.close()
+
+
+def test_line_check_skips_only_blocks_that_cannot_touch():
+    """T12's line check skips blocks farther from the line than their half-diagonal; on random poses near the
+    line it must agree with checking every block's points."""
+    from midas.bench.tasks.sweep import block_points, inside
+
+    env = MidasEnv("sweep_without_exceeding", "L1")
+    try:
+        env.reset(seed=EVAL_SEED_BASE)
+        task, world = env.task, env.world
+        x0, x1, y0, y1 = task.line_box
+        rng = np.random.default_rng(0)
+        hits = 0
+        for _ in range(300):
+            for b in task.blocks:
+                xy = (rng.uniform(x0 - 0.05, x1 + 0.05), rng.uniform(y0 - 0.05, y1 + 0.05))
+                world.set_pose(b.body_id, (*xy, 0.015), rng.uniform(0, 2 * np.pi))
+            full = any(inside(block_points(world, b), task.line_box).any() for b in task.blocks)
+            assert task._touches_line(env.scene) == full
+            hits += full
+        assert 0 < hits < 300
+    finally:
+        env.close()

@@ -56,7 +56,7 @@ class MidasEnv(gym.Env):
         self.task = make_task(self.task_name, **kwargs)
         self.clip_actions = clip_actions
         self.world = World()
-        self.studio = World()
+        self.studio = World(physics=False)
         self.scene: Scene | None = None
         self.elapsed_steps = 0
         self.seed_used: int | None = None

@@ -88,10 +88,18 @@ def _background(view: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 class World:
-    """One pybullet client: the environment's world, or the studio in which prompt images are rendered."""
+    """One pybullet client: the environment's world, or the studio in which prompt images are rendered.
 
-    def __init__(self) -> None:
+    A studio (`physics=False`) only renders: its bodies get no collision shapes, and `clear_objects` empties it
+    between object images without `reset`, which would also drop every loaded texture (measured: loading one
+    costs ~3 ms, resetting the simulation ~2 ms, a sizeable share of rendering a prompt image)."""
+
+    STUDIO_RESET_EVERY = 256  # object images between full resets of a studio, so its shape count stays bounded
+
+    def __init__(self, physics: bool = True) -> None:
         self.client = p.connect(p.DIRECT)
+        self.physics = physics
+        self._cleared = 0
         self.objects: dict[int, WorldObject] = {}
         self._textures: dict[str, int] = {}
         self.sim_steps = 0
@@ -110,6 +118,7 @@ class World:
         self.objects = {}
         self._textures = {}
         self.sim_steps = 0
+        self._cleared = 0
         # Plane and plate are invisible bodies (ids 0 and 1); their pixels are composited from a once-per-process
         # render of the empty table (`_background`). TinyRenderer shades every covered pixel, so drawing the plate
         # under every scene cost a whole extra image fill, ~5 of ~7 ms per render (measured); the plate is flat,
@@ -121,6 +130,18 @@ class World:
         plane = p.createMultiBody(0, plane_col, hidden, [0, 0, -0.001], physicsClientId=self.client)
         ws = p.createMultiBody(0, -1, -1, [0.5, 0, 0.0], physicsClientId=self.client)
         assert (plane, ws) == (0, 1), "plane and workspace must get ids 0 and 1"
+
+    def clear_objects(self) -> None:
+        """Remove the task objects but keep the plane, the plate and the loaded textures (a studio between
+        object images, whose ids do not matter); a full `reset` every `STUDIO_RESET_EVERY` calls frees the
+        shapes pybullet keeps after `removeBody`."""
+        self._cleared += 1
+        if self._cleared >= self.STUDIO_RESET_EVERY:
+            self.reset()
+            return
+        for body in sorted(self.objects, reverse=True):
+            p.removeBody(body, physicsClientId=self.client)
+        self.objects = {}
 
     def close(self) -> None:
         if self.client >= 0:
@@ -155,7 +176,7 @@ class World:
         geom = build_geometry(shape.name, size)
         col = (
             p.createCollisionShape(p.GEOM_MESH, fileName=geom.collision_path, physicsClientId=self.client)
-            if shape.solid
+            if shape.solid and self.physics
             else -1
         )
         vis = p.createVisualShape(p.GEOM_MESH, fileName=geom.visual_path, physicsClientId=self.client)

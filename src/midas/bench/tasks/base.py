@@ -113,7 +113,7 @@ class Scene:
         key = (draw.shape.name, draw.texture.name, tuple(np.round(draw.size, 6)), draw.grey, draw.scale)
         cached = _OBJECT_ASSET_CACHE.get(key)
         if cached is None:
-            self.studio.reset()
+            self.studio.clear_objects()
             self.studio.spawn(
                 draw.shape, draw.texture, draw.size, (0.5, 0.0), np.pi / 2, fixed=True, grey=draw.grey, scale=draw.scale
             )

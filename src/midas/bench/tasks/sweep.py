@@ -147,7 +147,17 @@ class SweepTask(Task):
         return bool(inside(block_points(scene.world, obj), self.zone).all())
 
     def _touches_line(self, scene: Scene) -> bool:
-        return any(inside(block_points(scene.world, b), self.line_box).any() for b in self.blocks)
+        """Whether any target block's grid point lies on the line. Runs every 10 simulated steps of a push, so a
+        block whose centre is farther from the line's box than its half-diagonal (beyond which none of its
+        points can reach) is skipped before its points are computed: the same answer at a fraction of the cost."""
+        x0, x1, y0, y1 = self.line_box
+        for b in self.blocks:
+            x, y = scene.world.xy(b.body_id)
+            reach = float(np.hypot(*b.size[:2])) / 2 + 1e-9
+            if x0 - reach <= x <= x1 + reach and y0 - reach <= y <= y1 + reach:
+                if inside(block_points(scene.world, b), self.line_box).any():
+                    return True
+        return False
 
     def on_sim_step(self, scene: Scene) -> bool:
         if self._touches_line(scene):
