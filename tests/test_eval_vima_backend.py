@@ -171,11 +171,12 @@ def test_oracle_succeeds_through_the_evaluator(fake_vima: FakePybullet) -> None:
     """The whole path (plan, jobs, pool, lock-step rollout) with one env per job: a task switch must not leave the
     first task's env alive on client 0, and every episode must start on client 0 and step the oracle as VIMA."""
     FakeEnv.fail_seeds = {7}
-    results = evaluate("oracle", partition="L1", tasks="T1,T3", episodes_per_task=3, workers=0, envs_per_worker=1,
+    results = evaluate("oracle", partition="L1", tasks="T1,T3", episodes_per_task=3, workers=0,
                        backend="vima", seed_base=6, progress=False)  # fmt: skip
     rows = results["episodes"]
     assert len(rows) == 6 and all(r["outcome"] == "success" for r in rows), rows
     assert fake_vima.clients == set()
+    assert results["settings"]["envs_per_worker"] == 1  # the default 4 became the backend's one live env
 
 
 def test_the_real_package_runs_an_oracle_episode() -> None:

@@ -43,7 +43,7 @@ def _eval(args: argparse.Namespace) -> int:
             executor=args.executor,
             ray_address=args.ray_address,
         )
-    except RuntimeError as err:  # a policy that cannot be built, a missing backend
+    except RuntimeError as err:  # a policy that cannot be built (a missing backend is a ConfigError: one line)
         return fail(args, err)
     for g in results["groups"]:
         mean = "n/a" if g["mean_success_pct"] is None else f"{g['mean_success_pct']:.1f}%"

@@ -754,6 +754,10 @@ def evaluate(policy_spec: PolicySpec | str | Callable[[], Any], *args: Any, **kn
     else:
         settings = EvalSettings(*args, **knobs)
     be = get_backend(settings.backend)
+    if be.max_live_envs is not None and settings.envs_per_worker > be.max_live_envs:
+        # a simulator that allows fewer live envs per process (the original VIMA-Bench: one) gets smaller jobs;
+        # results.json and the episode log record the value used
+        settings = replace(settings, envs_per_worker=be.max_live_envs)
     s = settings
     cells, items = plan(s.partition, s.tasks, s.episodes_per_task, s.seed_base, s.videos, s.pure_text,
                         be.available_tasks())  # fmt: skip
