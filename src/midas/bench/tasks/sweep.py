@@ -6,7 +6,7 @@ the strip between the rectangle's open edge and a line, never letting a block to
 
 As in VIMA-Bench the rectangle is a marking with 0.04 m walls and no collision. The line keeps a 1 mm collision
 curb, a deliberate difference: our pushes are fast and a block slides on ~2 cm after the paddle stops, and
-without the curb 27 of 75 oracle episodes let a block slide onto the line (measured, issue 21)."""
+without the curb 28 of 75 oracle episodes let a block slide onto the line (measured, issue 21)."""
 
 from __future__ import annotations
 
