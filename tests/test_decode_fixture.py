@@ -1,8 +1,10 @@
 """The released checkpoint's decoded bins on a few real episodes, pinned: any change to tokens, positions, masks,
 the KV cache or the bin loop that alters a single decision shows up here, not only in a success rate.
 
-The fixture was recorded with the decoding code as it stood before decoding moved onto the model
-(`python tests/test_decode_fixture.py` rewrites it; do that only on purpose). Episodes run single-env and, the
+The fixture was recorded with the decoding code as it stood before decoding moved onto the model, and
+re-recorded once when the scenes took the original's camera scale and lighting (issue 21; the old fixture still
+passes at 81836f1, so the decoding code itself did not change). `python tests/test_decode_fixture.py --write`
+rewrites it; do that only on purpose. Episodes run single-env and, the
 evaluator's way, batched in lockstep (a finished env passes None); both must give the recorded bins."""
 
 from __future__ import annotations
