@@ -18,7 +18,7 @@ train:
   seed: 0
   precision: auto  # bf16 on GPUs and AMX CPUs (where the committed rows were trained), fp32 on CPUs without fast bf16
   policy: 2M
-  data: {workers: 0, val_fraction: 0.02, batch_grouping: task}
+  data: {workers: 0, val_fraction: 0.02, batch_grouping: task, cache_gb: 4}  # the 25K decoded samples: ~2 GB
   optim: {batch_size: 16, lr: 3.0e-4, min_lr: 1.0e-6, warmup_fraction: 0.02}
   pretrain: {steps: 2500}
   finetune: {steps: 7500}

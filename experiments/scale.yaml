@@ -12,7 +12,7 @@ train:
   policy: 2M
   # Mixed-task batches: the rows committed under experiments/results were trained this way; keep it so every
   # row shares one recipe ("task" grouping, the library default, trains the same steps 2-3x faster).
-  data: {workers: 0, val_fraction: 0.05, batch_grouping: none}
+  data: {workers: 0, val_fraction: 0.05, batch_grouping: none, cache_gb: 1}
   optim: {batch_size: 16, lr: 3.0e-4, min_lr: 1.0e-6, warmup_fraction: 0.05}
   pretrain: {steps: 1500}
   finetune: {steps: 3000}

@@ -65,7 +65,7 @@ def stage_train(out: Path, data: Path, tasks: list[str]) -> Path:
         out=str(run),
         seed=0,
         precision="auto",
-        data=DataConfig(path=str(data), tasks=tasks, val_fraction=0.05, workers=0),
+        data=DataConfig(path=str(data), tasks=tasks, val_fraction=0.05, workers=0, cache_gb=1.0),
         policy=replace(PRESETS["2M"]),
         optim=OptimConfig(lr=3e-4, min_lr=1e-6, batch_size=BATCH, warmup_fraction=0.1),
         pretrain=PretrainConfig(steps=PRETRAIN_STEPS),
