@@ -98,7 +98,8 @@ def run_ray_tasks(
                         answer = {"fault": (ENVIRONMENT, why)}
                         answer["messages"] = [("shard", s.to_json()) for s in published_by(out.root, first + i)]
                     _collect(out, i, answer, res, errors, faults, bar)
-                write_manifest(out.root, out.manifest)
+                if done:  # a wait that timed out brought nothing new to list
+                    write_manifest(out.root, out.manifest)
         finally:
             bar.close()
             write_manifest(out.root, out.manifest)
