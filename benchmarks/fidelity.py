@@ -55,6 +55,7 @@ class Side:
     ys: list[float] = field(default_factory=list)
     wins: int = 0
     cpu: list[float] = field(default_factory=list)
+    shapes: dict[str, list[tuple[float | None, int]]] = field(default_factory=dict)  # name -> (extent, top px)
 
     def add_scene(self, prompt: str, segm_top: np.ndarray, objects: dict[int, tuple[str, float | None, Any]]) -> None:
         """`objects`: body id -> (name, extent in m or None for a body without collision geometry, base xy), for
@@ -67,6 +68,7 @@ class Side:
             else:
                 self.extents.append((name, extent))
             self.areas.append(int((segm_top == body).sum()))
+            self.shapes.setdefault(name, []).append((extent, self.areas[-1]))
             self.xs.append(float(xy[0]))
             self.ys.append(float(xy[1]))
 
@@ -233,6 +235,30 @@ def print_tables(rows: list[tuple[str, str, Side, Side]], seeds: int, minutes: f
               f"| {median(m.cpu):.3f} / {median(v.cpu):.3f} | {median(v.cpu) / median(m.cpu):.1f}x |")  # fmt: skip
     print(f"\nAll episodes: {total_m:.1f} s CPU on midas, {total_v:.1f} s on the original: "
           f"{total_v / total_m:.1f}x.")  # fmt: skip
+    print_shapes(rows)
+
+
+def print_shapes(rows: list[tuple[str, str, Side, Side]]) -> None:
+    """The scene medians again, object by object name over every task run: a task's median mixes its shapes, so
+    this is the table that says which mesh is off and by how much (the area ratio's square root is the linear
+    factor). Names seen on one simulator only are left out."""
+    m_shapes: dict[str, list[tuple[float | None, int]]] = {}
+    v_shapes: dict[str, list[tuple[float | None, int]]] = {}
+    for _, _, m, v in rows:
+        for name, seen in m.shapes.items():
+            m_shapes.setdefault(name, []).extend(seen)
+        for name, seen in v.shapes.items():
+            v_shapes.setdefault(name, []).extend(seen)
+    print("\n| object | seen | extent (m) | top-view px | px ratio | linear |")
+    print("|---|---|---|---|---|---|")
+    for name in sorted(set(m_shapes) & set(v_shapes)):
+        m_seen, v_seen = m_shapes[name], v_shapes[name]
+        m_ext = [e for e, _ in m_seen if e is not None]
+        v_ext = [e for e, _ in v_seen if e is not None]
+        m_px, v_px = median([a for _, a in m_seen]), median([a for _, a in v_seen])
+        ratio = m_px / v_px if v_px else float("nan")
+        print(f"| {name} | {len(m_seen)} / {len(v_seen)} | {median(m_ext):.3f} / {median(v_ext):.3f} "
+              f"| {m_px:.0f} / {v_px:.0f} | {ratio:.2f} | {ratio ** 0.5:.2f} |")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -136,3 +136,41 @@ def test_line_check_skips_only_blocks_that_cannot_touch():
         assert 0 < hits < 300
     finally:
         env.close()
+
+
+# -- object sizes (issue 19) -------------------------------------------------------------------------------------
+# Median top-view pixels of each object on the original (VIMABench 97e0af1) at reset, over T1, T2, T3, T7, T11,
+# T15, T17 (L1) and T8, T14 (L4), 12 seeds each: `benchmarks/fidelity.py`'s per-object table.
+ORIGINAL_TOP_PIXELS = {
+    "letter A": 267, "letter E": 269, "letter G": 324, "letter M": 414, "letter R": 308, "letter V": 244,
+    "block": 306, "shorter block": 308, "cross": 434, "diamond": 364, "triangle": 290, "flower": 472, "heart": 437,
+    "hexagon": 476, "pentagon": 439, "star": 302, "L-shaped block": 294, "ring": 374, "round": 456,
+    "bowl": 1982, "frame": 386, "container": 1602, "square": 1900, "pallet": 1602, "pan": 1571,
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", sorted(ORIGINAL_TOP_PIXELS))
+def test_objects_cover_the_originals_top_view_pixels(world, name):
+    """Alone at the plate's centre, every object covers the original's median top-view area within 10 %: its
+    drawn box is the original's (`ShapeSpec.visible`), and the outlines' proportions (a cross's arms, a ring's
+    hole) were set to its areas. Letter T is left out: our font's T has thinner strokes (0.83 of its area)."""
+    world.reset()
+    spec = get_shape(name)
+    size = (np.asarray(spec.size_low) + np.asarray(spec.size_high)) / 2
+    obj = world.spawn(spec, get_texture("red"), size, (0.5, 0.0), 0.3, fixed=True)
+    _, seg = world.render("top")
+    assert int((seg == obj.body_id).sum()) == pytest.approx(ORIGINAL_TOP_PIXELS[name], rel=0.1)
+
+
+def test_objects_are_drawn_at_the_original_box_and_sampled_with_the_nominal_one(world):
+    """A letter E is drawn 0.0575 x 0.102 m, as the original's mesh, while its nominal size (the pose sampler's,
+    `obj_size` in the meta info) stays §4's 0.144 m; a scaled nominal size scales what is drawn alike."""
+    world.reset()
+    spec = get_shape("letter E")
+    obj = world.spawn(spec, get_texture("red"), np.array(spec.size_low), (0.5, 0.0), 0.0)
+    lo, hi = world.aabb(obj.body_id)
+    assert hi[0] - lo[0] == pytest.approx(0.0575 + 0.004, abs=0.002)  # pybullet adds its 2 mm margin
+    assert hi[1] - lo[1] == pytest.approx(0.1021 + 0.004, abs=0.002)
+    assert obj.info()["obj_size"] == pytest.approx([0.144, 0.144, 0.036])
+    assert spec.drawn_size(np.array(spec.size_low) / 2) == pytest.approx([0.0575 / 2, 0.1021 / 2, 0.0327 / 2])
+    assert get_shape("block").drawn_size(np.array([0.07, 0.07, 0.07])) == pytest.approx([0.07, 0.07, 0.07])

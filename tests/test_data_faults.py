@@ -14,6 +14,7 @@ import pytest
 from test_data_helpers import FakeEnv
 
 from midas.cli import main
+from midas.contract import SCENE_VERSION
 from midas.data.generate import generate
 from midas.data.manifest import read_manifest, write_manifest
 from midas.data.parallel import open_output
@@ -237,6 +238,18 @@ def test_a_no_op_rerun_with_other_tasks_keeps_the_origin(reference, tmp_path):
     assert report.generated == 0 and read_manifest(root).origin == before
     with pytest.raises(ValueError, match="cannot resume: origin seed_base is 0 in the folder, 7 now"):
         generate(root, workers=1, seed_offset=7, **ARGS)
+
+
+def test_a_folder_of_other_scenes_is_never_extended(reference, tmp_path):
+    """Data drawn by an older revision of the scenes (SCENE_VERSION) must not be topped up with new episodes: the
+    mix would train on two benchmarks. A folder from before the origin recorded it reads as None."""
+    root = _copy(reference, tmp_path / "d")
+    manifest = read_manifest(root)
+    assert manifest.origin["scene_version"] == SCENE_VERSION
+    manifest.origin.pop("scene_version")
+    write_manifest(root, manifest)
+    with pytest.raises(ValueError, match=f"origin scene_version is None in the folder, {SCENE_VERSION} now"):
+        generate(root, workers=1, **dict(ARGS, episodes_per_task=12))
 
 
 def test_import_vima_fails_with_a_summary_when_anything_is_skipped(tmp_path, capsys, monkeypatch):

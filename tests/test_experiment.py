@@ -74,6 +74,15 @@ def test_rows_share_data_unless_their_data_section_differs() -> None:
     assert data_dir(icl_data) != data_dir(data_section(scale, pre))
 
 
+def test_a_new_scene_revision_generates_its_data_anew(monkeypatch) -> None:
+    """The same data section under another SCENE_VERSION gets another folder, so a run after a scene change never
+    trains on what the older scenes drew."""
+    scale, pre = load_experiment("midas_pretrain", REPO_EXPERIMENTS)
+    now = data_dir(data_section(scale, pre))
+    monkeypatch.setattr(experiment, "SCENE_VERSION", experiment.SCENE_VERSION + 1)
+    assert data_dir(data_section(scale, pre)) != now
+
+
 def test_a_misspelt_data_key_is_refused_not_ignored() -> None:
     scale, _ = load_experiment("midas_pretrain", REPO_EXPERIMENTS)
     with pytest.raises(ValueError, match=r"unknown data keys \['task'\]"):

@@ -11,6 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 
+# The revision of the scenes the simulator draws: bumped whenever what an episode of a seed looks like or does
+# changes (a mesh, a camera, a task's sampling), so that data made before and after never mix. It is part of a
+# generated folder's origin (a rerun into an older folder is refused) and of an experiment's data key (a new
+# revision generates anew). 1: the first wave; 2: the original's camera, lighting and T11 stacks (issue 21);
+# 3: objects drawn at the original's sizes (issue 19).
+SCENE_VERSION = 3
+
 # Actions: two poses (pick/push-start, place/push-end), each a table-plane position and an (x, y, z, w) quaternion.
 ACTION_KEYS = ("pose0_position", "pose0_rotation", "pose1_position", "pose1_rotation")
 ACTION_LOW = np.array([0.25, -0.5], dtype=np.float32)  # metres, x then y (§6)

@@ -28,6 +28,8 @@ from typing import TYPE_CHECKING
 
 import yaml
 
+from midas.contract import SCENE_VERSION
+
 if TYPE_CHECKING:
     from midas.policy.model import Policy
     from midas.train import TrainConfig
@@ -95,8 +97,9 @@ def data_section(scale: dict, exp: dict) -> dict:
 
 
 def data_dir(data: dict, store: Path = ROOT) -> Path:
-    """One directory per distinct data section, so rows with the same data share one generation."""
-    key = json.dumps(data, sort_keys=True).encode()
+    """One directory per distinct data section and scene revision, so rows with the same data share one
+    generation and data of other scenes is never reused."""
+    key = json.dumps({**data, "scene_version": SCENE_VERSION}, sort_keys=True).encode()
     return store / "data" / hashlib.sha1(key).hexdigest()[:10]
 
 

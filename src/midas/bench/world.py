@@ -36,7 +36,7 @@ class WorldObject:
     body_id: int
     shape: ShapeSpec
     texture: TextureSpec
-    size: np.ndarray
+    size: np.ndarray  # nominal: poses are sampled with it; the mesh is drawn at shape.drawn_size(size)
     fixed: bool
     role: str  # free-form label used by tasks, e.g. "dragged", "base", "distractor"
     extra: dict = field(default_factory=dict)
@@ -173,7 +173,7 @@ class World:
         """Create an object resting on the table (or at height `z` for its centre). `grey` draws it in VIMA's
         neutral grey (novel-concept prompt images); `scale` enlarges it uniformly (the 7x swept-block image)."""
         size = np.asarray(size, dtype=np.float64) * scale
-        geom = build_geometry(shape.name, size)
+        geom = build_geometry(shape.name, shape.drawn_size(size))
         col = (
             p.createCollisionShape(p.GEOM_MESH, fileName=geom.collision_path, physicsClientId=self.client)
             if shape.solid and self.physics

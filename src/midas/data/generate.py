@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from midas.cluster import check_executor
+from midas.contract import SCENE_VERSION
 from midas.data.format import Episode, ShardInfo
 from midas.data.manifest import Manifest, write_manifest
 from midas.data.parallel import Output, WorkerContext, open_output, resolve, run_workers
@@ -24,7 +25,7 @@ from midas.data.seeds import CHUNK_EPISODES, SEED_INFLATION, TRAIN_SEED_BASE, ch
 from midas.errors import ConfigError
 
 DEFAULT_ENV_FACTORY = "midas.bench.env:make_env"
-_RESUME_KEYS = ("kind", "partition", "seed_base", "chunk_episodes", "seed_inflation")
+_RESUME_KEYS = ("kind", "partition", "seed_base", "chunk_episodes", "seed_inflation", "scene_version")
 
 
 class EnvSanityError(RuntimeError):
@@ -276,6 +277,7 @@ def generate(
         "seed_base": seed_base,
         "chunk_episodes": chunk_episodes,
         "seed_inflation": SEED_INFLATION,
+        "scene_version": SCENE_VERSION,
         "env_factory": env_factory,
         "tasks": task_list,
         "episodes_per_task": episodes_per_task,

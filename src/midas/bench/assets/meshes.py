@@ -50,7 +50,7 @@ from matplotlib.textpath import TextPath
 from midas.bench.assets.shapes import get_shape
 
 # Bump whenever the generated geometry changes, so stale files in a shared cache are never reused.
-_VERSION = 2
+_VERSION = 3
 
 _FONT = FontProperties(family="DejaVu Sans", weight="bold")
 _CURVE_SAMPLES = 6  # points per quadratic/cubic glyph segment before simplification
@@ -59,7 +59,7 @@ _CIRCLE_SEGMENTS = 32  # visual resolution of round outlines
 _DISH_COLLISION_SEGMENTS = 16  # wall pieces of the bowl and the pan (physics cost grows with the count)
 
 # Bar widths and wall thicknesses, in metres (see the shapes module docstring for the heights).
-_FRAME_BAR = 0.015
+_FRAME_BAR = 0.009  # the original's zone mesh
 _SQUARE_BAR = 0.04
 # The three-sided rectangle's walls: 0.04 m, as wide as the original's (10 px in its top view, at T12 and T13 alike).
 RECTANGLE_BAR = 0.04
@@ -428,16 +428,15 @@ def _rect() -> Rings:
 
 
 def _cross_outline() -> Rings:
-    a, w = 3.0, 1.0  # arms of half-length 3 and half-width 1: each arm is a third of the span wide
+    a, w = 3.0, 1.5  # arms half the span wide: the original's cross covers 0.75 of its box (434 px in 0.096 m)
     return [np.array([[w, -a], [w, -w], [a, -w], [a, w], [w, w], [w, a],
                       [-w, a], [-w, w], [-a, w], [-a, -w], [-w, -w], [-w, -a]])]  # fmt: skip
 
 
 def _diamond() -> Rings:
-    # A rhombus with unequal diagonals (0.6 ratio) laid along the box diagonals. It keeps §4's π symmetry and
-    # fills a square box, where an axis-aligned one would just be a square turned 45°.
-    a, b = 1.0, 0.6
-    return [np.array([[a, a], [-b, b], [-a, -a], [b, -b]])]
+    # A rhombus with its diagonals on the box axes, as the original's (0.12 x 0.096 m drawn, ``shapes``); it keeps
+    # §4's π symmetry because the box is not square.
+    return [np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])]
 
 
 def _regular(n: int, start_deg: float) -> Callable[[], Rings]:
@@ -450,15 +449,16 @@ def _regular(n: int, start_deg: float) -> Callable[[], Rings]:
 
 def _star() -> Rings:
     t = np.deg2rad(90.0) + np.arange(10) * math.pi / 5
-    r = np.where(np.arange(10) % 2 == 0, 1.0, 0.45)
+    r = np.where(np.arange(10) % 2 == 0, 1.0, 0.5)  # inner corners at half the radius: the original's area
     return [np.column_stack([r * np.cos(t), r * np.sin(t)])]
 
 
 def _heart() -> Rings:
-    # The classic trigonometric heart curve: lobes up (+y), point down.
+    # The trigonometric heart curve, lobes up (+y) and point down, made fuller (sin^1.5, a shallower dip) so it
+    # covers 0.71 of its box, as the original's does (437 px in 0.103 x 0.095 m).
     t = np.linspace(0.0, 2.0 * math.pi, 48, endpoint=False)
-    x = 16 * np.sin(t) ** 3
-    y = 13 * np.cos(t) - 5 * np.cos(2 * t) - 2 * np.cos(3 * t) - np.cos(4 * t)
+    x = 16 * np.sign(np.sin(t)) * np.abs(np.sin(t)) ** 1.5
+    y = 13 * np.cos(t) - 4 * np.cos(2 * t) - 2 * np.cos(3 * t) - np.cos(4 * t)
     return [np.column_stack([x, y])]
 
 
@@ -470,13 +470,14 @@ def _flower() -> Rings:
 
 
 def _l_shape() -> Rings:
-    w = 0.4  # arm width as a fraction of the side
+    w = 0.3  # arm width as a fraction of the side: the original's L covers half its box (294 px in 0.096 m)
     return [np.array([[0.0, 0.0], [1.0, 0.0], [1.0, w], [w, w], [w, 1.0], [0.0, 1.0]])]
 
 
 def _ring(size: np.ndarray) -> Built:
-    """An annulus (hole radius 0.55 of the outer), collided as sector pieces rather than a generic partition."""
-    inner = 0.55
+    """An annulus (hole radius 0.42 of the outer: the original's covers 374 px of a 456 px disc), collided as sector
+    pieces rather than a generic partition."""
+    inner = 0.42
     rings = _fit([_circle(_CIRCLE_SEGMENTS), _circle(_CIRCLE_SEGMENTS, inner)], size[0], size[1])
     triangles, _, _ = _surface(rings, 0.0, size[2])
     return triangles, _wall_segments(1.0, 1.0, 1.0 - inner, size[2], size[:2] / 2, _DISH_COLLISION_SEGMENTS)
@@ -556,7 +557,7 @@ def _pallet(size: np.ndarray) -> Built:
     x, y, h = size[0] / 2, size[1] / 2, size[2]
     deck = min(_PALLET_DECK, h / 2)
     n = _PALLET_BOARDS
-    board = size[1] / (n + 0.35 * (n - 1))  # boards with gaps 35 % of a board
+    board = size[1] / (n + 0.8 * (n - 1))  # gaps 80 % of a board: the original's covers 0.69 of its box
     pitch = (size[1] - board) / (n - 1)
     boxes = [((-x, -y + i * pitch, h - deck), (x, -y + i * pitch + board, h)) for i in range(n)]
     s = min(_PALLET_STRINGER, size[0] / 5)
@@ -574,7 +575,7 @@ _BUILDERS: dict[str, Callable[[np.ndarray], Built]] = {
     "triangle": _flat(_regular(3, 90.0)),
     "flower": _flat(_flower),
     "heart": _flat(_heart),
-    "hexagon": _flat(_regular(6, 0.0)),
+    "hexagon": _flat(_regular(6, 90.0)),  # corners up and down, as the original's (0.0935 x 0.108 m)
     "pentagon": _flat(_regular(5, 90.0)),
     "star": _flat(_star),
     "L-shaped block": _flat(_l_shape),

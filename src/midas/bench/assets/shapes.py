@@ -10,11 +10,11 @@ Heights of the flat bases are the original's, measured on VIMABench 97e0af1 by c
 (issue 21; its body origins are not at the geometry's centre, so their z says nothing about height):
 - bowl: §4 gives z = 0; the original's bowl rim is 0.057 m high and its floor 0.011 m: a dish with a floor and
   a flared wall, so objects can sit "in" it.
-- frame: §4 gives z = 0; the original's is 0.0025 m high: a flat square outline with 0.015 m bars that objects
-  can lie inside.
-- square: §4 gives (0.2, 0.04, 0.001). We read 0.2 m as the side and 0.04 m as the bar width of a hollow square
-  outline, so the footprint is (0.2, 0.2); the original's is 0.0015 m high. The pose sampler needs the real
-  footprint: with (0.2, 0.04) it would let objects land on the outline.
+- frame: §4 gives z = 0; the original's is 0.0025 m high: a flat square outline, drawn 0.18 m across with
+  0.009 m bars (its mesh), that objects can lie inside.
+- square: §4 gives (0.2, 0.04, 0.001). The original builds it from four 0.2 x 0.04 m bars centred on a 0.2 m
+  outline, so it is drawn 0.24 m across with a 0.16 m hole; we sample poses with the (0.2, 0.2) footprint (with
+  (0.2, 0.04) the sampler would let objects land on the outline); the original's is 0.0015 m high.
 - three-sided rectangle: §4 gives z = 0; we draw 0.0005 m, below the line, so that where they cross the line is
   seen on top as in the original. Its walls are 0.04 m wide, centred on the nominal outline with the open side
   flush with it, as the original's are (`midas.bench.tasks.sweep`).
@@ -22,6 +22,14 @@ Heights of the flat bases are the original's, measured on VIMABench 97e0af1 by c
 - The rectangle has no collision, like the original's (`ShapeSpec.solid`): blocks cross its side wall into the
   zone in T13, and its wide walls would otherwise catch blocks pushed along them. The line keeps its collision,
   a 1 mm curb (see `midas.bench.tasks.sweep` for why); the original's has none.
+
+Drawn sizes (issue 19): §4's size is the box the original samples poses with, not always the object you see.
+The original draws its kitting shapes (letters, cross, ring, ...) from meshes at a fixed mesh scale, and its
+bowl, frame and pan from meshes of their own, so on screen they are smaller (letters about 0.10 m tall, the
+1.6-scale kit shapes 0.096 m) or larger (the bowl 0.20 m) than §4 says. ``visible`` holds that drawn box, measured
+on VIMABench 97e0af1 (mesh extents times its mesh scales, with its z shrink of 1.1): poses are still sampled with
+``size``, and ``drawn_size`` gives the box the mesh is built to. A letter keeps the font's aspect that way, as the
+original's do (its E is 0.058 m wide, its T 0.108).
 
 Sampled sizes use one scale factor for all three axes. §4's random ranges (hexagon, pentagon, star: 0.128-0.144
 with z 0.032-0.036; container: 0.15-0.17 square) all have the same low/high ratio on every axis. One factor
@@ -59,6 +67,18 @@ class ShapeSpec:
     # False for the sweep rectangle: like the original's (its rays hit nothing on it), it is drawn and segmented
     # but has no collision, so a pushed block slides over it.
     solid: bool = True
+    # The box the object is drawn (and collided) at when its nominal size is the middle of [size_low, size_high];
+    # None when that is the nominal size itself. See the module docstring.
+    visible: Size | None = None
+
+    def drawn_size(self, size: np.ndarray) -> np.ndarray:
+        """The mesh's box for an object of nominal `size`: scaled by `visible` over the nominal middle, so a task's
+        own scaling (T6's heights, a 7x prompt image) carries over to what is drawn."""
+        size = np.asarray(size, dtype=np.float64)
+        if self.visible is None:
+            return size
+        middle = (np.asarray(self.size_low) + np.asarray(self.size_high)) / 2
+        return size * np.asarray(self.visible) / middle
 
     def sample_size(self, rng: np.random.Generator) -> np.ndarray:
         """Draw a size in [size_low, size_high] with one scale factor for all axes (see the module docstring)."""
@@ -69,42 +89,54 @@ class ShapeSpec:
 
 def _spec(name: str, kind: str, low: Size, high: Size | None = None, *, symmetry: float | None = None,
           profile: str | None = None, hollow: bool = False, alias: tuple[str, ...] = (),
-          novel_name: tuple[str, ...] = (), solid: bool = True) -> ShapeSpec:  # fmt: skip
+          novel_name: tuple[str, ...] = (), solid: bool = True, visible: Size | None = None) -> ShapeSpec:  # fmt: skip
     """Table-row helper: ``high`` defaults to ``low`` for the many fixed-size shapes."""
-    return ShapeSpec(name, kind, low, high or low, symmetry, profile, hollow, alias, novel_name, solid)
+    return ShapeSpec(name, kind, low, high or low, symmetry, profile, hollow, alias, novel_name, solid, visible)
 
 
 _LETTER: Size = (0.144, 0.144, 0.036)
 _KIT: Size = (0.128, 0.128, 0.032)
 _KIT_HIGH: Size = (0.144, 0.144, 0.036)  # upper end of the randomly sized kit shapes
+# Drawn boxes of the original's kitting meshes (module docstring): the 1.8-scale meshes are 0.0327 m high, the
+# 1.6-scale ones (cross, diamond, triangle, L, ring, round) 0.096 m across and 0.0291 m high.
+_KIT16: Size = (0.096, 0.096, 0.0291)
+_Z18 = 0.0327
 
 _TABLE: tuple[ShapeSpec, ...] = (
-    _spec("letter A", "dragged", _LETTER, symmetry=TWO_PI),
-    _spec("letter E", "dragged", _LETTER, symmetry=TWO_PI),
-    _spec("letter G", "dragged", _LETTER, symmetry=TWO_PI),
-    _spec("letter T", "dragged", _LETTER, symmetry=TWO_PI),
-    _spec("letter V", "dragged", _LETTER, symmetry=TWO_PI),
-    _spec("letter M", "dragged", (0.136, 0.136, 0.034), symmetry=TWO_PI),
-    _spec("letter R", "dragged", _LETTER, symmetry=TWO_PI),
+    _spec("letter A", "dragged", _LETTER, symmetry=TWO_PI, visible=(0.0898, 0.1025, _Z18)),
+    _spec("letter E", "dragged", _LETTER, symmetry=TWO_PI, visible=(0.0575, 0.1021, _Z18)),
+    _spec("letter G", "dragged", _LETTER, symmetry=TWO_PI, visible=(0.0817, 0.1048, _Z18)),
+    _spec("letter T", "dragged", _LETTER, symmetry=TWO_PI, visible=(0.108, 0.108, _Z18)),
+    _spec("letter V", "dragged", _LETTER, symmetry=TWO_PI, visible=(0.0845, 0.1021, _Z18)),
+    _spec("letter M", "dragged", (0.136, 0.136, 0.034), symmetry=TWO_PI, visible=(0.0918, 0.0965, 0.0309)),
+    _spec("letter R", "dragged", _LETTER, symmetry=TWO_PI, visible=(0.0729, 0.1021, _Z18)),
     _spec("block", "dragged", (0.07, 0.07, 0.07), symmetry=math.pi / 4, profile="square", alias=("cube",)),
     _spec("shorter block", "dragged", (0.07, 0.07, 0.03), symmetry=math.pi / 4, profile="square"),
-    _spec("cross", "dragged", _KIT, symmetry=math.pi),
-    _spec("diamond", "dragged", _KIT, symmetry=math.pi),
-    _spec("triangle", "dragged", _KIT, symmetry=TWO_PI / 3),
-    _spec("flower", "dragged", _LETTER, symmetry=math.pi / 2),
-    _spec("heart", "dragged", _LETTER, symmetry=TWO_PI),
-    _spec("hexagon", "dragged", _KIT, _KIT_HIGH, symmetry=math.pi / 3),
-    _spec("pentagon", "dragged", _KIT, _KIT_HIGH, symmetry=TWO_PI / 5),
-    _spec("star", "dragged", _KIT, _KIT_HIGH, symmetry=TWO_PI / 5),
-    _spec("L-shaped block", "dragged", _KIT, symmetry=TWO_PI, alias=("L-shape",)),
-    _spec("ring", "dragged", _KIT, symmetry=0.0, profile="circle"),
-    _spec("round", "dragged", _KIT, symmetry=None, profile="circle"),
-    _spec("bowl", "base", (0.17, 0.17, 0.057), symmetry=0.0, profile="circle"),
-    _spec("frame", "base", (0.225, 0.225, 0.0025), profile="square", hollow=True, novel_name=("zone",)),
+    _spec("cross", "dragged", _KIT, symmetry=math.pi, visible=_KIT16),
+    _spec("diamond", "dragged", _KIT, symmetry=math.pi, visible=(0.12, 0.096, 0.0291)),
+    _spec("triangle", "dragged", _KIT, symmetry=TWO_PI / 3, visible=_KIT16),
+    _spec("flower", "dragged", _LETTER, symmetry=math.pi / 2, visible=(0.108, 0.108, _Z18)),
+    _spec("heart", "dragged", _LETTER, symmetry=TWO_PI, visible=(0.1034, 0.095, _Z18)),
+    _spec("hexagon", "dragged", _KIT, _KIT_HIGH, symmetry=math.pi / 3, visible=(0.0935, 0.108, _Z18)),
+    _spec("pentagon", "dragged", _KIT, _KIT_HIGH, symmetry=TWO_PI / 5, visible=(0.1029, 0.0978, _Z18)),
+    _spec("star", "dragged", _KIT, _KIT_HIGH, symmetry=TWO_PI / 5, visible=(0.1036, 0.1089, _Z18)),
+    _spec("L-shaped block", "dragged", _KIT, symmetry=TWO_PI, alias=("L-shape",), visible=_KIT16),
+    _spec("ring", "dragged", _KIT, symmetry=0.0, profile="circle", visible=_KIT16),
+    _spec("round", "dragged", _KIT, symmetry=None, profile="circle", visible=_KIT16),
+    _spec("bowl", "base", (0.17, 0.17, 0.057), symmetry=0.0, profile="circle", visible=(0.20, 0.20, 0.057)),
+    _spec(
+        "frame",
+        "base",
+        (0.225, 0.225, 0.0025),
+        profile="square",
+        hollow=True,
+        novel_name=("zone",),
+        visible=(0.18, 0.18, 0.0025),
+    ),
     _spec("container", "base", (0.15, 0.15, 0.05), (0.17, 0.17, 0.05), profile="square"),
-    _spec("square", "base", (0.2, 0.2, 0.0015), profile="square", hollow=True),
+    _spec("square", "base", (0.2, 0.2, 0.0015), profile="square", hollow=True, visible=(0.24, 0.24, 0.0015)),
     _spec("pallet", "base", (0.21, 0.175, 0.035), profile="square"),
-    _spec("pan", "base", (0.16, 0.24, 0.03), symmetry=0.0, profile="circle"),
+    _spec("pan", "base", (0.16, 0.24, 0.03), symmetry=0.0, profile="circle", visible=(0.169, 0.294, 0.03)),
     _spec("small block", "sweep", (0.03, 0.03, 0.03)),
     _spec("three-sided rectangle", "sweep", (0.2, 0.2, 0.0005), solid=False),
     _spec("line", "sweep", (0.25, 0.04, 0.001)),

@@ -103,9 +103,9 @@ class FollowOrder(StrictSequenceTask):
 
     def _draw(self, piles: Piles, size, yaws: list[float]) -> list[ObjectDraw]:
         """The pieces as `piles` stacks them (each keeps its starting yaw; levels are one piece high apart)."""
-        out = []
+        out, height = [], self.pieces[0].shape.drawn_size(size)[2]
         for s, pile in enumerate(piles):
             for level, k in enumerate(pile):
                 b = self.pieces[k]
-                out.append(ObjectDraw(b.shape, b.texture, size, SLOTS[s], yaws[k], z=size[2] * (level + 0.5)))
+                out.append(ObjectDraw(b.shape, b.texture, size, SLOTS[s], yaws[k], z=height * (level + 0.5)))
         return out

@@ -19,9 +19,8 @@ COLS_Y = (-0.25, 0.0)
 BASE_XY = (0.5, 0.25)
 DIRECTIONS = {"north": (-1, 0), "south": (1, 0), "west": (0, -1), "east": (0, 1)}
 N_OBJECTS = 5
-# Rows are 0.125 m apart but letters are 0.144 m wide: objects are shrunk to fit a cell and turned by a multiple
-# of 90°, so neighbours never start interpenetrating.
-CELL_FIT = 0.12
+# Rows are 0.125 m apart; the objects are drawn at most 0.12 m wide (the original's meshes, `shapes.drawn_size`) and
+# turned by a multiple of 90°, so neighbours never start interpenetrating.
 
 
 class ManipulateOldNeighbor(PutIntoTask):
@@ -63,7 +62,6 @@ class ManipulateOldNeighbor(PutIntoTask):
         for cell, k in zip(filled, picks):
             shape, texture = pairs[int(k)]
             size = shape.sample_size(scene.rng)
-            size = size * min(1.0, CELL_FIT / max(size[0], size[1]))
             yaw = float(scene.rng.integers(4)) * np.pi / 2
             xy = (ROWS_X[cell[0]], COLS_Y[cell[1]])
             role = roles.get(cell, "distractor")

@@ -62,7 +62,7 @@ class DemoMotionTask(StrictSequenceTask):
             elif motion == "rotate":
                 yaw = yaw - np.deg2rad(int(scene.choice(ROTATE_ANGLES)))
             else:  # stack: onto the centre distractor (in the frames, onto the frames' own distractor)
-                xy, z = CENTRE, float(f_size[2] + self.target.size[2] / 2)
+                xy, z = CENTRE, float(f_shape.drawn_size(f_size)[2] + shape.drawn_size(self.target.size)[2] / 2)
             poses.append((xy, yaw, z))
         states = [(Target(self.target, p, y if checks_yaw else None),) for p, y, _ in poses]
         self.set_sequence(states[0], states[1:])

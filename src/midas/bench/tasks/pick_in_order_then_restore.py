@@ -55,7 +55,7 @@ class PickInOrderThenRestore(Task):
         obj_size = shape.sample_size(scene.rng)
         top = scene.world.aabb(start.body_id)[1][2]
         start_xy = tuple(scene.world.xy(start.body_id))
-        drop_z = top + obj_size[2] / 2 + DROP_GAP
+        drop_z = top + shape.drawn_size(obj_size)[2] / 2 + DROP_GAP
         self.obj = scene.world.spawn(shape, texture, obj_size, start_xy, scene.yaw(), role="dragged", z=drop_z)
         self.prompt = (
             "Put {dragged_obj} into {base_obj_1} then {base_obj_2}. Finally restore it into its original container."
