@@ -145,6 +145,27 @@ def measure_midas(env: Any, side: Side) -> Callable[[dict], None]:
     return measure
 
 
+def object_medians(sides: list[Side]) -> dict[str, float]:
+    """Median top-view pixels per object name over every task of one simulator."""
+    seen: dict[str, list[int]] = {}
+    for side in sides:
+        for name, items in side.shapes.items():
+            seen.setdefault(name, []).extend(a for _, a in items)
+    return {name: median([float(a) for a in areas]) for name, areas in seen.items()}
+
+
+def same_objects(original: Side, midas_object: dict[str, float]) -> float:
+    """The task's area ratio with both simulators showing the original's objects: midas's per-object median for
+    every object the original placed, summed, over the original's areas. The two simulators draw other objects for
+    the same seed, so a task's plain median also moves with which shapes came up; this one does not."""
+    ours = theirs = 0.0
+    for name, items in original.shapes.items():
+        if name in midas_object:
+            ours += midas_object[name] * len(items)
+            theirs += sum(a for _, a in items)
+    return ours / theirs if theirs else float("nan")
+
+
 def median(values: list[float]) -> float:
     return statistics.median(values) if values else float("nan")
 
@@ -216,15 +237,17 @@ def compare(task: str, level: str, seeds: int) -> tuple[str, str, Side, Side]:
 def print_tables(rows: list[tuple[str, str, Side, Side]], seeds: int, minutes: float) -> None:
     print(f"{seeds} seeds per task ({EVAL_SEED_BASE} + i) on each simulator, alternated in one process; "
           f"{minutes:.1f} min in all. Each cell is midas / original.\n")  # fmt: skip
-    print("| task | level | prompt template | objects | extent (m) | top-view px | ratio | x range | y range |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    m_object = object_medians([m for _, _, m, _ in rows])
+    print("| task | level | prompt template | objects | extent (m) | top-view px | ratio | same objects | x range "
+          "| y range |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for task, level, m, v in rows:
         skip = m.visual_only | v.visual_only  # compared on neither side, so both medians cover the same objects
         m_ext, v_ext = ([e for name, e in side.extents if name not in skip] for side in (m, v))
         ratio = median(m.areas) / median(v.areas) if v.areas and median(v.areas) else float("nan")
         print(f"| T{TASK_NUMBERS[task]} {task} | {level} | {template_match(m.prompts, v.prompts)} "
               f"| {median(m.counts):g} / {median(v.counts):g} | {median(m_ext):.3f} / {median(v_ext):.3f} "
-              f"| {median(m.areas):.0f} / {median(v.areas):.0f} | {ratio:.2f} "
+              f"| {median(m.areas):.0f} / {median(v.areas):.0f} | {ratio:.2f} | {same_objects(v, m_object):.2f} "
               f"| {span(m.xs)} / {span(v.xs)} | {span(m.ys)} / {span(v.ys)} |")  # fmt: skip
     print("\n| task | level | oracle success % | CPU s / episode | original / midas |")
     print("|---|---|---|---|---|")

@@ -186,22 +186,34 @@ def test_bowl_is_a_dish() -> None:
     assert covering and max(q[:, 2].max() for q in covering) < -geometry.half_extents[2] + 0.015  # floor 0.01 m
 
 
-@pytest.mark.parametrize("name", LETTERS)
-def test_letter_collision_matches_visual(name: str) -> None:
-    """The convex pieces partition exactly the letter's visible top face, holes included."""
+@pytest.mark.parametrize("name", [n for n, s in SHAPES.items() if s.hull])
+def test_kit_shapes_collide_as_the_hull_of_what_is_drawn(name: str) -> None:
+    """One convex piece whose outline is the hull of the visible top face: it covers every drawn point and is no
+    larger than the hull (pybullet's view of the original's one-object kitting meshes)."""
     geometry = build_geometry(name, SHAPES[name].size_high)
     cap = _top_cap(geometry.visual_path)
+    assert len(geometry.collision_parts) == 1
+    (part,) = geometry.collision_parts
+    top = _levels(part)[-1]
+    assert _hull_size(top) == len(top) and _hull_size(cap.reshape(-1, 2)) == len(top)
     ab, ac = cap[:, 1] - cap[:, 0], cap[:, 2] - cap[:, 0]
     cap_area = 0.5 * np.abs(ab[:, 0] * ac[:, 1] - ab[:, 1] * ac[:, 0]).sum()
-    parts_area = sum(_area(_levels(q)[-1]) for q in geometry.collision_parts)
-    assert parts_area == pytest.approx(cap_area, rel=1e-4)  # the visual OBJ rounds to 1 µm
+    assert _area(top) >= cap_area * (1 - 1e-4)
     for centroid in cap.mean(axis=1):
-        assert any(_inside_part(tuple(centroid), q) for q in geometry.collision_parts)
+        assert _inside_part(tuple(centroid), part)
+
+
+def test_collision_follows_the_outline_for_the_other_shapes() -> None:
+    """Bases keep their real outline: a frame's hole and a bowl's hollow are not filled."""
+    frame = build_geometry("frame", SHAPES["frame"].size_high)
+    assert len(frame.collision_parts) > 1 and not any(_inside_part((0.0, 0.0), q) for q in frame.collision_parts)
+    assert not SHAPES["block"].hull and not SHAPES["bowl"].hull
 
 
 @pytest.mark.parametrize("char", ["A", "R"])
-def test_letter_counter_is_a_hole(char: str) -> None:
-    """The centre of the glyph's counter, taken straight from the font, is not inside any collision part."""
+def test_letter_counter_is_drawn_as_a_hole_and_collides_as_solid(char: str) -> None:
+    """The centre of the glyph's counter, taken straight from the font, is a hole in the drawn mesh but inside the
+    collision hull: suction there picks the letter, as on the original."""
     polygons = TextPath((0, 0), char, size=1.0, prop=FontProperties(family="DejaVu Sans", weight="bold")).to_polygons()
     assert len(polygons) == 2
     outer, hole = sorted(polygons, key=lambda ring: -_area(np.asarray(ring)))
@@ -210,8 +222,10 @@ def test_letter_counter_is_a_hole(char: str) -> None:
     centre = (hole.mean(axis=0) - (lo + hi) / 2) / (hi - lo) * np.array(size[:2])
     # The point really lies within the letter's outer outline, so only a hole can leave it uncovered.
     assert MplPath((outer - (lo + hi) / 2) / (hi - lo) * np.array(size[:2])).contains_point(tuple(centre))
-    parts = build_geometry(f"letter {char}", size).collision_parts
-    assert not any(_inside_part(tuple(centre), q) for q in parts)
+    geometry = build_geometry(f"letter {char}", size)
+    cap = _top_cap(geometry.visual_path)
+    assert not any(MplPath(tri[:, :2]).contains_point(tuple(centre)) for tri in cap)
+    assert any(_inside_part(tuple(centre), q) for q in geometry.collision_parts)
 
 
 def test_three_sided_rectangle_is_open_on_plus_y() -> None:

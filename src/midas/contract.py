@@ -15,8 +15,8 @@ import numpy as np
 # changes (a mesh, a camera, a task's sampling), so that data made before and after never mix. It is part of a
 # generated folder's origin (a rerun into an older folder is refused) and of an experiment's data key (a new
 # revision generates anew). 1: the first wave; 2: the original's camera, lighting and T11 stacks (issue 21);
-# 3: objects drawn at the original's sizes (issue 19).
-SCENE_VERSION = 3
+# 3: objects drawn at the original's sizes (issue 19); 4: its kitting shapes collide as their convex hulls (issue 19).
+SCENE_VERSION = 4
 
 # Actions: two poses (pick/push-start, place/push-end), each a table-plane position and an (x, y, z, w) quaternion.
 ACTION_KEYS = ("pose0_position", "pose0_rotation", "pose1_position", "pose1_rotation")

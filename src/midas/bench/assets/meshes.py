@@ -18,6 +18,10 @@ Orientation conventions that task code relies on:
   the §4 size);
 - the bowl, pan and container have floors at the bottom of their box. The pallet's deck is its top 0.01 m.
 
+The original's kitting shapes (letters, ring, cross, ...; ``ShapeSpec.hull``) collide as one piece, the convex
+hull of the whole mesh, because that is how pybullet loads the original's one-object OBJ files: a ring is a disc
+to suction and to what is stacked on it. Every other shape's collision follows its visible outline.
+
 Collision pieces are convex "lofts": a convex polygon at one height joined to another convex polygon at a second
 height. Prisms are the special case where the two are the same. Concave outlines become prisms through a
 Hertel-Mehlhorn partition of their ear-clipping triangulation. Dish walls (bowl, pan) become sloped wall
@@ -50,7 +54,7 @@ from matplotlib.textpath import TextPath
 from midas.bench.assets.shapes import get_shape
 
 # Bump whenever the generated geometry changes, so stale files in a shared cache are never reused.
-_VERSION = 3
+_VERSION = 4
 
 _FONT = FontProperties(family="DejaVu Sans", weight="bold")
 _CURVE_SAMPLES = 6  # points per quadratic/cubic glyph segment before simplification
@@ -113,6 +117,8 @@ def _cached_geometry(name: str, key: tuple[int, ...], root: str) -> Geometry:
     if not (visual.exists() and collision.exists()):
         size = np.array(key, dtype=np.float64) * 1e-4
         triangles, parts = _centred(*_BUILDERS[name](size))
+        if get_shape(name).hull:
+            parts = [_hull_prism(triangles)]
         flat = triangles.reshape(-1, 3)
         hx, hy, hz = (float(h) for h in (flat.max(axis=0) - flat.min(axis=0)) / 2)
         write_atomic(visual, _visual_obj(triangles, name).encode())
@@ -181,6 +187,31 @@ def _triangulate(rings: Rings) -> tuple[np.ndarray, np.ndarray]:
     cw = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]) < 0
     tris[cw] = tris[cw][:, ::-1]
     return points, tris
+
+
+def _convex_hull(points: np.ndarray) -> np.ndarray:
+    """The strict 2-D convex hull of `points` (n, 2), counter-clockwise (Andrew's monotone chain)."""
+    pts = np.unique(np.round(points, 9), axis=0)
+    pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
+
+    def half(seq: np.ndarray) -> list[np.ndarray]:
+        chain: list[np.ndarray] = []
+        for q in seq:
+            while len(chain) >= 2 and _cross(chain[-2], chain[-1], q) <= 1e-14:
+                chain.pop()
+            chain.append(q)
+        return chain
+
+    lower, upper = half(pts), half(pts[::-1])
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def _hull_prism(triangles: np.ndarray) -> Part:
+    """One convex piece: the hull of the whole visual mesh seen from above, over its full height. pybullet collides
+    a one-object OBJ as its hull, and the original's kitting meshes are such files (``ShapeSpec.hull``)."""
+    flat = triangles.reshape(-1, 3)
+    ring = _convex_hull(flat[:, :2])
+    return _with_z(ring, float(flat[:, 2].min())), _with_z(ring, float(flat[:, 2].max()))
 
 
 def _cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:

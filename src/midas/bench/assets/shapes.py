@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -70,6 +71,9 @@ class ShapeSpec:
     # The box the object is drawn (and collided) at when its nominal size is the middle of [size_low, size_high];
     # None when that is the nominal size itself. See the module docstring.
     visible: Size | None = None
+    # True for the original's kitting shapes: pybullet collides a one-object OBJ mesh as its convex hull, so the
+    # original's ring is a solid disc to suction and to a stacked object, and a letter's counter can be picked.
+    hull: bool = False
 
     def drawn_size(self, size: np.ndarray) -> np.ndarray:
         """The mesh's box for an object of nominal `size`: scaled by `visible` over the nominal middle, so a task's
@@ -89,9 +93,15 @@ class ShapeSpec:
 
 def _spec(name: str, kind: str, low: Size, high: Size | None = None, *, symmetry: float | None = None,
           profile: str | None = None, hollow: bool = False, alias: tuple[str, ...] = (),
-          novel_name: tuple[str, ...] = (), solid: bool = True, visible: Size | None = None) -> ShapeSpec:  # fmt: skip
+          novel_name: tuple[str, ...] = (), solid: bool = True, visible: Size | None = None,
+          hull: bool = False) -> ShapeSpec:  # fmt: skip
     """Table-row helper: ``high`` defaults to ``low`` for the many fixed-size shapes."""
-    return ShapeSpec(name, kind, low, high or low, symmetry, profile, hollow, alias, novel_name, solid, visible)
+    return ShapeSpec(name, kind, low, high or low, symmetry, profile, hollow, alias, novel_name, solid, visible, hull)
+
+
+def _kit(name: str, low: Size, high: Size | None = None, **kw: Any) -> ShapeSpec:
+    """A dragged shape the original loads from its kitting meshes: drawn at `visible`, collided as its hull."""
+    return _spec(name, "dragged", low, high, hull=True, **kw)
 
 
 _LETTER: Size = (0.144, 0.144, 0.036)
@@ -103,26 +113,26 @@ _KIT16: Size = (0.096, 0.096, 0.0291)
 _Z18 = 0.0327
 
 _TABLE: tuple[ShapeSpec, ...] = (
-    _spec("letter A", "dragged", _LETTER, symmetry=TWO_PI, visible=(0.0898, 0.1025, _Z18)),
-    _spec("letter E", "dragged", _LETTER, symmetry=TWO_PI, visible=(0.0575, 0.1021, _Z18)),
-    _spec("letter G", "dragged", _LETTER, symmetry=TWO_PI, visible=(0.0817, 0.1048, _Z18)),
-    _spec("letter T", "dragged", _LETTER, symmetry=TWO_PI, visible=(0.108, 0.108, _Z18)),
-    _spec("letter V", "dragged", _LETTER, symmetry=TWO_PI, visible=(0.0845, 0.1021, _Z18)),
-    _spec("letter M", "dragged", (0.136, 0.136, 0.034), symmetry=TWO_PI, visible=(0.0918, 0.0965, 0.0309)),
-    _spec("letter R", "dragged", _LETTER, symmetry=TWO_PI, visible=(0.0729, 0.1021, _Z18)),
+    _kit("letter A", _LETTER, symmetry=TWO_PI, visible=(0.0898, 0.1025, _Z18)),
+    _kit("letter E", _LETTER, symmetry=TWO_PI, visible=(0.0575, 0.1021, _Z18)),
+    _kit("letter G", _LETTER, symmetry=TWO_PI, visible=(0.0817, 0.1048, _Z18)),
+    _kit("letter T", _LETTER, symmetry=TWO_PI, visible=(0.108, 0.108, _Z18)),
+    _kit("letter V", _LETTER, symmetry=TWO_PI, visible=(0.0845, 0.1021, _Z18)),
+    _kit("letter M", (0.136, 0.136, 0.034), symmetry=TWO_PI, visible=(0.0918, 0.0965, 0.0309)),
+    _kit("letter R", _LETTER, symmetry=TWO_PI, visible=(0.0729, 0.1021, _Z18)),
     _spec("block", "dragged", (0.07, 0.07, 0.07), symmetry=math.pi / 4, profile="square", alias=("cube",)),
     _spec("shorter block", "dragged", (0.07, 0.07, 0.03), symmetry=math.pi / 4, profile="square"),
-    _spec("cross", "dragged", _KIT, symmetry=math.pi, visible=_KIT16),
-    _spec("diamond", "dragged", _KIT, symmetry=math.pi, visible=(0.12, 0.096, 0.0291)),
-    _spec("triangle", "dragged", _KIT, symmetry=TWO_PI / 3, visible=_KIT16),
-    _spec("flower", "dragged", _LETTER, symmetry=math.pi / 2, visible=(0.108, 0.108, _Z18)),
-    _spec("heart", "dragged", _LETTER, symmetry=TWO_PI, visible=(0.1034, 0.095, _Z18)),
-    _spec("hexagon", "dragged", _KIT, _KIT_HIGH, symmetry=math.pi / 3, visible=(0.0935, 0.108, _Z18)),
-    _spec("pentagon", "dragged", _KIT, _KIT_HIGH, symmetry=TWO_PI / 5, visible=(0.1029, 0.0978, _Z18)),
-    _spec("star", "dragged", _KIT, _KIT_HIGH, symmetry=TWO_PI / 5, visible=(0.1036, 0.1089, _Z18)),
-    _spec("L-shaped block", "dragged", _KIT, symmetry=TWO_PI, alias=("L-shape",), visible=_KIT16),
-    _spec("ring", "dragged", _KIT, symmetry=0.0, profile="circle", visible=_KIT16),
-    _spec("round", "dragged", _KIT, symmetry=None, profile="circle", visible=_KIT16),
+    _kit("cross", _KIT, symmetry=math.pi, visible=_KIT16),
+    _kit("diamond", _KIT, symmetry=math.pi, visible=(0.12, 0.096, 0.0291)),
+    _kit("triangle", _KIT, symmetry=TWO_PI / 3, visible=_KIT16),
+    _kit("flower", _LETTER, symmetry=math.pi / 2, visible=(0.108, 0.108, _Z18)),
+    _kit("heart", _LETTER, symmetry=TWO_PI, visible=(0.1034, 0.095, _Z18)),
+    _kit("hexagon", _KIT, _KIT_HIGH, symmetry=math.pi / 3, visible=(0.0935, 0.108, _Z18)),
+    _kit("pentagon", _KIT, _KIT_HIGH, symmetry=TWO_PI / 5, visible=(0.1029, 0.0978, _Z18)),
+    _kit("star", _KIT, _KIT_HIGH, symmetry=TWO_PI / 5, visible=(0.1036, 0.1089, _Z18)),
+    _kit("L-shaped block", _KIT, symmetry=TWO_PI, alias=("L-shape",), visible=_KIT16),
+    _kit("ring", _KIT, symmetry=0.0, profile="circle", visible=_KIT16),
+    _kit("round", _KIT, symmetry=None, profile="circle", visible=_KIT16),
     _spec("bowl", "base", (0.17, 0.17, 0.057), symmetry=0.0, profile="circle", visible=(0.20, 0.20, 0.057)),
     _spec(
         "frame",
