@@ -154,14 +154,16 @@ def object_medians(sides: list[Side]) -> dict[str, float]:
     return {name: median([float(a) for a in areas]) for name, areas in seen.items()}
 
 
-def same_objects(original: Side, midas_object: dict[str, float]) -> float:
-    """The task's area ratio with both simulators showing the original's objects: midas's per-object median for
-    every object the original placed, summed, over the original's areas. The two simulators draw other objects for
-    the same seed, so a task's plain median also moves with which shapes came up; this one does not."""
+def same_objects(original: Side, midas: Side, midas_object: dict[str, float]) -> float:
+    """The task's area ratio with both simulators showing the original's objects: midas's median for every object
+    the original placed (this task's when midas placed that object here too, else over every task; the sweeps
+    scale their rectangle and line per task), summed, over the original's areas. The two simulators draw other
+    objects for the same seed, so a task's plain median also moves with which shapes came up; this one does not."""
     ours = theirs = 0.0
     for name, items in original.shapes.items():
-        if name in midas_object:
-            ours += midas_object[name] * len(items)
+        here = [float(a) for _, a in midas.shapes.get(name, [])]
+        if here or name in midas_object:
+            ours += (median(here) if here else midas_object[name]) * len(items)
             theirs += sum(a for _, a in items)
     return ours / theirs if theirs else float("nan")
 
@@ -247,7 +249,7 @@ def print_tables(rows: list[tuple[str, str, Side, Side]], seeds: int, minutes: f
         ratio = median(m.areas) / median(v.areas) if v.areas and median(v.areas) else float("nan")
         print(f"| T{TASK_NUMBERS[task]} {task} | {level} | {template_match(m.prompts, v.prompts)} "
               f"| {median(m.counts):g} / {median(v.counts):g} | {median(m_ext):.3f} / {median(v_ext):.3f} "
-              f"| {median(m.areas):.0f} / {median(v.areas):.0f} | {ratio:.2f} | {same_objects(v, m_object):.2f} "
+              f"| {median(m.areas):.0f} / {median(v.areas):.0f} | {ratio:.2f} | {same_objects(v, m, m_object):.2f} "
               f"| {span(m.xs)} / {span(v.xs)} | {span(m.ys)} / {span(v.ys)} |")  # fmt: skip
     print("\n| task | level | oracle success % | CPU s / episode | original / midas |")
     print("|---|---|---|---|---|")
