@@ -21,6 +21,9 @@ from midas.bench.tasks import TASKS
 PREFERRED_TASKS = ("visual_manipulation", "rotate", "follow_order")
 FALLBACK_TASKS = ("visual_manipulation", "rotate", "rearrange")
 EPISODES_PER_TASK = 1000
+# Steps are most of the demo: 150 + 2250 took 16 of its 20.2 minutes on SCENE_VERSION 4 (quiet 2-core AVX2 CPU,
+# 2026-12-17; T1 96, T3 94, follow_order 28). 100 + 1250 fit 12.5 minutes but the policy had not learned yet
+# (T1 16, T3 4, follow_order 0), so the steps stay and the 15-minute budget waits on training speed (issue 15).
 PRETRAIN_STEPS = 150
 FINETUNE_STEPS = 2250
 EVAL_EPISODES = 50
