@@ -145,13 +145,18 @@ def measure_midas(env: Any, side: Side) -> Callable[[dict], None]:
     return measure
 
 
-def object_medians(sides: list[Side]) -> dict[str, float]:
-    """Median top-view pixels per object name over every task of one simulator."""
-    seen: dict[str, list[int]] = {}
+def merged_shapes(sides: list[Side]) -> dict[str, list[tuple[float | None, int]]]:
+    """Every (extent, top-view px) per object name over the tasks of one simulator."""
+    seen: dict[str, list[tuple[float | None, int]]] = {}
     for side in sides:
         for name, items in side.shapes.items():
-            seen.setdefault(name, []).extend(a for _, a in items)
-    return {name: median([float(a) for a in areas]) for name, areas in seen.items()}
+            seen.setdefault(name, []).extend(items)
+    return seen
+
+
+def object_medians(sides: list[Side]) -> dict[str, float]:
+    """Median top-view pixels per object name over every task of one simulator."""
+    return {name: median([float(a) for _, a in items]) for name, items in merged_shapes(sides).items()}
 
 
 def same_objects(original: Side, midas: Side, midas_object: dict[str, float]) -> float:
@@ -267,13 +272,8 @@ def print_shapes(rows: list[tuple[str, str, Side, Side]]) -> None:
     """The scene medians again, object by object name over every task run: a task's median mixes its shapes, so
     this is the table that says which mesh is off and by how much (the area ratio's square root is the linear
     factor). Names seen on one simulator only are left out."""
-    m_shapes: dict[str, list[tuple[float | None, int]]] = {}
-    v_shapes: dict[str, list[tuple[float | None, int]]] = {}
-    for _, _, m, v in rows:
-        for name, seen in m.shapes.items():
-            m_shapes.setdefault(name, []).extend(seen)
-        for name, seen in v.shapes.items():
-            v_shapes.setdefault(name, []).extend(seen)
+    m_shapes = merged_shapes([m for _, _, m, _ in rows])
+    v_shapes = merged_shapes([v for _, _, _, v in rows])
     print("\n| object | seen | extent (m) | top-view px | px ratio | linear |")
     print("|---|---|---|---|---|---|")
     for name in sorted(set(m_shapes) & set(v_shapes)):

@@ -505,13 +505,10 @@ def _l_shape() -> Rings:
     return [np.array([[0.0, 0.0], [1.0, 0.0], [1.0, w], [w, w], [w, 1.0], [0.0, 1.0]])]
 
 
-def _ring(size: np.ndarray) -> Built:
-    """An annulus (hole radius 0.42 of the outer: the original's covers 374 px of a 456 px disc), collided as sector
-    pieces rather than a generic partition."""
-    inner = 0.42
-    rings = _fit([_circle(_CIRCLE_SEGMENTS), _circle(_CIRCLE_SEGMENTS, inner)], size[0], size[1])
-    triangles, _, _ = _surface(rings, 0.0, size[2])
-    return triangles, _wall_segments(1.0, 1.0, 1.0 - inner, size[2], size[:2] / 2, _DISH_COLLISION_SEGMENTS)
+def _ring() -> Rings:
+    # An annulus, hole radius 0.42 of the outer: the original's covers 374 px of a 456 px disc. It collides as its
+    # hull (``ShapeSpec.hull``), so the hole needs no collision pieces of its own.
+    return [_circle(_CIRCLE_SEGMENTS), _circle(_CIRCLE_SEGMENTS, 0.42)]
 
 
 def _round() -> Rings:
@@ -610,7 +607,7 @@ _BUILDERS: dict[str, Callable[[np.ndarray], Built]] = {
     "pentagon": _flat(_regular(5, 90.0)),
     "star": _flat(_star),
     "L-shaped block": _flat(_l_shape),
-    "ring": _ring,
+    "ring": _flat(_ring),
     "round": _flat(_round),
     "bowl": _bowl,
     "frame": _outline_with_hole(_FRAME_BAR),
