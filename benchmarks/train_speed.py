@@ -15,11 +15,13 @@ collate, forward / backward / grad clip / AdamW. Printed per preset and precisio
 
     python benchmarks/train_speed.py [--presets 2M 20M] [--precisions auto fp32] [--steps 30] [--batch 16]
                                      [--objective finetune|pretrain] [--data DIR] [--src OTHER_CHECKOUT/src]
-                                     [--cache-gb GB]
+                                     [--cache-gb GB] [--compile]
 
 `--src` imports midas from another checkout (e.g. `git worktree add ../base bc7aa22`), so one session can time
 two commits alternately with this same script (`--no-parts` times the loop only). `--cache-gb` fills the
-sample cache (`data.cache_gb`) before the timed loop, so it times an epoch after the first. Without `--data` a 13-task
+sample cache (`data.cache_gb`) before the timed loop, so it times an epoch after the first. `--compile` times
+the trainer's `compile: true` (Policy.compile_parts); its one-off compile is printed apart and kept out of the
+timed steps, which follow `--warmup` untimed ones. Without `--data` a 13-task
 dataset of `--episodes` per task is generated once under ~/.cache/midas/bench/."""
 
 from __future__ import annotations
@@ -169,6 +171,8 @@ def run(args: argparse.Namespace) -> None:
             )
             torch.manual_seed(0)
             policy = Policy(cfg.policy).to(device).train()
+            if args.compile:
+                policy.compile_parts()
             params = [p for p in policy.parameters() if p.requires_grad]
             opt = torch.optim.AdamW(params, lr=cfg.optim.lr)
             resolved = "fp32" if isinstance(autocast_of(cfg, device), contextlib.nullcontext) else "bf16"
@@ -176,6 +180,7 @@ def run(args: argparse.Namespace) -> None:
             waits: list[float] = []
             tokens = 0
             it = iter(loader)
+            started, warm_s = time.perf_counter(), 0.0
             for i in range(len(batches)):
                 t0 = time.perf_counter()
                 batch = next(it)
@@ -186,6 +191,8 @@ def run(args: argparse.Namespace) -> None:
                 torch.nn.utils.clip_grad_norm_(params, 1.0)
                 opt.step()
                 opt.zero_grad(set_to_none=True)
+                if i == args.warmup - 1:
+                    warm_s = time.perf_counter() - started
                 if i >= args.warmup:
                     times.append(time.perf_counter() - t0)
                     waits.append(t1 - t0)
@@ -196,9 +203,10 @@ def run(args: argparse.Namespace) -> None:
                     )
             total = sum(times)
             print(
-                f"\n{name} {prec} (runs {resolved}): {args.steps * args.batch / total:.1f} trajectories/s, "
-                f"{tokens / total:.0f} tokens/s, {1000 * statistics.median(times):.0f} ms/step median, data wait "
-                f"{100 * sum(waits) / total:.1f}%"
+                f"\n{name} {prec}{' compiled' if args.compile else ''} (runs {resolved}): "
+                f"{args.steps * args.batch / total:.1f} trajectories/s, {tokens / total:.0f} tokens/s, "
+                f"{1000 * statistics.median(times):.0f} ms/step median, data wait {100 * sum(waits) / total:.1f}%; "
+                f"{args.warmup} warm-up steps {warm_s:.1f} s"
             )
             if not args.parts:
                 continue
@@ -264,6 +272,7 @@ def main() -> None:
     ap.add_argument("--src", default=None, help="import midas from this src folder (time another commit)")
     ap.add_argument("--no-parts", dest="parts", action="store_false", help="time the loop only")
     ap.add_argument("--cache-gb", type=float, default=0.0, help="time with the sample cache filled (data.cache_gb)")
+    ap.add_argument("--compile", action="store_true", help="compile the policy's parts (the trainer's compile: true)")
     args = ap.parse_args()
     if args.src:
         sys.path.insert(0, os.path.abspath(args.src))
