@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from midas.contract import SCENE_VERSION
 from midas.evaluate.policies import PolicySpec, RandomAgent
 from midas.evaluate.runner import EPISODE_LOG, evaluate, policy_fingerprint
 
@@ -90,6 +91,32 @@ def test_a_changed_plan_is_refused_not_mixed_in(uninterrupted: tuple[dict, Path]
         _run(tmp_path, episodes_per_task=2)
     with pytest.raises(ValueError, match=r"another evaluation \(policy .*CountingRandom' -> 'random'\)"):
         evaluate("random", out=tmp_path, **RUN)
+
+
+def test_a_log_of_other_scenes_is_refused_and_results_name_their_scenes(
+    uninterrupted: tuple[dict, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Episodes of another scene revision (SCENE_VERSION) score differently, so a resumed log must not mix them
+    in, and results.json / results.md / `midas compare` say which revision they were measured on."""
+    from midas.evaluate import backends
+    from midas.evaluate.compare import compare
+    from midas.evaluate.results import write_outputs
+
+    results, log = uninterrupted
+    assert results["settings"]["scene_version"] == SCENE_VERSION
+    (tmp_path / EPISODE_LOG).write_bytes(log.read_bytes())
+    monkeypatch.setattr(backends.MidasBackend, "scene_version", SCENE_VERSION + 1)
+    with pytest.raises(
+        ValueError, match=rf"another evaluation \(scene_version {SCENE_VERSION} -> {SCENE_VERSION + 1}\)"
+    ):
+        _run(tmp_path)
+    older = {**results, "settings": {k: v for k, v in results["settings"].items() if k != "scene_version"}}
+    for name, res in (("now", results), ("older", older)):
+        write_outputs(res, tmp_path / name)
+    assert f"- **scene_version**: {SCENE_VERSION} " in (tmp_path / "now" / "results.md").read_text()
+    assert "- **scene_version**: not recorded" in (tmp_path / "older" / "results.md").read_text()
+    warnings = compare([tmp_path / "now", tmp_path / "older"])["warnings"]
+    assert warnings == [f"setting 'scene_version' differs: now={SCENE_VERSION}, older=None"]
 
 
 def test_a_checkpoint_is_identified_by_its_content_not_its_path(tmp_path: Path) -> None:

@@ -15,6 +15,7 @@ import yaml
 from safetensors.torch import load_file
 
 from midas.cli import main
+from midas.contract import SCENE_VERSION
 from midas.evaluate.policies import PolicySpec
 from midas.evaluate.results import build_results
 from midas.evaluate.runner import EVAL_SEED_BASE, episode_record, policy_fingerprint
@@ -59,7 +60,8 @@ def _write_results(base: Path, checkpoint: Path) -> None:
     cells, items = plan("all", None, 2, EVAL_SEED_BASE, 0)
     rows = [episode_record(it, "success" if it.index == 0 else "step limit", "") for it in items]
     settings = {"policy": f"checkpoint:{checkpoint}", "policy_fingerprint": policy_fingerprint(PolicySpec("checkpoint", checkpoint=str(checkpoint))),
-                "partition": "all", "episodes_per_task": 2, "seed_base": EVAL_SEED_BASE, "git_commit": "abc1234"}  # fmt: skip
+                "partition": "all", "episodes_per_task": 2, "seed_base": EVAL_SEED_BASE, "git_commit": "abc1234",
+                "scene_version": SCENE_VERSION}  # fmt: skip
     out = base / "experiments" / "results" / NAME
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(build_results(cells, rows, settings, {})))
@@ -87,6 +89,9 @@ def test_release_strips_the_lm_writes_a_card_and_reloads_as_the_same_policy(layo
     assert "evaluated at commit `abc1234`" in card and "wall time 1.0 min" in card
     assert "| L1 | 50.0 | 13/13 | 26 | 97.8 |" in card and "| L4 | 50.0 | 4/4 | 8 | 59.1 |" in card
     assert f"midas experiment release {NAME} --out {out}" in card
+    # the stand-in run has no data folder, so only the evaluation's scene revision is known
+    assert "generated on SCENE_VERSION unknown (its manifest is not on this machine)" in card
+    assert f"the evaluation ran on SCENE_VERSION {SCENE_VERSION} " in card
 
 
 def test_release_without_a_final_checkpoint_or_results_is_refused(layout: Path, capsys: pytest.CaptureFixture) -> None:

@@ -546,6 +546,11 @@ def _card_data_and_training(
 
     o = config.optim
     tasks = ", ".join(f"T{TASK_NUMBERS[t]} {t}" for t in d["tasks"])
+    scenes = (
+        f"Scenes: the demonstrations were generated on SCENE_VERSION {_data_scene_version(config)} and the "
+        f"evaluation ran on SCENE_VERSION {settings.get('scene_version', 'not recorded')} (midas.contract; a "
+        "new scene revision changes every number, docs/data.md)."
+    )
     stages = ", then ".join(f"{st.name} {st.steps} steps" for st in plan_stages(config))
     overrides = f"`{shlex.join(exp['overrides'])}`" if exp.get("overrides") else "none"
     return f"""## Data
@@ -558,9 +563,20 @@ def _card_data_and_training(
 {config.precision}, seed {config.seed}, batch grouping `{config.data.batch_grouping}`. Scale
 `{root / scale_of(exp)}.yaml`, overrides {overrides}.
 
-Released at commit `{git_commit(short=False)}`; evaluated at commit `{settings.get("git_commit")}`.
+Released at commit `{git_commit(short=False)}`; evaluated at commit `{settings.get("git_commit")}`. {scenes}
 
 """
+
+
+def _data_scene_version(config: TrainConfig) -> int | str:
+    """The scene revision the training data records in its manifest (absent: made before the field existed)."""
+    from midas.data.format import DatasetError
+    from midas.data.manifest import read_manifest
+
+    try:
+        return read_manifest(config.data.path).origin.get("scene_version", "not recorded")
+    except DatasetError:
+        return "unknown (its manifest is not on this machine)"
 
 
 def _card_results(name: str, exp: dict, results: dict) -> str:

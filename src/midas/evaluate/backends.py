@@ -11,7 +11,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from midas.contract import BONUS_STEPS, LEVEL_LONG_NAMES, VIMA_TASKS
+from midas.contract import BONUS_STEPS, LEVEL_LONG_NAMES, SCENE_VERSION, VIMA_TASKS
 from midas.errors import ConfigError, EnvironmentFault
 
 RESET_TRIES = 10  # the original evaluation's reset retries, seed + 1 each (its ResetFaultToleranceWrapper)
@@ -39,6 +39,9 @@ class MidasBackend:
 
     name = "midas"
     max_live_envs: int | None = None  # each MidasEnv passes its own pybullet client everywhere: no cap
+    # Which revision of the scenes the episodes see: results and episode logs record it, because the same policy
+    # scores differently on another revision (docs/results.md) and a resumed log must not mix two.
+    scene_version: int | None = SCENE_VERSION
 
     def available_tasks(self) -> set[str]:
         from midas.bench.tasks import TASKS
@@ -190,6 +193,7 @@ class VimaBenchBackend:
 
     name = "vima"
     max_live_envs: int | None = 1
+    scene_version: int | None = None  # the original's scenes: its revision is the installed vima_bench
 
     def __init__(self) -> None:
         import_vima_bench()

@@ -16,7 +16,15 @@ TESTS = {
     "ztest": "two-proportion z-test (pooled), two-sided, 95%",
     "overlap": "non-overlapping 95% Wilson intervals",
 }
-SETTINGS_THAT_MATTER = ("backend", "episodes_per_task", "seed_base", "pure_text", "step_cap", "segmentation")
+SETTINGS_THAT_MATTER = (
+    "backend",
+    "scene_version",
+    "episodes_per_task",
+    "seed_base",
+    "pure_text",
+    "step_cap",
+    "segmentation",
+)
 
 
 def beyond_noise(s1: int, n1: int, s2: int, n2: int, test: str = "ztest") -> bool:

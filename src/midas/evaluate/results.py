@@ -260,6 +260,13 @@ def _markdown_settings(results: dict) -> list[str]:
     lines = ["## Settings that change numbers between papers", ""]
     for key in ("episodes_per_task", "seeds", "step_cap", "segmentation", "backend", "policy", "pure_text"):
         lines.append(f"- **{key}**: {s[key]}")
+    if s["backend"] == "midas":
+        version = s.get("scene_version")
+        lines.append(
+            f"- **scene_version**: {version} (midas.contract.SCENE_VERSION, docs/data.md)"
+            if version is not None
+            else "- **scene_version**: not recorded (measured before results named it; see the commit)"
+        )
     limits = {f"T{c['task_number']}": c["step_limit"] for c in results["tasks"] if c["step_limit"] is not None}
     if limits:
         lines.append(
