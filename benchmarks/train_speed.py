@@ -20,8 +20,9 @@ collate, forward / backward / grad clip / AdamW. Printed per preset and precisio
 `--src` imports midas from another checkout (e.g. `git worktree add ../base bc7aa22`), so one session can time
 two commits alternately with this same script (`--no-parts` times the loop only). `--cache-gb` fills the
 sample cache (`data.cache_gb`) before the timed loop, so it times an epoch after the first. `--compile` times
-the trainer's `compile: true` (Policy.compile_parts); its one-off compile is printed apart and kept out of the
-timed steps, which follow `--warmup` untimed ones. Without `--data` a 13-task
+the policy with its dense parts (decoder, prompt LM, crop ViT) compiled in place by torch.compile (inductor, dynamic
+shapes); its one-off compile falls in the `--warmup` untimed steps, whose time is printed apart. It is a measurement,
+not a trainer option: on the 2-core AVX2 CPU it did not speed up the trainer (docs/training.md). Without `--data` a 13-task
 dataset of `--episodes` per task is generated once under ~/.cache/midas/bench/."""
 
 from __future__ import annotations
@@ -85,6 +86,14 @@ def counted(fn: Callable[[], Any]) -> tuple[Any, float, int]:
     with FlopCounterMode(display=False) as fc:
         fn()
     return out, dt, fc.get_total_flops()
+
+
+def compile_parts(policy: Any) -> None:
+    """torch.compile the policy's dense parts in place. Not the whole forward: `encode_valid` gathers the valid crops
+    with a data-dependent `nonzero`, a graph break per call. In place (`nn.Module.compile`), so parameter names
+    stay the eager policy's; `dynamic=True`, so a new batch or sequence length does not recompile."""
+    for part in (policy.decoder, policy.prompt_encoder.lm, policy.object_encoder.vit):
+        part.compile(dynamic=True)
 
 
 def step_parts(policy: Any, batch: Any, ctx: Callable[[], Any]) -> tuple[dict[str, float], dict[str, int]]:
@@ -172,7 +181,7 @@ def run(args: argparse.Namespace) -> None:
             torch.manual_seed(0)
             policy = Policy(cfg.policy).to(device).train()
             if args.compile:
-                policy.compile_parts()
+                compile_parts(policy)
             params = [p for p in policy.parameters() if p.requires_grad]
             opt = torch.optim.AdamW(params, lr=cfg.optim.lr)
             resolved = "fp32" if isinstance(autocast_of(cfg, device), contextlib.nullcontext) else "bf16"
@@ -272,7 +281,7 @@ def main() -> None:
     ap.add_argument("--src", default=None, help="import midas from this src folder (time another commit)")
     ap.add_argument("--no-parts", dest="parts", action="store_false", help="time the loop only")
     ap.add_argument("--cache-gb", type=float, default=0.0, help="time with the sample cache filled (data.cache_gb)")
-    ap.add_argument("--compile", action="store_true", help="compile the policy's parts (the trainer's compile: true)")
+    ap.add_argument("--compile", action="store_true", help="torch.compile the policy's dense parts (a measurement)")
     args = ap.parse_args()
     if args.src:
         sys.path.insert(0, os.path.abspath(args.src))

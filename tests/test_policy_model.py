@@ -171,30 +171,3 @@ def test_object_tokens_carry_the_box_at_init(autocast):
 
     assert relative_change(6) > 0.05
     assert relative_change(6) > 20 * relative_change(0)
-
-
-@pytest.mark.slow
-def test_compiled_parts_give_the_eager_loss_and_gradients(samples):
-    """`compile: true` (Policy.compile_parts) is a speed switch: with dropout off the compiled forward and backward
-    agree with the eager ones to float tolerance, on two batches of different lengths (dynamic shapes), and the
-    parameter names, hence checkpoints, are unchanged. Slow: inductor compiles for ~1 min on 2 cores."""
-    eager = _policy(seed=2, dropout=0.0).train()
-    compiled = _policy(seed=2, dropout=0.0).train()
-    keys = list(compiled.state_dict())
-    compiled.compile_parts()
-    assert all(m._compiled_call_impl is not None for m in (compiled.decoder, compiled.object_encoder.vit))
-    assert list(compiled.state_dict()) == keys
-    for batch in (_batch(samples, eager.config), _batch(samples[1:3], eager.config)):
-        losses, grads = [], []
-        for policy in (eager, compiled):
-            policy.zero_grad(set_to_none=True)
-            loss = policy(batch).loss
-            loss.backward()
-            losses.append(loss.detach())
-            grads.append([p.grad for p in policy.parameters() if p.requires_grad])
-        torch.testing.assert_close(losses[1], losses[0], rtol=1e-4, atol=1e-5)
-        for g_compiled, g_eager in zip(grads[1], grads[0]):
-            if g_eager is None:
-                assert g_compiled is None
-            else:
-                torch.testing.assert_close(g_compiled, g_eager, rtol=1e-3, atol=1e-5)

@@ -148,19 +148,3 @@ def test_the_sample_cache_changes_no_loss_and_keeps_its_budget(data, tmp_path):
 def test_the_sample_cache_needs_the_loader_in_process(data, tmp_path):
     with pytest.raises(ConfigError, match="data.cache_gb=1 needs data.workers=0"):
         tiny_train_config(data, tmp_path / "run", data=dict(cache_gb=1.0, workers=2)).validate()
-
-
-@pytest.mark.slow
-def test_a_compiled_run_trains_validates_and_saves_eager_checkpoints(data, tmp_path):
-    """`compile: true` goes through both stages, validation (eval mode) and checkpointing, and what it saves
-    loads into an eager policy (compiling in place keeps the parameter names)."""
-    import dataclasses
-
-    cfg = dataclasses.replace(
-        tiny_train_config(data, tmp_path / "run", pretrain_steps=4, finetune_steps=4), compile=True
-    )
-    final = train(cfg)
-    assert TrainConfig.load(final / "train_config.json").compile is True
-    Policy.from_pretrained(final)
-    losses = [r["loss"] for r in _records(tmp_path / "run") if "loss" in r]
-    assert len(losses) == 8 and all(0 < x < 20 for x in losses), losses

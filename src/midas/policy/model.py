@@ -287,15 +287,6 @@ class Policy(nn.Module):
                 if getattr(module, "bias", None) is not None:
                     nn.init.zeros_(module.bias)
 
-    def compile_parts(self) -> None:
-        """Compile the dense parts in place with torch.compile (inductor): the decoder, the prompt LM and the crop
-        ViT. The forward as a whole is not compiled, because `encode_valid` gathers the valid crops with a
-        data-dependent `nonzero` (a graph break per call); the parts it feeds have only symbolic sizes (batch,
-        sequence length, crop count), hence `dynamic=True`, so new lengths do not recompile. In place
-        (`nn.Module.compile`), so parameter names and checkpoints stay those of the eager policy."""
-        for part in (self.decoder, self.prompt_encoder.lm, self.object_encoder.vit):
-            part.compile(dynamic=True)
-
     @property
     def n_action_tokens(self) -> int:
         """Action tokens per step in the sequence."""

@@ -153,10 +153,6 @@ class TrainConfig:
     precision: str = "auto"  # "auto": bf16 where bf16 matmuls are fast (GPU, AMX CPUs), else fp32 (precision.py)
     device: str = "auto"  # "auto" | "cpu" | "cuda"
     threads: int = 2  # torch intra-op threads on CPU
-    # torch.compile (inductor) of the policy's dense parts (Policy.compile_parts): fewer kernel launches and fused
-    # elementwise work, at a one-off compile of about a minute per stage. Off by default: a compiled step draws
-    # its dropout masks from inductor's generator, so it is not bit-identical to an eager one (docs/training.md).
-    compile: bool = False
     data: DataConfig = field(default_factory=DataConfig)
     policy: PolicyConfig = field(default_factory=lambda: dataclasses.replace(PRESETS["2M"]))
     optim: OptimConfig = field(default_factory=OptimConfig)

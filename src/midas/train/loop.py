@@ -504,8 +504,6 @@ class Trainer:
         the position the checkpoint recorded."""
         config, dist = self.config, self.dist
         policy = self._build_policy(stage, previous, index).to(dist.device)
-        if config.compile:
-            policy.compile_parts()
         params = [p for p in policy.parameters() if p.requires_grad]
         o = config.optim
         opt = torch.optim.AdamW(params, lr=o.lr, betas=o.betas, weight_decay=o.weight_decay)
