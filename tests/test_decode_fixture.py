@@ -4,7 +4,8 @@ the KV cache or the bin loop that alters a single decision shows up here, not on
 The fixture was recorded with the decoding code as it stood before decoding moved onto the model, and
 re-recorded when the scenes took the original's camera scale and lighting (issue 21; the old fixture still
 passes at 81836f1, so the decoding code itself did not change) and when objects took the original's sizes and
-collision (issue 19, SCENE_VERSION 4; the previous fixture passes at ff9b7c6). `python tests/test_decode_fixture.py --write`
+collision (issue 19, SCENE_VERSION 4; the previous fixture passes at ff9b7c6), and when the release was retrained on
+those scenes (issue 14; the previous weights and fixture are at 33e8804). `python tests/test_decode_fixture.py --write`
 rewrites it; do that only on purpose. Episodes run single-env and, the
 evaluator's way, batched in lockstep (a finished env passes None); both must give the recorded bins."""
 

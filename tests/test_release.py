@@ -118,14 +118,14 @@ def test_results_of_another_checkpoint_are_refused(layout: Path, capsys: pytest.
 
 
 COMMITTED = Path(__file__).resolve().parents[1] / "checkpoints" / "midas-2M-full"
-# T1 visual_manipulation, L1, seed EVAL_SEED_BASE, first step; re-recorded when issue 21 gave the scenes the
-# original's camera scale and lighting (d6bdee7: the place moved one bin, 0.49 -> 0.51), and again when issue 19
-# drew objects at the original's sizes (SCENE_VERSION 3: the pick moved to (0.66, 0.10), the place back to 0.49)
+# T1 visual_manipulation, L1, seed EVAL_SEED_BASE, first step. Re-recorded whenever the scenes or the release change
+# on purpose: issue 21's camera and lighting (d6bdee7), issue 19's object sizes (SCENE_VERSION 3), and the release
+# trained on SCENE_VERSION 4 (issue 14; the weights before it are at 33e8804).
 RELEASED_ACTION = {
-    "pose0_position": [0.66, 0.1],
+    "pose0_position": [0.64, 0.1],
     "pose0_rotation": [0.0, 0.0, 0.0, 1.0],
-    "pose1_position": [0.49, -0.18],
-    "pose1_rotation": [0.0, 0.0, -0.08, 0.96],
+    "pose1_position": [0.49, -0.19],
+    "pose1_rotation": [0.0, 0.0, 0.96, 0.08],
 }
 
 
