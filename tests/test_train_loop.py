@@ -148,3 +148,19 @@ def test_the_sample_cache_changes_no_loss_and_keeps_its_budget(data, tmp_path):
 def test_the_sample_cache_needs_the_loader_in_process(data, tmp_path):
     with pytest.raises(ConfigError, match="data.cache_gb=1 needs data.workers=0"):
         tiny_train_config(data, tmp_path / "run", data=dict(cache_gb=1.0, workers=2)).validate()
+
+
+def test_the_cli_fine_tunes_from_scratch_only_when_asked(data, tmp_path, capsys):
+    """`midas train` with pretraining disabled is the w/o Pretrain recipe (fine-tuning from scratch); `midas finetune`
+    without --init is refused in one line, so a forgotten checkpoint never trains from scratch by accident."""
+    from midas.cli import main
+
+    path = tmp_path / "cfg.json"
+    tiny_train_config(data, tmp_path / "run", finetune_steps=2).save(path)
+    assert main(["finetune", "--config", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("midas finetune: error: --init CKPT") and len(err.splitlines()) == 1
+    assert not (tmp_path / "run").exists()
+    assert main(["train", "--config", str(path), "--override", "pretrain.enabled=false"]) == 0
+    assert (tmp_path / "run" / "finetune" / "final" / "model.safetensors").is_file()
+    assert not (tmp_path / "run" / "pretrain").exists()

@@ -34,7 +34,10 @@ def _config(args: argparse.Namespace, extra: list[str]) -> TrainConfig:
     return TrainConfig.from_dict(apply_overrides(TrainConfig().to_dict(), overrides))  # --print-config alone
 
 
-def _run(args: argparse.Namespace, extra: list[str]) -> int:
+def _run(args: argparse.Namespace, extra: list[str], needs_init: bool = False) -> int:
+    """`needs_init`: `midas finetune`, which continues a pretrained policy, refuses to start without one, so a
+    forgotten --init cannot quietly train from scratch. `midas train` with pretraining disabled is the explicit way
+    to do that (the w/o Pretrain rows)."""
     import json
 
     import yaml
@@ -47,9 +50,11 @@ def _run(args: argparse.Namespace, extra: list[str]) -> int:
         return 0
     if not args.config:
         return fail(args, "--config FILE is required (`--print-config` shows the fields and their defaults)")
-    if config.finetune.enabled and not config.pretrain.enabled and config.finetune.init is None:
+    if needs_init and config.finetune.init is None:
         return fail(
-            args, "--init CKPT (or finetune.init in the config) is required; use `midas train` to pretrain first"
+            args,
+            "--init CKPT (or finetune.init in the config) is required; `midas train` pretrains first, and "
+            "`midas train --override pretrain.enabled=false` fine-tunes from scratch",
         )
     print(f"final checkpoint: {train(config, resume=args.resume)}")
     return 0
@@ -90,6 +95,8 @@ def add_train_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--init", default=None, help="checkpoint directory to start from (the config's finetune.init)")
     p.set_defaults(
         func=lambda a: _run(
-            a, ["pretrain.enabled=false", "finetune.enabled=true", *([f"finetune.init={a.init}"] if a.init else [])]
+            a,
+            ["pretrain.enabled=false", "finetune.enabled=true", *([f"finetune.init={a.init}"] if a.init else [])],
+            needs_init=True,
         )
     )
