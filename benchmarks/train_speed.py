@@ -15,9 +15,10 @@ collate, forward / backward / grad clip / AdamW. Printed per preset and precisio
 
     python benchmarks/train_speed.py [--presets 2M 20M] [--precisions auto fp32] [--steps 30] [--batch 16]
                                      [--objective finetune|pretrain] [--data DIR] [--src OTHER_CHECKOUT/src]
-                                     [--cache-gb GB] [--compile]
+                                     [--cache-gb GB] [--compile] [--tasks T ...]
 
-`--src` imports midas from another checkout (e.g. `git worktree add ../base bc7aa22`), so one session can time
+`--tasks` times a subset of the data's tasks (each task's batches cost differently: its prompt and trajectory
+lengths). `--src` imports midas from another checkout (e.g. `git worktree add ../base bc7aa22`), so one session can time
 two commits alternately with this same script (`--no-parts` times the loop only). `--cache-gb` fills the
 sample cache (`data.cache_gb`) before the timed loop, so it times an epoch after the first. `--compile` times
 the policy with its dense parts (decoder, prompt LM, crop ViT) compiled in place by torch.compile (inductor, dynamic
@@ -150,7 +151,9 @@ def run(args: argparse.Namespace) -> None:
     torch.set_num_threads(args.threads)
     data = args.data or default_data(args.episodes)
     cache = int(args.cache_gb * 2**30)
-    base = TrajectoryDataset(data, split="train", val_fraction=0.02, **({"cache_bytes": cache} if cache else {}))
+    base = TrajectoryDataset(
+        data, split="train", val_fraction=0.02, tasks=args.tasks, **({"cache_bytes": cache} if cache else {})
+    )
     if cache:  # the steady state of every epoch after the first: the timed batches find their samples cached
         t0 = time.perf_counter()
         for i in range(len(base)):
@@ -277,6 +280,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--objective", default="finetune", choices=["finetune", "pretrain"])
     ap.add_argument("--data", default=None, help="dataset folder (default: a generated 13-task mix)")
+    ap.add_argument("--tasks", nargs="+", default=None, help="time these tasks only (default: every task of the data)")
     ap.add_argument("--episodes", type=int, default=100, help="episodes per task of the default dataset")
     ap.add_argument("--src", default=None, help="import midas from this src folder (time another commit)")
     ap.add_argument("--no-parts", dest="parts", action="store_false", help="time the loop only")

@@ -15,15 +15,13 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from midas.bench.tasks import TASKS
-
-# One task with motion in the prompt (follow_order: a video of stacking), the rest simple and fast.
-PREFERRED_TASKS = ("visual_manipulation", "rotate", "follow_order")
-FALLBACK_TASKS = ("visual_manipulation", "rotate", "rearrange")
+# The two cheapest tasks to train, so that the whole demo fits 15 minutes on 2 cores (10.6 min, docs/results.md). A
+# follow_order batch costs about twice a visual_manipulation or rotate one (docs/training.md); with it as a third task,
+# 150 + 2250 steps took 16 of the demo's 20.2 minutes (T1 96, T3 94, follow_order 28). Fewer steps do not do: the
+# policy learns between 1350 and 2400, and a 3.3x higher learning rate learned less, not faster. Every task,
+# follow_order among them, is in the released checkpoint's table beside the demo's own policy.
+TASKS_TRAINED = ("visual_manipulation", "rotate")
 EPISODES_PER_TASK = 1000
-# Steps are most of the demo: 150 + 2250 took 16 of its 20.2 minutes on SCENE_VERSION 4 (quiet 2-core AVX2 CPU,
-# 2026-12-17; T1 96, T3 94, follow_order 28). 100 + 1250 fit 12.5 minutes but the policy had not learned yet
-# (T1 16, T3 4, follow_order 0), so the steps stay and the 15-minute budget waits on training speed (issue 15).
 PRETRAIN_STEPS = 150
 FINETUNE_STEPS = 2250
 EVAL_EPISODES = 50
@@ -37,8 +35,7 @@ RELEASED_EPISODES = 10
 
 
 def demo_tasks() -> list[str]:
-    tasks = PREFERRED_TASKS if all(t in TASKS for t in PREFERRED_TASKS) else FALLBACK_TASKS
-    return list(tasks)
+    return list(TASKS_TRAINED)
 
 
 def _heading(k: int, n: int, text: str) -> None:
