@@ -32,6 +32,7 @@ from midas.experiment import (
     reports,
     run_experiment,
     scale_of,
+    table1_report,
     train_config,
 )
 from midas.train.loop import plan_stages
@@ -260,6 +261,20 @@ def _full_results(partition: str, wins: int) -> dict:
     cells, items = plan(partition, None, 2, EVAL_SEED_BASE, 0)
     rows = [episode_record(it, "success" if it.index < wins else "step limit", "") for it in items]
     return build_results(cells, rows, {"policy": "x"}, {})
+
+
+def test_a_scale_evaluated_on_one_level_reports_that_level_only_and_says_so(tmp_path: Path) -> None:
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "scale.yaml").write_text(yaml.safe_dump({"data": {"tasks": ["rotate"]}, "train": {}}))
+    sweep = {"store": "x", "data": {}, "eval": {"partition": "L1", "episodes_per_task": 2}}
+    (tmp_path / "sweep.yaml").write_text(yaml.safe_dump(sweep))
+    (tmp_path / "configs" / "sweep_a.yaml").write_text(yaml.safe_dump({"scale": "sweep", "paper_row": None}))
+    (tmp_path / "results" / "sweep_a").mkdir(parents=True)
+    (tmp_path / "results" / "sweep_a" / "results.json").write_text(json.dumps(_full_results("L1", 1)))
+    text = table1_report("sweep", tmp_path).read_text()
+    assert "evaluated on L1, on the tasks it trained on, 2 episodes per task-level" in text
+    assert "## L1 (placement_generalization)" in text and "| sweep_a | 50 [9, 91] |" in text
+    assert "## L2" not in text and "## L4" not in text  # no empty tables for levels it was not evaluated on
 
 
 def test_the_full_scale_report_is_the_papers_table_1_layout(tmp_path: Path) -> None:

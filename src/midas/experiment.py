@@ -416,9 +416,15 @@ def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
     scale = _load(root / f"{scale_name}.yaml")
     long = {v: k for k, v in LONG_NAMES.items()}
     names = ", ".join(f"T{n} {t}" for t, n in sorted(TASK_NUMBERS.items(), key=lambda kv: kv[1]))
+    e = scale["eval"]
+    where = (
+        "every task of every level"
+        if e.get("partition", "all") == "all"
+        else f"{e['partition']}, on the tasks it trained on"
+    )
     intro = (
         f"Scale: `{root / scale_name}.yaml` plus each row's `{root}/configs/NAME.yaml`: one policy per row, "
-        f"evaluated on every task of every level, {scale['eval']['episodes_per_task']} episodes per task-level. "
+        f"evaluated on {where}, {e['episodes_per_task']} episodes per task-level. "
         "Success % with 95% Wilson intervals; mean = mean over the level's tasks. The `paper (reference)` line "
         "under a row is the paper's figure for the same method (original VIMA-Bench, 650K demonstrations, "
         f"92M policy; per task for {PER_TASK_PAPER_ROW} only, the level mean for the others), not a result "
@@ -433,7 +439,9 @@ def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
         "",
     ]
     for level in LEVELS:
-        lines += [f"## {level} ({long.get(level, level)})", "", *markdown_table(level_table(level, entries)), ""]
+        table = level_table(level, entries)
+        if len(table) > 1:  # a scale evaluated on fewer levels (the sweep: L1) shows only those
+            lines += [f"## {level} ({long.get(level, level)})", "", *markdown_table(table), ""]
     out = root / f"report_{scale_name}.md"
     out.write_text("\n".join(lines))
     print(out.read_text())
