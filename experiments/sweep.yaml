@@ -4,8 +4,10 @@
 # demonstrations (2000 vs 5000 per task, the rows' data.max_trajectories keeps a seed-major prefix, so every task
 # keeps its share) or more steps (2000 vs 4000, pretraining a quarter of them). Per task the short rows train 375
 # fine-tuning steps and the long ones 750, around the ~577 each task got in the full-suite row (7500 / 13).
-# Everything else is the full-suite recipe (experiments/full.yaml). One seed per point: at 400 episodes per row a
-# difference of ~10 points is beyond noise.
+# sweep_2k_2k_9M asks the same of size: their failures are grounding the prompt's objects among several similar ones
+# (benchmarks/pick_roles.py), which the 2M preset's small crop encoder may limit. Everything else is the full-suite
+# recipe (experiments/full.yaml). One seed per point: at 400 episodes per row a difference of ~10 points is beyond
+# noise.
 store: ~/.cache/midas/experiments
 data:
   partition: train
