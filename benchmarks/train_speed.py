@@ -17,9 +17,9 @@ collate, forward / backward / grad clip / AdamW. Printed per preset and precisio
                                      [--objective finetune|pretrain] [--data DIR] [--src OTHER_CHECKOUT/src]
                                      [--cache-gb GB] [--compile] [--tasks T ...]
 
-`--tasks` times a subset of the data's tasks (each task's batches cost differently: its prompt and trajectory
-lengths). `--src` imports midas from another checkout (e.g. `git worktree add ../base bc7aa22`), so one session can time
-two commits alternately with this same script (`--no-parts` times the loop only). `--cache-gb` fills the
+`--tasks` times a subset of the data's tasks (a task's batches cost what its prompt and trajectory lengths make
+them). `--src` imports midas from another checkout (e.g. `git worktree add ../base bc7aa22`), so one session can
+time two commits alternately with this same script (`--no-parts` times the loop only). `--cache-gb` fills the
 sample cache (`data.cache_gb`) before the timed loop, so it times an epoch after the first. `--compile` times
 the policy with its dense parts (decoder, prompt LM, crop ViT) compiled in place by torch.compile (inductor, dynamic
 shapes); its one-off compile falls in the `--warmup` untimed steps, whose time is printed apart. It is a measurement,

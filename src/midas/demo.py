@@ -34,10 +34,6 @@ RELEASED_PAPER_ROW = "MIDAS w/ Pretrain"
 RELEASED_EPISODES = 10
 
 
-def demo_tasks() -> list[str]:
-    return list(TASKS_TRAINED)
-
-
 def _heading(k: int, n: int, text: str) -> None:
     print(f"\n=== [{k}/{n}] {text} ===", flush=True)
 
@@ -238,7 +234,7 @@ task (95% Wilson intervals). Total {minutes:.1f} min.</p>
 def run_demo(out: Path) -> int:
     t0 = time.time()
     out.mkdir(parents=True, exist_ok=True)
-    tasks = demo_tasks()
+    tasks = list(TASKS_TRAINED)
     print(f"midas demo: tasks {', '.join(tasks)}; output in {out.resolve()}")
     _heading(1, 5, "generate oracle demonstrations")
     data = stage_data(out, tasks)
