@@ -5,7 +5,7 @@ Why: the memory tasks are where the full-suite policy fails (docs/results.md), b
 whether the policy forgot something or never got the first step right. This script runs a checkpoint on the
 evaluation seeds and, after every step, names the role ("dragged", "neighbor", "distractor", ...) of the movable
 object that moved most (over 1 cm; "nothing" when none did), and how the step ended the episode (success,
-failure, step limit, or it went on).
+task failure, step limit, ...; "-" when it went on).
 
     python benchmarks/pick_roles.py --checkpoint checkpoints/midas-2M-full --tasks T16,T17 --level L1 --episodes 60
 """
@@ -19,11 +19,17 @@ import time
 import numpy as np
 
 from midas.bench import make_env
+from midas.bench.runner import NO_ACTION, Rollout
 from midas.bench.tasks import resolve_task
 from midas.evaluate.runner import EVAL_SEED_BASE
 from midas.policy.inference import load_policy
 
 MOVED_M = 0.01
+
+
+def movable_xy(world) -> dict[int, np.ndarray]:
+    """body -> xy of every movable object now: what `moved_role` compares a step's end against."""
+    return {body: world.xy(body).copy() for body, obj in world.objects.items() if not obj.fixed}
 
 
 def moved_role(world, before: dict[int, np.ndarray]) -> str:
@@ -34,22 +40,23 @@ def moved_role(world, before: dict[int, np.ndarray]) -> str:
 
 
 def run(checkpoint: str, task: str, level: str, episodes: int) -> dict[int, collections.Counter]:
-    """{step: Counter((moved role, how the step ended))} over the first `episodes` evaluation seeds."""
+    """{step: Counter((moved role, how the step ended the episode or "-"))} over the first `episodes` evaluation
+    seeds; episodes end by the benchmark's one rollout rule (`Rollout.step`)."""
     runner = load_policy(checkpoint)
     env = make_env(task, level)
     steps: dict[int, collections.Counter] = collections.defaultdict(collections.Counter)
     for i in range(episodes):
         obs, _ = env.reset(seed=EVAL_SEED_BASE + i)
         runner.reset(env.prompt, env.prompt_assets, env.meta_info)
-        world = env.unwrapped.scene.world
-        done, k = False, 0
-        while not done:
-            k += 1
-            before = {b: world.xy(b).copy() for b, o in world.objects.items() if not o.fixed}
-            obs, _, terminated, truncated, info = env.step(runner.act(obs))
-            done = terminated or truncated
-            end = "success" if info["success"] else "failure" if info["failure"] else "step limit" if done else "-"
-            steps[k][(moved_role(world, before), end)] += 1
+        world, rollout, ended = env.unwrapped.scene.world, Rollout(env, int(env.step_limit)), None
+        while ended is None:
+            before = movable_xy(world)
+            action = runner.act(obs)
+            if action is None:
+                steps[rollout.steps + 1][("nothing", NO_ACTION[0])] += 1
+                break
+            obs, ended = rollout.step(action)
+            steps[rollout.steps][(moved_role(world, before), ended[0] if ended else "-")] += 1
     env.close()
     return steps
 

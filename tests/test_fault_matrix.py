@@ -4,27 +4,15 @@ only measures time (fast), and the matrix itself passes at 2 kills per job kind 
 from __future__ import annotations
 
 import copy
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
+from test_benchmark_helpers import load_benchmark
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _load():
-    spec = importlib.util.spec_from_file_location("fault_matrix", ROOT / "benchmarks" / "fault_matrix.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["fault_matrix"] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-fm = _load()
+fm = load_benchmark("fault_matrix")
 
 
 def _dataset(folder: Path, shards: list[list[tuple[str, int, np.ndarray]]], counts: dict[str, int]) -> Path:
