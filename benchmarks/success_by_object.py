@@ -15,6 +15,7 @@ import collections
 import time
 
 from midas.bench import make_env
+from midas.bench.runner import Rollout
 from midas.bench.tasks import resolve_task
 from midas.evaluate.runner import EVAL_SEED_BASE
 from midas.policy.inference import load_policy
@@ -34,7 +35,8 @@ def dragged_shapes(prompt_assets: dict) -> str:
 
 
 def run(checkpoint: str, task: str, level: str, episodes: int) -> dict[str, list[int]]:
-    """{shape: [successes, episodes]} over the first `episodes` evaluation seeds (the protocol's seeds)."""
+    """{shape: [successes, episodes]} over the first `episodes` evaluation seeds (the protocol's seeds); episodes
+    end by the benchmark's one rollout rule (`Rollout.step`), as in the evaluator."""
     runner = load_policy(checkpoint)
     env = make_env(task, level)
     stats: dict[str, list[int]] = collections.defaultdict(lambda: [0, 0])
@@ -42,11 +44,13 @@ def run(checkpoint: str, task: str, level: str, episodes: int) -> dict[str, list
         obs, _ = env.reset(seed=EVAL_SEED_BASE + i)
         shape = dragged_shapes(env.prompt_assets)
         runner.reset(env.prompt, env.prompt_assets, env.meta_info)
-        done, info = False, {}
-        while not done:
-            obs, _, terminated, truncated, info = env.step(runner.act(obs))
-            done = terminated or truncated
-        stats[shape][0] += bool(info.get("success", False))
+        rollout, ended = Rollout(env, int(env.step_limit)), None
+        while ended is None:
+            action = runner.act(obs)
+            if action is None:
+                break
+            obs, ended = rollout.step(action)
+        stats[shape][0] += ended is not None and ended[0] == "success"
         stats[shape][1] += 1
     env.close()
     return stats
