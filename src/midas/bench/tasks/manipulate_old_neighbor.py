@@ -9,10 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from midas.bench.assets import shapes as S
-from midas.bench.assets import textures as X
 from midas.bench.tasks.base import ObjectDraw, SamplingError, Scene, in_workspace
-from midas.bench.tasks.visual_manipulation import PutIntoTask
+from midas.bench.tasks.visual_manipulation import PUT_INTO_SETS, PutIntoTask
 
 ROWS_X = (0.375, 0.5, 0.625)
 COLS_Y = (-0.25, 0.0)
@@ -26,12 +24,7 @@ N_OBJECTS = 5
 class ManipulateOldNeighbor(PutIntoTask):
     name = "manipulate_old_neighbor"
     oracle_max_steps = 4
-    default_sets = {
-        "dragged_shapes": S.DEFAULT_DRAGGED,
-        "base_shapes": S.DEFAULT_BASE,
-        "dragged_textures": X.DEFAULT_DRAGGED,
-        "base_textures": X.DEFAULT_BASE,
-    }
+    default_sets = PUT_INTO_SETS
 
     def reset(self, scene: Scene) -> None:
         cells = [(r, c) for r in range(len(ROWS_X)) for c in range(len(COLS_Y))]

@@ -7,10 +7,8 @@ shape with neither object, so the binding is never ambiguous."""
 
 from __future__ import annotations
 
-from midas.bench.assets import shapes as S
-from midas.bench.assets import textures as X
 from midas.bench.tasks.base import ObjectDraw, SamplingError, Scene
-from midas.bench.tasks.visual_manipulation import PutIntoTask
+from midas.bench.tasks.visual_manipulation import PUT_INTO_SETS, PutIntoTask
 
 NOUNS = ("dax", "blicket", "wug", "zup")
 
@@ -27,12 +25,7 @@ def definitions(scene: Scene, dragged_key: str) -> tuple[str, str, str]:
 class NovelNoun(PutIntoTask):
     name = "novel_noun"
     oracle_max_steps = 3
-    default_sets = {
-        "dragged_shapes": S.DEFAULT_DRAGGED,
-        "base_shapes": S.DEFAULT_BASE,
-        "dragged_textures": X.DEFAULT_DRAGGED,
-        "base_textures": X.DEFAULT_BASE,
-    }
+    default_sets = PUT_INTO_SETS
 
     def reset(self, scene: Scene) -> None:
         dragged_shapes, base_shapes = self.shapes("dragged_shapes"), self.shapes("base_shapes")

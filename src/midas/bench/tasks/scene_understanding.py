@@ -8,21 +8,14 @@ word is needed."""
 
 from __future__ import annotations
 
-from midas.bench.assets import shapes as S
-from midas.bench.assets import textures as X
 from midas.bench.tasks.base import ObjectDraw, Scene
-from midas.bench.tasks.visual_manipulation import PutIntoTask
+from midas.bench.tasks.visual_manipulation import PUT_INTO_SETS, PutIntoTask
 
 
 class SceneUnderstanding(PutIntoTask):
     name = "scene_understanding"
     oracle_max_steps = 3
-    default_sets = {
-        "dragged_shapes": S.DEFAULT_DRAGGED,
-        "base_shapes": S.DEFAULT_BASE,
-        "dragged_textures": X.DEFAULT_DRAGGED,
-        "base_textures": X.DEFAULT_BASE,
-    }
+    default_sets = PUT_INTO_SETS
 
     def reset(self, scene: Scene) -> None:
         dragged_shapes, base_shapes = self.shapes("dragged_shapes"), self.shapes("base_shapes")

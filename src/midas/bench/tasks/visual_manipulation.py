@@ -17,6 +17,14 @@ from midas.bench.tasks.base import (
     symmetric_delta,
 )
 
+# The training object sets of the "put X into Y" tasks; the tasks that draw from them name this one definition.
+PUT_INTO_SETS = {
+    "dragged_shapes": S.DEFAULT_DRAGGED,
+    "base_shapes": S.DEFAULT_BASE,
+    "dragged_textures": X.DEFAULT_DRAGGED,
+    "base_textures": X.DEFAULT_BASE,
+}
+
 
 class PutIntoTask(Task):
     """Shared machinery of the "put X into Y" family: one fixed base, dragged objects, distractors.
@@ -52,12 +60,7 @@ class VisualManipulation(PutIntoTask):
     name = "visual_manipulation"
     aliases = ("simple_manipulation",)
     oracle_max_steps = 3
-    default_sets = {
-        "dragged_shapes": S.DEFAULT_DRAGGED,
-        "base_shapes": S.DEFAULT_BASE,
-        "dragged_textures": X.DEFAULT_DRAGGED,
-        "base_textures": X.DEFAULT_BASE,
-    }
+    default_sets = PUT_INTO_SETS
 
     def reset(self, scene: Scene) -> None:
         dragged_shapes, base_shapes = self.shapes("dragged_shapes"), self.shapes("base_shapes")
