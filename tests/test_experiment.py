@@ -187,6 +187,32 @@ def test_the_full_rows_are_the_papers_three_on_the_same_data_and_fine_tuning() -
     assert configs["full_vima"].policy.variant == "vima"
 
 
+def test_the_long_row_doubles_the_full_suite_steps_on_an_extension_of_its_data() -> None:
+    """experiments/long.yaml is the full suite with twice the steps and 3000 demonstrations per task. Its data is the
+    full suite's extended: generation units are fixed seed ranges per chunk, so the 2000-per-task folder's units are
+    exactly the first ones of the 3000-per-task plan, which is why a hard-linked copy of it is a valid start."""
+    from midas.data.generate import plan_units
+
+    full_scale, full = load_experiment("full_midas_pretrain", REPO_EXPERIMENTS)
+    long_scale, long = load_experiment("long_midas_pretrain", REPO_EXPERIMENTS)
+    steps = {
+        n: {s.name: s.steps for s in plan_stages(train_config(n, REPO_EXPERIMENTS))}
+        for n in ("full_midas_pretrain", "long_midas_pretrain")
+    }
+    assert steps["long_midas_pretrain"] == {k: 2 * v for k, v in steps["full_midas_pretrain"].items()}
+    full_data, long_data = data_section(full_scale, full), data_section(long_scale, long)
+    assert (full_data["episodes_per_task"], long_data["episodes_per_task"]) == (2000, 3000)
+    assert {**full_data, "episodes_per_task": 0} == {**long_data, "episodes_per_task": 0}
+    assert long_scale["eval"] == full_scale["eval"]
+    short = plan_units(full_data["tasks"], 2000, 0, {})
+    extended = plan_units(full_data["tasks"], 3000, 0, {})
+    per_task = {
+        t: [(u.chunk, u.seed_start, u.seed_stop, u.target) for u in extended if u.task == t] for t in full_data["tasks"]
+    }
+    for t in full_data["tasks"]:
+        assert [(u.chunk, u.seed_start, u.seed_stop, u.target) for u in short if u.task == t] == per_task[t][:20]
+
+
 def test_the_store_env_var_moves_full_rows_only(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     monkeypatch.setenv(STORE_ENV, str(tmp_path))
     full = train_config("full_midas_pretrain", REPO_EXPERIMENTS)
@@ -355,3 +381,22 @@ def test_list_marks_rows_and_run_prints_its_plan_with_an_estimate(tmp_path: Path
     )
     assert row_status("twice", root) == "done"
     assert "estimate  ~8 min from scratch (median of 1 timed rows" in plan_text("row", root)  # 16 min x 4 / 8 steps
+
+
+def test_plan_says_what_a_run_would_do_and_runs_nothing(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    from midas.cli import main
+
+    monkeypatch.chdir(REPO_EXPERIMENTS.parent)
+    monkeypatch.setenv(STORE_ENV, str(tmp_path))
+    assert main(["experiment", "plan", "long_midas_pretrain", "full_vima"]) == 0
+    out = capsys.readouterr().out
+    long, vima = out.split("plan for full_vima")
+    assert "39000 oracle episodes (3000 x 13 tasks, partition train); 0 already in" in long
+    assert "pretrain  5000 steps" in long and "finetune  15000 steps" in long
+    assert "pretrain" not in vima and "evaluate  4200 episodes" in vima
+    assert list(tmp_path.iterdir()) == []
+    assert main(["experiment", "plan", "long_midas_pretrain", "long_midas_pretrian"]) == 2
+    captured = capsys.readouterr()
+    assert "plan for" not in captured.out and "unknown experiment 'long_midas_pretrian'" in captured.err

@@ -226,6 +226,13 @@ def estimate_minutes(name: str, root: Path = ROOT) -> tuple[float, int] | None:
     return scaled[len(scaled) // 2], len(scaled)
 
 
+def plan_texts(names: list[str], root: Path = ROOT) -> list[str]:
+    """`experiment plan`: each row's plan, every name checked first (as a queue is), so a typo costs no output."""
+    for name in names:
+        load_experiment(name, root)
+    return [plan_text(name, root) for name in names]
+
+
 def plan_text(name: str, root: Path = ROOT) -> str:
     """What `experiment run NAME` will do, printed before it starts: data, every training stage with its steps
     and whether it is already finished, the evaluation episodes, and an estimate from measured rows."""
@@ -678,6 +685,9 @@ def add_experiment_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument("names", nargs="+", metavar="name", help="experiments to run, in this order")
     add_executor(r, default=None)  # None: the scale's `executor:` key, else local
     r.set_defaults(func=lambda a: (run_experiments(a.names, executor=a.executor, ray_address=a.ray_address), 0)[1])
+    pl = add_verb(esub, "plan", "what `run` would do for each experiment, and what is already on disk; runs nothing")
+    pl.add_argument("names", nargs="+", metavar="name", help="experiments to plan")
+    pl.set_defaults(func=lambda a: (print("\n".join(plan_texts(a.names))), 0)[1])
     ls = add_verb(esub, "list", "the available experiments, each marked done / partial / not run")
     ls.set_defaults(func=lambda a: (print("\n".join(_list_line(n) for n in experiment_names())), 0)[1])
     rep = add_verb(esub, "report", "all finished experiments side by side (report.md, report_<scale>.md)")
