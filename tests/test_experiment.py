@@ -298,9 +298,10 @@ def test_the_stage_clock_charges_the_current_stage_and_saves_while_running(tmp_p
     assert json.loads((tmp_path / WALL_TIMES).read_text())["seconds"] == seconds
 
 
-def _full_results(partition: str, wins: int) -> dict:
-    """A results document from the real builder: every task of the partition, 2 episodes, `wins` of them won."""
-    cells, items = plan(partition, None, 2, EVAL_SEED_BASE, 0)
+def _full_results(partition: str, wins: int, tasks: list[str] | None = None) -> dict:
+    """A results document from the real builder: every task of the partition (or `tasks`), 2 episodes, `wins` of
+    them won."""
+    cells, items = plan(partition, tasks, 2, EVAL_SEED_BASE, 0)
     rows = [episode_record(it, "success" if it.index < wins else "step limit", "") for it in items]
     return build_results(cells, rows, {"policy": "x"}, {})
 
@@ -317,6 +318,20 @@ def test_a_scale_evaluated_on_one_level_reports_that_level_only_and_says_so(tmp_
     assert "evaluated on L1, on the tasks it trained on, 2 episodes per task-level" in text
     assert "## L1 (placement_generalization)" in text and "| sweep_a | 50 [9, 91] |" in text
     assert "## L2" not in text and "## L4" not in text  # no empty tables for levels it was not evaluated on
+
+
+def test_a_scale_trained_on_a_few_tasks_reports_only_the_measured_task_columns(tmp_path: Path) -> None:
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "scale.yaml").write_text(yaml.safe_dump({"data": {"tasks": ["rotate"]}, "train": {}}))
+    sweep = {"store": "x", "data": {}, "eval": {"partition": "L1", "episodes_per_task": 2}}
+    (tmp_path / "sweep.yaml").write_text(yaml.safe_dump(sweep))
+    for name, tasks in {"sweep_a": ["rearrange_then_restore", "twist"], "sweep_b": ["twist"]}.items():
+        (tmp_path / "configs" / f"{name}.yaml").write_text(yaml.safe_dump({"scale": "sweep", "paper_row": None}))
+        (tmp_path / "results" / name).mkdir(parents=True)
+        (tmp_path / "results" / name / "results.json").write_text(json.dumps(_full_results("L1", 2, tasks)))
+    text = table1_report("sweep", tmp_path).read_text()
+    assert "| policy | T5 | T9 | mean |" in text  # T1-T4, T6, T7, T11-T17: measured by no row
+    assert "| sweep_b | - | 100 [34, 100] | 100.0 (1/13 tasks) |" in text  # a task one row lacks stays as "-"
 
 
 def test_the_full_scale_report_is_the_papers_table_1_layout(tmp_path: Path) -> None:
