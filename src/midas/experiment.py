@@ -446,21 +446,13 @@ def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
         "",
     ]
     for level in LEVELS:
-        table = _measured_columns(level_table(level, entries))
+        table = level_table(level, entries)
         if len(table) > 1:  # a scale evaluated on fewer levels (the sweep: L1) shows only those
             lines += [f"## {level} ({long.get(level, level)})", "", *markdown_table(table), ""]
     out = root / f"report_{scale_name}.md"
     out.write_text("\n".join(lines))
     print(out.read_text())
     return out
-
-
-def _measured_columns(table: list[list[str]]) -> list[list[str]]:
-    """The table without the task columns no row of the scale measured (a scale trained on a few tasks, like the
-    sweep's four, would otherwise show nine columns of "-"); a task one row lacks and another has stays, as "-"."""
-    rows = [r for r in table[1:] if not r[0].startswith("paper (reference)")]
-    keep = [j for j in range(len(table[0])) if j in (0, len(table[0]) - 1) or any(r[j] != "-" for r in rows)]
-    return [[r[j] for j in keep] for r in table]
 
 
 def reports(root: Path = ROOT) -> list[Path]:

@@ -187,21 +187,21 @@ def level_table(level: str, entries: Sequence[tuple[str, dict, str | None]]) -> 
     """One level of the paper's Table 1, widened to every task: a header row ("policy", "T1", ..., "mean"), then per
     (label, results, paper row name) entry with any cell in this level its row, followed by the paper's line for
     that method as a labelled reference (per task for the w/ Pretrain row, the level mean alone for the others).
-    Columns are the benchmark's task list for the level, so a task a run lacks shows as "-" rather than vanishing;
-    a mean over fewer tasks than the level has says how many."""
+    Columns are the level's tasks that any entry measured, so a task one run lacks and another has shows as "-"
+    rather than vanishing, and a scale trained on a few tasks (the sweep's four) gets no columns of "-" only; a mean
+    over fewer tasks than the level has says how many."""
     from midas.bench.partitions import LEVEL_TASKS
-    from midas.bench.tasks import TASK_NUMBERS
 
-    numbers = sorted(TASK_NUMBERS[t] for t in LEVEL_TASKS[level])
+    measured = [{c["task_number"]: c for c in results["tasks"] if c["group"] == level} for _, results, _ in entries]
+    numbers = sorted(set().union(*measured))
     table = [["policy", *(f"T{n}" for n in numbers), "mean"]]
-    for label, results, paper_row in entries:
-        cells = {c["task_number"]: c for c in results["tasks"] if c["group"] == level}
+    for (label, results, paper_row), cells in zip(entries, measured):
         if not cells:
             continue
         summary = next(g for g in results["groups"] if g["group"] == level)
         mean = _fmt(summary["mean_success_pct"])
-        if summary["tasks_evaluated"] < len(numbers):
-            mean += f" ({summary['tasks_evaluated']}/{len(numbers)} tasks)"
+        if summary["tasks_evaluated"] < len(LEVEL_TASKS[level]):
+            mean += f" ({summary['tasks_evaluated']}/{len(LEVEL_TASKS[level])} tasks)"
         table.append([label, *(_cell_text(cells[n], 0) if n in cells else "-" for n in numbers), mean])
         if paper_row is not None:
             rates = PAPER_TASK_RATES.get(level, {}) if paper_row == PER_TASK_PAPER_ROW else {}
