@@ -1,6 +1,6 @@
 """Per-task, per-action-dimension accuracy of a checkpoint on a dataset split (teacher-forced).
 
-    python benchmarks/action_accuracy.py CHECKPOINT DATASET [--split val] [--max 150]
+    python benchmarks/action_accuracy.py CHECKPOINT DATASET [--split val] [--max 150] [--tasks T16,T17]
 
 Success rates say *that* a policy fails; this says *where*: for each task and each action dimension (pick x, y;
 place x, y; place rotation z, w) the share of demonstration steps whose argmax bin is exact, within 2 and within 5
@@ -17,6 +17,7 @@ from collections import defaultdict
 import numpy as np
 import torch
 
+from midas.bench.tasks import resolve_task
 from midas.data.reader import TrajectoryDataset
 from midas.policy import ActionTokenizer, Policy, PromptTokenizer, collate
 
@@ -24,13 +25,21 @@ TOLERANCES = (0, 2, 5)
 
 
 def accuracy(
-    policy: Policy, dataset: str, split: str, max_trajectories: int, val_fraction: float, batch: int = 16
+    policy: Policy,
+    dataset: str,
+    split: str,
+    max_trajectories: int,
+    val_fraction: float,
+    tasks: list[str] | None = None,
+    by_step: bool = False,
+    batch: int = 16,
 ) -> dict[str, np.ndarray]:
-    """task -> array (len(TOLERANCES) + 1, D): row 0 the step count, then the hit counts per tolerance."""
+    """task -> array (len(TOLERANCES) + 1, D): row 0 the step count, then the hit counts per tolerance. by_step:
+    keys "task step k" instead, because a multi-step task can fail at one step only (T17's first container)."""
     policy.eval()
     actions = ActionTokenizer(action_dims=policy.config.action_dims)
     prompts = PromptTokenizer.from_config(policy.config)
-    data = TrajectoryDataset(dataset, split=split, val_fraction=val_fraction)
+    data = TrajectoryDataset(dataset, tasks, split=split, val_fraction=val_fraction)
     picked = list(range(len(data)))[:: max(1, len(data) // max_trajectories)]
     counts: dict[str, np.ndarray] = defaultdict(lambda: np.zeros((len(TOLERANCES) + 1, actions.n_dims)))
     with torch.no_grad():
@@ -42,10 +51,13 @@ def accuracy(
             for d, lg in enumerate(logits):
                 err = (lg.argmax(-1) - b.actions[..., d]).abs()
                 for row, (i, s) in enumerate(zip(idx, samples)):
-                    c, e = counts[data.record(i).task], err[row, : s.n_steps]
-                    c[0, d] += s.n_steps
-                    for k, tol in enumerate(TOLERANCES):
-                        c[k + 1, d] += int((e <= tol).sum())
+                    task = data.record(i).task
+                    parts = [(f"{task} step {t + 1}", slice(t, t + 1)) for t in range(s.n_steps)] if by_step else []
+                    for key, steps in parts or [(task, slice(0, s.n_steps))]:
+                        c, e = counts[key], err[row, steps]
+                        c[0, d] += e.numel()
+                        for k, tol in enumerate(TOLERANCES):
+                            c[k + 1, d] += int((e <= tol).sum())
     return dict(counts)
 
 
@@ -56,11 +68,16 @@ def main() -> None:
     ap.add_argument("--split", choices=["train", "val"], default="val")
     ap.add_argument("--val-fraction", type=float, default=0.05, help="as in the training config")
     ap.add_argument("--max", type=int, default=150, help="trajectories to read (evenly spaced)")
+    ap.add_argument("--tasks", default=None, help="comma list (names or T-numbers); default: every task")
+    ap.add_argument("--by-step", action="store_true", help="one table per task and step index")
     args = ap.parse_args()
+    tasks = None if args.tasks is None else [resolve_task(t) for t in args.tasks.split(",")]
     torch.set_num_threads(2)
     policy = Policy.from_pretrained(args.checkpoint)
     names = [d.name for d in policy.dims]
-    for task, c in sorted(accuracy(policy, args.dataset, args.split, args.max, args.val_fraction).items()):
+    for task, c in sorted(
+        accuracy(policy, args.dataset, args.split, args.max, args.val_fraction, tasks, args.by_step).items()
+    ):
         print(f"{task}  ({int(c[0, 0])} steps, {args.split} split)")
         print(f"  {'':>10}" + "".join(f"{n:>18}" for n in names))
         for k, tol in enumerate(TOLERANCES):
