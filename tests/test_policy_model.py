@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from midas.policy import ActionTokenizer, Policy, PromptTokenizer, collate, count_parameters
+from midas.policy.model import trajectory_losses
 from midas.policy.synthetic import synthetic_sample, tiny_config
 
 torch.set_num_threads(2)
@@ -92,6 +93,21 @@ def test_outputs_do_not_depend_on_batch_padding(samples):
     alone = _logits(policy, _batch(samples[1:2], policy.config))
     t = samples[1].n_steps
     assert torch.allclose(together[1, :t], alone[0, :t], rtol=1e-4, atol=1e-7)
+
+
+def test_trajectory_losses_are_the_loss_split_by_trajectory(samples):
+    """The per-trajectory sums make the batch loss, and a trajectory's sum is its own loss, padding or not: what
+    the per-task validation loss relies on."""
+    policy = _policy()
+    batch = _batch(samples, policy.config)
+    with torch.no_grad():
+        out = policy(batch)
+        sums, counts = trajectory_losses(out.logits, batch.actions, batch.step_valid)
+        alone = policy(_batch(samples[1:2], policy.config)).loss
+    assert counts.tolist() == [s.n_steps * len(out.logits) for s in samples]
+    assert torch.allclose(sums.sum() / counts.sum(), out.loss, rtol=1e-6)
+    assert torch.allclose(sums[1] / counts[1], alone, rtol=1e-4)
+    assert not torch.allclose(sums[0] / counts[0], sums[1] / counts[1])
 
 
 @pytest.mark.parametrize("variant", ("midas", "midas_encdec"))

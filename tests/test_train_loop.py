@@ -6,16 +6,19 @@ import json
 import shutil
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 import pytest
+import torch
 from test_train_helpers import kill_after_step_code, tiny_train_config, write_tiny_dataset
 
 from midas.data.format import DatasetError
+from midas.data.reader import TrajectoryDataset
 from midas.errors import ConfigError
 from midas.policy.model import Policy
 from midas.train import TrainConfig, train
-from midas.train.loop import Trainer, plan_stages
+from midas.train.loop import Collator, Trainer, plan_stages
 
 
 @pytest.fixture(scope="module")
@@ -48,6 +51,25 @@ def test_pretrain_then_finetune_loss_falls(data, tmp_path):
         assert sum(losses[-3:]) / 3 < sum(losses[:3]) / 3, (stage, losses)
         assert any("val_loss" in r for r in recs if r["stage"] == stage)
         assert (tmp_path / "run" / stage / "best" / "model.safetensors").is_file()
+    # Each task's validation loss too. Validation reads one batch (the first 4 held-out 2-step trajectories), so
+    # val_loss is the tasks' losses weighted by how many of the 4 each task has.
+    val = TrajectoryDataset(data, None, "val", val_fraction=cfg.data.val_fraction)
+    assert cfg.log.val_batches == 1 and len(val) >= cfg.optim.batch_size
+    held = Counter(val.record(i).task for i in range(cfg.optim.batch_size))
+    assert len(held) == 2
+    for r in (r for r in recs if "val_loss" in r):
+        by_task = {k.removeprefix("val_loss/"): v for k, v in r.items() if k.startswith("val_loss/")}
+        assert set(by_task) == set(held)
+        weighted = sum(by_task[t] * n for t, n in held.items()) / sum(held.values())
+        assert weighted == pytest.approx(r["val_loss"], rel=1e-5)
+    # and the last record's per-task figures are the final weights' losses on each task's trajectories
+    last = [r for r in recs if "val_loss" in r][-1]
+    assert (last["stage"], last["step"]) == ("finetune", 12)
+    policy, collator = Policy.from_pretrained(final).eval(), Collator(cfg)
+    for task in held:
+        batch = collator([val[i] for i in range(cfg.optim.batch_size) if val.record(i).task == task])
+        with torch.no_grad():
+            assert float(policy(batch).loss) == pytest.approx(last[f"val_loss/{task}"], rel=1e-5)
 
 
 def _run_cli(cfg: TrainConfig, tmp_path: Path, resume: bool, kill_after: int | None = None) -> int:

@@ -213,6 +213,21 @@ class PolicyOutput:
     accuracy: torch.Tensor  # (D,) per-dimension argmax accuracy over valid steps
 
 
+def trajectory_losses(
+    logits: list[torch.Tensor], targets: torch.Tensor, step_valid: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per trajectory (B,): the summed cross-entropy of its valid (step, dim) action tokens, and their count.
+
+    The loss is their ratio over the batch; kept apart so that validation can also average them per task (one
+    mean over 13 tasks hides a task that stops learning while the others go on)."""
+    total = logits[0].new_zeros(step_valid.shape, dtype=torch.float32)
+    for d, lg in enumerate(logits):
+        ce = F.cross_entropy(lg.float().flatten(0, 1), targets[..., d].flatten(), reduction="none")
+        total = total + ce.view(step_valid.shape)
+    sums = torch.where(step_valid, total, torch.zeros_like(total)).sum(1)
+    return sums, step_valid.sum(1).float() * len(logits)
+
+
 @dataclass
 class DecodeState:
     """A batch of episodes mid-decoding: what `Policy.decode_step` appends to, one chunk of tokens at a time.
@@ -395,14 +410,13 @@ class Policy(nn.Module):
         return self._loss(logits, batch.actions, batch.step_valid)
 
     def _loss(self, logits: list[torch.Tensor], targets: torch.Tensor, step_valid: torch.Tensor) -> PolicyOutput:
+        sums, counts = trajectory_losses(logits, targets, step_valid)
         n_valid = step_valid.sum().clamp(min=1)
-        total = logits[0].new_zeros((), dtype=torch.float32)
-        accuracy = []
-        for d, lg in enumerate(logits):
-            lg_v, tg_v = lg[step_valid].float(), targets[..., d][step_valid]
-            total = total + F.cross_entropy(lg_v, tg_v, reduction="sum")
-            accuracy.append((lg_v.argmax(-1) == tg_v).float().sum() / n_valid)
-        return PolicyOutput(total / (n_valid * len(logits)), logits, torch.stack(accuracy).detach())
+        accuracy = [
+            (lg[step_valid].argmax(-1) == targets[..., d][step_valid]).float().sum() / n_valid
+            for d, lg in enumerate(logits)
+        ]
+        return PolicyOutput(sums.sum() / counts.sum().clamp(min=1), logits, torch.stack(accuracy).detach())
 
     # ------------------------------------------------------------------------------- closed-loop decoding
 

@@ -41,7 +41,7 @@ from midas.errors import ConfigError, EnvironmentFault
 from midas.files import LOCK_NAME, FolderLock
 from midas.policy.actions import ActionTokenizer
 from midas.policy.collate import Batch, collate
-from midas.policy.model import Policy
+from midas.policy.model import Policy, trajectory_losses
 from midas.policy.prompt_tokenizer import PromptTokenizer
 from midas.train import checkpoint as ckpt
 from midas.train import distributed
@@ -621,12 +621,13 @@ class Trainer:
 
     def _validate_step(self, run: StageRun, logger: Logger) -> bool:
         """Log the validation loss; True when it is the stage's best so far (the checkpoint becomes `best`)."""
-        val = self._validate(run.policy, run.val_ds, run.collator, run.stage)
+        result = self._validate(run.policy, run.val_ds, run.collator, run.stage)
         run.model.train()
-        if val is None:
+        if result is None:
             return False
+        val, by_task = result
         step = run.progress.step
-        logger.log(run.stage.name, step, {"val_loss": val})
+        logger.log(run.stage.name, step, {"val_loss": val, **{f"val_loss/{t}": v for t, v in by_task.items()}})
         if self.dist.is_main:
             run.bar.write(f"{run.stage.name} step {step}: val_loss {val:.4f}")
         improved = run.progress.best_val_loss is None or val < run.progress.best_val_loss
@@ -662,22 +663,33 @@ class Trainer:
         raise SystemExit(128 + signum)
 
     @torch.no_grad()
-    def _validate(self, model: torch.nn.Module, ds: StageDataset, collator: Collator, stage: Stage) -> float | None:
+    def _validate(
+        self, model: torch.nn.Module, ds: StageDataset, collator: Collator, stage: Stage
+    ) -> tuple[float, dict[str, float]] | None:
         """Mean loss over the first `val_batches` batches of the held-out trajectories (fixed order, no
-        augmentation), averaged over ranks; None when the split is empty."""
+        augmentation), averaged over ranks, and each task's loss per action token over the same trajectories;
+        None when the split is empty."""
         if len(ds) == 0:
             return None
         micro = self._micro_batch()
         order = list(range(len(ds)))[self.dist.rank :: self.dist.world_size]
         batches = [order[k : k + micro] for k in range(0, len(order), micro)][: self.config.log.val_batches]
         model.eval()
-        total = torch.zeros((), device=self.dist.device)
-        n = 0
-        for batch in self._loader(ds, batches, collator):
-            with autocast(self.precision, self.dist.device):
-                total += model(batch.to(self.dist.device), attention=stage.attention).loss.float()
-            n += 1
-        return float(distributed.all_reduce_mean(total / max(n, 1), self.dist))
+        device = self.dist.device
+        names = sorted(set(ds.tasks))  # every rank holds the same split, so the same names in the same order
+        per_task = torch.zeros(len(names), 2, device=device)  # summed token loss, token count
+        total = torch.zeros((), device=device)
+        for indices, batch in zip(batches, self._loader(ds, batches, collator)):
+            batch = batch.to(device)
+            with autocast(self.precision, device):
+                out = model(batch, attention=stage.attention)
+            total += out.loss.float()
+            sums, counts = trajectory_losses(out.logits, batch.actions, batch.step_valid)
+            rows = torch.tensor([names.index(ds.tasks[i]) for i in indices], device=device)
+            per_task.index_add_(0, rows, torch.stack([sums, counts], dim=1))
+        mean = float(distributed.all_reduce_mean(total / max(len(batches), 1), self.dist))
+        per_task = distributed.all_reduce_mean(per_task, self.dist)  # a mean of sums keeps each task's ratio
+        return mean, {t: float(s / c) for t, (s, c) in zip(names, per_task.tolist()) if c > 0}
 
 
 def is_loader_death(err: RuntimeError) -> bool:
