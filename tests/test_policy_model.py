@@ -187,3 +187,17 @@ def test_object_tokens_carry_the_box_at_init(autocast):
 
     assert relative_change(6) > 0.05
     assert relative_change(6) > 20 * relative_change(0)
+
+
+def test_object_activation_switch_builds_its_nonlinearity_and_refuses_others():
+    from midas.errors import ConfigError
+    from midas.policy.config import OBJECT_ACTIVATIONS
+    from midas.policy.object_encoder import ACTIVATIONS
+
+    assert set(OBJECT_ACTIVATIONS) == set(ACTIVATIONS)
+    assert tiny_config().object_activation == "relu"  # what every config saved before the switch meant
+    for name, cls in ACTIVATIONS.items():
+        enc = _policy(object_activation=name).object_encoder
+        assert all(isinstance(m[1], cls) for m in [*enc.fusion, *enc.bbox_mlp])
+    with pytest.raises(ConfigError, match="object_activation"):
+        tiny_config(object_activation="tanh")

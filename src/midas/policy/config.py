@@ -20,6 +20,7 @@ from midas.errors import ConfigError
 VARIANTS = ("midas", "gato_obj", "vima", "midas_encdec")
 PROMPT_ENCODERS = ("minilm", "t5", "none")
 LM_FREEZE = ("frozen", "trainable", "last_k")
+OBJECT_ACTIVATIONS = ("relu", "gelu")  # midas.policy.object_encoder.ACTIVATIONS builds them
 
 # Which variants read the prompt through cross-attention (encoder-decoder) rather than as a sequence prefix,
 # and which decode one token per action dimension (MIDAS) rather than one independent head per dimension.
@@ -63,6 +64,9 @@ class PolicyConfig:
     # Octaves of the object encoder's fp32 Fourier position path (object_encoder.py says why); 0 = VIMA's
     # encoder exactly (box only through the small bbox MLP).
     bbox_fourier: int = 6
+    # The object encoder MLPs' nonlinearity: "relu" is VIMA's and what every config saved before this key meant;
+    # "gelu" keeps the appearance path alive (object_encoder.py says why).
+    object_activation: str = "relu"
 
     def __post_init__(self) -> None:
         """Refuse a config that cannot build, naming the dotted key as a training config's errors do
@@ -70,6 +74,7 @@ class PolicyConfig:
         _check_choice("variant", self.variant, VARIANTS)
         _check_choice("prompt_encoder", self.prompt_encoder, PROMPT_ENCODERS)
         _check_choice("lm_freeze", self.lm_freeze, LM_FREEZE)
+        _check_choice("object_activation", self.object_activation, OBJECT_ACTIVATIONS)
         _check("action_dims", self.action_dims in (6, 12), "6 or 12", self.action_dims)
         _check("bbox_fourier", self.bbox_fourier >= 0, ">= 0", self.bbox_fourier)
         for name in (

@@ -266,7 +266,13 @@ class Policy(nn.Module):
         self.dims = DIMS_6 if config.action_dims == 6 else DIMS_12
         self.bins = [d.bins for d in self.dims]
         self.object_encoder = ObjectEncoder(
-            e, config.vit_width, config.vit_layers, config.vit_heads, config.dropout, bbox_fourier=config.bbox_fourier
+            e,
+            config.vit_width,
+            config.vit_layers,
+            config.vit_heads,
+            config.dropout,
+            bbox_fourier=config.bbox_fourier,
+            activation=config.object_activation,
         )
         self.prompt_encoder = PromptEncoder(config, pretrained=load_lm)
         # Tool type (suction / spatula), appended to every observation token as VIMA does.

@@ -28,6 +28,13 @@ PIXEL_MEAN = (0.3471, 0.3429, 0.3383)
 PIXEL_STD = (0.3011, 0.2961, 0.2956)
 BBOX_SCALE = (256.0, 128.0, 128.0, 256.0)  # VIMA's divisor for [x_centre, y_centre, h, w]
 PATCH = 16
+# The MLPs' nonlinearity (`PolicyConfig.object_activation`). VIMA's is ReLU; with it, every full-suite policy here
+# ended with all 64 hidden units of the fusion MLP dead (never positive on any object, in both views) by
+# pretraining step 1000, so the token carried the box alone and the crop ViT's appearance reached nothing: the
+# policy could not tell two same-shaped objects apart by texture (T17's containers), and L1 and L2, which differ
+# in textures only, gave identical actions. GELU has no dead region, so a unit pushed negative early still gets a
+# gradient when appearance starts to pay (docs/policy.md, "The dead fusion").
+ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU}
 
 
 class CropViT(nn.Module):
@@ -75,15 +82,17 @@ class ObjectEncoder(nn.Module):
         dropout: float,
         n_views: int = len(VIEWS),
         bbox_fourier: int = 0,
+        activation: str = "relu",
     ) -> None:
         super().__init__()
         self.vit = CropViT(vit_width, vit_layers, vit_heads, dropout)
         self.register_buffer("bbox_scale", torch.tensor(BBOX_SCALE), persistent=False)
+        act = ACTIVATIONS[activation]
         self.bbox_mlp = nn.ModuleList(
-            nn.Sequential(nn.Linear(4, vit_width), nn.ReLU(), nn.Linear(vit_width, vit_width)) for _ in range(n_views)
+            nn.Sequential(nn.Linear(4, vit_width), act(), nn.Linear(vit_width, vit_width)) for _ in range(n_views)
         )
         self.fusion = nn.ModuleList(
-            nn.Sequential(nn.Linear(2 * vit_width, vit_width), nn.ReLU(), nn.Linear(vit_width, embed_dim))
+            nn.Sequential(nn.Linear(2 * vit_width, vit_width), act(), nn.Linear(vit_width, embed_dim))
             for _ in range(n_views)
         )
         self.embed_dim = embed_dim
