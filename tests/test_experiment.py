@@ -81,13 +81,13 @@ def test_the_sweep_rows_share_one_generation_and_differ_only_in_data_share_steps
     so each task keeps its share), and every row otherwise trains the full-suite recipe."""
     rows = sorted(n for n, scale in ROWS.items() if scale == "sweep")
     configs = {n: train_config(n, REPO_EXPERIMENTS) for n in rows}
-    assert len(rows) == 6 and len({c.data.path for c in configs.values()}) == 1
+    assert len(rows) == 7 and len({c.data.path for c in configs.values()}) == 1
     scale, exp = load_experiment(rows[0], REPO_EXPERIMENTS)
     tasks = ["rearrange_then_restore", "twist", "manipulate_old_neighbor", "pick_in_order_then_restore"]
     assert data_section(scale, exp)["tasks"] == tasks and scale["data"]["episodes_per_task"] == 5000
     for name, config in configs.items():
         assert config.data.max_trajectories == (8000 if name.startswith("sweep_2k") else None)
-        steps = (1000, 3000) if name.endswith("_4k") else (500, 1500)
+        steps = (1000, 3000) if "_4k" in name else (500, 1500)
         assert (config.pretrain.steps, config.finetune.steps) == steps
         assert config.policy.embed_dim == (336 if name.endswith("_9M") else 256)
         assert config.policy.object_activation == ("gelu" if name.endswith("_gelu") else "relu")
