@@ -75,12 +75,12 @@ def test_rows_share_data_unless_their_data_section_differs() -> None:
     assert data_dir(icl_data) != data_dir(data_section(scale, pre))
 
 
-def test_the_sweep_rows_share_one_generation_and_differ_only_in_data_share_steps_size_and_activation() -> None:
+def test_the_sweep_rows_share_one_generation_and_differ_only_in_data_share_steps_size_depth_and_activation() -> None:
     """The sweep generates 5000 demonstrations per task once; a 2000-per-task row keeps a prefix of it (seed-major,
     so each task keeps its share), and every row otherwise trains the full-suite recipe."""
     rows = sorted(n for n, scale in ROWS.items() if scale == "sweep")
     configs = {n: train_config(n, REPO_EXPERIMENTS) for n in rows}
-    assert len(rows) == 7 and len({c.data.path for c in configs.values()}) == 1
+    assert len(rows) == 8 and len({c.data.path for c in configs.values()}) == 1
     scale, exp = load_experiment(rows[0], REPO_EXPERIMENTS)
     tasks = ["rearrange_then_restore", "twist", "manipulate_old_neighbor", "pick_in_order_then_restore"]
     assert data_section(scale, exp)["tasks"] == tasks and scale["data"]["episodes_per_task"] == 5000
@@ -90,6 +90,7 @@ def test_the_sweep_rows_share_one_generation_and_differ_only_in_data_share_steps
         assert (config.pretrain.steps, config.finetune.steps) == steps
         assert config.policy.embed_dim == (336 if name.endswith("_9M") else 256)
         assert config.policy.object_activation == ("gelu" if name.endswith("_gelu") else "relu")
+        assert config.policy.n_layers == (2 if name.endswith(("_9M", "_deep")) else 1)
 
 
 def test_a_new_scene_revision_generates_its_data_anew(monkeypatch) -> None:
@@ -99,6 +100,18 @@ def test_a_new_scene_revision_generates_its_data_anew(monkeypatch) -> None:
     now = data_dir(data_section(scale, pre))
     monkeypatch.setattr(experiment, "SCENE_VERSION", experiment.SCENE_VERSION + 1)
     assert data_dir(data_section(scale, pre)) != now
+
+
+def test_a_row_file_with_a_yaml_error_is_one_line_naming_the_file_and_line(tmp_path: Path) -> None:
+    """Found when a row's description held a bare ": ": the experiment verbs printed the parser's traceback."""
+    from midas.errors import exit_code
+
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "scale.yaml").write_text("data: {}\n")
+    (tmp_path / "configs" / "bad.yaml").write_text("description: a row: with a colon\nscale: scale\n")
+    with pytest.raises(ConfigError, match=r"bad\.yaml: YAML syntax error at line 1: mapping values") as err:
+        load_experiment("bad", tmp_path)
+    assert exit_code(err.value) == 2 and "\n" not in str(err.value)
 
 
 def test_a_misspelt_data_key_is_refused_not_ignored() -> None:

@@ -26,8 +26,6 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import yaml
-
 from midas.contract import SCENE_VERSION
 
 if TYPE_CHECKING:
@@ -42,9 +40,9 @@ RELEASE_LIMIT_MB = 25.0
 
 
 def _load(path: Path) -> dict:
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} does not exist")
-    return yaml.safe_load(path.read_text()) or {}
+    from midas.train.config import read_mapping  # lazily: midas.train pulls in torch
+
+    return read_mapping(path)
 
 
 def experiment_names(root: Path = ROOT) -> list[str]:
