@@ -1,6 +1,6 @@
 """Does appearance reach the policy? Dead hidden units per MLP, and how much an object token moves with its crop.
 
-    python benchmarks/dead_units.py DATASET CHECKPOINT [CHECKPOINT ...] [--trajectories 48]
+    python benchmarks/dead_units.py DATASET [CHECKPOINT ...] [--fresh 2M] [--trajectories 48]
 
 Why: every full-suite policy trained with VIMA's ReLU object encoder ended with all hidden units of the fusion MLP
 (crop features + box -> token) negative on every object, so no gradient reached them again and the token carried
@@ -19,6 +19,7 @@ import torch
 
 from midas.data.reader import TrajectoryDataset
 from midas.policy import ActionTokenizer, Policy, PromptTokenizer, collate
+from midas.policy.config import preset
 
 NONLINEARITIES = (torch.nn.ReLU, torch.nn.GELU)
 
@@ -71,19 +72,29 @@ def appearance_share(policy: Policy, samples: list, seed: int = 0) -> float:
     return float(torch.cat(moved).mean() / torch.cat(spread).mean().clamp(min=1e-12))
 
 
+def fresh_policy(name: str) -> Policy:
+    """A newly initialised preset (seed 0): what training starts from."""
+    torch.manual_seed(0)
+    return Policy(preset(name))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("dataset")
-    ap.add_argument("checkpoints", nargs="+")
+    ap.add_argument("checkpoints", nargs="*")
+    ap.add_argument("--fresh", default=None, help="also a newly initialised policy of this preset (seed 0)")
     ap.add_argument("--trajectories", type=int, default=48, help="held-out trajectories read (evenly spaced)")
     ap.add_argument("--val-fraction", type=float, default=0.02, help="as in the training config")
     args = ap.parse_args()
     torch.set_num_threads(2)
     data = TrajectoryDataset(args.dataset, split="val", val_fraction=args.val_fraction)
     samples = [data[i] for i in range(0, len(data), max(1, len(data) // args.trajectories))][: args.trajectories]
-    for path in args.checkpoints:
-        policy = Policy.from_pretrained(path).eval()
-        print(f"\n{path} (object_activation {policy.config.object_activation})")
+    policies = [(path, lambda path=path: Policy.from_pretrained(path)) for path in args.checkpoints]
+    if args.fresh:
+        policies.append((f"fresh {args.fresh}", lambda: fresh_policy(args.fresh)))
+    for name, build in policies:
+        policy = build().eval()
+        print(f"\n{name} (object_activation {policy.config.object_activation})")
         print(f"  appearance share of object tokens: {appearance_share(policy, samples):.3f}")
         for name, (alive, units) in alive_units(policy, samples).items():
             print(f"  {name:34s} {alive:4d} / {units:4d} units alive")
