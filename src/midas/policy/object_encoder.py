@@ -30,10 +30,10 @@ BBOX_SCALE = (256.0, 128.0, 128.0, 256.0)  # VIMA's divisor for [x_centre, y_cen
 PATCH = 16
 # The MLPs' nonlinearity (`PolicyConfig.object_activation`). VIMA's is ReLU; with it, every full-suite policy here
 # ended with all 64 hidden units of the fusion MLP dead (never positive on any object, in both views) by
-# pretraining step 1000, so the token carried the box alone and the crop ViT's appearance reached nothing: the
-# policy could not tell two same-shaped objects apart by texture (T17's containers), and L1 and L2, which differ
-# in textures only, gave identical actions. GELU has no dead region, so a unit pushed negative early still gets a
-# gradient when appearance starts to pay (docs/policy.md, "The dead fusion").
+# pretraining step 1000, so the token carried the box alone and the crop ViT's appearance reached nothing: L1 and
+# L2, which differ in textures only, ended alike in 1295 of 1300 episode pairs. GELU has no dead region and keeps
+# the units alive, but in the recipe sweep that did not lift the tasks that need appearance (docs/policy.md, "The
+# dead fusion"), so ReLU stays the default.
 ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU}
 
 
