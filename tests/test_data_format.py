@@ -237,6 +237,32 @@ def test_reconcile_deletes_tmp_and_adopts_unlisted(dataset, tmp_path):
     assert validate_dataset(root) == []
 
 
+def test_reconcile_tolerates_an_unfinished_shard_that_vanishes_under_it(dataset, tmp_path, monkeypatch):
+    """A Ray straggler of a killed run drops its unfinished shard on its own; if it does so between reconcile's
+    listing and its delete, the resume goes on (it failed with FileNotFoundError in test_ray once)."""
+    root = str(tmp_path / "d")
+    _damaged_copy(dataset[0], root)
+    listing = os.listdir
+    monkeypatch.setattr(os, "listdir", lambda p: [*listing(p), "shard-001-00000.h5.tmp"])  # listed, already gone
+    m = reconcile(root, read_manifest(root), log=lambda _: None)
+    assert m.total == 10
+
+
+def test_a_resume_claims_the_folder_before_it_reconciles(dataset, tmp_path, monkeypatch):
+    """The run token is replaced before `reconcile` looks at the folder, so no straggler of the killed run can
+    rename a shard while the resume decides what is stray."""
+    import midas.data.parallel as parallel
+
+    root = str(tmp_path / "d")
+    _damaged_copy(dataset[0], root)
+    seen = []
+    real = parallel.reconcile
+    monkeypatch.setattr(parallel, "reconcile", lambda r, m, log: seen.append(parallel.run_token(r)) or real(r, m, log))
+    out = parallel.open_output(root, read_manifest(root).origin, lambda old, new: None)
+    out.close()
+    assert seen == [out.token] and out.token
+
+
 def test_describe_and_json_safe():
     assert describe_object("red and blue stripe", "letter V") == "the red and blue stripe letter V"
     assert describe_asset({"obj_id": 0, "obj_name": "bowl", "obj_color": "gray"}) == "the gray bowl"

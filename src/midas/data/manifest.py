@@ -7,6 +7,7 @@ be adopted instead of regenerated."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -129,7 +130,8 @@ def reconcile(root: str, manifest: Manifest, log: Any = print) -> Manifest:
         path = os.path.join(root, name)
         if name.endswith(".h5" + TMP_SUFFIX) and SHARD_RE.match(name[: -len(TMP_SUFFIX)]):
             log(f"resume: deleting unfinished shard {name}")
-            os.remove(path)
+            with contextlib.suppress(FileNotFoundError):  # a straggler of the killed run dropped it first
+                os.remove(path)
         elif SHARD_RE.match(name) and name not in listed:
             try:
                 info = shard_index(path)

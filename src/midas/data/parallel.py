@@ -100,6 +100,9 @@ def open_output(
                         f"after {ORPHAN_WAIT_S:.0f} s; stop it and rerun"
                     )
                 os.close(wfd)
+        # The folder is this run's before anything in it is examined: a Ray task of a killed run stops publishing
+        # once it sees the new token, so none can rename its shard while `reconcile` decides what is stray.
+        token = _new_token(root)
         if os.path.exists(os.path.join(root, "manifest.json")):
             manifest = read_manifest(root)
             why = compatible(manifest.origin, origin)
@@ -113,7 +116,7 @@ def open_output(
         reconcile(root, manifest, log=tqdm.write)
         repaired = drop_damaged(root, manifest, log=tqdm.write)
         write_manifest(root, manifest)
-        return Output(root, manifest, fd, repaired, _new_token(root))
+        return Output(root, manifest, fd, repaired, token)
     except BaseException:
         os.close(fd)
         raise
