@@ -7,7 +7,6 @@ import pytest
 import torch
 
 from midas.policy import ActionTokenizer, Policy, PromptTokenizer, collate, count_parameters
-from midas.policy.model import trajectory_losses
 from midas.policy.synthetic import synthetic_sample, tiny_config
 
 torch.set_num_threads(2)
@@ -102,7 +101,7 @@ def test_trajectory_losses_are_the_loss_split_by_trajectory(samples):
     batch = _batch(samples, policy.config)
     with torch.no_grad():
         out = policy(batch)
-        sums, counts = trajectory_losses(out.logits, batch.actions, batch.step_valid)
+        sums, counts = out.trajectory_loss, out.trajectory_tokens
         alone = policy(_batch(samples[1:2], policy.config)).loss
     assert counts.tolist() == [s.n_steps * len(out.logits) for s in samples]
     assert torch.allclose(sums.sum() / counts.sum(), out.loss, rtol=1e-6)

@@ -208,24 +208,15 @@ def last_valid_index(valid: torch.Tensor) -> torch.Tensor:
 
 @dataclass
 class PolicyOutput:
-    loss: torch.Tensor  # mean cross-entropy over valid (step, dim) tokens
+    loss: (
+        torch.Tensor
+    )  # mean cross-entropy over valid (step, dim) tokens: trajectory_loss.sum() / trajectory_tokens.sum()
     logits: list[torch.Tensor]  # per action dimension, (B, T, bins_d)
     accuracy: torch.Tensor  # (D,) per-dimension argmax accuracy over valid steps
-
-
-def trajectory_losses(
-    logits: list[torch.Tensor], targets: torch.Tensor, step_valid: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per trajectory (B,): the summed cross-entropy of its valid (step, dim) action tokens, and their count.
-
-    The loss is their ratio over the batch; kept apart so that validation can also average them per task (one
-    mean over 13 tasks hides a task that stops learning while the others go on)."""
-    total = logits[0].new_zeros(step_valid.shape, dtype=torch.float32)
-    for d, lg in enumerate(logits):
-        ce = F.cross_entropy(lg.float().flatten(0, 1), targets[..., d].flatten(), reduction="none")
-        total = total + ce.view(step_valid.shape)
-    sums = torch.where(step_valid, total, torch.zeros_like(total)).sum(1)
-    return sums, step_valid.sum(1).float() * len(logits)
+    # Per trajectory (B,): summed cross-entropy of its valid action tokens and their count, so that validation can
+    # also average them per task (one mean over 13 tasks hides a task that stops learning while the others go on).
+    trajectory_loss: torch.Tensor
+    trajectory_tokens: torch.Tensor
 
 
 @dataclass
@@ -416,13 +407,19 @@ class Policy(nn.Module):
         return self._loss(logits, batch.actions, batch.step_valid)
 
     def _loss(self, logits: list[torch.Tensor], targets: torch.Tensor, step_valid: torch.Tensor) -> PolicyOutput:
-        sums, counts = trajectory_losses(logits, targets, step_valid)
-        n_valid = step_valid.sum().clamp(min=1)
-        accuracy = [
-            (lg[step_valid].argmax(-1) == targets[..., d][step_valid]).float().sum() / n_valid
-            for d, lg in enumerate(logits)
-        ]
-        return PolicyOutput(sums.sum() / counts.sum().clamp(min=1), logits, torch.stack(accuracy).detach())
+        """Cross-entropy of the valid (step, dim) tokens only (padding costs nothing), summed per trajectory; the
+        loss is the batch's ratio of sums to token counts."""
+        rows = step_valid.nonzero(as_tuple=True)[0]
+        n_valid = rows.numel()
+        sums = logits[0].new_zeros(step_valid.shape[0], dtype=torch.float32)
+        accuracy = []
+        for d, lg in enumerate(logits):
+            lg_v, tg_v = lg[step_valid].float(), targets[..., d][step_valid]
+            sums = sums.index_add(0, rows, F.cross_entropy(lg_v, tg_v, reduction="none"))
+            accuracy.append((lg_v.argmax(-1) == tg_v).float().sum() / max(n_valid, 1))
+        counts = step_valid.sum(1).float() * len(logits)
+        loss = sums.sum() / counts.sum().clamp(min=1)
+        return PolicyOutput(loss, logits, torch.stack(accuracy).detach(), sums.detach(), counts)
 
     # ------------------------------------------------------------------------------- closed-loop decoding
 

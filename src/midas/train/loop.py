@@ -41,7 +41,7 @@ from midas.errors import ConfigError, EnvironmentFault
 from midas.files import LOCK_NAME, FolderLock
 from midas.policy.actions import ActionTokenizer
 from midas.policy.collate import Batch, collate
-from midas.policy.model import Policy, trajectory_losses
+from midas.policy.model import Policy
 from midas.policy.prompt_tokenizer import PromptTokenizer
 from midas.train import checkpoint as ckpt
 from midas.train import distributed
@@ -684,9 +684,8 @@ class Trainer:
             with autocast(self.precision, device):
                 out = model(batch, attention=stage.attention)
             total += out.loss.float()
-            sums, counts = trajectory_losses(out.logits, batch.actions, batch.step_valid)
             rows = torch.tensor([names.index(ds.tasks[i]) for i in indices], device=device)
-            per_task.index_add_(0, rows, torch.stack([sums, counts], dim=1))
+            per_task.index_add_(0, rows, torch.stack([out.trajectory_loss, out.trajectory_tokens], dim=1))
         mean = float(distributed.all_reduce_mean(total / max(len(batches), 1), self.dist))
         per_task = distributed.all_reduce_mean(per_task, self.dist)  # a mean of sums keeps each task's ratio
         return mean, {t: float(s / c) for t, (s, c) in zip(names, per_task.tolist()) if c > 0}
