@@ -114,6 +114,19 @@ def test_a_row_file_with_a_yaml_error_is_one_line_naming_the_file_and_line(tmp_p
     assert exit_code(err.value) == 2 and "\n" not in str(err.value)
 
 
+def test_reading_the_rows_does_not_load_torch() -> None:
+    """`experiment list` reads every row's YAML; the one config reader (midas.config_file) keeps that torch-free."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from midas import experiment; "
+        "[experiment.load_experiment(n) for n in experiment.experiment_names()]; "
+        "assert 'torch' not in sys.modules, 'torch was imported'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
 def test_a_misspelt_data_key_is_refused_not_ignored() -> None:
     scale, _ = load_experiment("midas_pretrain", REPO_EXPERIMENTS)
     with pytest.raises(ValueError, match=r"unknown data keys \['task'\]"):

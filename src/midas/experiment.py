@@ -26,6 +26,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from midas.config_file import read_mapping
 from midas.contract import SCENE_VERSION
 
 if TYPE_CHECKING:
@@ -37,12 +38,6 @@ DEFAULT_SCALE = "scale"
 STORE_ENV = "MIDAS_EXPERIMENT_STORE"  # overrides the `store:` base of every scale that has one
 WALL_TIMES = "wall_times.json"
 RELEASE_LIMIT_MB = 25.0
-
-
-def _load(path: Path) -> dict:
-    from midas.train.config import read_mapping  # lazily: midas.train pulls in torch
-
-    return read_mapping(path)
 
 
 def experiment_names(root: Path = ROOT) -> list[str]:
@@ -62,11 +57,11 @@ def load_experiment(name: str, root: Path = ROOT) -> tuple[dict, dict]:
     names = experiment_names(root)
     if name not in names:
         raise ValueError(f"unknown experiment {name!r}; valid experiments: {', '.join(names)}")
-    exp = _load(root / "configs" / f"{name}.yaml")
+    exp = read_mapping(root / "configs" / f"{name}.yaml")
     scales = scale_names(root)
     if scale_of(exp) not in scales:
         raise ValueError(f"experiment {name!r} names scale {scale_of(exp)!r}; valid scales: {', '.join(scales)}")
-    return _load(root / f"{scale_of(exp)}.yaml"), exp
+    return read_mapping(root / f"{scale_of(exp)}.yaml"), exp
 
 
 def store_dir(scale_name: str, scale: dict, root: Path = ROOT) -> Path:
@@ -418,7 +413,7 @@ def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
             entries.append((name, load_results(path), exp.get("paper_row")))
     if not entries:
         return None
-    scale = _load(root / f"{scale_name}.yaml")
+    scale = read_mapping(root / f"{scale_name}.yaml")
     long = {v: k for k, v in LONG_NAMES.items()}
     names = ", ".join(f"T{n} {t}" for t, n in sorted(TASK_NUMBERS.items(), key=lambda kv: kv[1]))
     e = scale["eval"]

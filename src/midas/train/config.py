@@ -30,6 +30,7 @@ from typing import Any
 
 import yaml
 
+from midas.config_file import read_mapping
 from midas.errors import ConfigError
 from midas.policy.config import PRESETS, PolicyConfig
 from midas.train.batching import BATCH_GROUPINGS
@@ -239,28 +240,6 @@ class TrainConfig:
         """A YAML or JSON file (by content: JSON is YAML), then `key.sub=value` overrides."""
         data = read_mapping(path)
         return cls.from_dict(apply_overrides(data, overrides))
-
-
-def read_mapping(path: str | Path) -> dict[str, Any]:
-    """A YAML (or JSON) file whose top level is a mapping; an empty file is an empty mapping. Every config file of
-    midas (training configs, experiment scales and rows) is read here, so a typo fails the same way in each: one
-    line naming the file and the line, never a parser traceback."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"config file {path} does not exist" if not path.exists() else f"config file {path} is not a file"
-        )
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except UnicodeDecodeError as err:
-        raise ConfigError(f"{path}: not a text file ({err.reason} at byte {err.start})") from err
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{path}: YAML syntax error{where}: {getattr(err, 'problem', None) or err}") from err
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: the top level must be a mapping, got {type(data).__name__}")
-    return data
 
 
 def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
