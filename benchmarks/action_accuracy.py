@@ -52,9 +52,13 @@ def accuracy(
                 err = (lg.argmax(-1) - b.actions[..., d]).abs()
                 for row, (i, s) in enumerate(zip(idx, samples)):
                     task = data.record(i).task
-                    parts = [(f"{task} step {t + 1}", slice(t, t + 1)) for t in range(s.n_steps)] if by_step else []
-                    for key, steps in parts or [(task, slice(0, s.n_steps))]:
-                        c, e = counts[key], err[row, steps]
+                    parts = (
+                        [(f"{task} step {t + 1}", slice(t, t + 1)) for t in range(s.n_steps)]
+                        if by_step
+                        else [(task, slice(0, s.n_steps))]
+                    )
+                    for key, span in parts:
+                        c, e = counts[key], err[row, span]
                         c[0, d] += e.numel()
                         for k, tol in enumerate(TOLERANCES):
                             c[k + 1, d] += int((e <= tol).sum())
