@@ -12,12 +12,13 @@ from test_data_helpers import synthetic_episode
 from torch.utils.data import DataLoader
 
 from midas.contract import ACTION_KEYS
+from midas.data import validate
 from midas.data.describe import describe_asset, describe_object
 from midas.data.format import DatasetError, json_safe
 from midas.data.manifest import Manifest, read_manifest, reconcile, write_manifest
 from midas.data.objects import MIN_PIXELS, crop_object, extract_objects, extract_prompt_asset
 from midas.data.reader import FramedSample, StreamingTrajectoryDataset, TrajectoryDataset, train_val_split
-from midas.data.validate import validate_dataset
+from midas.data.validate import SCHEMA_RECORD, validate_dataset
 from midas.data.writer import ShardWriter, sha256_file
 
 
@@ -220,6 +221,60 @@ def test_corrupted_shard_is_named(dataset, tmp_path):
     assert [(p.shard, "sha256" in p.message) for p in problems] == [("shard-000-00002.h5", True)]
     with pytest.raises(DatasetError, match="shard-000-00002.h5, traj_000000"):
         TrajectoryDataset(root)[8]
+
+
+def test_a_schema_checked_shard_is_checked_again_only_when_its_bytes_or_entry_change(dataset, tmp_path, monkeypatch):
+    root = str(tmp_path / "d")
+    _damaged_copy(dataset[0], root)
+    if os.path.exists(os.path.join(root, SCHEMA_RECORD)):
+        os.remove(os.path.join(root, SCHEMA_RECORD))
+    groups = []
+    check_group = validate._check_group
+    monkeypatch.setattr(validate, "_check_group", lambda g, *a: groups.append(g.name) or check_group(g, *a))
+
+    def checked(**kw) -> int:
+        groups.clear()
+        assert validate_dataset(root, **kw) == []
+        return len(groups)
+
+    assert checked() == 10 and os.path.exists(os.path.join(root, SCHEMA_RECORD))
+    assert checked() == 0  # same bytes, same entries: the record stands in for the schema check
+    assert checked(checksums=False) == 10  # bytes not verified: the record is not consulted
+    assert checked(deep=True) == 10  # asked for everything
+    # The manifest now says something else about shard 1: its entry is checked again, and the change is caught.
+    m = read_manifest(root)
+    m.shards[1].trajectories[0].n_steps += 1
+    write_manifest(root, m)
+    groups.clear()
+    problems = validate_dataset(root)
+    assert [p.shard for p in problems] == ["shard-000-00001.h5"] and "n_steps differ" in problems[0].message
+    assert len(groups) == 4  # shard 1's four groups; shards 0 and 2 stay recorded
+    m.shards[1].trajectories[0].n_steps -= 1
+    write_manifest(root, m)
+    assert checked() == 4
+    # Changed bytes fail the sha256 before any record is looked at.
+    path = os.path.join(root, "shard-000-00002.h5")
+    with open(path, "r+b") as fh:
+        fh.seek(os.path.getsize(path) // 2)
+        byte = fh.read(1)
+        fh.seek(-1, os.SEEK_CUR)
+        fh.write(bytes([byte[0] ^ 0xFF]))
+    assert [p.shard for p in validate_dataset(root)] == ["shard-000-00002.h5"]
+    with open(path, "r+b") as fh:
+        fh.seek(os.path.getsize(path) // 2)
+        fh.write(byte)
+    assert checked() == 2  # the failed shard left the record
+    # A damaged record is an empty one (a full check, then a good record); an unwritable folder checks in full.
+    with open(os.path.join(root, SCHEMA_RECORD), "w") as fh:
+        fh.write("{not json")
+    assert checked() == 10 and checked() == 0
+
+    def unwritable(*a, **kw):
+        raise PermissionError("read-only")
+
+    os.remove(os.path.join(root, SCHEMA_RECORD))
+    monkeypatch.setattr(validate.tempfile, "NamedTemporaryFile", unwritable)
+    assert checked() == 10 and checked() == 10 and not os.path.exists(os.path.join(root, SCHEMA_RECORD))
 
 
 def test_reconcile_deletes_tmp_and_adopts_unlisted(dataset, tmp_path):

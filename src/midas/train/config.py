@@ -75,8 +75,11 @@ class DataConfig:
     # sha256 every shard against the manifest before the first step: the only check that sees a flipped byte in
     # an HDF5 attribute (a prompt, which has no fletcher32 of its own). Measured: about 1 s per GB of shards when
     # they are in the page cache (sha256 at ~1.1 GB/s on one core), bounded by the disk otherwise (~5 s per GB at
-    # 200 MB/s); about a minute for a ~70 GB full VIMA-size dataset, against hours of training. Off skips it
-    # (shard sizes and schema are still checked).
+    # 200 MB/s); about a minute for a ~70 GB full VIMA-size dataset, against hours of training. The schema check
+    # (every trajectory's groups and shapes, ~3.5 ms each in h5py calls) runs in full on a folder's first check
+    # only: shards that pass are recorded in the folder (midas.data.validate.SCHEMA_RECORD) and a start that has
+    # verified their sha256 skips it (the 39K-trajectory long row's folder: 137.5 s first, 4.8 s after). Off
+    # skips the sha256, so the record cannot be trusted and the schema check runs in full at every start.
     validate_checksums: bool = True
     # Keep decoded training samples in memory, up to this many GiB (0 = off): every epoch after the first skips
     # the HDF5 read and decompression. The cache lives in the training process, so it needs `workers: 0` (loader
