@@ -7,6 +7,8 @@
 # AVX2 CPU, so it spans sessions: data and run folders live in <store>/long/ and `midas experiment run` resumes
 # them. Its data folder extends the full suite's (same seeds, chunk by chunk): `cp -al` of the full suite's
 # 2000-per-task folder into this one's saves generating the first 26K again (docs/results.md says how).
+# Measured (2026-12-18, code 2748472): L1 73.9, L2 73.9, L3 73.2, L4 28.5 against the full suite's 74.2, 74.2, 72.9,
+# 29.2, nothing beyond noise: steps stopped paying past ~580 per task (docs/results.md, "Twice the steps").
 store: ~/.cache/midas/experiments
 data:
   partition: train
