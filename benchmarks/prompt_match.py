@@ -1,6 +1,6 @@
 """Can T17's first container be found from its prompt picture alone? Nearest-neighbour matching of crops.
 
-    python benchmarks/prompt_match.py [CHECKPOINT ...] [--episodes 40] [--level L1]
+    python benchmarks/prompt_match.py [CHECKPOINT ...] [--episodes 40] [--level L1] [--probe-episodes 400]
 
 T17 pick_in_order_then_restore shows the first target container as a prompt picture; the scene holds six
 containers of one shape, told apart by texture only. A policy must match the picture's object crop against the
@@ -8,29 +8,38 @@ scene's. This measures how well the crops themselves allow it: over the evaluati
 containers (the start one excluded), how often the one nearest the prompt crop is the target, by the raw 32x32
 crop (pixel distance), by its mean colour, and by the appearance features (crop ViT) of each checkpoint given. Chance
 is 1 in 5. Why the raw crop is not enough: prompt pictures are rendered alone on white (as the original's), so a
-hollow frame shows white through its middle in the picture and the table in the scene."""
+hollow frame shows white through its middle in the picture and the table in the scene.
+
+The last row is a *trained probe*: a fresh crop ViT of the 2M preset trained for this matching alone (cross-entropy
+over the candidates' negative feature distances) on `--probe-episodes` training seeds, then scored on the same
+evaluation seeds. It says what a direct matching signal can learn from these crops, which a policy trained on
+actions gets only through T17's share of the loss: high, and an auxiliary matching loss is a lever; near the raw
+crop's, and the crops themselves are the limit."""
 
 from __future__ import annotations
 
 import argparse
 
 import torch
+import torch.nn.functional as F
 
 from midas.bench import make_env
+from midas.contract import EVAL_SEED_BASE, TRAIN_SEED_BASE
 from midas.data.objects import ObjectView, extract_objects, extract_prompt_asset
-from midas.evaluate.runner import EVAL_SEED_BASE
 from midas.policy import Policy
+from midas.policy.config import preset
+from midas.policy.object_encoder import CropViT
 
 TASK = "pick_in_order_then_restore"
 
 
-def episodes(n: int, level: str) -> list[tuple[ObjectView, ObjectView, int]]:
+def episodes(n: int, level: str, seed_base: int = EVAL_SEED_BASE) -> list[tuple[ObjectView, ObjectView, int]]:
     """Per seed: (the five candidates' crops in the scene, the prompt's base_obj_1 crop, index of the target)."""
     out = []
     env = make_env(TASK, level)
     try:
         for i in range(n):
-            obs, _ = env.reset(seed=EVAL_SEED_BASE + i)
+            obs, _ = env.reset(seed=seed_base + i)
             task = env.unwrapped.task
             start, target = task.goals[-1].body_id, task.goals[0].body_id
             candidates = [c.body_id for c in task.containers if c.body_id != start]
@@ -54,11 +63,43 @@ def hit_rate(data: list, feature) -> list[float]:
     return rates
 
 
+def trained_probe(train: list, view: int, steps: int, batch: int = 32, seed: int = 0) -> CropViT:
+    """A fresh 2M-preset crop ViT trained on `train` (one view) to put the prompt crop nearest its target."""
+    torch.manual_seed(seed)
+    cfg = preset("2M")
+    vit = CropViT(cfg.vit_width, cfg.vit_layers, cfg.vit_heads, dropout=0.0)
+    opt = torch.optim.AdamW(vit.parameters(), lr=1e-3)
+    scenes = torch.stack([torch.from_numpy(s.crops[:, view]) for s, _, _ in train])  # (N, 5, 3, 32, 32)
+    prompts = torch.stack([torch.from_numpy(p.crops[0, view]) for _, p, _ in train])  # (N, 3, 32, 32)
+    targets = torch.tensor([t for _, _, t in train])
+    for _ in range(steps):
+        idx = torch.randint(len(train), (batch,))
+        f = vit(scenes[idx].flatten(0, 1)).view(batch, scenes.shape[1], -1)
+        q = vit(prompts[idx])[:, None]
+        loss = F.cross_entropy(-torch.cdist(q, f)[:, 0], targets[idx])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return vit.eval()
+
+
+def probe_rates(train: list, test: list, steps: int) -> list[float]:
+    """Hit rate on `test`, per view, of a probe trained on `train` for that view."""
+    rates = []
+    for view in (0, 1):
+        vit = trained_probe(train, view, steps)
+        with torch.no_grad():
+            rates.append(hit_rate(test, lambda c, vit=vit: vit(c))[view])
+    return rates
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("checkpoints", nargs="*")
     ap.add_argument("--episodes", type=int, default=40)
     ap.add_argument("--level", default="L1")
+    ap.add_argument("--probe-episodes", type=int, default=400, help="training seeds of the trained probe (0: none)")
+    ap.add_argument("--probe-steps", type=int, default=300)
     args = ap.parse_args()
     torch.set_num_threads(2)
     data = episodes(args.episodes, args.level)
@@ -75,6 +116,12 @@ def main() -> None:
         for name, feature in features.items():
             front, top = hit_rate(data, feature)
             print(f"| {name} | {front:.0%} | {top:.0%} |")
+    if args.probe_episodes:
+        train = episodes(args.probe_episodes, args.level, TRAIN_SEED_BASE)
+        front, top = probe_rates(train, data, args.probe_steps)
+        print(
+            f"| trained probe ({args.probe_episodes} training seeds, {args.probe_steps} steps) | {front:.0%} | {top:.0%} |"
+        )
 
 
 if __name__ == "__main__":
