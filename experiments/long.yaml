@@ -3,7 +3,7 @@
 # and validation loss from 1.70 to 1.25, with no train/validation gap, while 2.5x the demonstrations at the same
 # steps changed nothing. So this scale doubles the full suite's steps (5000 inverse-dynamics + 15000 fine-tuning
 # at batch 16) and adds demonstrations only to keep the passes over them near the full suite's (3000 per task,
-# 39K: ~6 passes against ~4.7), everything else as experiments/full.yaml. About 4 h of fp32 training on the 2-core
+# 39K: ~6 passes against ~4.7), everything else as experiments/full.yaml. About 2 h of fp32 training (measured: 36 + 90 min) on the 2-core
 # AVX2 CPU, so it spans sessions: data and run folders live in <store>/long/ and `midas experiment run` resumes
 # them. Its data folder extends the full suite's (same seeds, chunk by chunk): `cp -al` of the full suite's
 # 2000-per-task folder into this one's saves generating the first 26K again (docs/results.md says how).
