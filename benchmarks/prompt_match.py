@@ -14,7 +14,10 @@ The last row is a *trained probe*: a fresh crop ViT of the 2M preset trained for
 over the candidates' negative feature distances) on `--probe-episodes` training seeds, then scored on the same
 evaluation seeds. It says what a direct matching signal can learn from these crops, which a policy trained on
 actions gets only through T17's share of the loss: high, and an auxiliary matching loss is a lever; near the raw
-crop's, and the crops themselves are the limit."""
+crop's, and the crops themselves are the limit. For each checkpoint given, a *linear probe* trains only a linear map
+on that checkpoint's crop ViT (frozen): high, and the policy's crop features still hold the matching that its
+tokens do not pass on; low, and training took it out of the ViT itself. The same linear probe on an untrained ViT
+of the preset is the yardstick."""
 
 from __future__ import annotations
 
@@ -63,12 +66,24 @@ def hit_rate(data: list, feature) -> list[float]:
     return rates
 
 
-def trained_probe(train: list, view: int, steps: int, batch: int = 32, seed: int = 0) -> CropViT:
-    """A fresh 2M-preset crop ViT trained on `train` (one view) to put the prompt crop nearest its target."""
+def trained_probe(
+    train: list, view: int, steps: int, frozen: CropViT | None = None, batch: int = 32, seed: int = 0
+) -> torch.nn.Module:
+    """A model trained on `train` (one view) to put the prompt crop nearest its target: a fresh 2M-preset crop ViT,
+    or, given `frozen`, a linear map (identity at the start) on that ViT's features, the ViT left as it is, which
+    asks whether a trained policy's crop features still hold the matching."""
     torch.manual_seed(seed)
-    cfg = preset("2M")
-    vit = CropViT(cfg.vit_width, cfg.vit_layers, cfg.vit_heads, dropout=0.0)
-    opt = torch.optim.AdamW(vit.parameters(), lr=1e-3)
+    if frozen is None:
+        cfg = preset("2M")
+        vit = CropViT(cfg.vit_width, cfg.vit_layers, cfg.vit_heads, dropout=0.0)
+        trained = list(vit.parameters())
+    else:
+        head = torch.nn.Linear(frozen.ln_post.normalized_shape[0], frozen.ln_post.normalized_shape[0])
+        torch.nn.init.eye_(head.weight)
+        torch.nn.init.zeros_(head.bias)
+        vit = torch.nn.Sequential(frozen.eval().requires_grad_(False), head)
+        trained = list(head.parameters())
+    opt = torch.optim.AdamW(trained, lr=1e-3)
     scenes = torch.stack([torch.from_numpy(s.crops[:, view]) for s, _, _ in train])  # (N, 5, 3, 32, 32)
     prompts = torch.stack([torch.from_numpy(p.crops[0, view]) for _, p, _ in train])  # (N, 3, 32, 32)
     targets = torch.tensor([t for _, _, t in train])
@@ -83,11 +98,11 @@ def trained_probe(train: list, view: int, steps: int, batch: int = 32, seed: int
     return vit.eval()
 
 
-def probe_rates(train: list, test: list, steps: int) -> list[float]:
+def probe_rates(train: list, test: list, steps: int, frozen: CropViT | None = None) -> list[float]:
     """Hit rate on `test`, per view, of a probe trained on `train` for that view."""
     rates = []
     for view in (0, 1):
-        vit = trained_probe(train, view, steps)
+        vit = trained_probe(train, view, steps, frozen)
         with torch.no_grad():
             rates.append(hit_rate(test, lambda c, vit=vit: vit(c))[view])
     return rates
@@ -107,8 +122,8 @@ def main() -> None:
         "raw crop": lambda c: c.float().flatten(1),
         "mean colour": lambda c: c.float().mean((-1, -2)),
     }
-    for path in args.checkpoints:
-        vit = Policy.from_pretrained(path).eval().object_encoder.vit
+    vits = {path: Policy.from_pretrained(path).eval().object_encoder.vit for path in args.checkpoints}
+    for path, vit in vits.items():
         features[f"crop ViT of {path}"] = lambda c, vit=vit: vit(c).detach()
     print(f"{TASK} {args.level}, {len(data)} episodes: the target is the nearest of 5 candidates (chance 20%)")
     print("| features | front | top |\n|---|---|---|")
@@ -118,10 +133,16 @@ def main() -> None:
             print(f"| {name} | {front:.0%} | {top:.0%} |")
     if args.probe_episodes:
         train = episodes(args.probe_episodes, args.level, TRAIN_SEED_BASE)
-        front, top = probe_rates(train, data, args.probe_steps)
-        print(
-            f"| trained probe ({args.probe_episodes} training seeds, {args.probe_steps} steps) | {front:.0%} | {top:.0%} |"
-        )
+        torch.manual_seed(1)
+        cfg = preset("2M")
+        untrained = CropViT(cfg.vit_width, cfg.vit_layers, cfg.vit_heads, dropout=0.0)  # the linear probes' yardstick
+        probes = {"trained probe": None, "linear probe on an untrained crop ViT": untrained}
+        probes |= {f"linear probe on the crop ViT of {p}": v for p, v in vits.items()}
+        for name, frozen in probes.items():
+            front, top = probe_rates(train, data, args.probe_steps, frozen)
+            print(
+                f"| {name} ({args.probe_episodes} training seeds, {args.probe_steps} steps) | {front:.0%} | {top:.0%} |"
+            )
 
 
 if __name__ == "__main__":

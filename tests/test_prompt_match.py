@@ -7,7 +7,10 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
+import torch
 from test_benchmark_helpers import load_benchmark
+
+from midas.policy.object_encoder import CropViT
 
 pm = load_benchmark("prompt_match")
 
@@ -39,3 +42,13 @@ def test_the_trained_probe_learns_a_matching_that_raw_pixels_miss() -> None:
     assert max(pm.hit_rate(test, lambda c: c.float().flatten(1))) < 0.5
     assert max(pm.probe_rates(train, test, steps=0)) < 0.4  # untrained: as lost as the pixels
     assert min(pm.probe_rates(train, test, steps=300)) >= 0.8
+
+
+def test_the_linear_probe_trains_its_map_and_leaves_the_checkpoints_vit_as_it_was() -> None:
+    rng = np.random.default_rng(1)
+    torch.manual_seed(0)
+    vit = CropViT(16, 1, 2, dropout=0.0)
+    before = {k: v.clone() for k, v in vit.state_dict().items()}
+    probe = pm.trained_probe(_quadrant(64, rng), view=0, steps=20, frozen=vit)
+    assert all(torch.equal(before[k], v) for k, v in vit.state_dict().items())
+    assert not torch.equal(probe[1].weight, torch.eye(16))  # the map did train
