@@ -10,7 +10,7 @@ crop (pixel distance), by its mean colour, and by the appearance features (crop 
 is 1 in 5. Why the raw crop is not enough: prompt pictures are rendered alone on white (as the original's), so a
 hollow frame shows white through its middle in the picture and the table in the scene.
 
-The last row is a *trained probe*: a fresh crop ViT of the 2M preset trained for this matching alone (cross-entropy
+Below those rows, a *trained probe*: a fresh crop ViT of the 2M preset trained for this matching alone (cross-entropy
 over the candidates' negative feature distances) on `--probe-episodes` training seeds, then scored on the same
 evaluation seeds. It says what a direct matching signal can learn from these crops, which a policy trained on
 actions gets only through T17's share of the loss: high, and an auxiliary matching loss is a lever; near the raw

@@ -8,13 +8,13 @@ attribute such as a prompt, which has no checksum of its own), and `deep=True`, 
 dataset so gzip and the fletcher32 checksum of every chunk are verified (it also catches a shard whose manifest
 sha256 was taken after the damage, e.g. one adopted by resume).
 
-The schema check costs ~4 ms per trajectory in h5py calls (146 s for a 39K-trajectory folder, against ~6 s to
-hash its 5.4 GB), and training repeats it at every start and resume. So a shard that passes it is recorded in
-the folder's SCHEMA_RECORD, keyed by the digest of its manifest entry (which holds the shard's sha256, size and
-trajectory list): a later check that has just verified the shard's sha256 skips the schema check of a recorded
-entry, because the same bytes against the same entry give the same answer. Without checksums (the bytes are not
-verified) and with deep=True (asked for everything) the record is not consulted. Writing it is best effort: a
-read-only folder is checked in full every time, nothing else changes."""
+The schema check costs ~4 ms per trajectory in h5py calls (137.5 s for the long row's 39K-trajectory folder on the
+2-core machine, against 4.8 s to hash its 5.4 GB from the page cache), and training repeats it at every start and
+resume. So a shard that passes it is recorded in the folder's SCHEMA_RECORD, keyed by the digest of its manifest
+entry (which holds the shard's sha256, size and trajectory list): a later check that has just verified the shard's
+sha256 skips the schema check of a recorded entry, because the same bytes against the same entry give the same
+answer. Without checksums (the bytes are not verified) and with deep=True (asked for everything) the record is not
+consulted. Writing it is best effort: a read-only folder is checked in full every time, nothing else changes."""
 
 from __future__ import annotations
 
@@ -81,7 +81,7 @@ def validate_dataset(root: str | os.PathLike, checksums: bool = True, deep: bool
     recorded = _read_schema_record(root) if checksums and not deep else set()
     passed = set()
     for shard in manifest.shards:
-        key = entry_key(shard)
+        key = _entry_key(shard)
         found = _check_shard(root, shard, checksums, deep, skip_schema=key in recorded)
         problems.extend(found)
         if checksums and not found:
@@ -91,7 +91,7 @@ def validate_dataset(root: str | os.PathLike, checksums: bool = True, deep: bool
     return problems
 
 
-def entry_key(shard: ShardInfo) -> str:
+def _entry_key(shard: ShardInfo) -> str:
     """The digest of a shard's manifest entry: it changes with the shard's bytes (their sha256) and with what the
     manifest says the shard holds, the two things the schema check compares."""
     return hashlib.sha256(json.dumps(shard.to_json(), sort_keys=True).encode()).hexdigest()
