@@ -8,7 +8,7 @@ attribute such as a prompt, which has no checksum of its own), and `deep=True`, 
 dataset so gzip and the fletcher32 checksum of every chunk are verified (it also catches a shard whose manifest
 sha256 was taken after the damage, e.g. one adopted by resume).
 
-The schema check costs ~4 ms per trajectory in h5py calls (137.5 s for the long row's 39K-trajectory folder on the
+The schema check costs ~3.5 ms per trajectory in h5py calls (137.5 s for the long row's 39K-trajectory folder on the
 2-core machine, against 4.8 s to hash its 5.4 GB from the page cache), and training repeats it at every start and
 resume. So a shard that passes it is recorded in the folder's SCHEMA_RECORD, keyed by the digest of its manifest
 entry (which holds the shard's sha256, size and trajectory list): a later check that has just verified the shard's
