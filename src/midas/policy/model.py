@@ -208,9 +208,8 @@ def last_valid_index(valid: torch.Tensor) -> torch.Tensor:
 
 @dataclass
 class PolicyOutput:
-    loss: (
-        torch.Tensor
-    )  # mean cross-entropy over valid (step, dim) tokens: trajectory_loss.sum() / trajectory_tokens.sum()
+    # Mean cross-entropy over valid (step, dim) tokens: trajectory_loss.sum() / trajectory_tokens.sum().
+    loss: torch.Tensor
     logits: list[torch.Tensor]  # per action dimension, (B, T, bins_d)
     accuracy: torch.Tensor  # (D,) per-dimension argmax accuracy over valid steps
     # Per trajectory (B,): summed cross-entropy of its valid action tokens and their count, so that validation can
