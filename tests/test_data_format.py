@@ -16,7 +16,7 @@ from midas.data import validate
 from midas.data.describe import describe_asset, describe_object
 from midas.data.format import DatasetError, json_safe
 from midas.data.manifest import Manifest, read_manifest, reconcile, write_manifest
-from midas.data.objects import MIN_PIXELS, crop_object, extract_objects, extract_prompt_asset
+from midas.data.objects import MIN_PIXELS, crop_object, extract_objects, extract_prompt_asset, scene_slots
 from midas.data.reader import FramedSample, StreamingTrajectoryDataset, TrajectoryDataset, train_val_split
 from midas.data.validate import SCHEMA_RECORD, validate_dataset
 from midas.data.writer import ShardWriter, sha256_file
@@ -132,6 +132,35 @@ def test_meta_is_json_safe_and_keeps_object_order(dataset):
         ids = f["traj_000000/obs/objects/obj_ids"][()]
     assert list(meta["obj_id_to_info"]) == ["5", "6", "7"] and ids.tolist() == [5, 6, 7]
     assert meta["obj_id_to_info"]["5"]["obj_replace_fn"] == "builtins.len"  # callables become names
+
+
+def test_scene_slots_match_shape_and_texture_and_refuse_ambiguity():
+    table = {
+        "5": {"obj_name": "bowl", "texture_name": "red"},
+        "6": {"obj_name": "heart", "texture_name": "tiger"},
+        "7": {"obj_name": "heart", "texture_name": "tiger"},
+    }
+    assert scene_slots({"obj_id": 0, "obj_name": "bowl", "obj_color": "red"}, table).tolist() == [0]
+    scene = [
+        {"obj_id": 2, "obj_name": "heart", "obj_color": "tiger"},  # two such on the table: no target
+        {"obj_id": 5, "obj_name": "bowl", "obj_color": "blue"},  # id 5 is on the table, but not this bowl
+        {"obj_id": 9, "obj_name": "bowl", "obj_color": "red"},
+    ]
+    assert scene_slots(scene, table).tolist() == [-1, -1, 0]
+    assert scene_slots(None, table).tolist() == []
+
+
+def test_prompt_objects_name_their_table_slot(tmp_path):
+    ep = synthetic_episode(0)
+    ep.meta_info["obj_id_to_info"] = {
+        5: {"obj_name": "bowl", "texture_name": "red"},
+        6: {"obj_name": "letter V", "texture_name": "red and blue stripe"},  # the dragged object's picture
+        7: {"obj_name": "heart", "texture_name": "red"},
+    }
+    _write_dataset(str(tmp_path), [ep])
+    sample = TrajectoryDataset(tmp_path)[0]
+    assert sample.prompt_assets["dragged_obj"].scene_slots.tolist() == [1]
+    assert sample.prompt_assets["scene"].scene_slots.tolist() == [0, -1]  # bowl red; no tiger heart on the table
 
 
 def test_task_filter_split_and_streaming(dataset):

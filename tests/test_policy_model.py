@@ -200,3 +200,69 @@ def test_object_activation_switch_builds_its_nonlinearity_and_refuses_others():
         assert all(isinstance(m[1], cls) for m in [*enc.fusion, *enc.bbox_mlp])
     with pytest.raises(ConfigError, match="object_activation"):
         tiny_config(object_activation="tanh")
+
+
+def _matching_sample(rng, n_objects=4):
+    """The prompt's object is table slot k at step 0 (its target), told only by a solid colour in the
+    top-left 16x16 patch: the rest of every crop, the prompt's too, is loud noise drawn anew."""
+    s = synthetic_sample(rng, n_steps=1, n_objects=n_objects)
+    s.obs_mask[0] = True
+    s.obs_crops[0, ..., :16, :16] = rng.integers(0, 256, (n_objects, 1, 3, 1, 1), dtype=np.uint8)
+    k = int(rng.integers(0, n_objects))
+    dragged = s.prompt_assets["dragged_obj"]
+    dragged.objects.crops[0, ..., :16, :16] = s.obs_crops[0, k, ..., :16, :16]
+    dragged.objects.mask[0] = True
+    dragged.scene_slots = np.array([k])
+    return s
+
+
+def test_matching_off_builds_no_head_and_trains_the_action_loss_alone(samples):
+    policy = _policy()
+    assert policy.match_head is None and not any("match" in k for k in policy.state_dict())
+    out = policy(_batch([_matching_sample(np.random.default_rng(1))], policy.config))
+    assert out.match_loss is None and out.objective is out.loss
+
+
+def test_collate_carries_each_prompt_object_tokens_table_slot():
+    s = _matching_sample(np.random.default_rng(2))
+    s.prompt_assets["scene"].scene_slots = np.arange(s.prompt_assets["scene"].objects.n_objects)
+    b = _batch([s], tiny_config())
+    obj = b.prompt_is_obj[0]
+    assert (b.prompt_match[0][~obj] == -1).all()
+    dragged_k = int(s.prompt_assets["dragged_obj"].scene_slots[0])
+    scene_mask = s.prompt_assets["scene"].objects.mask
+    # Tokens: the dragged object's (front, top), then the scene's front objects, then its top ones.
+    expected = [dragged_k, dragged_k] + [int(i) for v in range(2) for i in np.flatnonzero(scene_mask[:, v])]
+    assert b.prompt_match[0][obj].tolist() == expected
+
+
+def test_matching_loss_teaches_the_tokens_to_find_the_prompt_object_on_the_table():
+    torch.manual_seed(0)
+    policy = Policy(tiny_config(match_weight=1.0, prompt_encoder="none"))
+    cfg = policy.config
+    opt = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=3e-3)
+    held_out = _batch([_matching_sample(np.random.default_rng(1000 + i)) for i in range(32)], cfg)
+
+    def accuracy():
+        policy.eval()
+        with torch.no_grad():
+            out = policy(held_out)
+        policy.train()
+        return float(out.match_accuracy)
+
+    before = accuracy()
+    for step in range(120):
+        batch = _batch([_matching_sample(np.random.default_rng(16 * step + i)) for i in range(16)], cfg)
+        out = policy(batch)
+        assert torch.isclose(out.objective, out.loss + out.match_loss)
+        out.objective.backward()
+        opt.step()
+        opt.zero_grad()
+    assert before < 0.5 and accuracy() > 0.9, (before, accuracy())
+
+
+def test_matching_weight_must_not_be_negative():
+    from midas.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="match_weight"):
+        tiny_config(match_weight=-1.0)

@@ -45,6 +45,7 @@ def test_pretrain_then_finetune_loss_falls(data, tmp_path):
     assert TrainConfig.load(final / "train_config.json") == cfg
     Policy.from_pretrained(final)
     recs = _records(tmp_path / "run")
+    assert not any("match_loss" in r for r in recs)  # matching is off by default
     for stage in ("pretrain", "finetune"):
         losses = [r["loss"] for r in recs if r["stage"] == stage and "loss" in r]
         assert len(losses) == 12
@@ -186,3 +187,14 @@ def test_the_cli_fine_tunes_from_scratch_only_when_asked(data, tmp_path, capsys)
     assert main(["train", "--config", str(path), "--override", "pretrain.enabled=false"]) == 0
     assert (tmp_path / "run" / "finetune" / "final" / "model.safetensors").is_file()
     assert not (tmp_path / "run" / "pretrain").exists()
+
+
+def test_the_matching_loss_trains_beside_the_action_loss_and_is_logged_apart(data, tmp_path):
+    cfg = tiny_train_config(data, tmp_path / "run", pretrain_steps=3, finetune_steps=1, policy=dict(match_weight=1.0))
+    train(cfg)
+    recs = [r for r in _records(tmp_path / "run") if "loss" in r]
+    pretrain = [r for r in recs if r["stage"] == "pretrain"]
+    # Inverse dynamics names every frame object's table slot, so each pretraining step has matching targets.
+    assert len(pretrain) == 3 and all(0.0 <= r["match_accuracy"] <= 1.0 and r["match_loss"] > 0 for r in pretrain)
+    policy = Policy.from_pretrained(tmp_path / "run" / "pretrain" / "final")
+    assert policy.match_head is not None and policy.config.match_weight == 1.0

@@ -36,6 +36,11 @@ def test_inverse_dynamics_has_t_plus_1_scene_frames_and_same_targets():
     np.testing.assert_array_equal(r.obs_crops, s.obs_crops)
 
 
+def test_inverse_dynamics_frames_name_the_table_slots():
+    sample = inverse_dynamics_sample(synthetic_sample(np.random.default_rng(3), n_steps=2, n_objects=3))
+    assert [a.scene_slots.tolist() for a in sample.prompt_assets.values()] == [[0, 1, 2]] * 3
+
+
 def test_modified_ft_replaces_objects_never_scenes():
     s = _sample()
     always = modified_ft(s, 1.0, np.random.default_rng(0))

@@ -101,3 +101,21 @@ def extract_prompt_asset(asset: Mapping, views: Sequence[str] = VIEWS) -> Object
     else:
         ids = [int(o["obj_id"]) for o in (info or [])]
     return extract_objects(asset["rgb"], asset["segm"], ids, views)
+
+
+def scene_slots(obj_info: Mapping | Sequence[Mapping] | None, obj_id_to_info: Mapping) -> np.ndarray:
+    """For each object a prompt asset lists (its `obj_info`: one mapping for an object asset, a list for a scene),
+    the observation slot showing the same object: the one slot of `obj_id_to_info` (the episode's objects, in slot
+    order) with the same shape and texture names; -1 where none or several do.
+
+    Why names, not ids: a scene asset's ids need not be the table's (twist's before/after pictures reuse id 2 for
+    objects that are not on the table), while shape + texture is what the picture shows. These pairs are the
+    targets of the policy's prompt-to-scene matching loss (`PolicyConfig.match_weight`)."""
+    listed = [obj_info] if isinstance(obj_info, Mapping) else list(obj_info or [])
+    table = [(o.get("obj_name"), o.get("texture_name")) for o in obj_id_to_info.values()]
+    out = np.full(len(listed), -1, np.int64)
+    for i, o in enumerate(listed):
+        hits = [k for k, look in enumerate(table) if look == (o.get("obj_name"), o.get("obj_color"))]
+        if len(hits) == 1:
+            out[i] = hits[0]
+    return out

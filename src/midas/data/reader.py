@@ -22,7 +22,7 @@ from torch.utils.data import Dataset, IterableDataset, Subset, get_worker_info
 from midas.contract import ACTION_KEYS
 from midas.data.format import ACTION_DIMS, DatasetError, TrajectoryRecord
 from midas.data.manifest import REPAIR, read_manifest, shard_damage
-from midas.data.objects import VIEWS, ObjectView
+from midas.data.objects import VIEWS, ObjectView, scene_slots
 from midas.data.sample import PromptAssetObjects, Sample
 
 SPLITS = ("train", "val")
@@ -103,6 +103,14 @@ def _read_objects(g: h5py.Group) -> ObjectView:
     return ObjectView(g["crops"][()], g["bboxes"][()], g["mask"][()].astype(bool))
 
 
+def _scene_slots(g: h5py.Group, name: str, n_objects: int, table: dict) -> np.ndarray:
+    """The table slot of each object of prompt asset `name` (`scene_slots`); all -1 where its `obj_info` is not
+    stored or does not list one entry per object slot."""
+    info = g[f"prompt_assets/{name}"].attrs.get("obj_info") if f"prompt_assets/{name}" in g else None
+    slots = scene_slots(json.loads(info), table) if info else np.empty(0, np.int64)
+    return slots if len(slots) == n_objects else np.full(n_objects, -1, np.int64)
+
+
 def read_sample(f: h5py.File, shard: str, group: str, load_frames: bool = False) -> Sample:
     """Decode one trajectory group; any HDF5 or schema failure becomes a DatasetError naming shard and group."""
     try:
@@ -113,6 +121,7 @@ def read_sample(f: h5py.File, shard: str, group: str, load_frames: bool = False)
         ee = g["obs/ee"][()]
         pg = g["prompt_objects"]
         po = _read_objects(pg)
+        table = meta.get("obj_id_to_info") or {}
         assets = {
             a["name"]: PromptAssetObjects(
                 a["kind"],
@@ -120,6 +129,7 @@ def read_sample(f: h5py.File, shard: str, group: str, load_frames: bool = False)
                     po.crops[a["start"] : a["stop"]], po.bboxes[a["start"] : a["stop"]], po.mask[a["start"] : a["stop"]]
                 ),
                 a["description"] or None,
+                _scene_slots(g, a["name"], a["stop"] - a["start"], table),
             )
             for a in json.loads(pg.attrs["assets"])
         }

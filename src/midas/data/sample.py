@@ -16,11 +16,13 @@ from midas.data.objects import ObjectView
 
 @dataclass
 class PromptAssetObjects:
-    """One placeholder of the prompt: its kind, its objects, and a text stand-in for Modified FT."""
+    """One placeholder of the prompt: its kind, its objects, a text stand-in for Modified FT, and which
+    observation slot shows each of its objects (`midas.data.objects.scene_slots`; the matching loss's targets)."""
 
     kind: str  # "object" | "scene"
     objects: ObjectView
     description: str | None = None  # e.g. "the red and blue stripe letter V"; None for scenes
+    scene_slots: np.ndarray | None = None  # int64 (n_obj,): slot on the table, -1 none; None = unknown (inference)
 
 
 @dataclass

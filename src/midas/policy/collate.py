@@ -66,6 +66,7 @@ class Batch:
     prompt_crops: torch.Tensor  # uint8 (B, P, 3, 32, 32), zeros at word positions
     prompt_bboxes: torch.Tensor  # float32 (B, P, 4)
     prompt_views: torch.Tensor  # long (B, P): which view each object token comes from
+    prompt_match: torch.Tensor  # long (B, P): the observation slot showing the same object, -1 none (the matching loss)
     obs_crops: torch.Tensor  # uint8 (B, T, N, V, 3, 32, 32)
     obs_bboxes: torch.Tensor  # float32 (B, T, N, V, 4)
     obs_mask: torch.Tensor  # bool (B, T, N, V)
@@ -106,13 +107,15 @@ def prompt_arrays(
     bboxes: list[np.ndarray] = []
     views: list[int] = []
     is_obj: list[bool] = []
+    match: list[int] = []
 
-    def add(token_id: int, crop: np.ndarray, bbox: np.ndarray, view: int, obj: bool) -> None:
+    def add(token_id: int, crop: np.ndarray, bbox: np.ndarray, view: int, obj: bool, slot: int = -1) -> None:
         ids.append(token_id)
         crops.append(crop)
         bboxes.append(bbox)
         views.append(view)
         is_obj.append(obj)
+        match.append(slot)
 
     blank_crop = np.zeros((3, CROP_SIZE, CROP_SIZE), np.uint8)
     blank_box = np.zeros(4, np.float32)
@@ -122,10 +125,10 @@ def prompt_arrays(
             continue
         if seg not in assets:
             raise KeyError(f"prompt placeholder {{{seg}}} has no prompt asset (have {sorted(assets)})")
-        objects = assets[seg].objects
+        objects, slots = assets[seg].objects, assets[seg].scene_slots
         for v in range(objects.mask.shape[1]):
             for i in np.flatnonzero(objects.mask[:, v]):
-                add(0, objects.crops[i, v], objects.bboxes[i, v], v, True)
+                add(0, objects.crops[i, v], objects.bboxes[i, v], v, True, -1 if slots is None else int(slots[i]))
     if len(ids) > max_tokens:
         raise ValueError(f"prompt has {len(ids)} tokens, more than max_prompt_tokens={max_tokens}: {prompt!r}")
     return {
@@ -134,6 +137,7 @@ def prompt_arrays(
         "crops": np.stack(crops),
         "bboxes": np.stack(bboxes).astype(np.float32),
         "views": np.array(views, np.int64),
+        "match": np.array(match, np.int64),
     }
 
 
@@ -185,15 +189,17 @@ def collate(
 ) -> Batch:
     """The policy sees observations 0..T-1 (the final one follows the last action and has nothing to predict)
     and the T actions as bins. Action bounds are the tokenizer's (VIMA-Bench has one workspace)."""
-    prompt = pad_prompts(
-        [prompt_arrays(s.prompt, s.prompt_assets, prompt_tokenizer, max_prompt_tokens) for s in samples]
-    )
+    rows = [prompt_arrays(s.prompt, s.prompt_assets, prompt_tokenizer, max_prompt_tokens) for s in samples]
+    prompt = pad_prompts(rows)
     steps = [s.n_steps for s in samples]
     obs_c, obs_b, obs_m = pad_objects(
         [s.obs_crops[:t] for s, t in zip(samples, steps)],
         [s.obs_bboxes[:t] for s, t in zip(samples, steps)],
         [s.obs_mask[:t] for s, t in zip(samples, steps)],
     )
+    match = torch.full(prompt.ids.shape, -1, dtype=torch.long)
+    for j, r in enumerate(rows):
+        match[j, : len(r["match"])] = torch.from_numpy(r["match"])
     actions = torch.zeros(len(samples), max(steps), action_tokenizer.n_dims, dtype=torch.long)
     step_valid = torch.zeros(len(samples), max(steps), dtype=torch.bool)
     for j, (s, t) in enumerate(zip(samples, steps)):
@@ -206,6 +212,7 @@ def collate(
         prompt_crops=prompt.crops,
         prompt_bboxes=prompt.bboxes,
         prompt_views=prompt.views,
+        prompt_match=match,
         obs_crops=obs_c,
         obs_bboxes=obs_b,
         obs_mask=obs_m,

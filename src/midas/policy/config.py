@@ -67,6 +67,9 @@ class PolicyConfig:
     # The object encoder MLPs' nonlinearity: "relu" is VIMA's and what every config saved before this key meant;
     # "gelu" keeps the appearance path alive (object_encoder.py says why).
     object_activation: str = "relu"
+    # Weight of the prompt-to-scene matching loss, an auxiliary objective beyond the paper (model.py,
+    # `Policy._match_loss` says why): 0 (the default) builds no matching head and trains the paper's objective exactly.
+    match_weight: float = 0.0
 
     def __post_init__(self) -> None:
         """Refuse a config that cannot build, naming the dotted key as a training config's errors do
@@ -77,6 +80,7 @@ class PolicyConfig:
         _check_choice("object_activation", self.object_activation, OBJECT_ACTIVATIONS)
         _check("action_dims", self.action_dims in (6, 12), "6 or 12", self.action_dims)
         _check("bbox_fourier", self.bbox_fourier >= 0, ">= 0", self.bbox_fourier)
+        _check("match_weight", self.match_weight >= 0, ">= 0", self.match_weight)
         for name in (
             "embed_dim",
             "n_layers",

@@ -22,6 +22,7 @@ then `decode_step` per step, with or without the KV cache). Both build it with t
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
@@ -38,10 +39,11 @@ from midas.files import check_sha256, recorded_sha256
 from midas.policy.actions import DIMS_6, DIMS_12
 from midas.policy.collate import Batch, ObservationInputs, PromptInputs
 from midas.policy.config import PolicyConfig
-from midas.policy.object_encoder import ObjectEncoder, encode_valid
+from midas.policy.object_encoder import ObjectEncoder, encode_valid_parts
 from midas.policy.prompt_encoder import PromptEncoder
 
 KIND_PROMPT, KIND_OBS, KIND_ACTION = 0, 1, 2
+MATCH_TEMPERATURE = 0.1  # of the matching loss's cosine scores: a 0.1 margin in cosine is one nat
 LM_PREFIX = "prompt_encoder.lm."
 POLICY_FILES = ("config.json", "model.safetensors")  # what `save_pretrained` writes
 
@@ -216,6 +218,12 @@ class PolicyOutput:
     # also average them per task (one mean over 13 tasks hides a task that stops learning while the others go on).
     trajectory_loss: torch.Tensor
     trajectory_tokens: torch.Tensor
+    # What training minimises: `loss` plus match_weight x `match_loss` (the loss itself when matching is off).
+    objective: torch.Tensor
+    # Prompt-to-scene matching (`Policy._match_loss`): cross-entropy and argmax accuracy over the prompt object
+    # tokens that have a target; None when the policy has no matching head or the batch no targets.
+    match_loss: torch.Tensor | None = None
+    match_accuracy: torch.Tensor | None = None
 
 
 @dataclass
@@ -282,6 +290,8 @@ class Policy(nn.Module):
             nn.Sequential(nn.Linear(e, config.head_hidden), nn.ReLU(), nn.Linear(config.head_hidden, n))
             for n in self.bins
         )
+        # Projection of object tokens where a prompt object and its table object should agree (`_match_loss`).
+        self.match_head = nn.Linear(e, e, bias=False) if config.match_weight > 0 else None
         self._init_weights()
 
     def _init_weights(self) -> None:
@@ -307,22 +317,32 @@ class Policy(nn.Module):
 
     def embed_prompt(self, prompt: PromptInputs) -> torch.Tensor:
         """Flat prompt rows -> (B, P, E) prompt tokens with prompt positions added."""
-        obj = encode_valid(self.object_encoder, prompt.crops, prompt.bboxes, prompt.views, prompt.is_obj & prompt.valid)
+        return self._embed_prompt(prompt)[0]
+
+    def _embed_prompt(self, prompt: PromptInputs) -> tuple[torch.Tensor, torch.Tensor]:
+        """Prompt tokens and the fusion outputs of its objects (B, P, E), zeros at words (`ObjectEncoder.encode`)."""
+        obj, fused = encode_valid_parts(
+            self.object_encoder, prompt.crops, prompt.bboxes, prompt.views, prompt.is_obj & prompt.valid
+        )
         tokens = self.prompt_encoder(prompt.ids, obj, prompt.is_obj, prompt.valid)
         pos = (prompt.valid.long().cumsum(1) - 1).clamp(min=0)
-        return tokens + self.prompt_pos(pos)
+        return tokens + self.prompt_pos(pos), fused
 
     def embed_observations(self, obs: ObservationInputs) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, T, N, V, ...) object slots -> tokens (B, T, V*N, E) and validity (B, T, V*N), all front tokens
         before all top tokens. The tool embedding is fused into every token."""
+        return self._embed_observations(obs)[:2]
+
+    def _embed_observations(self, obs: ObservationInputs) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Observation tokens, their validity, and the fusion outputs per slot (B, T, N, V, E)."""
         mask, ee = obs.mask, obs.ee
         views = torch.arange(mask.shape[-1], device=mask.device)
-        tokens = encode_valid(self.object_encoder, obs.crops, obs.bboxes, views, mask)  # (B, T, N, V, E)
-        b, t, n, v, e = tokens.shape
-        tokens = tokens.transpose(2, 3).reshape(b, t, v * n, e)
+        slots, fused = encode_valid_parts(self.object_encoder, obs.crops, obs.bboxes, views, mask)  # (B, T, N, V, E)
+        b, t, n, v, e = slots.shape
+        tokens = slots.transpose(2, 3).reshape(b, t, v * n, e)
         valid = mask.transpose(2, 3).reshape(b, t, v * n)
         tool = self.ee_embed(ee)[:, None, None, :].expand(b, t, v * n, 2)
-        return self.obs_fuse(torch.cat([tokens, tool.to(tokens.dtype)], dim=-1)), valid
+        return self.obs_fuse(torch.cat([tokens, tool.to(tokens.dtype)], dim=-1)), valid, fused
 
     def embed_actions(self, bins: torch.Tensor) -> torch.Tensor:
         """(..., D) bins -> (..., A, E) action tokens, A = D (autoregressive) or 1."""
@@ -377,10 +397,11 @@ class Policy(nn.Module):
         if attention == "masked":
             prompt = self.mask_token.expand(b, 1, -1)
             prompt_valid = torch.ones(b, 1, dtype=torch.bool, device=prompt.device)
+            prompt_objects = None
         else:
-            prompt, prompt_valid = self.embed_prompt(batch.prompt), batch.prompt_valid
+            (prompt, prompt_objects), prompt_valid = self._embed_prompt(batch.prompt), batch.prompt_valid
 
-        obs, obs_valid = self.embed_observations(batch.observations)
+        obs, obs_valid, table = self._embed_observations(batch.observations)
         obs_valid = obs_valid & batch.step_valid[..., None]
         acts = self.embed_actions(batch.actions)
         q, a = obs.shape[2], acts.shape[2]
@@ -403,7 +424,47 @@ class Policy(nn.Module):
         read = last_valid_index(valid)[:, before.flatten()]  # (B, T*D)
         h_read = h.gather(1, read[..., None].expand(-1, -1, h.shape[-1])).view(b, t, len(self.bins), -1)
         logits = [self.action_logits(h_read[:, :, d], d) for d in range(len(self.bins))]
-        return self._loss(logits, batch.actions, batch.step_valid)
+        out = self._loss(logits, batch.actions, batch.step_valid)
+        if self.match_head is None or prompt_objects is None:  # (DDP is told of unused parameters)
+            return out
+        match = self._match_loss(prompt_objects, batch, table[:, 0], batch.obs_mask[:, 0])
+        if match is None:  # no prompt object with a target in this batch (twist's, say)
+            return out
+        loss, accuracy = match
+        return dataclasses.replace(
+            out, objective=out.loss + self.config.match_weight * loss, match_loss=loss, match_accuracy=accuracy
+        )
+
+    def _match_loss(
+        self, prompt_objects: torch.Tensor, batch: Batch, table: torch.Tensor, table_mask: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """Cross-entropy of finding, for each prompt object token with a target (`Batch.prompt_match`), its table
+        object among the step-0 objects of the same view, by cosine of `match_head` projections; with accuracy.
+
+        Why: VIMA's objective rewards matching "the object in the prompt" with "the object on the table" only
+        through the actions, and on the tasks that hinge on appearance (T16, T17: similar containers) the crop
+        features never learned it; action training left them worse at it than random features, while a crop
+        ViT trained on the matching alone finds T17's container in 97% of episodes
+        (benchmarks/prompt_match.py, docs/policy.md). This asks the object tokens for it directly, on the
+        pairs the data already names (`midas.data.objects.scene_slots`).
+
+        Both sides are fusion outputs (`ObjectEncoder.encode`): VIMA's object token, before the position path adds
+        where the object stands. table (B, N, V, E) and table_mask (B, N, V) are step 0's and its visibility;
+        None when no prompt token has a visible target."""
+        target, views = batch.prompt_match, batch.prompt_views
+        rows = torch.arange(target.shape[0], device=target.device)[:, None]
+        candidates = table.transpose(1, 2)[rows, views]  # (B, P, N, E): the table in each token's view
+        visible = table_mask.transpose(1, 2)[rows, views]  # (B, P, N)
+        safe = target.clamp(min=0, max=visible.shape[-1] - 1)
+        use = (target >= 0) & batch.prompt_is_obj & batch.prompt_valid & visible.gather(-1, safe[..., None])[..., 0]
+        if not bool(use.any()):
+            return None
+        query = F.normalize(self.match_head(prompt_objects[use]).float(), dim=-1)  # (M, E)
+        keys = F.normalize(self.match_head(candidates[use]).float(), dim=-1)  # (M, N, E)
+        scores = torch.einsum("me,mne->mn", query, keys) / MATCH_TEMPERATURE
+        scores = scores.masked_fill(~visible[use], float("-inf"))
+        loss = F.cross_entropy(scores, safe[use])
+        return loss, (scores.argmax(-1) == safe[use]).float().mean().detach()
 
     def _loss(self, logits: list[torch.Tensor], targets: torch.Tensor, step_valid: torch.Tensor) -> PolicyOutput:
         """Cross-entropy of the valid (step, dim) tokens only (padding costs nothing), summed per trajectory; the
@@ -418,7 +479,7 @@ class Policy(nn.Module):
             accuracy.append((lg_v.argmax(-1) == tg_v).float().sum() / max(n_valid, 1))
         counts = step_valid.sum(1).float() * len(logits)
         loss = sums.sum() / counts.sum().clamp(min=1)
-        return PolicyOutput(loss, logits, torch.stack(accuracy).detach(), sums.detach(), counts)
+        return PolicyOutput(loss, logits, torch.stack(accuracy).detach(), sums.detach(), counts, objective=loss)
 
     # ------------------------------------------------------------------------------- closed-loop decoding
 

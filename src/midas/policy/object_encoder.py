@@ -106,19 +106,28 @@ class ObjectEncoder(nn.Module):
 
     def forward(self, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor) -> torch.Tensor:
         """crops uint8 (M, 3, 32, 32), bboxes (M, 4) pixels, views long (M,) -> (M, embed_dim)."""
+        return self.encode(crops, bboxes, views)[0]
+
+    def encode(
+        self, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The tokens and, under them, the fusion MLP's outputs (M, embed_dim): VIMA's token, before the position
+        path adds where the object is. The matching loss reads the latter (`Policy._match_loss`): which object it
+        is should not depend on where it stands, and asking the full token for that would fight the position
+        path."""
         appearance = self.vit(crops)
         where = bboxes.float() / self.bbox_scale
         parts = []
         for v, (bbox_mlp, fusion) in enumerate(zip(self.bbox_mlp, self.fusion)):
             idx = (views == v).nonzero(as_tuple=True)[0]
-            token = fusion(torch.cat([appearance[idx], bbox_mlp(where[idx])], dim=-1))
-            if self.position is not None:
-                token = token.float() + self._position(v, where[idx])
-            parts.append((idx, token))
+            fused = fusion(torch.cat([appearance[idx], bbox_mlp(where[idx])], dim=-1))
+            token = fused if self.position is None else fused.float() + self._position(v, where[idx])
+            parts.append((idx, token, fused))
         out = parts[0][1].new_empty(views.shape[0], self.embed_dim)
-        for idx, token in parts:  # every entry has exactly one view, so every row is written
-            out[idx] = token
-        return out
+        fusion_out = parts[0][2].new_empty(views.shape[0], self.embed_dim)
+        for idx, token, fused in parts:  # every entry has exactly one view, so every row is written
+            out[idx], fusion_out[idx] = token, fused
+        return out, fusion_out
 
     def _position(self, view: int, where: torch.Tensor) -> torch.Tensor:
         """Fourier features of the normalised (fp32) box -> embed_dim, in fp32 even under bf16 autocast (the point of
@@ -133,12 +142,20 @@ def encode_valid(
 ) -> torch.Tensor:
     """Encode the entries of an arbitrary layout (*S, 3, 32, 32) where `valid` (*S) is True; zeros elsewhere.
     Flattens once and runs the encoder a single time over just the valid entries."""
+    return encode_valid_parts(encoder, crops, bboxes, views, valid)[0]
+
+
+def encode_valid_parts(
+    encoder: ObjectEncoder, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor, valid: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """`encode_valid`'s tokens and the fusion outputs under them (`ObjectEncoder.encode`), both (*S, embed_dim)."""
     shape = valid.shape
     idx = valid.reshape(-1).nonzero(as_tuple=True)[0]
     flat_crops = crops.reshape(-1, *crops.shape[-3:])[idx]
     flat_boxes = bboxes.reshape(-1, 4)[idx]
     flat_views = views.expand(shape).reshape(-1)[idx]
-    tokens = encoder(flat_crops, flat_boxes, flat_views)
-    out = tokens.new_zeros(valid.numel(), encoder.embed_dim)
-    out = out.index_copy(0, idx, tokens)
-    return out.view(*shape, encoder.embed_dim)
+    outs = []
+    for part in encoder.encode(flat_crops, flat_boxes, flat_views):
+        out = part.new_zeros(valid.numel(), encoder.embed_dim).index_copy(0, idx, part)
+        outs.append(out.view(*shape, encoder.embed_dim))
+    return outs[0], outs[1]

@@ -290,11 +290,12 @@ def _record(line: str) -> dict[str, Any] | None:
 @dataclass
 class StepResult:
     """What one optimizer step reports to its logging: the summed micro-batch loss (this rank), the gradient norm
-    before clipping, and the learning rate the step used."""
+    before clipping, the learning rate the step used, and the matching loss and accuracy (None when off)."""
 
     loss: torch.Tensor
     grad_norm: float
     lr: float
+    match: torch.Tensor | None = None  # (2,) mean match_loss and match_accuracy over the micro-batches that had one
 
 
 @dataclass
@@ -572,13 +573,17 @@ class Trainer:
         """One optimizer step over `grad_accum` micro-batches; DDP synchronises gradients on the last only."""
         accum, dist = self.config.optim.grad_accum, self.dist
         total = torch.zeros((), device=dist.device)
+        match, n_match = torch.zeros(2, device=dist.device), 0
         for micro_i in range(accum):
             batch = self._next_batch(run)
             sync = micro_i == accum - 1 or not dist.enabled
             with contextlib.nullcontext() if sync else run.model.no_sync(), autocast(self.precision, dist.device):
-                loss = run.model(batch, attention=run.stage.attention).loss / accum
-            loss.backward()
-            total += loss.detach()
+                out = run.model(batch, attention=run.stage.attention)
+            (out.objective / accum).backward()
+            total += out.loss.detach() / accum
+            if out.match_loss is not None:
+                match += torch.stack([out.match_loss.detach(), out.match_accuracy])
+                n_match += 1
         grad_norm = torch.nn.utils.clip_grad_norm_(run.params, self.config.optim.grad_clip)
         lr = run.sched.get_last_lr()[0]  # the LR this step used, before the schedule moves on
         run.opt.step()
@@ -587,7 +592,7 @@ class Trainer:
         run.progress.step += 1
         run.n_log += 1
         run.bar.update(1)
-        return StepResult(total, float(grad_norm), lr)
+        return StepResult(total, float(grad_norm), lr, match / n_match if n_match else None)
 
     def _after_step(self, run: StageRun, result: StepResult, logger: Logger) -> None:
         """What follows an optimizer step: its metrics record, validation, one checkpoint when anything asks
@@ -615,6 +620,8 @@ class Trainer:
             "samples_per_s": rate,
             "data_wait_frac": run.wait_s / dt if dt else 0.0,
         }
+        if result.match is not None:  # this rank's: a rank may have had no targets in its batch
+            values["match_loss"], values["match_accuracy"] = (float(x) for x in result.match)
         logger.log(run.stage.name, run.progress.step, values)
         run.bar.set_postfix(loss=f"{mean_loss:.4f}", lr=f"{result.lr:.2e}", sps=f"{rate:.1f}")
         run.wait_s, run.t_log, run.n_log = 0.0, time.perf_counter(), 0

@@ -33,11 +33,13 @@ def frame_name(i: int) -> str:
 
 def inverse_dynamics_sample(sample: Sample) -> Sample:
     """Rewrite a trajectory of T actions into the motion-following task: T+1 scene placeholders (one per
-    observation o_0..o_T), the same actions as targets, the same observations as the policy's stream."""
+    observation o_0..o_T), the same actions as targets, the same observations as the policy's stream. Each frame's
+    objects are the table's own slots, so the matching loss has a target for every one of them."""
     n_obs = sample.obs_crops.shape[0]
     names = [frame_name(i) for i in range(n_obs)]
     prompt = f"{MOTION_PREFIX} " + " ".join(f"{{{n}}}" for n in names) + "."
-    assets = {n: PromptAssetObjects("scene", sample.step_objects(i)) for i, n in enumerate(names)}
+    slots = np.arange(sample.obs_crops.shape[1])  # frame i's slot k is the table's slot k, moved
+    assets = {n: PromptAssetObjects("scene", sample.step_objects(i), scene_slots=slots) for i, n in enumerate(names)}
     return dataclasses.replace(sample, prompt=prompt, prompt_assets=assets)
 
 
