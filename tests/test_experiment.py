@@ -75,12 +75,14 @@ def test_rows_share_data_unless_their_data_section_differs() -> None:
     assert data_dir(icl_data) != data_dir(data_section(scale, pre))
 
 
-def test_the_sweep_rows_share_one_generation_and_differ_only_in_data_share_steps_size_depth_activation_matching() -> None:
+def test_the_sweep_rows_share_one_generation_and_differ_only_in_data_share_steps_size_depth_activation_matching() -> (
+    None
+):
     """The sweep generates 5000 demonstrations per task once; a 2000-per-task row keeps a prefix of it (seed-major,
     so each task keeps its share), and every row otherwise trains the full-suite recipe."""
     rows = sorted(n for n, scale in ROWS.items() if scale == "sweep")
     configs = {n: train_config(n, REPO_EXPERIMENTS) for n in rows}
-    assert len(rows) == 9 and len({c.data.path for c in configs.values()}) == 1
+    assert len(rows) == 10 and len({c.data.path for c in configs.values()}) == 1
     scale, exp = load_experiment(rows[0], REPO_EXPERIMENTS)
     tasks = ["rearrange_then_restore", "twist", "manipulate_old_neighbor", "pick_in_order_then_restore"]
     assert data_section(scale, exp)["tasks"] == tasks and scale["data"]["episodes_per_task"] == 5000
@@ -89,8 +91,9 @@ def test_the_sweep_rows_share_one_generation_and_differ_only_in_data_share_steps
         steps = (1000, 3000) if "_4k" in name else (500, 1500)
         assert (config.pretrain.steps, config.finetune.steps) == steps
         assert config.policy.embed_dim == (336 if name.endswith("_9M") else 256)
-        assert config.policy.object_activation == ("gelu" if name.endswith(("_gelu", "_match")) else "relu")
-        assert config.policy.match_weight == (1.0 if name.endswith("_match") else 0.0)
+        assert config.policy.object_activation == ("gelu" if name.endswith(("_gelu", "_match", "_fusion")) else "relu")
+        assert config.policy.match_weight == (1.0 if "_match" in name else 0.0)
+        assert config.policy.match_features == ("fusion" if name.endswith("_fusion") else "vit")
         assert config.policy.n_layers == (2 if name.endswith(("_9M", "_deep")) else 1)
 
 

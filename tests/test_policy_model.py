@@ -261,8 +261,16 @@ def test_matching_loss_teaches_the_tokens_to_find_the_prompt_object_on_the_table
     assert before < 0.5 and accuracy() > 0.9, (before, accuracy())
 
 
-def test_matching_weight_must_not_be_negative():
+def test_matching_reads_the_vit_or_the_fusion_and_refuses_bad_settings():
     from midas.errors import ConfigError
 
+    cfg = tiny_config()
+    for features, width in (("vit", cfg.vit_width), ("fusion", cfg.embed_dim)):
+        policy = _policy(match_weight=1.0, match_features=features)
+        assert policy.match_head.weight.shape == (width, width)
+        out = policy(_batch([_matching_sample(np.random.default_rng(4))], policy.config))
+        assert out.match_loss is not None and torch.isclose(out.objective, out.loss + out.match_loss)
     with pytest.raises(ConfigError, match="match_weight"):
         tiny_config(match_weight=-1.0)
+    with pytest.raises(ConfigError, match="match_features"):
+        tiny_config(match_features="token")

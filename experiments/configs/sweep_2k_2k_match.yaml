@@ -1,4 +1,4 @@
-description: Recipe sweep — sweep_2k_2k_gelu plus the prompt-to-scene matching loss (policy.match_weight=1.0), which asks the object tokens to find each prompt object on the table
+description: Recipe sweep — sweep_2k_2k_gelu plus the prompt-to-scene matching loss on the crop ViT's features (policy.match_weight=1.0), which asks the ViT to find each prompt object on the table
 paper_row: null
 scale: sweep
 overrides: [data.max_trajectories=8000, policy.object_activation=gelu, policy.match_weight=1.0]

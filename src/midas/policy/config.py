@@ -21,6 +21,7 @@ VARIANTS = ("midas", "gato_obj", "vima", "midas_encdec")
 PROMPT_ENCODERS = ("minilm", "t5", "none")
 LM_FREEZE = ("frozen", "trainable", "last_k")
 OBJECT_ACTIVATIONS = ("relu", "gelu")  # midas.policy.object_encoder.ACTIVATIONS builds them
+MATCH_FEATURES = ("vit", "fusion")  # in the order midas.policy.object_encoder.ObjectEncoder.encode returns them
 
 # Which variants read the prompt through cross-attention (encoder-decoder) rather than as a sequence prefix,
 # and which decode one token per action dimension (MIDAS) rather than one independent head per dimension.
@@ -69,7 +70,9 @@ class PolicyConfig:
     object_activation: str = "relu"
     # Weight of the prompt-to-scene matching loss, an auxiliary objective beyond the paper (model.py,
     # `Policy._match_loss` says why): 0 (the default) builds no matching head and trains the paper's objective exactly.
+    # It reads the crop ViT's features ("vit") or the fusion MLP's outputs ("fusion").
     match_weight: float = 0.0
+    match_features: str = "vit"
 
     def __post_init__(self) -> None:
         """Refuse a config that cannot build, naming the dotted key as a training config's errors do
@@ -78,6 +81,7 @@ class PolicyConfig:
         _check_choice("prompt_encoder", self.prompt_encoder, PROMPT_ENCODERS)
         _check_choice("lm_freeze", self.lm_freeze, LM_FREEZE)
         _check_choice("object_activation", self.object_activation, OBJECT_ACTIVATIONS)
+        _check_choice("match_features", self.match_features, MATCH_FEATURES)
         _check("action_dims", self.action_dims in (6, 12), "6 or 12", self.action_dims)
         _check("bbox_fourier", self.bbox_fourier >= 0, ">= 0", self.bbox_fourier)
         _check("match_weight", self.match_weight >= 0, ">= 0", self.match_weight)

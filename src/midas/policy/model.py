@@ -38,8 +38,8 @@ from midas.errors import DamagedError
 from midas.files import check_sha256, recorded_sha256
 from midas.policy.actions import DIMS_6, DIMS_12
 from midas.policy.collate import Batch, ObservationInputs, PromptInputs
-from midas.policy.config import PolicyConfig
-from midas.policy.object_encoder import ObjectEncoder, encode_valid_parts
+from midas.policy.config import MATCH_FEATURES, PolicyConfig
+from midas.policy.object_encoder import ObjectEncoder, encode_valid, encode_valid_parts
 from midas.policy.prompt_encoder import PromptEncoder
 
 KIND_PROMPT, KIND_OBS, KIND_ACTION = 0, 1, 2
@@ -291,7 +291,8 @@ class Policy(nn.Module):
             for n in self.bins
         )
         # Projection of object tokens where a prompt object and its table object should agree (`_match_loss`).
-        self.match_head = nn.Linear(e, e, bias=False) if config.match_weight > 0 else None
+        width = config.vit_width if config.match_features == "vit" else e
+        self.match_head = nn.Linear(width, width, bias=False) if config.match_weight > 0 else None
         self._init_weights()
 
     def _init_weights(self) -> None:
@@ -319,30 +320,37 @@ class Policy(nn.Module):
         """Flat prompt rows -> (B, P, E) prompt tokens with prompt positions added."""
         return self._embed_prompt(prompt)[0]
 
-    def _embed_prompt(self, prompt: PromptInputs) -> tuple[torch.Tensor, torch.Tensor]:
-        """Prompt tokens and the fusion outputs of its objects (B, P, E), zeros at words (`ObjectEncoder.encode`)."""
-        obj, fused = encode_valid_parts(
-            self.object_encoder, prompt.crops, prompt.bboxes, prompt.views, prompt.is_obj & prompt.valid
-        )
+    def _embed_prompt(self, prompt: PromptInputs) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Prompt tokens and what the matching loss reads of its objects (B, P, width), zeros at words."""
+        obj, match = self._encode_objects(prompt.crops, prompt.bboxes, prompt.views, prompt.is_obj & prompt.valid)
         tokens = self.prompt_encoder(prompt.ids, obj, prompt.is_obj, prompt.valid)
         pos = (prompt.valid.long().cumsum(1) - 1).clamp(min=0)
-        return tokens + self.prompt_pos(pos), fused
+        return tokens + self.prompt_pos(pos), match
 
     def embed_observations(self, obs: ObservationInputs) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, T, N, V, ...) object slots -> tokens (B, T, V*N, E) and validity (B, T, V*N), all front tokens
         before all top tokens. The tool embedding is fused into every token."""
         return self._embed_observations(obs)[:2]
 
-    def _embed_observations(self, obs: ObservationInputs) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Observation tokens, their validity, and the fusion outputs per slot (B, T, N, V, E)."""
+    def _embed_observations(self, obs: ObservationInputs) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Observation tokens, their validity, and what the matching loss reads per slot (B, T, N, V, width)."""
         mask, ee = obs.mask, obs.ee
         views = torch.arange(mask.shape[-1], device=mask.device)
-        slots, fused = encode_valid_parts(self.object_encoder, obs.crops, obs.bboxes, views, mask)  # (B, T, N, V, E)
+        slots, match = self._encode_objects(obs.crops, obs.bboxes, views, mask)  # (B, T, N, V, E)
         b, t, n, v, e = slots.shape
         tokens = slots.transpose(2, 3).reshape(b, t, v * n, e)
         valid = mask.transpose(2, 3).reshape(b, t, v * n)
         tool = self.ee_embed(ee)[:, None, None, :].expand(b, t, v * n, 2)
-        return self.obs_fuse(torch.cat([tokens, tool.to(tokens.dtype)], dim=-1)), valid, fused
+        return self.obs_fuse(torch.cat([tokens, tool.to(tokens.dtype)], dim=-1)), valid, match
+
+    def _encode_objects(
+        self, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor, valid: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """`encode_valid`'s tokens, and the features `match_features` names when the policy has a matching head."""
+        if self.match_head is None:
+            return encode_valid(self.object_encoder, crops, bboxes, views, valid), None
+        token, *parts = encode_valid_parts(self.object_encoder, crops, bboxes, views, valid)
+        return token, parts[MATCH_FEATURES.index(self.config.match_features)]
 
     def embed_actions(self, bins: torch.Tensor) -> torch.Tensor:
         """(..., D) bins -> (..., A, E) action tokens, A = D (autoregressive) or 1."""
@@ -425,7 +433,7 @@ class Policy(nn.Module):
         h_read = h.gather(1, read[..., None].expand(-1, -1, h.shape[-1])).view(b, t, len(self.bins), -1)
         logits = [self.action_logits(h_read[:, :, d], d) for d in range(len(self.bins))]
         out = self._loss(logits, batch.actions, batch.step_valid)
-        if self.match_head is None or prompt_objects is None:  # (DDP is told of unused parameters)
+        if prompt_objects is None or table is None:  # no matching head, or the masked objective (no prompt)
             return out
         match = self._match_loss(prompt_objects, batch, table[:, 0], batch.obs_mask[:, 0])
         if match is None:  # no prompt object with a target in this batch (twist's, say)
@@ -448,20 +456,21 @@ class Policy(nn.Module):
         (benchmarks/prompt_match.py, docs/policy.md). This asks the object tokens for it directly, on the
         pairs the data already names (`midas.data.objects.scene_slots`).
 
-        Both sides are fusion outputs (`ObjectEncoder.encode`): VIMA's object token, before the position path adds
-        where the object stands. table (B, N, V, E) and table_mask (B, N, V) are step 0's and its visibility;
-        None when no prompt token has a visible target."""
+        Both sides are the crop ViT's features or the fusion MLP's outputs (`match_features`, `ObjectEncoder.encode`),
+        never the token itself: which object it is should not depend on where it stands, and asking the token for
+        that would fight the position path. table (B, N, V, width) and table_mask (B, N, V) are step 0's features
+        and visibility; None when no prompt token has a visible target."""
         target, views = batch.prompt_match, batch.prompt_views
         rows = torch.arange(target.shape[0], device=target.device)[:, None]
-        candidates = table.transpose(1, 2)[rows, views]  # (B, P, N, E): the table in each token's view
+        candidates = table.transpose(1, 2)[rows, views]  # (B, P, N, width): the table in each token's view
         visible = table_mask.transpose(1, 2)[rows, views]  # (B, P, N)
         safe = target.clamp(min=0, max=visible.shape[-1] - 1)
         use = (target >= 0) & batch.prompt_is_obj & batch.prompt_valid & visible.gather(-1, safe[..., None])[..., 0]
         if not bool(use.any()):
             return None
-        query = F.normalize(self.match_head(prompt_objects[use]).float(), dim=-1)  # (M, E)
-        keys = F.normalize(self.match_head(candidates[use]).float(), dim=-1)  # (M, N, E)
-        scores = torch.einsum("me,mne->mn", query, keys) / MATCH_TEMPERATURE
+        query = F.normalize(self.match_head(prompt_objects[use]).float(), dim=-1)  # (M, width)
+        keys = F.normalize(self.match_head(candidates[use]).float(), dim=-1)  # (M, N, width)
+        scores = torch.einsum("mw,mnw->mn", query, keys) / MATCH_TEMPERATURE
         scores = scores.masked_fill(~visible[use], float("-inf"))
         loss = F.cross_entropy(scores, safe[use])
         return loss, (scores.argmax(-1) == safe[use]).float().mean().detach()

@@ -110,11 +110,10 @@ class ObjectEncoder(nn.Module):
 
     def encode(
         self, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """The tokens and, under them, the fusion MLP's outputs (M, embed_dim): VIMA's token, before the position
-        path adds where the object is. The matching loss reads the latter (`Policy._match_loss`): which object it
-        is should not depend on where it stands, and asking the full token for that would fight the position
-        path."""
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The tokens (M, embed_dim) and two stages under them, for the matching loss (`Policy._match_loss`): the
+        crop ViT's appearance features (M, vit_width) and the fusion MLP's outputs (M, embed_dim), which are VIMA's
+        token before the position path adds where the object stands."""
         appearance = self.vit(crops)
         where = bboxes.float() / self.bbox_scale
         parts = []
@@ -127,7 +126,7 @@ class ObjectEncoder(nn.Module):
         fusion_out = parts[0][2].new_empty(views.shape[0], self.embed_dim)
         for idx, token, fused in parts:  # every entry has exactly one view, so every row is written
             out[idx], fusion_out[idx] = token, fused
-        return out, fusion_out
+        return out, appearance, fusion_out
 
     def _position(self, view: int, where: torch.Tensor) -> torch.Tensor:
         """Fourier features of the normalised (fp32) box -> embed_dim, in fp32 even under bf16 autocast (the point of
@@ -142,20 +141,27 @@ def encode_valid(
 ) -> torch.Tensor:
     """Encode the entries of an arbitrary layout (*S, 3, 32, 32) where `valid` (*S) is True; zeros elsewhere.
     Flattens once and runs the encoder a single time over just the valid entries."""
-    return encode_valid_parts(encoder, crops, bboxes, views, valid)[0]
+    idx, flat = _flatten(crops, bboxes, views, valid)
+    return _unflatten(encoder(*flat), idx, valid.shape)
 
 
 def encode_valid_parts(
     encoder: ObjectEncoder, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor, valid: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """`encode_valid`'s tokens and the fusion outputs under them (`ObjectEncoder.encode`), both (*S, embed_dim)."""
-    shape = valid.shape
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """`encode_valid`'s tokens and the two stages under them (`ObjectEncoder.encode`), each (*S, width)."""
+    idx, flat = _flatten(crops, bboxes, views, valid)
+    token, appearance, fused = (_unflatten(part, idx, valid.shape) for part in encoder.encode(*flat))
+    return token, appearance, fused
+
+
+def _flatten(
+    crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor, valid: torch.Tensor
+) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
     idx = valid.reshape(-1).nonzero(as_tuple=True)[0]
-    flat_crops = crops.reshape(-1, *crops.shape[-3:])[idx]
-    flat_boxes = bboxes.reshape(-1, 4)[idx]
-    flat_views = views.expand(shape).reshape(-1)[idx]
-    outs = []
-    for part in encoder.encode(flat_crops, flat_boxes, flat_views):
-        out = part.new_zeros(valid.numel(), encoder.embed_dim).index_copy(0, idx, part)
-        outs.append(out.view(*shape, encoder.embed_dim))
-    return outs[0], outs[1]
+    flat_views = views.expand(valid.shape).reshape(-1)[idx]
+    return idx, (crops.reshape(-1, *crops.shape[-3:])[idx], bboxes.reshape(-1, 4)[idx], flat_views)
+
+
+def _unflatten(part: torch.Tensor, idx: torch.Tensor, shape: torch.Size) -> torch.Tensor:
+    out = part.new_zeros(shape.numel(), part.shape[-1]).index_copy(0, idx, part)
+    return out.view(*shape, part.shape[-1])
