@@ -16,9 +16,13 @@ VARIANTS = ("midas", "gato_obj", "vima", "midas_encdec")
 STEPS = 4
 
 
-def _policy(variant):
+def _policy(variant, inject=False):
+    """`inject`: with match_inject, its context map drawn large, so that decoding depends on what it adds."""
     torch.manual_seed(0)
-    return Policy(tiny_config(variant=variant))
+    policy = Policy(tiny_config(variant=variant, match_inject=inject))
+    if inject:
+        torch.nn.init.normal_(policy.match_context.weight, 0.0, 0.5)
+    return policy
 
 
 def _episodes(seed, n):
@@ -37,16 +41,18 @@ def _same_actions(a, b):
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_cache_gives_the_same_actions(variant):
-    policy = _policy(variant)
+@pytest.mark.parametrize("inject", (False, True))
+def test_cache_gives_the_same_actions(variant, inject):
+    policy = _policy(variant, inject)
     eps, obs = _episodes(0, 2)
     cached = _run(PolicyRunner(policy, use_cache=True), eps, obs)
     uncached = _run(PolicyRunner(policy, use_cache=False), eps, obs)
     assert _same_actions(cached, uncached)
 
 
-def test_batched_envs_match_single_envs():
-    policy = _policy("midas")
+@pytest.mark.parametrize("inject", (False, True))
+def test_batched_envs_match_single_envs(inject):
+    policy = _policy("midas", inject)
     eps, obs = _episodes(1, 2)
     batched = _run(PolicyRunner(policy), eps, obs)
     for i in range(2):
@@ -54,11 +60,11 @@ def test_batched_envs_match_single_envs():
         assert _same_actions([[step[i]] for step in batched], single)
 
 
-@pytest.mark.parametrize("variant", ("midas", "vima"))
-def test_runner_matches_teacher_forced_forward(variant):
+@pytest.mark.parametrize(("variant", "inject"), (("midas", False), ("vima", False), ("midas", True)))
+def test_runner_matches_teacher_forced_forward(variant, inject):
     """Greedy runner decisions == argmax of the training forward fed with those decisions: decoding reads each
     dimension where training taught it (the sequence is built by shared helpers, the read positions are not)."""
-    policy = _policy(variant)
+    policy = _policy(variant, inject)
     eps, obs = _episodes(2, 1)
     ep, ob = eps[0], obs[0]
     tokens = []

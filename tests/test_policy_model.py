@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from midas.policy import ActionTokenizer, Policy, PromptTokenizer, collate, count_parameters
+from midas.policy.model import PromptObjects
 from midas.policy.synthetic import synthetic_sample, tiny_config
 
 torch.set_num_threads(2)
@@ -274,3 +275,32 @@ def test_matching_reads_the_vit_or_the_fusion_and_refuses_bad_settings():
         tiny_config(match_weight=-1.0)
     with pytest.raises(ConfigError, match="match_features"):
         tiny_config(match_features="token")
+
+
+def test_matched_context_starts_at_zero_and_marks_the_table_object_that_looks_like_the_prompts():
+    s = _matching_sample(np.random.default_rng(5))
+    cfg = tiny_config(match_inject=True, match_features="vit")
+    torch.manual_seed(0)
+    policy = Policy(cfg).eval()
+    assert policy.match_head is not None and not policy.match_context.weight.any()
+    batch = _batch([s], cfg)
+    plain = Policy(tiny_config()).eval()
+    plain.load_weights({k: v for k, v in policy.state_dict().items() if "match" not in k})
+    assert same(_logits(policy, batch), _logits(plain, batch))  # zero context: the plain policy's outputs
+
+    # Hand-made features: the prompt's one object token (front view) has exactly table slot 2's features. Slot 2
+    # then takes (nearly) all of its context at every step; no slot of the other view takes any, nor does a hidden
+    # slot.
+    torch.nn.init.eye_(policy.match_head.weight)
+    width, e = cfg.vit_width, cfg.embed_dim
+    table = torch.nn.functional.normalize(torch.randn(1, 1, 4, 2, width), dim=-1).repeat(1, 2, 1, 1, 1)  # B T N V W
+    mask = torch.ones(1, 2, 4, 2, dtype=torch.bool)
+    mask[0, 1, 3, 0] = False
+    context = torch.randn(1, 1, e)
+    prompt = PromptObjects(table[:, 0, 2, 0][:, None], context, torch.zeros(1, 1, dtype=torch.long), mask[:, 0, :1, 0])
+    with torch.no_grad():
+        added = policy._matched_context(table, mask, prompt)  # (B, T, N, V, E)
+    for t in range(2):
+        share = added[0, t, :, 0] @ context[0, 0] / context.square().sum()  # each slot's share of the context
+        assert share[2] > 0.9 and share.sum() == pytest.approx(1.0, abs=1e-5)
+    assert not added[0, :, :, 1].any() and not added[0, 1, 3].any()

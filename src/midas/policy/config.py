@@ -73,6 +73,10 @@ class PolicyConfig:
     # It reads the crop ViT's features ("vit") or the fusion MLP's outputs ("fusion").
     match_weight: float = 0.0
     match_features: str = "vit"
+    # Add to each table object's token the context of the prompt objects it looks like (model.py,
+    # `Policy._matched_context`), scored by the matching head: the decoder then reads "this is the dragged object"
+    # off the table token instead of having to match pictures itself. Beyond the paper; off by default.
+    match_inject: bool = False
 
     def __post_init__(self) -> None:
         """Refuse a config that cannot build, naming the dotted key as a training config's errors do

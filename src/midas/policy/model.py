@@ -227,6 +227,17 @@ class PolicyOutput:
 
 
 @dataclass
+class PromptObjects:
+    """What the table's tokens take from the prompt under `match_inject`: each prompt object token's unit matching
+    key and its context (`match_context` of its prompt token), both zero at words and padding."""
+
+    keys: torch.Tensor  # (B, P, width)
+    context: torch.Tensor  # (B, P, E)
+    views: torch.Tensor  # long (B, P)
+    valid: torch.Tensor  # bool (B, P): the prompt's object tokens
+
+
+@dataclass
 class DecodeState:
     """A batch of episodes mid-decoding: what `Policy.decode_step` appends to, one chunk of tokens at a time.
 
@@ -241,6 +252,7 @@ class DecodeState:
     last_hidden: torch.Tensor  # (B, E) decoder output at each episode's last valid token: the next dim reads it
     history: list[torch.Tensor] = field(default_factory=list)  # chunks fed so far, for the uncached path
     pending: torch.Tensor | None = None  # the previous step's action token(s), fed with the next observation
+    prompt_objects: PromptObjects | None = None  # under match_inject, what each observation takes from the prompt
     n_fed: int = 0  # stream tokens fed, valid or not: bounds every position so far
 
 
@@ -292,8 +304,12 @@ class Policy(nn.Module):
         )
         # Projection of object tokens where a prompt object and its table object should agree (`_match_loss`).
         width = config.vit_width if config.match_features == "vit" else e
-        self.match_head = nn.Linear(width, width, bias=False) if config.match_weight > 0 else None
+        matching = config.match_weight > 0 or config.match_inject
+        self.match_head = nn.Linear(width, width, bias=False) if matching else None
+        self.match_context = nn.Linear(e, e, bias=False) if config.match_inject else None
         self._init_weights()
+        if self.match_context is not None:  # the policy starts as if it had none, and learns how much to take
+            nn.init.zeros_(self.match_context.weight)
 
     def _init_weights(self) -> None:
         """GPT-2 style: N(0, 0.02) for new linears/embeddings, residual projections scaled by depth. The
@@ -327,21 +343,51 @@ class Policy(nn.Module):
         pos = (prompt.valid.long().cumsum(1) - 1).clamp(min=0)
         return tokens + self.prompt_pos(pos), match
 
-    def embed_observations(self, obs: ObservationInputs) -> tuple[torch.Tensor, torch.Tensor]:
+    def embed_observations(
+        self, obs: ObservationInputs, prompt_objects: PromptObjects | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, T, N, V, ...) object slots -> tokens (B, T, V*N, E) and validity (B, T, V*N), all front tokens
-        before all top tokens. The tool embedding is fused into every token."""
-        return self._embed_observations(obs)[:2]
+        before all top tokens. The tool embedding is fused into every token; under `match_inject`, the context of
+        the prompt objects each slot looks like (`prompt_objects`)."""
+        return self._embed_observations(obs, prompt_objects)[:2]
 
-    def _embed_observations(self, obs: ObservationInputs) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    def _embed_observations(
+        self, obs: ObservationInputs, prompt_objects: PromptObjects | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """Observation tokens, their validity, and what the matching loss reads per slot (B, T, N, V, width)."""
         mask, ee = obs.mask, obs.ee
         views = torch.arange(mask.shape[-1], device=mask.device)
         slots, match = self._encode_objects(obs.crops, obs.bboxes, views, mask)  # (B, T, N, V, E)
+        if prompt_objects is not None:
+            slots = slots + self._matched_context(match, mask, prompt_objects).to(slots.dtype)
         b, t, n, v, e = slots.shape
         tokens = slots.transpose(2, 3).reshape(b, t, v * n, e)
         valid = mask.transpose(2, 3).reshape(b, t, v * n)
         tool = self.ee_embed(ee)[:, None, None, :].expand(b, t, v * n, 2)
         return self.obs_fuse(torch.cat([tokens, tool.to(tokens.dtype)], dim=-1)), valid, match
+
+    def _prompt_objects(self, prompt: PromptInputs, tokens: torch.Tensor, features: torch.Tensor) -> PromptObjects:
+        """`PromptObjects` of embedded prompt tokens (B, P, E) and their objects' matching features (B, P, width)."""
+        valid = prompt.is_obj & prompt.valid
+        keys = F.normalize(self.match_head(features).float(), dim=-1) * valid[..., None]
+        return PromptObjects(keys, self.match_context(tokens) * valid[..., None], prompt.views, valid)
+
+    def _matched_context(self, table: torch.Tensor, mask: torch.Tensor, prompt: PromptObjects) -> torch.Tensor:
+        """(B, T, N, V, E): for each table slot, the prompt objects' context weighted by how much this slot, of the
+        step's visible slots in that view, is the one that looks like each of them (a softmax over the table, as the
+        matching loss trains it).
+
+        Why: with the matching loss alone the crop features learn the matching (the probe's 97% on T17) but the
+        decoder still has to carry it out, comparing pictures through two attention blocks; this hands it the
+        result, so "the table object that looks like base_obj_1" is one token's own feature."""
+        keys = F.normalize(self.match_head(table).float(), dim=-1)  # (B, T, N, V, width)
+        scores = torch.einsum("btnvw,bpw->btnvp", keys, prompt.keys) / MATCH_TEMPERATURE
+        scores = scores.masked_fill(~mask[..., None], -1e4)  # -1e4, not -inf: a view may have no visible slot
+        weights = scores.softmax(dim=2) * mask[..., None]
+        views = torch.arange(mask.shape[-1], device=mask.device)
+        same_view = (prompt.views[:, None, :] == views[None, :, None]) & prompt.valid[:, None, :]  # (B, V, P)
+        weights = weights * same_view[:, None, None]
+        return torch.einsum("btnvp,bpe->btnve", weights, prompt.context.float())
 
     def _encode_objects(
         self, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor, valid: torch.Tensor
@@ -409,7 +455,10 @@ class Policy(nn.Module):
         else:
             (prompt, prompt_objects), prompt_valid = self._embed_prompt(batch.prompt), batch.prompt_valid
 
-        obs, obs_valid, table = self._embed_observations(batch.observations)
+        inject = None
+        if self.match_context is not None and prompt_objects is not None:
+            inject = self._prompt_objects(batch.prompt, prompt, prompt_objects)
+        obs, obs_valid, table = self._embed_observations(batch.observations, inject)
         obs_valid = obs_valid & batch.step_valid[..., None]
         acts = self.embed_actions(batch.actions)
         q, a = obs.shape[2], acts.shape[2]
@@ -433,7 +482,7 @@ class Policy(nn.Module):
         h_read = h.gather(1, read[..., None].expand(-1, -1, h.shape[-1])).view(b, t, len(self.bins), -1)
         logits = [self.action_logits(h_read[:, :, d], d) for d in range(len(self.bins))]
         out = self._loss(logits, batch.actions, batch.step_valid)
-        if prompt_objects is None or table is None:  # no matching head, or the masked objective (no prompt)
+        if self.config.match_weight == 0 or prompt_objects is None or table is None:  # off, or no prompt (masked)
             return out
         match = self._match_loss(prompt_objects, batch, table[:, 0], batch.obs_mask[:, 0])
         if match is None:  # no prompt object with a target in this batch (twist's, say)
@@ -496,7 +545,7 @@ class Policy(nn.Module):
     def start(self, prompt: PromptInputs, use_cache: bool = True) -> DecodeState:
         """Encode each episode's prompt once and begin its sequence (call in eval mode). `use_cache=False`
         re-runs the whole sequence at every call instead of keeping keys/values."""
-        tokens = self.embed_prompt(prompt)
+        tokens, features = self._embed_prompt(prompt)
         prefix, prefix_valid, memory, memory_mask = self._context(tokens, prompt.valid)
         b = tokens.shape[0]
         state = DecodeState(
@@ -506,6 +555,7 @@ class Policy(nn.Module):
             key_valid=prefix_valid[:, :0],
             n_stream=prompt.valid.new_zeros(b, dtype=torch.long),
             last_hidden=tokens.new_zeros(b, self.config.embed_dim),
+            prompt_objects=None if self.match_context is None else self._prompt_objects(prompt, tokens, features),
         )
         if memory is None:  # the prompt is the sequence's prefix
             self._feed(state, prefix, prefix_valid)
@@ -524,7 +574,7 @@ class Policy(nn.Module):
         Autoregressive variants decode dimension by dimension, feeding each chosen bin back before reading the
         next; independent heads read every dimension at once. The step's last action token(s) wait in
         `state.pending` and go in with the next observation, as they follow in the training sequence."""
-        tokens, valid = self.embed_observations(obs)
+        tokens, valid = self.embed_observations(obs, state.prompt_objects)
         chunk, valid = tokens[:, 0], valid[:, 0]
         if state.pending is not None:
             chunk = torch.cat([state.pending.to(chunk.dtype), chunk], dim=1)
