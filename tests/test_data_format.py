@@ -158,7 +158,8 @@ def test_prompt_objects_name_their_table_slot(tmp_path):
         7: {"obj_name": "heart", "texture_name": "red"},
     }
     _write_dataset(str(tmp_path), [ep])
-    sample = TrajectoryDataset(tmp_path)[0]
+    assert TrajectoryDataset(tmp_path)[0].prompt_assets["dragged_obj"].scene_slots is None  # not read unless asked
+    sample = TrajectoryDataset(tmp_path, scene_slots=True)[0]
     assert sample.prompt_assets["dragged_obj"].scene_slots.tolist() == [1]
     assert sample.prompt_assets["scene"].scene_slots.tolist() == [0, -1]  # bowl red; no tiger heart on the table
 

@@ -91,7 +91,9 @@ def test_the_sweep_rows_share_one_generation_and_differ_only_in_data_share_steps
         steps = (1000, 3000) if "_4k" in name else (500, 1500)
         assert (config.pretrain.steps, config.finetune.steps) == steps
         assert config.policy.embed_dim == (336 if name.endswith("_9M") else 256)
-        assert config.policy.object_activation == ("gelu" if name.endswith(("_gelu", "_match", "_fusion", "_inject", "_light")) else "relu")
+        assert config.policy.object_activation == (
+            "gelu" if name.endswith(("_gelu", "_match", "_fusion", "_inject", "_light")) else "relu"
+        )
         weight = 0.1 if name.endswith("_light") else 1.0 if name.endswith(("_match", "_fusion", "_inject")) else 0.0
         assert config.policy.match_weight == weight
         assert config.policy.match_inject == name.endswith("_inject")

@@ -111,8 +111,10 @@ def _scene_slots(g: h5py.Group, name: str, n_objects: int, table: dict) -> np.nd
     return slots if len(slots) == n_objects else np.full(n_objects, -1, np.int64)
 
 
-def read_sample(f: h5py.File, shard: str, group: str, load_frames: bool = False) -> Sample:
-    """Decode one trajectory group; any HDF5 or schema failure becomes a DatasetError naming shard and group."""
+def read_sample(f: h5py.File, shard: str, group: str, load_frames: bool = False, scene_slots: bool = False) -> Sample:
+    """Decode one trajectory group; any HDF5 or schema failure becomes a DatasetError naming shard and group.
+    `scene_slots`: also name each prompt object's table slot (`PromptAssetObjects.scene_slots`, the matching loss's
+    targets), one more group and attribute read per prompt asset (~40% more time per trajectory); else None."""
     try:
         g = f[group]
         meta = json.loads(g.attrs["meta"])
@@ -129,7 +131,7 @@ def read_sample(f: h5py.File, shard: str, group: str, load_frames: bool = False)
                     po.crops[a["start"] : a["stop"]], po.bboxes[a["start"] : a["stop"]], po.mask[a["start"] : a["stop"]]
                 ),
                 a["description"] or None,
-                _scene_slots(g, a["name"], a["stop"] - a["start"], table),
+                _scene_slots(g, a["name"], a["stop"] - a["start"], table) if scene_slots else None,
             )
             for a in json.loads(pg.attrs["assets"])
         }
@@ -210,7 +212,8 @@ class TrajectoryDataset(Dataset):
     tasks: keep only these tasks. split: "train" / "val" keeps one side of the deterministic per-trajectory
     split (`is_val` with val_fraction and split_seed); None keeps all. cache_bytes: keep decoded samples in this
     process's memory up to that many bytes (first come, first kept), so later epochs skip the HDF5 read and
-    decompression; a cached sample is returned itself, not a copy, which is safe because the training transforms
+    decompression; scene_slots: name each prompt object's table slot (`read_sample`). A cached sample is returned
+    itself, not a copy, which is safe because the training transforms
     and collate build new arrays rather than write into a sample's."""
 
     def __init__(
@@ -223,9 +226,10 @@ class TrajectoryDataset(Dataset):
         split_seed: int = 0,
         load_frames: bool = False,
         cache_bytes: int = 0,
+        scene_slots: bool = False,
     ) -> None:
         self.root = os.fspath(root)
-        self.load_frames = load_frames
+        self.load_frames, self.scene_slots = load_frames, scene_slots
         self.entries, sizes = _entries(self.root, tasks, split, val_fraction, split_seed)
         self._files = _ShardFiles(self.root, sizes)
         self.cache_bytes, self.cached_bytes = cache_bytes, 0
@@ -242,7 +246,7 @@ class TrajectoryDataset(Dataset):
         if hit is not None:
             return hit
         e = self.entries[index]
-        sample = read_sample(self._files.get(e.shard), e.shard, e.record.group, self.load_frames)
+        sample = read_sample(self._files.get(e.shard), e.shard, e.record.group, self.load_frames, self.scene_slots)
         if self.cached_bytes < self.cache_bytes:
             size = sample_nbytes(sample)
             if self.cached_bytes + size <= self.cache_bytes:

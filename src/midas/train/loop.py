@@ -340,8 +340,10 @@ class Trainer:
     def _loaders_base(self, tasks: list[str]) -> tuple[TrajectoryDataset, TrajectoryDataset]:
         d = self.config.data
         cache = int(d.cache_gb * 2**30)
-        train = TrajectoryDataset(d.path, tasks, "train", val_fraction=d.val_fraction, split_seed=0, cache_bytes=cache)
-        val = TrajectoryDataset(d.path, tasks, "val", val_fraction=d.val_fraction, split_seed=0)
+        slots = self.config.policy.match_weight > 0  # the matching loss's targets, read only when it trains
+        split = dict(val_fraction=d.val_fraction, split_seed=0, scene_slots=slots)
+        train = TrajectoryDataset(d.path, tasks, "train", cache_bytes=cache, **split)
+        val = TrajectoryDataset(d.path, tasks, "val", **split)
         if d.max_trajectories is not None:
             train.entries = train.entries[: d.max_trajectories]
         return train, val
