@@ -82,7 +82,7 @@ def test_the_sweep_rows_share_one_generation_and_differ_only_in_data_share_steps
     so each task keeps its share), and every row otherwise trains the full-suite recipe."""
     rows = sorted(n for n, scale in ROWS.items() if scale == "sweep")
     configs = {n: train_config(n, REPO_EXPERIMENTS) for n in rows}
-    assert len(rows) == 12 and len({c.data.path for c in configs.values()}) == 1
+    assert len(rows) == 13 and len({c.data.path for c in configs.values()}) == 1
     scale, exp = load_experiment(rows[0], REPO_EXPERIMENTS)
     tasks = ["rearrange_then_restore", "twist", "manipulate_old_neighbor", "pick_in_order_then_restore"]
     assert data_section(scale, exp)["tasks"] == tasks and scale["data"]["episodes_per_task"] == 5000
@@ -96,7 +96,7 @@ def test_the_sweep_rows_share_one_generation_and_differ_only_in_data_share_steps
         )
         weight = 0.1 if name.endswith("_light") else 1.0 if name.endswith(("_match", "_fusion", "_inject")) else 0.0
         assert config.policy.match_weight == weight
-        assert config.policy.match_inject == name.endswith("_inject")
+        assert config.policy.match_inject == ("_inject" in name)
         assert config.policy.match_features == ("fusion" if name.endswith("_fusion") else "vit")
         assert config.policy.n_layers == (2 if name.endswith(("_9M", "_deep")) else 1)
 
