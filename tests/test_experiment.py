@@ -5,6 +5,7 @@ group at the CPU scale, the paper's Table 1 layout at the full scale)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -212,14 +213,20 @@ def test_every_full_suite_row_fits_the_full_scale(name: str) -> None:
     )
 
 
-def test_the_full_rows_are_the_papers_three_on_the_same_data_and_fine_tuning() -> None:
-    assert FULL_ROWS == ["full_midas_no_pretrain", "full_midas_pretrain", "full_vima"]
+def test_the_full_rows_are_the_papers_three_and_ours_on_the_same_data_and_fine_tuning() -> None:
+    assert FULL_ROWS == ["full_midas_no_pretrain", "full_midas_pretrain", "full_midas_pretrain_inject", "full_vima"]
     configs = {n: train_config(n, REPO_EXPERIMENTS) for n in FULL_ROWS}
     assert len({c.data.path for c in configs.values()}) == 1
     stages = {n: {s.name: s.steps for s in plan_stages(c)} for n, c in configs.items()}
     assert len({st["finetune"] for st in stages.values()}) == 1
     assert "pretrain" in stages["full_midas_pretrain"] and "pretrain" not in stages["full_vima"]
     assert configs["full_vima"].policy.variant == "vima"
+    ours, paper = configs["full_midas_pretrain_inject"], configs["full_midas_pretrain"]
+    assert stages["full_midas_pretrain_inject"] == stages["full_midas_pretrain"]
+    assert (ours.policy.object_activation, ours.policy.match_weight, ours.policy.match_inject) == ("gelu", 0.1, True)
+    assert (
+        dataclasses.replace(ours.policy, object_activation="relu", match_weight=0.0, match_inject=False) == paper.policy
+    )  # the switches are its only difference
 
 
 def test_the_long_row_doubles_the_full_suite_steps_on_an_extension_of_its_data() -> None:
