@@ -75,7 +75,8 @@ class PolicyConfig:
     match_features: str = "vit"
     # Add to each table object's token the context of the prompt objects it looks like (model.py,
     # `Policy._matched_context`), scored by the matching head: the decoder then reads "this is the dragged object"
-    # off the table token instead of having to match pictures itself. Beyond the paper; off by default.
+    # off the table token instead of having to match pictures itself. Beyond the paper; off by default (with
+    # match_weight=0.1 it lifted T16 from 37 to 90 in the recipe sweep; its full-suite row is not yet measured).
     match_inject: bool = False
 
     def __post_init__(self) -> None:

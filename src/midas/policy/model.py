@@ -379,8 +379,9 @@ class Policy(nn.Module):
 
         Why: with the matching loss alone the crop features learn the matching (the probe's 97% on T17) but the
         decoder still has to carry it out, comparing pictures through two attention blocks; this hands it the
-        result, so "the table object that looks like base_obj_1" is one token's own feature. Measured with the loss
-        in the recipe sweep: no better than the loss alone (4.5 against 5.5; docs/results.md)."""
+        result, so "the table object that looks like base_obj_1" is one token's own feature. Measured in the recipe
+        sweep over the loss at weight 0.1: T16 37 -> 90, beyond noise (T5, T9, T17 unmoved); over the loss at 1.0,
+        no help (docs/results.md)."""
         keys = F.normalize(self.match_head(table).float(), dim=-1)  # (B, T, N, V, width)
         scores = torch.einsum("btnvw,bpw->btnvp", keys, prompt.keys) / MATCH_TEMPERATURE
         scores = scores.masked_fill(~mask[..., None], -1e4)  # -1e4, not -inf: a view may have no visible slot
@@ -504,9 +505,9 @@ class Policy(nn.Module):
         features never learned it; action training left them worse at it than random features, while a crop
         ViT trained on the matching alone finds T17's container in 97% of episodes
         (benchmarks/prompt_match.py, docs/policy.md). This asks the object encoder for it directly, on the pairs
-        the data already names (`midas.data.objects.scene_slots`). Measured in the recipe sweep: it teaches the ViT
-        the matching (T17's container found by its features in 92% of seeds, from 42%) and lowers success on the
-        four tasks it was meant for (12.0 -> 5.5; docs/results.md, "The matching loss"), hence off by default.
+        the data already names (`midas.data.objects.scene_slots`). Measured in the recipe sweep: at weight 0.1 it
+        teaches the ViT the matching (T17's container found by its features in 98% of seeds, from 42%) and, alone,
+        changes no success; at 1.0 it lowers it (docs/results.md, "The matching loss and the matched context").
 
         Both sides are the crop ViT's features or the fusion MLP's outputs (`match_features`, `ObjectEncoder.encode`),
         never the token itself: which object it is should not depend on where it stands, and asking the token for
