@@ -106,7 +106,8 @@ def _read_objects(g: h5py.Group) -> ObjectView:
 def _scene_slots(g: h5py.Group, name: str, n_objects: int, table: dict) -> np.ndarray:
     """The table slot of each object of prompt asset `name` (`scene_slots`); all -1 where its `obj_info` is not
     stored or does not list one entry per object slot."""
-    info = g[f"prompt_assets/{name}"].attrs.get("obj_info") if f"prompt_assets/{name}" in g else None
+    asset = g.get(f"prompt_assets/{name}")
+    info = None if asset is None else asset.attrs.get("obj_info")
     slots = scene_slots(json.loads(info), table) if info else np.empty(0, np.int64)
     return slots if len(slots) == n_objects else np.full(n_objects, -1, np.int64)
 

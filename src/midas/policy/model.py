@@ -334,11 +334,12 @@ class Policy(nn.Module):
 
     def embed_prompt(self, prompt: PromptInputs) -> torch.Tensor:
         """Flat prompt rows -> (B, P, E) prompt tokens with prompt positions added."""
-        return self._embed_prompt(prompt)[0]
+        return self._embed_prompt(prompt, match=False)[0]
 
-    def _embed_prompt(self, prompt: PromptInputs) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Prompt tokens and what the matching loss reads of its objects (B, P, width), zeros at words."""
-        obj, match = self._encode_objects(prompt.crops, prompt.bboxes, prompt.views, prompt.is_obj & prompt.valid)
+    def _embed_prompt(self, prompt: PromptInputs, match: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Prompt tokens and, if `match`, what the matching reads of its objects (B, P, width), zeros at words."""
+        valid = prompt.is_obj & prompt.valid
+        obj, match = self._encode_objects(prompt.crops, prompt.bboxes, prompt.views, valid, match)
         tokens = self.prompt_encoder(prompt.ids, obj, prompt.is_obj, prompt.valid)
         pos = (prompt.valid.long().cumsum(1) - 1).clamp(min=0)
         return tokens + self.prompt_pos(pos), match
@@ -349,15 +350,15 @@ class Policy(nn.Module):
         """(B, T, N, V, ...) object slots -> tokens (B, T, V*N, E) and validity (B, T, V*N), all front tokens
         before all top tokens. The tool embedding is fused into every token; under `match_inject`, the context of
         the prompt objects each slot looks like (`prompt_objects`)."""
-        return self._embed_observations(obs, prompt_objects)[:2]
+        return self._embed_observations(obs, prompt_objects, match=prompt_objects is not None)[:2]
 
     def _embed_observations(
-        self, obs: ObservationInputs, prompt_objects: PromptObjects | None = None
+        self, obs: ObservationInputs, prompt_objects: PromptObjects | None, match: bool
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-        """Observation tokens, their validity, and what the matching loss reads per slot (B, T, N, V, width)."""
+        """Observation tokens, their validity, and, if `match`, what the matching reads per slot (B, T, N, V, width)."""
         mask, ee = obs.mask, obs.ee
         views = torch.arange(mask.shape[-1], device=mask.device)
-        slots, match = self._encode_objects(obs.crops, obs.bboxes, views, mask)  # (B, T, N, V, E)
+        slots, match = self._encode_objects(obs.crops, obs.bboxes, views, mask, match)  # (B, T, N, V, E)
         if prompt_objects is not None:
             slots = slots + self._matched_context(match, mask, prompt_objects).to(slots.dtype)
         b, t, n, v, e = slots.shape
@@ -392,10 +393,11 @@ class Policy(nn.Module):
         return torch.einsum("btnvp,bpe->btnve", weights, prompt.context.float())
 
     def _encode_objects(
-        self, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor, valid: torch.Tensor
+        self, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor, valid: torch.Tensor, match: bool
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """`encode_valid`'s tokens, and the features `match_features` names when the policy has a matching head."""
-        if self.match_head is None:
+        """`encode_valid`'s tokens, and, if `match` (training with a matching head, or decoding with the matched
+        context), the features `match_features` names; a policy acting without the context skips gathering them."""
+        if not match:
             return encode_valid(self.object_encoder, crops, bboxes, views, valid), None
         token, *parts = encode_valid_parts(self.object_encoder, crops, bboxes, views, valid)
         return token, parts[MATCH_FEATURES.index(self.config.match_features)]
@@ -450,17 +452,18 @@ class Policy(nn.Module):
         if attention not in ("causal", "masked"):
             raise ValueError(f"attention must be 'causal' or 'masked', got {attention!r}")
         b, t = batch.step_valid.shape
+        matching = self.match_head is not None
         if attention == "masked":
             prompt = self.mask_token.expand(b, 1, -1)
             prompt_valid = torch.ones(b, 1, dtype=torch.bool, device=prompt.device)
             prompt_objects = None
         else:
-            (prompt, prompt_objects), prompt_valid = self._embed_prompt(batch.prompt), batch.prompt_valid
+            (prompt, prompt_objects), prompt_valid = self._embed_prompt(batch.prompt, matching), batch.prompt_valid
 
         inject = None
         if self.match_context is not None and prompt_objects is not None:
             inject = self._prompt_objects(batch.prompt, prompt, prompt_objects)
-        obs, obs_valid, table = self._embed_observations(batch.observations, inject)
+        obs, obs_valid, table = self._embed_observations(batch.observations, inject, matching)
         obs_valid = obs_valid & batch.step_valid[..., None]
         acts = self.embed_actions(batch.actions)
         q, a = obs.shape[2], acts.shape[2]
@@ -549,7 +552,7 @@ class Policy(nn.Module):
     def start(self, prompt: PromptInputs, use_cache: bool = True) -> DecodeState:
         """Encode each episode's prompt once and begin its sequence (call in eval mode). `use_cache=False`
         re-runs the whole sequence at every call instead of keeping keys/values."""
-        tokens, features = self._embed_prompt(prompt)
+        tokens, features = self._embed_prompt(prompt, match=self.match_context is not None)
         prefix, prefix_valid, memory, memory_mask = self._context(tokens, prompt.valid)
         b = tokens.shape[0]
         state = DecodeState(

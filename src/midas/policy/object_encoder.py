@@ -106,14 +106,15 @@ class ObjectEncoder(nn.Module):
 
     def forward(self, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor) -> torch.Tensor:
         """crops uint8 (M, 3, 32, 32), bboxes (M, 4) pixels, views long (M,) -> (M, embed_dim)."""
-        return self.encode(crops, bboxes, views)[0]
+        return self.encode(crops, bboxes, views, with_fusion=False)[0]
 
     def encode(
-        self, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        self, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor, with_fusion: bool = True
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """The tokens (M, embed_dim) and two stages under them, for the matching loss (`Policy._match_loss`): the
         crop ViT's appearance features (M, vit_width) and the fusion MLP's outputs (M, embed_dim), which are VIMA's
-        token before the position path adds where the object stands."""
+        token before the position path adds where the object stands (None unless `with_fusion`: `forward` skips
+        gathering them)."""
         appearance = self.vit(crops)
         where = bboxes.float() / self.bbox_scale
         parts = []
@@ -123,9 +124,11 @@ class ObjectEncoder(nn.Module):
             token = fused if self.position is None else fused.float() + self._position(v, where[idx])
             parts.append((idx, token, fused))
         out = parts[0][1].new_empty(views.shape[0], self.embed_dim)
-        fusion_out = parts[0][2].new_empty(views.shape[0], self.embed_dim)
+        fusion_out = parts[0][2].new_empty(views.shape[0], self.embed_dim) if with_fusion else None
         for idx, token, fused in parts:  # every entry has exactly one view, so every row is written
-            out[idx], fusion_out[idx] = token, fused
+            out[idx] = token
+            if fusion_out is not None:
+                fusion_out[idx] = fused
         return out, appearance, fusion_out
 
     def _position(self, view: int, where: torch.Tensor) -> torch.Tensor:
