@@ -35,19 +35,33 @@ def accuracy(
     batch: int = 16,
 ) -> dict[str, np.ndarray]:
     """task -> array (len(TOLERANCES) + 1, D): row 0 the step count, then the hit counts per tolerance. by_step:
-    keys "task step k" instead, because a multi-step task can fail at one step only (T17's first container)."""
+    keys "task step k" instead, because a multi-step task can fail at one step only (T17's first container).
+
+    A policy with a matching head (`policy.match_weight` or `match_inject`) also gets, per task, key "task match":
+    [pairs, found], the prompt objects whose table object its matching picks out among step 0's (batches are of
+    one task each for it, and `pairs` counts the prompt objects with a target, which `PolicyOutput.match_accuracy`
+    averages over, less any target hidden in its view)."""
     policy.eval()
     actions = ActionTokenizer(action_dims=policy.config.action_dims)
     prompts = PromptTokenizer.from_config(policy.config)
-    data = TrajectoryDataset(dataset, tasks, split=split, val_fraction=val_fraction)
+    matching = policy.match_head is not None
+    data = TrajectoryDataset(dataset, tasks, split=split, val_fraction=val_fraction, scene_slots=matching)
     picked = list(range(len(data)))[:: max(1, len(data) // max_trajectories)]
+    by_task = defaultdict(list)
+    for i in picked:
+        by_task[data.record(i).task].append(i)
+    batches = [ids[k : k + batch] for ids in by_task.values() for k in range(0, len(ids), batch)]
     counts: dict[str, np.ndarray] = defaultdict(lambda: np.zeros((len(TOLERANCES) + 1, actions.n_dims)))
     with torch.no_grad():
-        for start in range(0, len(picked), batch):
-            idx = picked[start : start + batch]
+        for idx in batches:
             samples = [data[i] for i in idx]
             b = collate(samples, actions, prompts, policy.config.max_prompt_tokens)
-            logits = policy(b).logits
+            out = policy(b)
+            logits = out.logits
+            if out.match_accuracy is not None:
+                pairs = int(((b.prompt_match >= 0) & b.prompt_is_obj & b.prompt_valid).sum())
+                c = counts.setdefault(f"{data.record(idx[0]).task} match", np.zeros((1, 2)))
+                c[0] += (pairs, pairs * float(out.match_accuracy))
             for d, lg in enumerate(logits):
                 err = (lg.argmax(-1) - b.actions[..., d]).abs()
                 for row, (i, s) in enumerate(zip(idx, samples)):
@@ -82,6 +96,9 @@ def main() -> None:
     for task, c in sorted(
         accuracy(policy, args.dataset, args.split, args.max, args.val_fraction, tasks, args.by_step).items()
     ):
+        if task.endswith(" match"):
+            print(f"{task}: {c[0, 1] / c[0, 0]:.0%} of {int(c[0, 0])} prompt objects find their table object")
+            continue
         print(f"{task}  ({int(c[0, 0])} steps, {args.split} split)")
         print(f"  {'':>10}" + "".join(f"{n:>18}" for n in names))
         for k, tol in enumerate(TOLERANCES):

@@ -214,7 +214,13 @@ def test_every_full_suite_row_fits_the_full_scale(name: str) -> None:
 
 
 def test_the_full_rows_are_the_papers_three_and_ours_on_the_same_data_and_fine_tuning() -> None:
-    assert FULL_ROWS == ["full_midas_no_pretrain", "full_midas_pretrain", "full_midas_pretrain_inject", "full_vima"]
+    assert FULL_ROWS == [
+        "full_midas_no_pretrain",
+        "full_midas_no_pretrain_inject",
+        "full_midas_pretrain",
+        "full_midas_pretrain_inject",
+        "full_vima",
+    ]
     configs = {n: train_config(n, REPO_EXPERIMENTS) for n in FULL_ROWS}
     assert len({c.data.path for c in configs.values()}) == 1
     stages = {n: {s.name: s.steps for s in plan_stages(c)} for n, c in configs.items()}
@@ -227,6 +233,8 @@ def test_the_full_rows_are_the_papers_three_and_ours_on_the_same_data_and_fine_t
     assert (
         dataclasses.replace(ours.policy, object_activation="relu", match_weight=0.0, match_inject=False) == paper.policy
     )  # the switches are its only difference
+    assert "pretrain" not in stages["full_midas_no_pretrain_inject"]
+    assert configs["full_midas_no_pretrain_inject"].policy == ours.policy  # w/ vs w/o pretraining at our recipe
 
 
 def test_the_long_row_doubles_the_full_suite_steps_on_an_extension_of_its_data() -> None:
