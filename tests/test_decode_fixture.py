@@ -5,8 +5,9 @@ The fixture was recorded with the decoding code as it stood before decoding move
 re-recorded when the scenes took the original's camera scale and lighting (issue 21; the old fixture still
 passes at 81836f1, so the decoding code itself did not change) and when objects took the original's sizes and
 collision (issue 19, SCENE_VERSION 4; the previous fixture passes at ff9b7c6), and when the release was retrained on
-those scenes (issue 14; the previous weights and fixture are at 33e8804). `python tests/test_decode_fixture.py --write`
-rewrites it; do that only on purpose. Episodes run single-env and, the
+those scenes (issue 14; the previous weights and fixture are at 33e8804), and when the release took the matched prompt
+context (full_midas_pretrain_inject; the previous weights and fixture are at 94df6bf).
+`python tests/test_decode_fixture.py --write` rewrites it; do that only on purpose. Episodes run single-env and, the
 evaluator's way, batched in lockstep (a finished env passes None); both must give the recorded bins."""
 
 from __future__ import annotations

@@ -88,10 +88,27 @@ def test_release_strips_the_lm_writes_a_card_and_reloads_as_the_same_policy(layo
     assert "pretrain 5 steps, then finetune 9 steps; batch 4" in card
     assert "evaluated at commit `abc1234`" in card and "wall time 1.0 min" in card
     assert "| L1 | 50.0 | 13/13 | 26 | 97.8 |" in card and "| L4 | 50.0 | 4/4 | 8 | 59.1 |" in card
+    assert "Task-levels under 50% (weakest first), where the policy is not yet usable: none." in card
     assert f"midas experiment release {NAME} --out {out}" in card
     # the stand-in run has no data folder, so only the evaluation's scene revision is known
     assert "generated on SCENE_VERSION unknown (its manifest is not on this machine)" in card
     assert f"the evaluation ran on SCENE_VERSION {SCENE_VERSION} " in card
+
+
+def test_the_card_names_the_weak_task_levels_weakest_first(layout: Path) -> None:
+    _train_stand_in(layout)
+    _write_results(layout, _final(layout))
+    path = layout / "experiments" / "results" / NAME / "results.json"
+    results = json.loads(path.read_text())
+    rates = {("L1", 9): 13.0, ("L4", 10): 0.0, ("L1", 5): 49.0}
+    for c in results["tasks"]:
+        c["success_pct"] = rates.get((c["group"], c["task_number"]), 90.0)
+    path.write_text(json.dumps(results))
+    out = layout / "rel"
+    assert main(["experiment", "release", NAME, "--out", str(out)]) == 0
+    assert "not yet usable: L4 T10 follow_motion 0, L1 T9 twist 13, L1 T5 rearrange_then_restore 49." in (
+        out / "README.md"
+    ).read_text()
 
 
 def test_release_without_a_final_checkpoint_or_results_is_refused(layout: Path, capsys: pytest.CaptureFixture) -> None:
@@ -120,12 +137,13 @@ def test_results_of_another_checkpoint_are_refused(layout: Path, capsys: pytest.
 COMMITTED = Path(__file__).resolve().parents[1] / "checkpoints" / "midas-2M-full"
 # T1 visual_manipulation, L1, seed EVAL_SEED_BASE, first step. Re-recorded whenever the scenes or the release change
 # on purpose: issue 21's camera and lighting (d6bdee7), issue 19's object sizes (SCENE_VERSION 3), and the release
-# trained on SCENE_VERSION 4 (issue 14; the weights before it are at 33e8804).
+# trained on SCENE_VERSION 4 (issue 14; the weights before it are at 33e8804), and the release with the matched prompt
+# context (full_midas_pretrain_inject; the weights before it are at 94df6bf).
 RELEASED_ACTION = {
     "pose0_position": [0.64, 0.1],
     "pose0_rotation": [0.0, 0.0, 0.0, 1.0],
     "pose1_position": [0.49, -0.19],
-    "pose1_rotation": [0.0, 0.0, 0.96, 0.08],
+    "pose1_rotation": [0.0, 0.0, -0.96, 0.2],
 }
 
 

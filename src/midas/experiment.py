@@ -587,6 +587,9 @@ def _data_scene_version(config: TrainConfig) -> int | str:
         return "unknown (its manifest is not on this machine)"
 
 
+CARD_WEAK_PCT = 50  # a model card names every task-level below this success rate: where not to rely on the policy
+
+
 def _card_results(name: str, exp: dict, results: dict) -> str:
     """Success per level beside the paper's figure for the same row, which is a reference and not a result."""
     from midas.evaluate.paper_numbers import PAPER_ROW_MEANS
@@ -600,6 +603,11 @@ def _card_results(name: str, exp: dict, results: dict) -> str:
         for g in results["groups"]
         if g["mean_success_pct"] is not None
     )
+    weak = ", ".join(
+        f"{c['group']} T{c['task_number']} {c['task']} {c['success_pct']:.0f}"
+        for c in sorted(results["tasks"], key=lambda c: (c["success_pct"] or 0.0, c["group"]))
+        if c["success_pct"] is not None and c["success_pct"] < CARD_WEAK_PCT
+    )
     return f"""## Results
 
 {s["episodes_per_task"]} episodes per task-level (seeds from {s["seed_base"]}, the env's step cap as in VIMA); a level's
@@ -610,6 +618,8 @@ reference, not a result of this project.
 | level | success % | tasks | episodes | paper (reference) |
 |---|---|---|---|---|
 {levels}
+
+Task-levels under {CARD_WEAK_PCT}% (weakest first), where the policy is not yet usable: {weak or "none"}.
 
 """
 
