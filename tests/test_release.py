@@ -106,9 +106,10 @@ def test_the_card_names_the_weak_task_levels_weakest_first(layout: Path) -> None
     path.write_text(json.dumps(results))
     out = layout / "rel"
     assert main(["experiment", "release", NAME, "--out", str(out)]) == 0
-    assert "not yet usable: L4 T10 follow_motion 0, L1 T9 twist 13, L1 T5 rearrange_then_restore 49." in (
-        out / "README.md"
-    ).read_text()
+    assert (
+        "not yet usable: L4 T10 follow_motion 0, L1 T9 twist 13, L1 T5 rearrange_then_restore 49."
+        in (out / "README.md").read_text()
+    )
 
 
 def test_release_without_a_final_checkpoint_or_results_is_refused(layout: Path, capsys: pytest.CaptureFixture) -> None:
