@@ -19,8 +19,8 @@ SKIP = {
     "make test": "the suite this test belongs to",
     "midas experiment run midas_pretrain": "a 25-minute row; tests/test_experiment.py runs one with a tiny scale",
     "midas experiment run size_4M size_9M": "as above",
-    "midas experiment run full_midas_pretrain": "the 80-minute full-suite row; tests/test_experiment.py covers its scale",
-    "midas experiment release full_midas_pretrain": "needs that row's run; tests/test_release.py releases a stand-in",
+    "midas experiment run full_midas_pretrain_inject": "the 70-minute full-suite row; tests/test_experiment.py covers it",
+    "midas experiment release full_midas_pretrain_inject": "needs that row's run; tests/test_release.py releases a stand-in",
     "midas data import-vima": "needs the released VIMA data (tests/test_data_import.py converts a synthetic copy)",
     "torchrun": "needs several processes and minutes (tests/test_train_ddp.py)",
 }

@@ -26,7 +26,7 @@ PRETRAIN_STEPS = 150
 FINETUNE_STEPS = 2250
 EVAL_EPISODES = 50
 BATCH = 16
-# The policy `midas experiment release full_midas_pretrain` publishes, measured on all 42 task-levels with few
+# The policy `midas experiment release full_midas_pretrain_inject` publishes, measured on all 42 task-levels with few
 # episodes each so the demo stays near 15 minutes on 2 cores: 42 x 10 episodes took 32 s of a clean-clone
 # `make demo` (2026-12-16, 2 workers).
 RELEASED = Path("checkpoints/midas-2M-full")
