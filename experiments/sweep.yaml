@@ -1,6 +1,6 @@
 # The recipe sweep of issue 14 (item 2): demonstrations per task x training steps, measured before the next long
-# full-suite run. It trains on the four training tasks the full-suite release fails (L1: T5 31, T9 13, T16 38,
-# T17 8), which are what stands between its L1 74.2 and the goal of 80, and asks which lever moves them: more
+# full-suite run. It trains on the four training tasks the paper-configuration full-suite row fails (L1: T5 31, T9
+# 13, T16 38, T17 8), which are what stands between its L1 74.2 and the goal of 80, and asks which lever moves them: more
 # demonstrations (2000 vs 5000 per task, the rows' data.max_trajectories keeps a seed-major prefix, so every task
 # keeps its share) or more steps (2000 vs 4000, pretraining a quarter of them). Per task the short rows train 375
 # fine-tuning steps and the long ones 750, around the ~577 each task got in the full-suite row (7500 / 13).

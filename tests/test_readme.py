@@ -15,7 +15,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 # Commands too long or needing what a test machine lacks, each with the reason.
 SKIP = {
-    "make demo": "the 11-minute main job; its parts run below at tiny sizes",
+    "make demo": "the 9-minute main job; its parts run below at tiny sizes",
     "make test": "the suite this test belongs to",
     "midas experiment run midas_pretrain": "a 25-minute row; tests/test_experiment.py runs one with a tiny scale",
     "midas experiment run size_4M size_9M": "as above",

@@ -27,8 +27,8 @@ FINETUNE_STEPS = 2250
 EVAL_EPISODES = 50
 BATCH = 16
 # The policy `midas experiment release full_midas_pretrain_inject` publishes, measured on all 42 task-levels with few
-# episodes each so the demo stays near 15 minutes on 2 cores: 42 x 10 episodes took 32 s of a clean-clone
-# `make demo` (2026-12-16, 2 workers).
+# episodes each so the demo stays near 15 minutes on 2 cores: 42 x 10 episodes took 25 s of an 8.7-minute
+# `make demo` (2026-12-18, 2 workers).
 RELEASED = Path("checkpoints/midas-2M-full")
 RELEASED_PAPER_ROW = "MIDAS w/ Pretrain"
 RELEASED_EPISODES = 10
