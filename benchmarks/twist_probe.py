@@ -1,6 +1,6 @@
 """Can T9's twist angle be read from its prompt pictures? Probes trained on the before/after demonstrations.
 
-    python benchmarks/twist_probe.py [--episodes 200] [--probe-episodes 3000] [--steps 2000]
+    python benchmarks/twist_probe.py [CHECKPOINT ...] [--episodes 200] [--probe-episodes 3000] [--steps 2000]
 
 T9 twist defines "twist" by three pictures of an object before and after a rotation by an unstated angle (one of
 11, 30 to 330 degrees); the policy must read the angle from them. Every trained policy here places T9's rotation
@@ -11,7 +11,13 @@ name the angle, scored on the evaluation seeds. The *box probe* reads only the d
 through a fresh crop ViT of the 2M preset. Each reads one demonstration through an MLP (the angle is a difference
 between the two pictures, which a linear map of their features cannot take) and averages the three's logits.
 Chance is 1 in 11. Generating the default 3000 training seeds takes ~2.5 min on 2 cores; with 800 of them the crop
-probe fits its training seeds and names 25% of the evaluation ones, so the default is large on purpose."""
+probe fits its training seeds and names 25% of the evaluation ones, so the default is large on purpose.
+
+For each CHECKPOINT, the same crop probe reads that policy's own crop ViT, frozen (only the MLP head learns), beside
+the same on a frozen untrained ViT as the yardstick: high, and the policy's crop features hold the angle that its
+actions do not use (the released policy places T9's rotation within 5 bins in 15% of teacher-forced steps), so the
+lever is handing the decoder the turn, as the matched context handed it T17's container; near the yardstick, and
+the features must first be taught it."""
 
 from __future__ import annotations
 
@@ -26,6 +32,7 @@ from midas.bench import make_env
 from midas.bench.tasks.twist import ANGLES, N_DEMOS
 from midas.contract import EVAL_SEED_BASE, TRAIN_SEED_BASE
 from midas.data.objects import extract_prompt_asset
+from midas.policy import Policy
 from midas.policy.config import preset
 from midas.policy.object_encoder import BBOX_SCALE, CropViT
 
@@ -65,13 +72,24 @@ class BoxProbe(nn.Module):
 
 
 class CropProbe(nn.Module):
-    """Angle logits from one demonstration's crops (before and after, both views) through a fresh crop ViT."""
+    """Angle logits from one demonstration's crops (before and after, both views) through a fresh crop ViT, or
+    through `frozen` (a trained policy's crop ViT, left as it is: only the head learns)."""
 
-    def __init__(self) -> None:
+    def __init__(self, frozen: CropViT | None = None) -> None:
         super().__init__()
         cfg = preset("2M")
-        self.vit = CropViT(cfg.vit_width, cfg.vit_layers, cfg.vit_heads, dropout=0.0)
-        self.head = nn.Sequential(nn.Linear(4 * cfg.vit_width, 256), nn.GELU(), nn.Linear(256, len(ANGLES)))
+        self.vit = CropViT(cfg.vit_width, cfg.vit_layers, cfg.vit_heads, dropout=0.0) if frozen is None else frozen
+        if frozen is not None:
+            self.vit.eval().requires_grad_(False)
+        width = self.vit.ln_post.normalized_shape[0]
+        self.head = nn.Sequential(nn.Linear(4 * width, 256), nn.GELU(), nn.Linear(256, len(ANGLES)))
+
+    def train(self, mode: bool = True) -> CropProbe:
+        """A frozen ViT stays in eval mode (no dropout) while the head trains."""
+        super().train(mode)
+        if not any(p.requires_grad for p in self.vit.parameters()):
+            self.vit.eval()
+        return self
 
     def forward(self, crops: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
         """crops (B, demos, 2, views, 3, 32, 32) -> logits (B, demos, angles); boxes unused."""
@@ -90,7 +108,7 @@ def train_probe(probe: nn.Module, train: list, steps: int, batch: int = 32, seed
     """Cross-entropy on the demonstration-averaged logits, AdamW at 1e-3."""
     torch.manual_seed(seed)
     crops, boxes, angles = _tensors(train)
-    opt = torch.optim.AdamW(probe.parameters(), lr=1e-3)
+    opt = torch.optim.AdamW([p for p in probe.parameters() if p.requires_grad], lr=1e-3)
     for _ in range(steps):
         idx = torch.randint(len(train), (batch,))
         loss = F.cross_entropy(probe(crops[idx], boxes[idx]).mean(1), angles[idx])
@@ -108,6 +126,7 @@ def _tensors(data: list) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("checkpoints", nargs="*", help="policies whose frozen crop ViT a probe reads")
     ap.add_argument("--episodes", type=int, default=200, help="evaluation seeds scored")
     ap.add_argument("--probe-episodes", type=int, default=3000, help="training seeds the probes learn from")
     ap.add_argument("--steps", type=int, default=2000)
@@ -118,7 +137,14 @@ def main() -> None:
     print(f"{TASK} {args.level}: the angle (1 of {len(ANGLES)}) named from the 3 demonstrations, {len(test)} seeds")
     print(f"| probe ({args.probe_episodes} training seeds, {args.steps} steps) | accuracy |\n|---|---|")
     torch.manual_seed(0)
-    for name, probe in (("boxes only", BoxProbe()), ("crops (fresh 2M crop ViT)", CropProbe())):
+    probes = {"boxes only": BoxProbe(), "crops (fresh 2M crop ViT)": CropProbe()}
+    if args.checkpoints:
+        cfg = preset("2M")
+        untrained = CropViT(cfg.vit_width, cfg.vit_layers, cfg.vit_heads, dropout=0.0)
+        probes["crops (frozen untrained crop ViT, the yardstick)"] = CropProbe(untrained)
+        for path in args.checkpoints:
+            probes[f"crops (frozen crop ViT of {path})"] = CropProbe(Policy.from_pretrained(path).object_encoder.vit)
+    for name, probe in probes.items():
         print(f"| {name} | {accuracy(train_probe(probe, train, args.steps), test):.0%} |")
 
 

@@ -36,3 +36,19 @@ def test_the_crop_probe_learns_what_only_the_crops_carry() -> None:
     torch.manual_seed(0)  # the probes' initial weights
     assert tp.accuracy(tp.train_probe(tp.CropProbe(), train, steps=600), test) >= 0.8
     assert tp.accuracy(tp.train_probe(tp.BoxProbe(), train, steps=600), test) <= 0.3
+
+
+def test_a_frozen_vit_probe_trains_its_head_only() -> None:
+    """The checkpoint probe must not change the policy's ViT (it asks what that ViT already holds)."""
+    rng = np.random.default_rng(1)
+    cfg = tp.preset("2M")
+    torch.manual_seed(0)
+    vit = tp.CropViT(cfg.vit_width, cfg.vit_layers, cfg.vit_heads, dropout=0.1)
+    before = {k: v.clone() for k, v in vit.state_dict().items()}
+    probe = tp.CropProbe(vit)
+    head = {k: v.clone() for k, v in probe.head.state_dict().items()}
+    tp.train_probe(probe, _synthetic(32, rng), steps=5)
+    assert all(torch.equal(before[k], v) for k, v in vit.state_dict().items())
+    assert any(not torch.equal(head[k], v) for k, v in probe.head.state_dict().items())  # the head learned
+    probe.train()
+    assert not probe.vit.training and probe.head.training  # no dropout in the frozen ViT while the head trains
