@@ -136,6 +136,18 @@ def test_reading_the_rows_does_not_load_torch() -> None:
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
 
 
+def test_the_listing_keeps_its_columns_for_the_longest_name() -> None:
+    """Every status starts in one column, so a long row name never runs into it."""
+    from midas.experiment import experiment_names, list_lines
+
+    names = experiment_names(REPO_EXPERIMENTS)
+    lines = list_lines(names, REPO_EXPERIMENTS)
+    longest = max(names, key=len)
+    column = len(longest) + 2
+    assert all(line[column:].split()[0] in ("done", "partial", "not") for line in lines)
+    assert all(line.startswith(name + " ") for name, line in zip(names, lines))
+
+
 def test_a_misspelt_data_key_is_refused_not_ignored() -> None:
     scale, _ = load_experiment("midas_pretrain", REPO_EXPERIMENTS)
     with pytest.raises(ValueError, match=r"unknown data keys \['task'\]"):

@@ -673,10 +673,15 @@ def row_status(name: str, root: Path = ROOT) -> str:
     return "partial" if run.is_dir() and any(run.iterdir()) else "not run"
 
 
-def _list_line(name: str) -> str:
-    exp = load_experiment(name)[1]
-    scale = "" if scale_of(exp) == DEFAULT_SCALE else f"[{scale_of(exp)}] "
-    return f"{name:<24s}{row_status(name):<9s}{scale}{exp.get('description', '')}"
+def list_lines(names: list[str], root: Path = ROOT) -> list[str]:
+    """`experiment list`: name, status, scale and description per row, the names padded to the longest one."""
+    width = max((len(n) for n in names), default=0) + 2
+    lines = []
+    for name in names:
+        exp = load_experiment(name, root)[1]
+        scale = "" if scale_of(exp) == DEFAULT_SCALE else f"[{scale_of(exp)}] "
+        lines.append(f"{name:<{width}s}{row_status(name, root):<9s}{scale}{exp.get('description', '')}")
+    return lines
 
 
 def add_experiment_commands(sub: argparse._SubParsersAction) -> None:
@@ -692,7 +697,7 @@ def add_experiment_commands(sub: argparse._SubParsersAction) -> None:
     pl.add_argument("names", nargs="+", metavar="name", help="experiments to plan")
     pl.set_defaults(func=lambda a: (print("\n".join(plan_texts(a.names))), 0)[1])
     ls = add_verb(esub, "list", "the available experiments, each marked done / partial / not run")
-    ls.set_defaults(func=lambda a: (print("\n".join(_list_line(n) for n in experiment_names())), 0)[1])
+    ls.set_defaults(func=lambda a: (print("\n".join(list_lines(experiment_names()))), 0)[1])
     rep = add_verb(esub, "report", "all finished experiments side by side (report.md, report_<scale>.md)")
     rep.set_defaults(func=lambda a: (reports(), 0)[1])
     rel = add_verb(esub, "release", "publish a row's final checkpoint (no prompt LM) with a model card")
