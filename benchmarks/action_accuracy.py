@@ -37,14 +37,14 @@ def accuracy(
     """task -> array (len(TOLERANCES) + 1, D): row 0 the step count, then the hit counts per tolerance. by_step:
     keys "task step k" instead, because a multi-step task can fail at one step only (T17's first container).
 
-    A policy with a matching head (`policy.match_weight` or `match_inject`) also gets, per task, key "task match":
+    A policy trained with the matching loss (`policy.match_weight` > 0) also gets, per task, key "task match":
     [pairs, found], the prompt objects whose table object its matching picks out among step 0's (batches are of
     one task each for it, and `pairs` counts the prompt objects with a target, which `PolicyOutput.match_accuracy`
     averages over, less any target hidden in its view)."""
     policy.eval()
     actions = ActionTokenizer(action_dims=policy.config.action_dims)
     prompts = PromptTokenizer.from_config(policy.config)
-    matching = policy.match_head is not None
+    matching = policy.config.match_weight > 0  # only then does the forward pass score the matching (and need targets)
     data = TrajectoryDataset(dataset, tasks, split=split, val_fraction=val_fraction, scene_slots=matching)
     picked = list(range(len(data)))[:: max(1, len(data) // max_trajectories)]
     by_task = defaultdict(list)

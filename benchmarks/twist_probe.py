@@ -79,7 +79,8 @@ class CropProbe(nn.Module):
         super().__init__()
         cfg = preset("2M")
         self.vit = CropViT(cfg.vit_width, cfg.vit_layers, cfg.vit_heads, dropout=0.0) if frozen is None else frozen
-        if frozen is not None:
+        self.frozen = frozen is not None
+        if self.frozen:
             self.vit.eval().requires_grad_(False)
         width = self.vit.ln_post.normalized_shape[0]
         self.head = nn.Sequential(nn.Linear(4 * width, 256), nn.GELU(), nn.Linear(256, len(ANGLES)))
@@ -87,7 +88,7 @@ class CropProbe(nn.Module):
     def train(self, mode: bool = True) -> CropProbe:
         """A frozen ViT stays in eval mode (no dropout) while the head trains."""
         super().train(mode)
-        if not any(p.requires_grad for p in self.vit.parameters()):
+        if self.frozen:
             self.vit.eval()
         return self
 

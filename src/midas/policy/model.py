@@ -380,9 +380,9 @@ class Policy(nn.Module):
 
         Why: with the matching loss alone the crop features learn the matching (the probe's 97% on T17) but the
         decoder still has to carry it out, comparing pictures through two attention blocks; this hands it the
-        result, so "the table object that looks like base_obj_1" is one token's own feature. Measured in the recipe
-        sweep over the loss at weight 0.1: T16 37 -> 90, beyond noise (T5, T9, T17 unmoved); over the loss at 1.0,
-        no help (docs/results.md)."""
+        result, so "the table object that looks like base_obj_1" is one token's own feature. Measured over the loss
+        at weight 0.1: on the full suite T16 38 -> 83 and T17 8 -> 71, L1 74.2 -> 80.8 (the release); in the
+        four-task recipe sweep T16 37 -> 90 and T17 unmoved; over the loss at 1.0, no help (docs/results.md)."""
         keys = F.normalize(self.match_head(table).float(), dim=-1)  # (B, T, N, V, width)
         scores = torch.einsum("btnvw,bpw->btnvp", keys, prompt.keys) / MATCH_TEMPERATURE
         scores = scores.masked_fill(~mask[..., None], -1e4)  # -1e4, not -inf: a view may have no visible slot
