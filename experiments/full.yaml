@@ -4,7 +4,7 @@
 # generate on 2 cores) and 2500 + 7500 steps at batch 16 (~6 epochs; the 3-task rows over-fitted at ~16 epochs of
 # 1000 per task), about 70 min of fp32 training on the 2-core AVX2 CPU (docs/training.md). The recipe sweep that
 # followed (experiments/sweep.yaml) found steps to be the lever there; experiments/long.yaml doubled them and gained
-# nothing (docs/results.md, "Twice the steps"); the matched prompt context did (full_midas_pretrain_inject: L1 74.2 ->
+# nothing (docs/results-history.md, "Twice the steps"); the matched prompt context did (full_midas_pretrain_inject: L1 74.2 ->
 # 80.8), and that row is the release. The paper's configuration stays runnable as full_midas_pretrain and its rows.
 # Runs take hours, so data and run folders live outside the work tree, in <store>/full/ (data/<hash>/, runs/<name>/);
 # MIDAS_EXPERIMENT_STORE replaces the store base. `midas experiment run NAME` resumes data, training stages and

@@ -1,4 +1,4 @@
-# The long full-suite scale: the recipe the sweep chose (experiments/sweep.yaml, docs/results.md "The recipe
+# The long full-suite scale: the recipe the sweep chose (experiments/sweep.yaml, docs/results-history.md "The recipe
 # sweep"). On the four tasks the full-suite release fails, doubling the steps lifted L1 by 8 points (beyond noise)
 # and validation loss from 1.70 to 1.25, with no train/validation gap, while 2.5x the demonstrations at the same
 # steps changed nothing. So this scale doubles the full suite's steps (5000 inverse-dynamics + 15000 fine-tuning
@@ -8,7 +8,7 @@
 # them. Its data folder extends the full suite's (same seeds, chunk by chunk): `cp -al` of the full suite's
 # 2000-per-task folder into this one's saves generating the first 26K again (docs/results.md says how).
 # Measured (2026-12-18, code 2748472): L1 73.9, L2 73.9, L3 73.2, L4 28.5 against the full suite's 74.2, 74.2, 72.9,
-# 29.2, nothing beyond noise: steps stopped paying past ~580 per task (docs/results.md, "Twice the steps").
+# 29.2, nothing beyond noise: steps stopped paying past ~580 per task (docs/results-history.md, "Twice the steps").
 store: ~/.cache/midas/experiments
 data:
   partition: train

@@ -76,8 +76,7 @@ class PolicyConfig:
     # Add to each table object's token the context of the prompt objects it looks like (model.py,
     # `Policy._matched_context`), scored by the matching head: the decoder then reads "this is the dragged object"
     # off the table token instead of having to match pictures itself. Beyond the paper; off by default, the paper's
-    # configuration. With match_weight=0.1 and GELU it lifted L1 from 74.2 to 80.8 on the full suite (T16 38 -> 83,
-    # T17 8 -> 71) and is the released checkpoint's (docs/results.md).
+    # configuration. With match_weight=0.1 and GELU it is the released checkpoint's recipe (its effect: docs/results.md).
     match_inject: bool = False
 
     def __post_init__(self) -> None:

@@ -380,9 +380,8 @@ class Policy(nn.Module):
 
         Why: with the matching loss alone the crop features learn the matching (the probe's 97% on T17) but the
         decoder still has to carry it out, comparing pictures through two attention blocks; this hands it the
-        result, so "the table object that looks like base_obj_1" is one token's own feature. Measured over the loss
-        at weight 0.1: on the full suite T16 38 -> 83 and T17 8 -> 71, L1 74.2 -> 80.8 (the release); in the
-        four-task recipe sweep T16 37 -> 90 and T17 unmoved; over the loss at 1.0, no help (docs/results.md)."""
+        result, so "the table object that looks like base_obj_1" is one token's own feature. Its measured effect
+        (the released recipe's switch) is in docs/results.md and docs/policy.md."""
         keys = F.normalize(self.match_head(table).float(), dim=-1)  # (B, T, N, V, width)
         scores = torch.einsum("btnvw,bpw->btnvp", keys, prompt.keys) / MATCH_TEMPERATURE
         scores = scores.masked_fill(~mask[..., None], -1e4)  # -1e4, not -inf: a view may have no visible slot
@@ -506,11 +505,9 @@ class Policy(nn.Module):
         Why: VIMA's objective rewards matching "the object in the prompt" with "the object on the table" only
         through the actions, and on the tasks that hinge on appearance (T16, T17: similar containers) the crop
         features never learned it; action training left them worse at it than random features, while a crop
-        ViT trained on the matching alone finds T17's container in 97% of episodes
-        (benchmarks/prompt_match.py, docs/policy.md). This asks the object encoder for it directly, on the pairs
-        the data already names (`midas.data.objects.scene_slots`). Measured in the recipe sweep: at weight 0.1 it
-        teaches the ViT the matching (T17's container found by its features in 98% of seeds, from 42%) and, alone,
-        changes no success; at 1.0 it lowers it (docs/results.md, "The matching loss and the matched context").
+        ViT trained on the matching alone learns it (benchmarks/prompt_match.py). This asks the object encoder for
+        it directly, on the pairs the data already names (`midas.data.objects.scene_slots`). What it measured, at
+        each weight, is in docs/policy.md ("Prompt-to-scene matching") and docs/results-history.md.
 
         Both sides are the crop ViT's features or the fusion MLP's outputs (`match_features`, `ObjectEncoder.encode`),
         never the token itself: which object it is should not depend on where it stands, and asking the token for
