@@ -41,6 +41,7 @@ from midas.train.loop import plan_stages
 REPO_EXPERIMENTS = Path(__file__).resolve().parents[1] / ROOT
 ROWS = {n: scale_of(load_experiment(n, REPO_EXPERIMENTS)[1]) for n in experiment_names(REPO_EXPERIMENTS)}
 FULL_ROWS = sorted(n for n, scale in ROWS.items() if scale == "full")
+ICL_FULL_TASKS = tuple(t for t in TRAIN_TASKS if t not in ("twist", "follow_order"))
 
 
 @pytest.fixture(autouse=True)
@@ -217,23 +218,19 @@ def test_every_full_suite_row_fits_the_full_scale(name: str) -> None:
     store = Path("~/.cache/midas/experiments/full").expanduser()
     assert config.out == str(store / "runs" / name)
     assert Path(config.data.path) == data_dir(data_section(scale, exp), store)
-    assert tuple(data_section(scale, exp)["tasks"]) == TRAIN_TASKS and scale["data"]["partition"] == "train"
-    assert (scale["eval"]["partition"], scale["eval"]["tasks"], scale["eval"]["episodes_per_task"]) == (
-        "all",
-        "all",
-        100,
-    )
+    assert scale["data"]["partition"] == "train" and scale["eval"]["episodes_per_task"] == 100
+    if exp.get("suite"):  # the in-context rows: T9 and T11 held out, measured on their two suites
+        assert tuple(data_section(scale, exp)["tasks"]) == ICL_FULL_TASKS and exp["suite"] == "icl,new"
+    else:
+        assert tuple(data_section(scale, exp)["tasks"]) == TRAIN_TASKS
+        assert (scale["eval"]["partition"], scale["eval"]["tasks"]) == ("all", "all")
 
 
 def test_the_full_rows_are_the_papers_three_and_ours_on_the_same_data_and_fine_tuning() -> None:
-    assert FULL_ROWS == [
-        "full_midas_no_pretrain",
-        "full_midas_no_pretrain_inject",
-        "full_midas_pretrain",
-        "full_midas_pretrain_inject",
-        "full_vima",
-    ]
-    configs = {n: train_config(n, REPO_EXPERIMENTS) for n in FULL_ROWS}
+    main = ["full_midas_no_pretrain", "full_midas_no_pretrain_inject", "full_midas_pretrain",
+            "full_midas_pretrain_inject", "full_vima"]  # fmt: skip
+    assert set(main) <= set(FULL_ROWS)
+    configs = {n: train_config(n, REPO_EXPERIMENTS) for n in main}
     assert len({c.data.path for c in configs.values()}) == 1
     stages = {n: {s.name: s.steps for s in plan_stages(c)} for n, c in configs.items()}
     assert len({st["finetune"] for st in stages.values()}) == 1
@@ -247,6 +244,37 @@ def test_the_full_rows_are_the_papers_three_and_ours_on_the_same_data_and_fine_t
     )  # the switches are its only difference
     assert "pretrain" not in stages["full_midas_no_pretrain_inject"]
     assert configs["full_midas_no_pretrain_inject"].policy == ours.policy  # w/ vs w/o pretraining at our recipe
+
+
+def test_the_papers_other_rows_on_the_full_suite_change_one_thing_each() -> None:
+    """Table 1's remaining rows, the prompt encoder, size and data rows are the paper configuration with the
+    paper's one change each, on the same data and steps; the in-context rows share one 11-task data folder."""
+    base = train_config("full_midas_pretrain", REPO_EXPERIMENTS)
+    changed = {
+        "full_midas_masked_pretrain": lambda c: c.pretrain.objective == "masked",
+        "full_midas_encdec": lambda c: c.policy.variant == "midas_encdec",
+        "full_gato_obj": lambda c: c.policy.variant == "gato_obj" and not c.pretrain.enabled,
+        "full_prompt_lm_only": lambda c: not c.policy.residual_connection,
+        "full_size_4M": lambda c: c.policy.embed_dim > base.policy.embed_dim,
+        "full_size_9M": lambda c: c.policy.embed_dim > train_config("full_size_4M", REPO_EXPERIMENTS).policy.embed_dim,
+        "full_data_10": lambda c: c.data.max_trajectories == 2600,
+        "full_data_50": lambda c: c.data.max_trajectories == 13000,
+    }
+    for name, check in changed.items():
+        c = train_config(name, REPO_EXPERIMENTS)
+        assert check(c) and c.data.path == base.data.path and c.finetune.steps == base.finetune.steps, name
+    icl = [n for n in FULL_ROWS if n.startswith("full_icl_")]
+    assert sorted(icl) == ["full_icl_midas", "full_icl_no_modified_ft", "full_icl_no_pretrain", "full_icl_pretrain_only",
+                           "full_icl_vima"]  # fmt: skip
+    configs = {n: train_config(n, REPO_EXPERIMENTS) for n in icl}
+    assert len({c.data.path for c in configs.values()}) == 1 and configs["full_icl_midas"].data.path != base.data.path
+    assert (
+        configs["full_icl_midas"].finetune.modified_ft_prob > 0
+        and configs["full_icl_no_modified_ft"].finetune.modified_ft_prob == 0
+    )
+    assert (
+        not configs["full_icl_pretrain_only"].finetune.enabled and not configs["full_icl_no_pretrain"].pretrain.enabled
+    )
 
 
 def test_the_long_row_doubles_the_full_suite_steps_on_an_extension_of_its_data() -> None:

@@ -31,7 +31,7 @@ PAPER_GROUP_MEANS: dict[str, float] = {
     "L1": 97.8, "L2": 97.9, "L3": 93.4, "L4": 59.1, "icl": 36.2, "new": 15.0,
 }  # fmt: skip
 
-# The paper's comparison rows (Table 1 per level, and the ICL table's overall), keyed by the `paper_row` names the
+# The paper's comparison rows (Table 1 per level, the ICL table's overall and the new tasks' overall), keyed by the `paper_row` names the
 # experiment configs use, for the side-by-side report of `midas experiment report`.
 PAPER_ROW_MEANS: dict[str, dict[str, float]] = {
     "VIMA": {"L1": 87.2, "L2": 87.0, "L3": 84.0, "L4": 49.6},
@@ -40,9 +40,11 @@ PAPER_ROW_MEANS: dict[str, dict[str, float]] = {
     "MIDAS w/ Pretrain": {"L1": 97.8, "L2": 97.9, "L3": 93.4, "L4": 59.1},
     "MIDAS w/ Masked Pretrain": {"L1": 86.0, "L2": 86.3, "L3": 86.0, "L4": 48.5},
     "MIDAS w/ Encoder-Decoder": {"L1": 91.0, "L2": 90.5, "L3": 87.2, "L4": 69.8},
-    "ICL MIDAS": {"icl": 36.2},
+    "ICL MIDAS": {"icl": 36.2, "new": 15.0},
     "ICL w/o Modified FT": {"icl": 23.3},
-    "ICL pretrain only": {"icl": 8.5},
+    "ICL pretrain only": {"icl": 8.5, "new": 5.3},
+    "ICL w/o Pretrain": {"icl": 0.7, "new": 0.1},
+    "ICL VIMA": {"new": 0.1},
 }  # fmt: skip
 
 PAPER_SOURCES: dict[str, str] = {

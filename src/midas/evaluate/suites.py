@@ -134,7 +134,15 @@ def _as_prompt_pair(out: str | tuple[str, dict], assets: dict) -> tuple[str, dic
 
 
 def _group_specs(partition: str, pure_text: bool) -> list[tuple[str, str, tuple[str, ...], str]]:
-    """(group, level, tasks, prompt mode) for each group a partition or suite covers."""
+    """(group, level, tasks, prompt mode) for each group a partition or suite covers. A comma list ("icl,new")
+    covers each of its parts, in order, as one run: the in-context rows are measured on both suites at once."""
+    parts = [p.strip() for p in partition.split(",")]
+    if len(parts) > 1:
+        specs = [spec for part in parts for spec in _group_specs(part, pure_text)]
+        groups = [group for group, *_ in specs]
+        if len(set(groups)) < len(groups):
+            raise ValueError(f"partition {partition!r} names a group twice ({', '.join(groups)})")
+        return specs
     from midas.bench.partitions import LEVEL_TASKS
 
     base_mode = "pure_text" if pure_text else "original"

@@ -1,0 +1,4 @@
+description: Full suite — model size (Fig. 8), MIDAS w/ Pretrain at the 9M preset (prompt LM not counted), same data and steps
+paper_row: null
+scale: full
+overrides: [policy=9M]
