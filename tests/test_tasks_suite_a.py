@@ -299,23 +299,14 @@ def test_t16_neighbour_is_in_the_named_direction(envs):
         assert np.allclose(delta, steps[word], atol=0.01), (word, delta)
 
 
-def test_t17_out_of_order_or_wrong_container_fails(envs):
+def test_t17_out_of_order_fails_and_in_order_succeeds(envs):
+    """More of T17's rules (an unnamed container, an early restore) in test_task_rules.py."""
     env = envs["pick_in_order_then_restore"]
     env.reset(seed=6)
     t = env.task
     first, second, start = (env.world.xy(c.body_id) for c in t.goals)
     assert t.check(env.scene) == (False, False)  # still in the start container: not yet a failure
     teleport(env, t.obj, second)
-    assert t.check(env.scene) == (False, True)
-    env.reset(seed=6)
-    t = env.task
-    teleport(env, t.obj, env.world.xy(t.empty[0].body_id))
-    assert t.check(env.scene) == (False, True)
-    env.reset(seed=6)
-    t = env.task
-    teleport(env, t.obj, first)
-    assert t.check(env.scene) == (False, False)
-    teleport(env, t.obj, start)  # restoring before visiting target 2
     assert t.check(env.scene) == (False, True)
     env.reset(seed=6)
     t = env.task

@@ -217,6 +217,8 @@ def test_twist_rejects_the_wrong_angle(envs):
     for t, (xy, goal_yaw) in zip(task.targets, task.goals):
         _lift(env, t, xy, goal_yaw + np.deg2rad(10))
     assert task.check(env.scene) == (True, False)
+    env.reset(seed=EVAL_SEED_BASE + 3)
+    task = env.task
     xy, goal_yaw = task.goals[0]
     _lift(env, task.targets[0], (xy[0] + 0.08, xy[1]), goal_yaw)  # rotated right but moved 8 cm (eps 0.05)
     assert task.check(env.scene)[0] is False
@@ -230,13 +232,12 @@ def test_follow_motion_fails_out_of_order_and_succeeds_in_order(envs):
         start, g1, g2 = task.start[0].xy, task.goals[0][0].xy, task.goals[1][0].xy
         if np.hypot(g2[0] - start[0], g2[1] - start[1]) > 0.2:
             break
-    assert task.check(env.scene) == (False, False)  # nothing moved yet: not a failure
     _lift(env, task.mover, g2)  # the second frame's waypoint first
     assert task.check(env.scene) == (False, True)
     env.reset(seed=EVAL_SEED_BASE + s)
     task = env.task
     _lift(env, task.mover, g1)
-    assert task.check(env.scene) == (False, False) and task.check(env.scene) == (False, False)  # idempotent
+    assert task.check(env.scene) == (False, False)  # one step, one waypoint (test_task_rules.py: strict per step)
     _lift(env, task.mover, g2)
     assert task.check(env.scene) == (True, False)
 

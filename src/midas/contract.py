@@ -18,6 +18,13 @@ import numpy as np
 # 3: objects drawn at the original's sizes (issue 19); 4: its kitting shapes collide as their convex hulls (issue 19).
 SCENE_VERSION = 4
 
+# The revision of the tasks' rules: what ends an episode as success or failure, and when (docs/benchmark.md "Task
+# rules, side by side"). A rule change changes evaluation outcomes but neither the scenes nor the oracle's
+# demonstrations, so it is recorded in results.json's settings next to SCENE_VERSION (and `midas compare` warns
+# when two runs differ in it) without forcing new data. 1: the rules until issue 34; 2: every original task's
+# rules read off the original (issue 34: T10/T11 strict per step, T16, T17, distractor and latching rules).
+RULES_VERSION = 2
+
 # Actions: two poses (pick/push-start, place/push-end), each a table-plane position and an (x, y, z, w) quaternion.
 ACTION_KEYS = ("pose0_position", "pose0_rotation", "pose1_position", "pose1_rotation")
 ACTION_LOW = np.array([0.25, -0.5], dtype=np.float32)  # metres, x then y (§6)

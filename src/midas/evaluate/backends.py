@@ -11,7 +11,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from midas.contract import BONUS_STEPS, LEVEL_LONG_NAMES, SCENE_VERSION, VIMA_TASKS
+from midas.contract import BONUS_STEPS, LEVEL_LONG_NAMES, RULES_VERSION, SCENE_VERSION, VIMA_TASKS
 from midas.errors import ConfigError, EnvironmentFault
 
 RESET_TRIES = 10  # the original evaluation's reset retries, seed + 1 each (its ResetFaultToleranceWrapper)
@@ -42,6 +42,7 @@ class MidasBackend:
     # Which revision of the scenes the episodes see: results and episode logs record it, because the same policy
     # scores differently on another revision (docs/results.md) and a resumed log must not mix two.
     scene_version: int | None = SCENE_VERSION
+    rules_version: int | None = RULES_VERSION  # likewise the revision of the tasks' success/failure rules
 
     def available_tasks(self) -> set[str]:
         from midas.bench.tasks import TASKS
@@ -194,6 +195,7 @@ class VimaBenchBackend:
     name = "vima"
     max_live_envs: int | None = 1
     scene_version: int | None = None  # the original's scenes: its revision is the installed vima_bench
+    rules_version: int | None = None  # and its rules
 
     def __init__(self) -> None:
         import_vima_bench()

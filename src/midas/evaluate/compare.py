@@ -19,6 +19,7 @@ TESTS = {
 SETTINGS_THAT_MATTER = (
     "backend",
     "scene_version",
+    "rules_version",
     "episodes_per_task",
     "seed_base",
     "pure_text",

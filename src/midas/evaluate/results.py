@@ -267,6 +267,12 @@ def _markdown_settings(results: dict) -> list[str]:
             if version is not None
             else "- **scene_version**: not recorded (measured before results named it; see the commit)"
         )
+        rules = s.get("rules_version")
+        lines.append(
+            f"- **rules_version**: {rules} (midas.contract.RULES_VERSION, docs/benchmark.md)"
+            if rules is not None
+            else "- **rules_version**: not recorded (measured before results named it: rules 1 or older)"
+        )
     limits = {f"T{c['task_number']}": c["step_limit"] for c in results["tasks"] if c["step_limit"] is not None}
     if limits:
         lines.append(

@@ -688,21 +688,24 @@ class EvalSettings:
     def restarts(self) -> int:
         return self.max_worker_restarts if self.max_worker_restarts is not None else 2 * self.workers + 2
 
-    def plan(self, fingerprint: str, scene_version: int | None) -> dict:
+    def plan(self, fingerprint: str, scene_version: int | None, rules_version: int | None) -> dict:
         """What the episode log checks on resume: everything that changes which episodes run, or how."""
         return {"policy": fingerprint, "backend": self.backend, "scene_version": scene_version,
+                "rules_version": rules_version,
                 "partition": self.partition, "tasks": self.tasks_text,
                 "episodes_per_task": self.episodes_per_task, "seed_base": self.seed_base,
                 "videos_per_task": self.videos, "pure_text": self.pure_text,
                 "envs_per_worker": self.envs_per_worker}  # fmt: skip
 
-    def described(self, label: str, fingerprint: str, started: str, scene_version: int | None) -> dict:
+    def described(
+        self, label: str, fingerprint: str, started: str, scene_version: int | None, rules_version: int | None
+    ) -> dict:
         """results.json's `settings`: the knobs and the protocol facts that make numbers differ between papers."""
         seeds = (f"episode i of every task uses seed {self.seed_base} + i (i = 0..{self.episodes_per_task - 1}); "
                  f"training seeds are below {EVAL_SEED_BASE}")  # fmt: skip
         return {
             "policy": label, "policy_fingerprint": fingerprint, "backend": self.backend,
-            "scene_version": scene_version,
+            "scene_version": scene_version, "rules_version": rules_version,
             "partition": self.partition, "tasks": self.tasks_text, "episodes_per_task": self.episodes_per_task,
             "seed_base": self.seed_base, "seeds": seeds,
             "step_cap": "the env's step_limit (oracle max steps + 2), as VIMA's evaluation",
@@ -770,7 +773,10 @@ def evaluate(policy_spec: PolicySpec | str | Callable[[], Any], *args: Any, **kn
     fingerprint = policy_fingerprint(spec)
     log, recorded = None, {}
     if s.out_dir is not None:
-        log = EpisodeLog(s.out_dir / EPISODE_LOG, {"plan": s.plan(fingerprint, be.scene_version), "started": started})
+        log = EpisodeLog(
+            s.out_dir / EPISODE_LOG,
+            {"plan": s.plan(fingerprint, be.scene_version, be.rules_version), "started": started},
+        )
         recorded, first_started = log.load()
         started = first_started or started
     rows, todo = _resume(jobs, recorded)
@@ -796,7 +802,10 @@ def evaluate(policy_spec: PolicySpec | str | Callable[[], Any], *args: Any, **kn
         "episodes_rerun_after_crash": rerun, "episodes_lost": sum(r.outcome == CRASHED for r in rows),
     }  # fmt: skip
     results = build_results(
-        cells, [r.as_row() for r in rows], s.described(spec.label, fingerprint, started, be.scene_version), timing
+        cells,
+        [r.as_row() for r in rows],
+        s.described(spec.label, fingerprint, started, be.scene_version, be.rules_version),
+        timing,
     )
     if s.out_dir is not None:
         write_outputs(results, s.out_dir)

@@ -5,8 +5,8 @@ block...; L3's unseen shapes at L3) and three copies of it with three different 
 x = 0.5, y ∈ {-0.25, 0, 0.25}; each is a pile of one. The demonstration makes 2 stacking moves (the top piece of
 one pile onto another, non-empty pile), drawn uniformly from all 12 legal sequences; the frames show the three
 pieces only, before and after each move. One distractor of a different shape stands elsewhere. Strict, and
-matched in xy only (0.1 m): a piece stacked in the wrong order lands on the wrong pile's spot, which is neither
-the next goal nor the state already reached.
+matched in xy only (0.1 m): every step must bring the next move's piece onto its pile's spot, or the episode
+fails (imitation.StrictSequenceTask).
 
 Every dragged shape stacks: the flat kit shapes and letters are prisms with convex-decomposed collision, and the
 oracle lands each piece face-aligned on the top of the destination pile (measured: every shape of every level,

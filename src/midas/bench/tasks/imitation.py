@@ -1,12 +1,12 @@
 """What the one-shot video-imitation tasks share (T10, T11 and the paper's T18-T21): a demonstration is a list of
 goal states, and the agent must reproduce them in order, one per step.
 
-VIMA calls these tasks strict: every step must complete the next goal, otherwise the episode fails. A task here
-only sees states, never actions, so "a step" is read from the state: a check that finds the next goal reached
-advances the sequence; one that finds the tracked objects still where the last reached goal (or the start) put
-them is a step that changed nothing; anything else - a later goal reached early, an object moved somewhere the
-demonstration never went, a wrong rotation - is a failure. Checks are therefore idempotent (calling `check`
-twice on one state gives the same answer), which VIMA's `check` also is."""
+VIMA calls these tasks strict, and its rule is per step: after every step the next goal is checked, and a step
+that does not complete it - whatever it did, moving nothing included - fails the episode. A goal is judged on
+the objects it changes (T11: the piece moved onto its pile, in xy only; the other pieces are free), as the
+original judges only the goal's own object; a goal's objects leaving the workspace before it is met is a failure
+too. `check` is called once after every action (base.Task), so each call is one step; the verdict is a
+deterministic function of the episode's states (docs/benchmark.md "Task rules, side by side")."""
 
 from __future__ import annotations
 
@@ -47,6 +47,11 @@ class Target:
 State = tuple[Target, ...]
 
 
+def _kept(target: Target, state: State) -> bool:
+    """Whether `state` already wants `target`'s object where `target` does (so the goal does not change it)."""
+    return any(t.obj is target.obj and np.allclose(t.xy, target.xy) and t.yaw == target.yaw for t in state)
+
+
 class StrictSequenceTask(Task):
     """Reach `self.goals` in order, one per step; `self.start` is the state the episode begins in.
 
@@ -57,25 +62,23 @@ class StrictSequenceTask(Task):
         self.start, self.goals = start, goals
         self.stage = 0
         self.failed = False
-
-    def reached(self) -> State:
-        return self.goals[self.stage - 1] if self.stage else self.start
-
-    @staticmethod
-    def state_met(world: World, state: State, eps: float) -> bool:
-        return all(t.met(world, eps) for t in state)
+        # Per goal, the targets it changes against the state before it: what the original checks for that step.
+        before = [start, *goals[:-1]]
+        self.changes = [tuple(t for t in goal if not _kept(t, prev)) or goal for prev, goal in zip(before, goals)]
 
     def check(self, scene: Scene) -> tuple[bool, bool]:
         world = scene.world
-        if self.failed or any(not in_workspace(world.xy(t.obj.body_id)) for t in self.start):
-            self.failed = True
+        if self.failed:
             return False, True
-        if self.stage < len(self.goals) and self.state_met(world, self.goals[self.stage], self.pos_eps):
-            self.stage += 1
-        elif not self.state_met(world, self.reached(), self.pos_eps):
-            self.failed = True
-            return False, True
-        return self.stage == len(self.goals), False
+        if self.stage == len(self.goals):
+            return True, False
+        advanced = all(t.met(world, self.pos_eps) for t in self.changes[self.stage])
+        self.stage += advanced
+        if self.stage == len(self.goals):
+            return True, False
+        pending = {t.obj.body_id for goal in self.changes[self.stage :] for t in goal}
+        self.failed = not advanced or any(not in_workspace(world.xy(body)) for body in pending)
+        return False, self.failed
 
     def oracle(self, scene: Scene) -> Action | None:
         if self.stage >= len(self.goals):

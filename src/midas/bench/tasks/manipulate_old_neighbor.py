@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from midas.bench.tasks.base import ObjectDraw, SamplingError, Scene, in_workspace
+from midas.bench.tasks.base import ObjectDraw, SamplingError, Scene
 from midas.bench.tasks.visual_manipulation import PUT_INTO_SETS, PutIntoTask
 
 ROWS_X = (0.375, 0.5, 0.625)
@@ -61,7 +61,6 @@ class ManipulateOldNeighbor(PutIntoTask):
             by_cell[cell] = scene.spawn(shape, texture, fixed=False, role=role, size=size, xy=xy, yaw=yaw)
         first, neighbour = by_cell[first_cell], by_cell[neighbour_cell]
         self.first, self.neighbour = first, neighbour
-        self.first_done = False
         self.setup_put(scene, base, [first, neighbour], [o for cell, o in by_cell.items() if cell not in roles])
         self.prompt = (
             "First put {dragged_obj} into {base_obj} then put the object that was previously at its "
@@ -73,17 +72,11 @@ class ManipulateOldNeighbor(PutIntoTask):
         }
 
     def check(self, scene: Scene) -> tuple[bool, bool]:
-        """PutIntoTask's rules, in order: the neighbour reaching the base before the first object is a failure."""
-        world = scene.world
-        base_xy = world.xy(self.base.body_id)
-        if any(not in_workspace(world.xy(o.body_id)) for o in self.dragged):
+        """PutIntoTask's rules (goals met for good, the distractor rule over the three other grid objects) and the
+        original's order rule: the neighbour's goal met while the first object's is not is a failure (both in
+        one step is not)."""
+        success, failure = super().check(scene)
+        first_met, neighbour_met = self.placed.met
+        if neighbour_met and not first_met:
             return False, True
-        if any(self.within(world, d, base_xy, self.pos_eps) for d in self.distractors):
-            return False, True
-        first_in = self.within(world, self.first, base_xy, self.pos_eps)
-        neighbour_in = self.within(world, self.neighbour, base_xy, self.pos_eps)
-        if not self.first_done:
-            if neighbour_in and not first_in:
-                return False, True
-            self.first_done = first_in
-        return first_in and neighbour_in, False
+        return success, failure

@@ -3,7 +3,9 @@ its original container." (spec/vima-bench.md §2).
 
 Six containers of one shape (each its own texture) on a 2 × 3 grid; the object starts in one, must visit two
 target containers in order and return to where it started — "original container" is never shown, so the agent
-has to remember it. Goals are met in order; reaching a later goal first, or any other container, is a failure."""
+has to remember it. Rules (the original's): goals are met in order, one per step; the object in the second target
+before the first is a failure, and so is the object leaving the workspace. Any other container (an unnamed one,
+or the start container early) ends nothing: the episode goes on."""
 
 from __future__ import annotations
 
@@ -72,20 +74,18 @@ class PickInOrderThenRestore(Task):
         return pick_place_action(scene.world, self.obj.body_id, scene.world.xy(self.goals[self.stage].body_id))
 
     def check(self, scene: Scene) -> tuple[bool, bool]:
-        """Advance through the goals in order. Still sitting in the start container before the first move is
-        not "restored early"; any other out-of-order goal, or an empty container, fails the episode."""
+        """The next goal, when the object is in its container, is met (at most one per step). Then the only
+        order failure the original can see: the object in a later target container than the next one (being in
+        the start container is never counted as early, whatever the stage)."""
         world = scene.world
-        if not in_workspace(world.xy(self.obj.body_id)):
+        if self.stage < len(self.goals) and self._in(world, self.goals[self.stage]):
+            self.stage += 1
+        later_targets = self.goals[self.stage + 1 : -1]
+        if any(self._in(world, c) for c in later_targets):
             return False, True
-        if any(self.within(world, self.obj, world.xy(c.body_id), self.pos_eps) for c in self.empty):
-            return False, True
-        here = next(
-            (k for k, c in enumerate(self.goals) if self.within(world, self.obj, world.xy(c.body_id), self.pos_eps)),
-            None,
-        )
-        if here is not None:
-            if here == self.stage:
-                self.stage += 1
-            elif here > self.stage and not (self.stage == 0 and here == len(self.goals) - 1):
-                return False, True
-        return self.stage == len(self.goals), False
+        if self.stage == len(self.goals):
+            return True, False
+        return False, not in_workspace(world.xy(self.obj.body_id))
+
+    def _in(self, world, container) -> bool:
+        return self.within(world, self.obj, world.xy(container.body_id), self.pos_eps)

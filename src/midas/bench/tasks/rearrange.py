@@ -2,7 +2,12 @@
 
 1-3 dragged objects (p = 0.4/0.4/0.2) must reach the goal layout the scene image shows; with one dragged object
 there is one distractor, which half of the time ("conflict") is parked on a goal spot so that the oracle must
-first move it away — an oracle-only goal that does not count toward success."""
+first move it away — an oracle-only goal that does not count toward success.
+
+Rules (the original's): a dragged object within eps of its goal at the end of a step has met it for good; when
+all are met, the distractor rule decides (`rules.distractor_conflict`: a distractor within eps of a goal spot, or
+a dragged object within eps of a distractor, is a failure; otherwise success). Before that, a dragged object
+whose goal is not met leaving the workspace is a failure."""
 
 from __future__ import annotations
 
@@ -11,6 +16,7 @@ import numpy as np
 from midas.bench.assets import shapes as S
 from midas.bench.assets import textures as X
 from midas.bench.tasks.base import Action, ObjectDraw, Scene, Task, in_workspace, pick_place_action, symmetric_delta
+from midas.bench.tasks.rules import Latch, distractor_conflict
 
 CONFLICT_RATE = 0.5
 
@@ -32,6 +38,7 @@ class Rearrange(Task):
         for _, _, size in specs:
             self.goals.append((np.array(scene.sample_xy(size)), scene.yaw()))
         self.dragged = [scene.spawn(shape, tex, size=size, fixed=False, role="dragged") for shape, tex, size in specs]
+        self.placed = Latch(n)
         self.distractors = []
         self.conflict = False
         if n == 1:
@@ -87,14 +94,19 @@ class Rearrange(Task):
     def oracle(self, scene: Scene) -> Action | None:
         return self.rearrange_oracle(scene)
 
-    def rearranged(self, scene: Scene) -> bool:
+    def update_placed(self, scene: Scene) -> bool:
+        """Latch the rearrange goals met now; whether all are met."""
         world = scene.world
-        placed = all(self.within(world, o, g, self.pos_eps) for o, (g, _) in zip(self.dragged, self.goals))
-        clear = not any(self.within(world, d, g, self.pos_eps) for d in self.distractors for g, _ in self.goals)
-        return placed and clear
+        self.placed.update(self.within(world, o, g, self.pos_eps) for o, (g, _) in zip(self.dragged, self.goals))
+        return self.placed.all
+
+    def verdict(self, scene: Scene, targets: list) -> tuple[bool, bool]:
+        """(success, failure) once every goal is met: the distractor rule over `targets` decides."""
+        conflict = distractor_conflict(scene.world, self.dragged, targets, self.distractors, self.pos_eps)
+        return not conflict, conflict
 
     def check(self, scene: Scene) -> tuple[bool, bool]:
+        if self.update_placed(scene):
+            return self.verdict(scene, [g for g, _ in self.goals])
         world = scene.world
-        if any(not in_workspace(world.xy(o.body_id)) for o in self.dragged):
-            return False, True
-        return self.rearranged(scene), False
+        return False, any(not in_workspace(world.xy(o.body_id)) for o in self.placed.pending(self.dragged))

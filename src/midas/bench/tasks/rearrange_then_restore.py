@@ -1,8 +1,10 @@
 """T5 rearrange_then_restore: "Rearrange objects to this setup {scene} and then restore." (spec/vima-bench.md §2).
 
 Generated like T4. After the scene's layout is reached, every dragged object must go back to where it started,
-which the prompt never shows: the agent has to remember the first observation. Restore goals only count once all
-rearrange goals have been met, so doing nothing (everything is at its start) never succeeds."""
+which the prompt never shows: the agent has to remember the first observation. Rules (the original's): each goal
+met at the end of a step stays met; restore goals are checked from the step after the last rearrange goal is met,
+so doing nothing (everything is at its start) never succeeds. With every restore goal met, the distractor rule
+over all goal spots (layout and starts) decides; before that, a dragged object leaving the workspace fails."""
 
 from __future__ import annotations
 
@@ -10,6 +12,7 @@ import numpy as np
 
 from midas.bench.tasks.base import Action, Scene, in_workspace, pick_place_action, symmetric_delta
 from midas.bench.tasks.rearrange import Rearrange
+from midas.bench.tasks.rules import Latch
 
 
 class RearrangeThenRestore(Rearrange):
@@ -21,6 +24,7 @@ class RearrangeThenRestore(Rearrange):
         self.starts = [scene.world.pose(o.body_id) for o in self.dragged]
         self.restore_order = [int(k) for k in scene.rng.permutation(len(self.dragged))]
         self.rearranged_once = False
+        self.restored = Latch(len(self.dragged))
         self.prompt = "Rearrange objects to this setup {scene} and then restore."
         self.prompt_assets = {"scene": self.scene_image}
 
@@ -42,10 +46,12 @@ class RearrangeThenRestore(Rearrange):
 
     def check(self, scene: Scene) -> tuple[bool, bool]:
         world = scene.world
-        if any(not in_workspace(world.xy(o.body_id)) for o in self.dragged):
-            return False, True
         if not self.rearranged_once:
-            self.rearranged_once = self.rearranged(scene)
-            return False, False
-        restored = all(self.within(world, o, pos[:2], self.pos_eps) for o, (pos, _) in zip(self.dragged, self.starts))
-        return restored, False
+            self.rearranged_once = self.update_placed(scene)
+            return False, any(not in_workspace(world.xy(o.body_id)) for o in self.dragged)
+        self.restored.update(
+            self.within(world, o, pos[:2], self.pos_eps) for o, (pos, _) in zip(self.dragged, self.starts)
+        )
+        if self.restored.all:
+            return self.verdict(scene, [g for g, _ in self.goals] + [pos[:2] for pos, _ in self.starts])
+        return False, any(not in_workspace(world.xy(o.body_id)) for o in self.restored.pending(self.dragged))

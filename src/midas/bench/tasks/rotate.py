@@ -20,6 +20,7 @@ from midas.bench.tasks.base import (
     rotation_error,
     wrap_angle,
 )  # fmt: skip
+from midas.bench.tasks.rules import distractor_conflict
 
 ANGLES = (30, 60, 90, 120, 150)
 
@@ -56,7 +57,12 @@ class Rotate(Task):
         return pick_place_action(world, self.target.body_id, self.goal_xy, wrap_angle(self.goal_yaw - yaw))
 
     def check(self, scene: Scene) -> tuple[bool, bool]:
+        """The original's rules: the goal (in place, turned) met at the end of a step is success, unless the
+        distractor rule fires (the distractor within eps of the goal, or the target within eps of the distractor
+        and turned like it); the target leaving the workspace is a failure."""
         world = scene.world
-        if not in_workspace(world.xy(self.target.body_id)):
+        if distractor_conflict(world, [self.target], [self.goal_xy], [self.distractor], self.pos_eps, True):
             return False, True
-        return self.within(world, self.target, self.goal_xy, self.pos_eps) and self._rotated(scene), False
+        if self.within(world, self.target, self.goal_xy, self.pos_eps) and self._rotated(scene):
+            return True, False
+        return False, not in_workspace(world.xy(self.target.body_id))

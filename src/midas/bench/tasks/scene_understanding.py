@@ -4,7 +4,7 @@
 Texture names are prompt text (§11.1); the scene image says *which* object of that texture is meant. Half the
 time the workspace distractor shares the dragged texture on another shape, so the text alone is ambiguous and the
 scene image is needed; otherwise it is a second base-shaped (fixed) object in another texture, so the base texture
-word is needed."""
+word is needed. Rules: PutIntoTask's (the distractor rule covers the wrong-texture base)."""
 
 from __future__ import annotations
 
@@ -40,16 +40,3 @@ class SceneUnderstanding(PutIntoTask):
         shown = [ObjectDraw.of(dragged, scene.world), ObjectDraw(s_shape, s_texture, s_size, s_xy, scene.yaw())]
         self.prompt = f"Put the {texture.name} object in {{scene}} into the {base_texture.name} object."
         self.prompt_assets = {"scene": scene.scene_asset(shown)}
-
-    def check(self, scene: Scene) -> tuple[bool, bool]:
-        """PutIntoTask's rules plus VIMA's other distractor rule: the dragged object must not end in the fixed
-        base-shaped distractor (the wrong-texture base)."""
-        success, failure = super().check(scene)
-        world = scene.world
-        wrong_base = any(
-            self.within(world, o, world.xy(d.body_id), self.pos_eps)
-            for o in self.dragged
-            for d in self.distractors
-            if d.fixed
-        )
-        return success and not wrong_base, failure or wrong_base

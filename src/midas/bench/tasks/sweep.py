@@ -18,6 +18,7 @@ from midas.bench.assets import get_shape
 from midas.bench.assets import textures as X
 from midas.bench.assets.meshes import RECTANGLE_BAR
 from midas.bench.tasks.base import Action, ObjectDraw, Scene, Task, in_workspace, make_action
+from midas.bench.tasks.rules import Latch
 from midas.bench.world import WorldObject
 
 DETERMINERS = {"any": 1, "one": 1, "two": 2, "three": 3, "all": None}
@@ -122,6 +123,7 @@ class SweepTask(Task):
         self.det = str(scene.choice(choices))
         self.target_count = n if DETERMINERS[self.det] is None else int(DETERMINERS[self.det])
         self.touched_line = False
+        self.swept = Latch(len(self.blocks))
         self._planned = None
         self.prompt = f"Sweep {self.det} {{swept_obj}} into {{bounds}} without {self.verb} {{constraint}}."
         self.prompt_assets = {
@@ -169,14 +171,16 @@ class SweepTask(Task):
         if self.touched_line or self._touches_line(scene):
             self.touched_line = True
             return False, True
-        if any(not in_workspace(world.xy(b.body_id)) for b in self.blocks + self.distractor_blocks):
-            return False, True
         if any(inside(block_points(world, d), self.zone).any() for d in self.distractor_blocks):
             return False, True
-        count = sum(self._in_zone(scene, b) for b in self.blocks)
+        # The original's count: a target block wholly in the zone at the end of a step counts for good.
+        self.swept.update(self._in_zone(scene, b) for b in self.blocks)
+        count = sum(self.swept.met)
+        if count == self.target_count:
+            return True, False
         if count > self.target_count:
             return False, True
-        return count == self.target_count, False
+        return False, any(not in_workspace(world.xy(b.body_id)) for b in self.swept.pending(self.blocks))
 
     # oracle --------------------------------------------------------------------------------------------------
     def _plan(self, scene: Scene) -> list[tuple[WorldObject, np.ndarray]]:

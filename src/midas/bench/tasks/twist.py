@@ -24,6 +24,7 @@ from midas.bench.tasks.base import (
     rotation_error,
     wrap_angle,
 )  # fmt: skip
+from midas.bench.tasks.rules import Latch, distractor_conflict
 
 ANGLES = tuple(range(30, 331, 30))
 N_OBJECTS = 3
@@ -54,6 +55,7 @@ class Twist(Task):
             for _ in range(N_OBJECTS - n_targets)
         ]
         self.goals = []
+        self.twisted = Latch(len(self.targets))
         for t in self.targets:
             pos, yaw = scene.world.pose(t.body_id)
             self.goals.append((pos[:2].copy(), wrap_angle(yaw - np.deg2rad(self.angle))))
@@ -93,7 +95,14 @@ class Twist(Task):
         return None
 
     def check(self, scene: Scene) -> tuple[bool, bool]:
+        """The original's rules: a target's goal met at the end of a step stays met, all met is success; the
+        distractor rule (as T3's, at eps 0.05) fails, and so does a target leaving the workspace before its goal
+        is met."""
         world = scene.world
-        if any(not in_workspace(world.xy(t.body_id)) for t in self.targets):
+        self.twisted.update(self._done(scene, k, self.pos_eps) for k in range(len(self.targets)))
+        goal_xys = [xy for xy, _ in self.goals]
+        if distractor_conflict(world, self.targets, goal_xys, self.distractors, self.pos_eps, True):
             return False, True
-        return all(self._done(scene, k, self.pos_eps) for k in range(len(self.targets))), False
+        if self.twisted.all:
+            return True, False
+        return False, any(not in_workspace(world.xy(t.body_id)) for t in self.twisted.pending(self.targets))

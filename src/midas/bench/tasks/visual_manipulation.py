@@ -16,6 +16,7 @@ from midas.bench.tasks.base import (
     pick_place_action,
     symmetric_delta,
 )
+from midas.bench.tasks.rules import Latch, distractor_conflict
 
 # The training object sets of the "put X into Y" tasks; the tasks that draw from them name this one definition.
 PUT_INTO_SETS = {
@@ -29,11 +30,14 @@ PUT_INTO_SETS = {
 class PutIntoTask(Task):
     """Shared machinery of the "put X into Y" family: one fixed base, dragged objects, distractors.
 
-    Success: every dragged object within eps of the base centre. Failure: a goal object leaves the workspace, or a
-    distractor ends within eps of the base (VIMA's `check_distractors`)."""
+    Rules (the original's, docs/benchmark.md "Task rules, side by side"), after every step: a dragged object within
+    eps of the base centre has met its goal for good; all met is success. Failure: the distractor rule
+    (`rules.distractor_conflict`: a distractor within eps of the base, or a dragged object within eps of a
+    distractor), or a dragged object whose goal is not met yet leaving the workspace."""
 
     def setup_put(self, scene: Scene, base, dragged: list, distractors: list) -> None:
         self.base, self.dragged, self.distractors = base, dragged, distractors
+        self.placed = Latch(len(dragged))
 
     def oracle(self, scene: Scene) -> Action | None:
         world = scene.world
@@ -49,11 +53,12 @@ class PutIntoTask(Task):
     def check(self, scene: Scene) -> tuple[bool, bool]:
         world = scene.world
         base_xy = world.xy(self.base.body_id)
-        if any(not in_workspace(world.xy(o.body_id)) for o in self.dragged):
+        self.placed.update(self.within(world, o, base_xy, self.pos_eps) for o in self.dragged)
+        if distractor_conflict(world, self.dragged, [base_xy], self.distractors, self.pos_eps):
             return False, True
-        if any(self.within(world, d, base_xy, self.pos_eps) for d in self.distractors if not d.fixed):
-            return False, True
-        return all(self.within(world, o, base_xy, self.pos_eps) for o in self.dragged), False
+        if self.placed.all:
+            return True, False
+        return False, any(not in_workspace(world.xy(o.body_id)) for o in self.placed.pending(self.dragged))
 
 
 class VisualManipulation(PutIntoTask):
