@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from midas.contract import SCENE_VERSION
+from midas.contract import RULES_VERSION, SCENE_VERSION
 from midas.evaluate.policies import PolicySpec, RandomAgent
 from midas.evaluate.runner import EPISODE_LOG, evaluate, policy_fingerprint
 
@@ -104,16 +104,22 @@ def test_a_log_of_other_scenes_is_refused_and_results_name_their_scenes(
 
     results, log = uninterrupted
     assert results["settings"]["scene_version"] == SCENE_VERSION
+    assert results["settings"]["rules_version"] == RULES_VERSION  # the rules' revision sits beside it
     (tmp_path / EPISODE_LOG).write_bytes(log.read_bytes())
     monkeypatch.setattr(backends.MidasBackend, "scene_version", SCENE_VERSION + 1)
     with pytest.raises(
         ValueError, match=rf"another evaluation \(scene_version {SCENE_VERSION} -> {SCENE_VERSION + 1}\)"
     ):
         _run(tmp_path)
+    monkeypatch.setattr(backends.MidasBackend, "scene_version", SCENE_VERSION)
+    monkeypatch.setattr(backends.MidasBackend, "rules_version", RULES_VERSION + 1)
+    with pytest.raises(ValueError, match=rf"rules_version {RULES_VERSION} -> {RULES_VERSION + 1}"):
+        _run(tmp_path)
     older = {**results, "settings": {k: v for k, v in results["settings"].items() if k != "scene_version"}}
     for name, res in (("now", results), ("older", older)):
         write_outputs(res, tmp_path / name)
     assert f"- **scene_version**: {SCENE_VERSION} " in (tmp_path / "now" / "results.md").read_text()
+    assert f"- **rules_version**: {RULES_VERSION} " in (tmp_path / "now" / "results.md").read_text()
     assert "- **scene_version**: not recorded" in (tmp_path / "older" / "results.md").read_text()
     warnings = compare([tmp_path / "now", tmp_path / "older"])["warnings"]
     assert warnings == [f"setting 'scene_version' differs: now={SCENE_VERSION}, older=None"]
