@@ -15,6 +15,7 @@ from midas.bench.assets import shapes as S
 from midas.bench.assets import textures as X
 from midas.bench.tasks.base import Action, ObjectDraw, SamplingError, Scene, Task, in_workspace, pick_place_action
 from midas.bench.tasks.novel_adj import without_block
+from midas.bench.world import World, WorldObject
 
 GRID = tuple((x, y) for x in (0.375, 0.625) for y in (-0.25, 0.0, 0.25))
 DROP_GAP = 0.005  # the object starts this far above its container and settles in at reset
@@ -87,5 +88,5 @@ class PickInOrderThenRestore(Task):
             return True, False
         return False, not in_workspace(world.xy(self.obj.body_id))
 
-    def _in(self, world, container) -> bool:
+    def _in(self, world: World, container: WorldObject) -> bool:
         return self.within(world, self.obj, world.xy(container.body_id), self.pos_eps)
