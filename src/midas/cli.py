@@ -123,6 +123,21 @@ def _demo(args: argparse.Namespace) -> int:
     return run_demo(Path(args.out))
 
 
+def _view(args: argparse.Namespace) -> int:
+    import time
+
+    from midas.evaluate.view import build_view, serve
+
+    if args.prompts < 0:
+        return fail(args, f"--prompts must be >= 0, got {args.prompts}")
+    t0 = time.time()
+    page = build_view(args.runs, args.out, prompts_per_task=args.prompts, test=args.test)
+    print(f"wrote {page} in {time.time() - t0:.1f} s; open it in a browser (no server needed)")
+    if args.serve:
+        serve(page.parent, args.port)
+    return 0
+
+
 def _add_commands(sub: argparse._SubParsersAction, module: str, hook: str) -> None:
     """Register a package's verbs. Each package owns its own argument parsing next to its code.
 
@@ -153,6 +168,25 @@ def build_parser() -> argparse.ArgumentParser:
         ("midas.experiment", "add_experiment_commands"),
     ):
         _add_commands(sub, module, hook)
+    from midas.evaluate.view import DEFAULT_PROMPTS  # light: no torch, no pybullet
+
+    view = add_verb(sub, "view", "a static HTML explorer of evaluation results: table, episodes, filters, GIFs")
+    view.add_argument(
+        "runs", nargs="+", help="results folders of `midas eval` (the first is the baseline of differences)"
+    )
+    view.add_argument("--out", required=True, help="folder for index.html, prompts/ and gifs/ (created if missing)")
+    view.add_argument(
+        "--prompts",
+        type=int,
+        default=DEFAULT_PROMPTS,
+        help="episodes per task-level whose prompt images are rebuilt (~0.1 s each)",
+    )
+    view.add_argument(
+        "--test", choices=["ztest", "overlap"], default="ztest", help="how to call a difference beyond noise"
+    )
+    view.add_argument("--serve", action="store_true", help="then serve the folder on http://127.0.0.1:PORT")
+    view.add_argument("--port", type=int, default=8000, help="port for --serve (0 = any free one)")
+    view.set_defaults(func=_view)
     demo = add_verb(sub, "demo", "the main job: data, training, evaluation and a report")
     demo.add_argument("--out", default="reports/demo", help="folder for the data, runs and index.html")
     demo.set_defaults(func=_demo)
