@@ -33,7 +33,7 @@ format: $(STAMP)
 	$(BIN)/python -m ruff format src tests benchmarks
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup -m slow
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup -m "slow or browser"
 
 clean:
 	rm -rf $(VENV) reports .cache

@@ -477,3 +477,20 @@ def test_plan_says_what_a_run_would_do_and_runs_nothing(
     assert main(["experiment", "plan", "long_midas_pretrain", "long_midas_pretrian"]) == 2
     captured = capsys.readouterr()
     assert "plan for" not in captured.out and "unknown experiment 'long_midas_pretrian'" in captured.err
+
+
+def test_outside_a_checkout_the_commands_say_where_they_looked(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+) -> None:
+    from midas.cli import main
+
+    repo_experiments = Path(__file__).parents[1] / "experiments"
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("MIDAS_EXPERIMENTS", raising=False)
+    assert main(["experiment", "list"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"no experiments at {tmp_path / 'experiments'}" in err[0] and "MIDAS_EXPERIMENTS" in err[0]
+    assert main(["experiment", "list", "--experiments", str(repo_experiments)]) == 0
+    assert "full_midas_pretrain_inject" in capsys.readouterr().out
+    monkeypatch.setenv("MIDAS_EXPERIMENTS", str(repo_experiments))
+    assert main(["experiment", "plan", "full_midas_pretrain_inject"]) == 0

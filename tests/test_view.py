@@ -19,6 +19,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from chromium import CHROMIUM  # noqa: E402
 
 FULL = Path(__file__).parents[1] / "experiments" / "results" / "full_midas_pretrain_inject"
+# In both suites (the `browser` marker); skipped, saying why, where the browser is not installed.
 needs_chromium = pytest.mark.skipif(
     not CHROMIUM.is_file(), reason=f"no browser at {CHROMIUM} (apt-get install -y chromium)"
 )
@@ -142,7 +143,7 @@ def _count(b) -> str:
     return b.js("document.querySelector('#episodes .count').textContent")
 
 
-@pytest.mark.slow
+@pytest.mark.browser
 @needs_chromium
 def test_browser_filters_images_gifs_and_marked_difference(tmp_path: Path, two_runs: list[Path], browser) -> None:
     page = build_view(two_runs, tmp_path / "site", prompts_per_task=2, progress=lambda _: None)
@@ -175,7 +176,7 @@ def test_browser_filters_images_gifs_and_marked_difference(tmp_path: Path, two_r
     assert browser.errors == []
 
 
-@pytest.mark.slow
+@pytest.mark.browser
 @needs_chromium
 @pytest.mark.skipif(not (FULL / "results.json").is_file(), reason=f"no committed results at {FULL}")
 def test_browser_on_the_released_full_suite_results(tmp_path: Path, browser) -> None:

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING
 
 from midas.config_file import read_mapping
 from midas.contract import SCENE_VERSION
+from midas.errors import ConfigError
 
 if TYPE_CHECKING:
     from midas.policy.model import Policy
@@ -35,9 +36,23 @@ if TYPE_CHECKING:
 
 ROOT = Path("experiments")
 DEFAULT_SCALE = "scale"
+EXPERIMENTS_ENV = "MIDAS_EXPERIMENTS"  # where the experiments folder is, when not ./experiments (outside a checkout)
 STORE_ENV = "MIDAS_EXPERIMENT_STORE"  # overrides the `store:` base of every scale that has one
 WALL_TIMES = "wall_times.json"
 RELEASE_LIMIT_MB = 25.0
+
+
+def experiments_root(given: Path | None = None) -> Path:
+    """The experiments folder: `--experiments DIR`, else $MIDAS_EXPERIMENTS, else ./experiments (a checkout's).
+    One without configs/ is a one-line error naming where it looked: an installed midas run outside a checkout
+    would otherwise list nothing and say nothing."""
+    root = given or Path(os.environ.get(EXPERIMENTS_ENV) or ROOT)
+    if not (root / "configs").is_dir():
+        raise ConfigError(
+            f"no experiments at {root.resolve()} (looked for configs/*.yaml there); run from a midas checkout, or "
+            f"point --experiments DIR or ${EXPERIMENTS_ENV} at a checkout's experiments/ folder"
+        )
+    return root
 
 
 def experiment_names(root: Path = ROOT) -> list[str]:
@@ -689,18 +704,30 @@ def add_experiment_commands(sub: argparse._SubParsersAction) -> None:
 
     p = add_verb(sub, "experiment", "the paper's comparison rows as one-command experiments")
     esub = p.add_subparsers(dest="experiment_cmd", required=True)
-    r = add_verb(esub, "run", "data -> train -> evaluate experiments, one after another (resumable)")
+
+    def verb(name: str, help: str) -> argparse.ArgumentParser:
+        v = add_verb(esub, name, help)
+        v.add_argument("--experiments", type=Path, default=None,
+                       help=f"the experiments folder (default: ${EXPERIMENTS_ENV}, else ./experiments)")  # fmt: skip
+        return v
+
+    def root(a: argparse.Namespace) -> Path:
+        return experiments_root(a.experiments)
+
+    r = verb("run", "data -> train -> evaluate experiments, one after another (resumable)")
     r.add_argument("names", nargs="+", metavar="name", help="experiments to run, in this order")
     add_executor(r, default=None)  # None: the scale's `executor:` key, else local
-    r.set_defaults(func=lambda a: (run_experiments(a.names, executor=a.executor, ray_address=a.ray_address), 0)[1])
-    pl = add_verb(esub, "plan", "what `run` would do for each experiment, and what is already on disk; runs nothing")
+    r.set_defaults(
+        func=lambda a: (run_experiments(a.names, root(a), executor=a.executor, ray_address=a.ray_address), 0)[1]
+    )
+    pl = verb("plan", "what `run` would do for each experiment, and what is already on disk; runs nothing")
     pl.add_argument("names", nargs="+", metavar="name", help="experiments to plan")
-    pl.set_defaults(func=lambda a: (print("\n".join(plan_texts(a.names))), 0)[1])
-    ls = add_verb(esub, "list", "the available experiments, each marked done / partial / not run")
-    ls.set_defaults(func=lambda a: (print("\n".join(list_lines(experiment_names()))), 0)[1])
-    rep = add_verb(esub, "report", "all finished experiments side by side (report.md, report_<scale>.md)")
-    rep.set_defaults(func=lambda a: (reports(), 0)[1])
-    rel = add_verb(esub, "release", "publish a row's final checkpoint (no prompt LM) with a model card")
+    pl.set_defaults(func=lambda a: (print("\n".join(plan_texts(a.names, root(a)))), 0)[1])
+    ls = verb("list", "the available experiments, each marked done / partial / not run")
+    ls.set_defaults(func=lambda a: (print("\n".join(list_lines(experiment_names(root(a)), root(a)))), 0)[1])
+    rep = verb("report", "all finished experiments side by side (report.md, report_<scale>.md)")
+    rep.set_defaults(func=lambda a: (reports(root(a)), 0)[1])
+    rel = verb("release", "publish a row's final checkpoint (no prompt LM) with a model card")
     rel.add_argument("name", help="the experiment whose checkpoint to release")
     rel.add_argument("--out", required=True, type=Path, help="the release folder, e.g. checkpoints/midas-2M-full")
-    rel.set_defaults(func=lambda a: (release(a.name, a.out), 0)[1])
+    rel.set_defaults(func=lambda a: (release(a.name, a.out, root(a)), 0)[1])
