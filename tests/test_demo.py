@@ -37,15 +37,22 @@ def test_curves_without_losses_are_skipped(tmp_path: Path) -> None:
 
 def test_report_tables_every_policy_and_links_the_bar_chart_and_curves(tmp_path: Path) -> None:
     _metrics(tmp_path / "run", [{"stage": "finetune", "step": 1, "loss": 2.0}])
-    cell = {"task": "rotate", "success_pct": 25.0, "ci95_pct": [11.2, 46.9]}
-    results = {"midas": {"tasks": [cell]}, "random": {"tasks": [dict(cell, success_pct=0.0, ci95_pct=[0.0, 16.1])]}}
+    results = _saved(tmp_path, midas=_results("L1", "rotate", 1), random=_results("L1", "rotate", 0))
     (tmp_path / "eval" / "midas" / "plots").mkdir(parents=True)
     (tmp_path / "eval" / "midas" / "plots" / "L1.png").write_bytes(b"png")
     page = write_report(tmp_path, ["rotate"], results, 1.0).read_text()
     assert "training_curves.png" in page
     assert "eval/midas/plots/L1.png" in page
-    assert "25% [11, 47]" in page and "0% [0, 16]" in page
-    assert "| rotate | 25% [11, 47] | 0% [0, 16] |" in (tmp_path / "index.md").read_text()
+    assert "<td>50% [9, 91]</td><td>0% [0, 66]</td>" in page
+    assert "| rotate | 50% [9, 91] | 0% [0, 66] |" in (tmp_path / "index.md").read_text()
+
+
+def test_the_report_is_the_results_explorer_of_the_demo_evaluations(tmp_path: Path) -> None:
+    results = _saved(tmp_path, midas=_results("L1", "rotate", 2), random=_results("L1", "rotate", 0))
+    page = write_report(tmp_path, ["rotate"], results, 1.0).read_text()
+    assert "<tr class='task-row' data-key='L1/T3'" in page and "Δ random vs midas" in page
+    assert '<script id="midas-data" type="application/json">' in page and "function episodeRows" in page
+    assert page.index("Success rate (L1)") < page.index("id='results'") < page.index("Training curves")
 
 
 def _results(partition: str, tasks: str | None, wins: int) -> dict:
@@ -55,14 +62,24 @@ def _results(partition: str, tasks: str | None, wins: int) -> dict:
     from midas.evaluate.suites import plan
 
     cells, items = plan(partition, tasks, 2, EVAL_SEED_BASE, 0)
+    settings = {"policy": "test", "partition": partition, "episodes_per_task": 2, "backend": "midas"}
     return build_results(
-        cells, [episode_record(it, "success" if it.index < wins else "step limit", "") for it in items], {}, {}
+        cells, [episode_record(it, "success" if it.index < wins else "step limit", "") for it in items], settings, {}
     )
+
+
+def _saved(out: Path, **docs: dict) -> dict[str, dict]:
+    """The documents as the demo's evaluations leave them, out/eval/<label>/results.json."""
+    for label, doc in docs.items():
+        (out / "eval" / label).mkdir(parents=True, exist_ok=True)
+        (out / "eval" / label / "results.json").write_text(json.dumps(doc))
+    return docs
 
 
 def test_report_shows_the_released_checkpoint_on_every_level_beside_the_demo_policy(tmp_path: Path) -> None:
     own = _results("L1", "visual_manipulation,rotate,follow_order", 2)
-    page = write_report(tmp_path, ["rotate"], {"midas": own}, 1.0, released=_results("all", None, 1)).read_text()
+    page = write_report(tmp_path, ["rotate"], _saved(tmp_path, midas=own), 1.0, released=_results("all", None, 1))
+    page = page.read_text()
     for level in ("L1", "L2", "L3", "L4"):
         assert f"<h3>{level}</h3>" in page
     released = f"<td>released midas-2M-full ({RELEASED_EPISODES} episodes per task)</td>"
@@ -84,7 +101,7 @@ def test_without_a_released_checkpoint_the_demo_says_so_and_carries_on(
         capsys.readouterr().out.strip()
         == "no released checkpoint at checkpoints/midas-2M-full; skipping its L1-L4 table"
     )
-    page = write_report(tmp_path, ["rotate"], {"midas": _results("L1", "rotate", 1)}, 1.0).read_text()
+    page = write_report(tmp_path, ["rotate"], _saved(tmp_path, midas=_results("L1", "rotate", 1)), 1.0).read_text()
     assert "No released checkpoint at checkpoints/midas-2M-full." in page and "<h3>L1</h3>" not in page
 
 

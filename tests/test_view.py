@@ -1,6 +1,6 @@
-"""`midas view`: the static results explorer. The fast tests read the generated HTML and its embedded data; the
-slow ones load the page in headless Chromium (skipped, saying why, when /usr/bin/chromium is absent), including
-on the released checkpoint's committed full-suite results."""
+"""`midas view`: the static results explorer. Some tests read the generated HTML and its embedded data; the
+`browser` ones (in the default and the slow suite) load the page in headless Chromium, skipped, saying why, when
+/usr/bin/chromium is absent, and one of them reads the released checkpoint's committed full-suite results."""
 
 from __future__ import annotations
 

@@ -194,6 +194,11 @@ def _rate(results: dict, task: str) -> tuple[float, float, float] | None:
 def write_report(
     out: Path, tasks: list[str], results: dict[str, dict], minutes: float, released: dict | None = None
 ) -> Path:
+    """index.html is the results explorer of `midas view` over the demo's evaluations (out/eval/<label>/; the
+    trained policy is the baseline of the differences), with the demo's own sections around it: the summary, the
+    evaluator's bar charts, the released checkpoint's tables and the training curves. index.md has the tables."""
+    from midas.evaluate.view import build_view
+
     labels = list(results)
     head = "".join(f"<th>{html.escape(label)}</th>" for label in labels)
     rows, md = [], ["| task | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
@@ -207,28 +212,22 @@ def write_report(
         rows.append(f"<tr><td>{html.escape(task)}</td>{''.join(cells)}</tr>")
         md.append(f"| {task} | " + " | ".join(mcells) + " |")
     charts = sorted((out / "eval" / "midas").rglob("*.png"))  # the evaluator's per-level bar charts
-    gifs = sorted((out / "eval" / "midas" / "videos").glob("*.gif"))[:6]
     curves = _curves_png(out / "run", out)
     full_html, full_md = released_section(results["midas"], released)
-    page = f"""<!doctype html><html><head><meta charset='utf-8'><title>midas demo</title>
-<style>body{{font-family:sans-serif;margin:2em;max-width:1100px}} td,th{{padding:4px 10px;border-bottom:1px solid #ddd}}</style>
-</head><body><h1>midas demo</h1>
-<p>{len(tasks)} tasks, {EPISODES_PER_TASK} oracle demonstrations each; 2M policy, {PRETRAIN_STEPS} inverse-dynamics
-pretraining + {FINETUNE_STEPS} fine-tuning steps (batch {BATCH}); evaluation on L1 with {EVAL_EPISODES} episodes per
-task (95% Wilson intervals). Total {minutes:.1f} min.</p>
+    intro = f"""<p>{len(tasks)} tasks, {EPISODES_PER_TASK} oracle demonstrations each; 2M policy, {PRETRAIN_STEPS}
+inverse-dynamics pretraining + {FINETUNE_STEPS} fine-tuning steps (batch {BATCH}); evaluation on L1 with
+{EVAL_EPISODES} episodes per task (95% Wilson intervals). Total {minutes:.1f} min.</p>
 <h2>Success rate (L1)</h2><table><tr><th>task</th>{head}</tr>{"".join(rows)}</table>
-{"".join(f"<p><img src='{c.relative_to(out)}' width='600'></p>" for c in charts)}
+<h2>Every evaluation, episode by episode</h2>"""
+    extra = f"""{"".join(f"<p><img src='{c.relative_to(out)}' width='600'></p>" for c in charts)}
 <h2>The released full-suite checkpoint on every level</h2>{full_html}
-<h2>Training curves</h2>{f"<img src='{curves.name}' width='700'>" if curves else "<p>no metrics</p>"}
-<h2>Rollouts of the trained policy</h2>{
-        "".join(f"<p><img src='{g.relative_to(out)}' style='max-width:100%'></p>" for g in gifs)
-    }
-</body></html>"""
-    (out / "index.html").write_text(page)
+<h2>Training curves</h2>{f"<img src='{curves.name}' width='700'>" if curves else "<p>no metrics</p>"}"""
+    folders = [out / "eval" / label for label in labels]
+    page = build_view(folders, out, title="midas demo", intro_html=intro, extra_html=extra, progress=lambda _: None)
     (out / "index.md").write_text(
         "# midas demo\n\n" + "\n".join(md) + "\n\n# The released checkpoint, every level\n\n" + full_md + "\n"
     )
-    return out / "index.html"
+    return page
 
 
 def run_demo(out: Path) -> int:

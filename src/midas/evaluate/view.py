@@ -248,8 +248,11 @@ def _asset(name: str) -> str:
     return resources.files("midas.evaluate").joinpath(name).read_text(encoding="utf-8")
 
 
-def render_page(runs: Sequence[Run], rows: Sequence[dict], data: dict, test: str, title: str, extra_html: str) -> str:
-    """index.html: styles, the table, an empty episode panel, the data as JSON and the script, all inline."""
+def render_page(
+    runs: Sequence[Run], rows: Sequence[dict], data: dict, test: str, title: str, intro_html: str, extra_html: str
+) -> str:
+    """index.html: styles, the table, an empty episode panel, the data as JSON and the script, all inline;
+    `intro_html` goes above the table and `extra_html` below the episodes (the demo's own sections)."""
     e = html.escape
     runs_list = "".join(
         f"<li><b>{e(r.label)}</b>: {e(str(r.results['settings'].get('policy')))}, "
@@ -263,6 +266,7 @@ def render_page(runs: Sequence[Run], rows: Sequence[dict], data: dict, test: str
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <style>{_asset("view.css")}</style></head>
 <body><h1>{e(title)}</h1>
+{intro_html}
 <ul class="runs">{runs_list}</ul>
 <p class="note">Click a task-level to see its episodes.</p>
 {table_html(runs, rows, test)}
@@ -280,11 +284,13 @@ def build_view(
     prompts_per_task: int = DEFAULT_PROMPTS,
     test: str = "ztest",
     title: str = "midas results",
+    intro_html: str = "",
     extra_html: str = "",
     progress: Callable[[str], None] = print,
 ) -> Path:
     """Write out/index.html (with out/prompts/ and out/gifs/) for the results folders `paths`; the first is the
-    baseline of the differences. Returns the page's path."""
+    baseline of the differences. Returns the page's path. `midas demo` adds its sections through `intro_html` and
+    `extra_html` (trusted HTML, placed as it is)."""
     if not paths:
         raise ValueError("midas view needs at least one results folder")
     if test not in TESTS:
@@ -298,7 +304,7 @@ def build_view(
     prompts = rebuild_prompts(runs, out, prompts_per_task, progress)
     data = page_data(runs, prompts, copy_gifs(runs, out), prompts_per_task)
     page = out / "index.html"
-    page.write_text(render_page(runs, rows, data, test, title, extra_html), encoding="utf-8")
+    page.write_text(render_page(runs, rows, data, test, title, intro_html, extra_html), encoding="utf-8")
     return page
 
 
