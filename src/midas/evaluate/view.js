@@ -74,6 +74,11 @@
     return node;
   }
 
+  function gifList(eps) {
+    const with_ = eps.filter((ep) => ep.gif).map((ep) => ep.i);
+    return with_.length ? `episodes ${with_.join(", ")} (the others have none)` : "no episode (none in this folder)";
+  }
+
   function visibleRows() {
     return state.rows.filter((row) => row.eps.some((ep) => matches(ep, promptOf(state.key, row.i))));
   }
@@ -137,7 +142,8 @@
     }
     const rebuilt = Object.keys(data.prompts[key] || {}).length;
     const summary = cell.runs.map((run, k) =>
-      el("li", { text: run ? `${data.runs[k].label}: ${run.text}; ` + Object.entries(run.outcomes).map(([o, n]) => `${o} ${n}`).join(", ") + (run.status === "ok" ? "" : ` (${run.status}: ${run.reason})`) : `${data.runs[k].label}: not evaluated` }));
+      el("li", { text: run ? `${data.runs[k].label}: ${run.text}; ` + Object.entries(run.outcomes).map(([o, n]) => `${o} ${n}`).join(", ") +
+        (run.status === "ok" ? "" : ` (${run.status}: ${run.reason})`) + `; GIFs of ${gifList(run.episodes)}` : `${data.runs[k].label}: not evaluated` }));
     const failed = el("input", { type: "checkbox", class: "failed-only" });
     failed.checked = state.failed;
     const reason = select("reason", "any outcome and reason", reasons, state.reason);
