@@ -50,7 +50,7 @@ def test_report_tables_every_policy_and_links_the_bar_chart_and_curves(tmp_path:
 def test_the_report_is_the_results_explorer_of_the_demo_evaluations(tmp_path: Path) -> None:
     results = _saved(tmp_path, midas=_results("L1", "rotate", 2), random=_results("L1", "rotate", 0))
     page = write_report(tmp_path, ["rotate"], results, 1.0).read_text()
-    assert "<tr class='task-row' data-key='L1/T3'" in page and "Δ random vs midas" in page
+    assert "<tr class='task-row' data-key='L1/T3'" in page and "<th>Δ random</th>" in page
     assert '<script id="midas-data" type="application/json">' in page and "function episodeRows" in page
     assert page.index("Success rate (L1)") < page.index("id='results'") < page.index("Training curves")
 

@@ -79,7 +79,7 @@ def test_page_has_the_table_the_cards_data_prompts_and_gifs(tmp_path: Path, two_
     assert "<td class='beyond-noise' title='beyond noise'>-100.0 ●</td>" in t1
     t9 = text.split("data-key='L1/T9'")[1].split("</tr>")[0]
     assert "<td>-10.0</td>" in t9 and "beyond-noise" not in t9
-    assert "Δ bad vs good" in text and "mean over 2 common tasks" in text
+    assert "<th>Δ bad</th>" in text and "mean over 2 common tasks" in text
     data = page_data(page)
     assert [r["label"] for r in data["runs"]] == ["good", "bad"]
     t9_eps = data["cells"]["L1/T9"]["runs"][1]["episodes"]

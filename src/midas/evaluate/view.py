@@ -59,14 +59,17 @@ def load_runs(paths: Sequence[str | Path]) -> list[Run]:
 
 
 # -- the table --------------------------------------------------------------------------------------------------------
-def table_rows(runs: Sequence[Run], test: str) -> list[dict]:
+def table_rows(runs: Sequence[Run], test: str) -> tuple[list[dict], list[str]]:
     """Rows of the page's table: one per task-level any run has, then a mean row per group. Cell texts come from
     the reports (`results._cell_text`, `paper_mean_text`) and, with two or more runs, the differences and their
-    noise verdicts from `midas compare`, so the page says what the reports say."""
+    noise verdicts from `midas compare`, so the page says what the reports say; then compare's warnings (settings
+    that differ between the runs)."""
     cells = [{cell_key(c["group"], c["task_number"]): c for c in r.results["tasks"]} for r in runs]
     groups = [{g["group"]: g for g in r.results["groups"]} for r in runs]
+    warnings: list[str] = []
     if len(runs) > 1:
-        cmp_rows = compare([r.path for r in runs], test=test)["rows"]
+        cmp = compare([r.path for r in runs], test=test)
+        cmp_rows, warnings = cmp["rows"], cmp["warnings"]
     else:
         order = list(dict.fromkeys(c["group"] for c in runs[0].results["tasks"]))
         tasks = sorted(runs[0].results["tasks"], key=lambda c: (order.index(c["group"]), c["task_number"]))
@@ -94,14 +97,14 @@ def table_rows(runs: Sequence[Run], test: str) -> list[dict]:
             paper = next((paper_mean_text(g) for g in mine if g is not None), "")
             rows.append({"key": "", "kind": "mean", "group": row["group"], "task": row["task"], "runs": texts,
                          "paper": paper, "diffs": row["diffs"]})  # fmt: skip
-    return rows
+    return rows, warnings
 
 
-def table_html(runs: Sequence[Run], rows: Sequence[dict], test: str) -> str:
+def table_html(runs: Sequence[Run], rows: Sequence[dict], warnings: Sequence[str], test: str) -> str:
     """The table as HTML: readable without JavaScript; the script makes each task row open its episodes."""
     e = html.escape
     head = ["group", "task", *(f"{r.label}" for r in runs), "paper (reference)"]
-    head += [f"Δ {r.label} vs {runs[0].label}" for r in runs[1:]]
+    head += [f"Δ {r.label}" for r in runs[1:]]
     out = ["<table id='results'><thead><tr>", *(f"<th>{e(h)}</th>" for h in head), "</tr></thead><tbody>"]
     for row in rows:
         attrs = (
@@ -122,7 +125,8 @@ def table_html(runs: Sequence[Run], rows: Sequence[dict], test: str) -> str:
     note = f"Success % [95% Wilson interval]. Reference column: {PAPER_LABEL}; it is not a result of these runs."
     if len(runs) > 1:
         note += f" Δ = points versus {runs[0].label}; ● = beyond noise by {TESTS[test]} (as `midas compare`)."
-    return f"<p class='note'>{e(note)}</p>" + "".join(out)
+    warned = "".join(f"<p class='warning'>warning: {e(w)}</p>" for w in warnings)
+    return f"<p class='note'>{e(note)}</p>{warned}" + "".join(out)
 
 
 # -- episodes and prompts ----------------------------------------------------------------------------------------------
@@ -249,7 +253,13 @@ def _asset(name: str) -> str:
 
 
 def render_page(
-    runs: Sequence[Run], rows: Sequence[dict], data: dict, test: str, title: str, intro_html: str, extra_html: str
+    runs: Sequence[Run],
+    table: tuple[list[dict], list[str]],
+    data: dict,
+    test: str,
+    title: str,
+    intro_html: str,
+    extra_html: str,
 ) -> str:
     """index.html: styles, the table, an empty episode panel, the data as JSON and the script, all inline;
     `intro_html` goes above the table and `extra_html` below the episodes (the demo's own sections)."""
@@ -269,7 +279,7 @@ def render_page(
 {intro_html}
 <ul class="runs">{runs_list}</ul>
 <p class="note">Click a task-level to see its episodes.</p>
-{table_html(runs, rows, test)}
+{table_html(runs, *table, test)}
 <section id="episodes" hidden></section>
 {extra_html}
 <script id="midas-data" type="application/json">{blob}</script>
@@ -300,11 +310,11 @@ def build_view(
     runs = load_runs(paths)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    rows = table_rows(runs, test)
+    table = table_rows(runs, test)
     prompts = rebuild_prompts(runs, out, prompts_per_task, progress)
     data = page_data(runs, prompts, copy_gifs(runs, out), prompts_per_task)
     page = out / "index.html"
-    page.write_text(render_page(runs, rows, data, test, title, intro_html, extra_html), encoding="utf-8")
+    page.write_text(render_page(runs, table, data, test, title, intro_html, extra_html), encoding="utf-8")
     return page
 
 
