@@ -79,7 +79,9 @@ def test_page_has_the_table_the_cards_data_prompts_and_gifs(tmp_path: Path, two_
     assert "<td class='beyond-noise' title='beyond noise'>-100.0 ●</td>" in t1
     t9 = text.split("data-key='L1/T9'")[1].split("</tr>")[0]
     assert "<td>-10.0</td>" in t9 and "beyond-noise" not in t9
-    assert "<th>Δ bad</th>" in text and "mean over 2 common tasks" in text
+    assert "<th>Δ bad</th>" in text
+    mean = text.split("<td>mean over 2 common tasks</td>")[1].split("</tr>")[0]
+    assert mean.startswith("<td>75.0</td><td>20.0</td><td></td><td class='beyond-noise'")  # compare's pooled test
     data = page_data(page)
     assert [r["label"] for r in data["runs"]] == ["good", "bad"]
     t9_eps = data["cells"]["L1/T9"]["runs"][1]["episodes"]
@@ -107,6 +109,7 @@ def test_one_run_has_no_difference_column_and_zero_prompts_rebuilds_none(tmp_pat
     run = write_run(tmp_path / "a", {"visual_manipulation": 3, "twist": 3})
     page = build_view([run], tmp_path / "site", prompts_per_task=0, progress=lambda _: None)
     assert "Δ" not in page.read_text() and page_data(page)["prompts"] == {}
+    assert "<td>mean over tasks</td><td>30.0</td><td>99.2 (same 2 tasks)</td>" in page.read_text()
     assert not (tmp_path / "site" / "prompts").exists()
 
 

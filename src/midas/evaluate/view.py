@@ -65,7 +65,7 @@ def table_rows(runs: Sequence[Run], test: str) -> tuple[list[dict], list[str]]:
     noise verdicts from `midas compare`, so the page says what the reports say; then compare's warnings (settings
     that differ between the runs)."""
     cells = [{cell_key(c["group"], c["task_number"]): c for c in r.results["tasks"]} for r in runs]
-    groups = [{g["group"]: g for g in r.results["groups"]} for r in runs]
+    groups = {g["group"]: g for g in runs[0].results["groups"]}  # a single run's means
     warnings: list[str] = []
     if len(runs) > 1:
         cmp = compare([r.path for r in runs], test=test)
@@ -87,14 +87,15 @@ def table_rows(runs: Sequence[Run], test: str) -> tuple[list[dict], list[str]]:
                          "runs": [_cell_text(c) or "-" for c in mine], "paper": _fmt(some["paper_pct"]),
                          "diffs": row["diffs"]})  # fmt: skip
         else:
-            mine = [gs.get(row["group"]) for gs in groups]
-            texts = []
-            for g in mine:
-                text = "-" if g is None else _fmt(g["mean_success_pct"]) or "-"
-                if g is not None and g["tasks_evaluated"] < g["tasks_planned"]:
-                    text += f" ({g['tasks_evaluated']}/{g['tasks_planned']} tasks)"
-                texts.append(text)
-            paper = next((paper_mean_text(g) for g in mine if g is not None), "")
+            if "runs" in row:  # compare's mean over the tasks every run has, the one its differences are of
+                texts = ["-" if m is None else _fmt(m["success_pct"]) for m in row["runs"]]
+                paper = ""
+            else:
+                g = groups[row["group"]]
+                texts = [_fmt(g["mean_success_pct"]) or "-"]
+                if g["tasks_evaluated"] < g["tasks_planned"]:
+                    texts[0] += f" ({g['tasks_evaluated']}/{g['tasks_planned']} tasks)"
+                paper = paper_mean_text(g)
             rows.append({"key": "", "kind": "mean", "group": row["group"], "task": row["task"], "runs": texts,
                          "paper": paper, "diffs": row["diffs"]})  # fmt: skip
     return rows, warnings
