@@ -164,6 +164,13 @@ def test_browser_filters_images_gifs_and_marked_difference(tmp_path: Path, two_r
         "s.dispatchEvent(new Event('change'));"
     )
     assert _count(browser).startswith("showing 3 of 10")
+    dragged = browser.js("[...document.querySelector('select.dragged').options].slice(1).map(o => o.value)")
+    assert dragged  # the objects T9 moves in its 2 rebuilt prompts
+    browser.js(f"const d = document.querySelector('select.dragged'); d.value = {json.dumps(dragged[0])};"
+               "const r = document.querySelector('select.reason'); r.value = ''; r.dispatchEvent(new Event('change'));"
+               "d.dispatchEvent(new Event('change'));")  # fmt: skip
+    shown = browser.js("[...document.querySelectorAll('.episode')].map(e => e.dataset.index)")
+    assert 1 <= len(shown) <= 2 and _count(browser).startswith(f"showing {len(shown)} of 10")
     browser.js("document.querySelector(\"tr[data-key='L1/T1']\").click()")
     wait_images = """Promise.all([...document.querySelectorAll('#episodes img')].map(i => { i.loading = 'eager';
         return i.complete ? 0 : new Promise(r => { i.onload = i.onerror = r; }); }))"""
@@ -192,7 +199,9 @@ def test_browser_on_the_released_full_suite_results(tmp_path: Path, browser) -> 
     assert sorted(keys) == sorted(f"{c['group']}/T{c['task_number']}" for c in doc["tasks"]) and len(keys) == 42
     for level in ("L1", "L2", "L3"):
         failed = [e for e in doc["episodes"] if e["group"] == level and e["task_number"] == 9 and not e["success"]]
-        browser.js(f"document.querySelector(\"tr[data-key='{level}/T9']\").click()")
+        took = browser.js(f"(() => {{ const t = performance.now(); document.querySelector(\"tr[data-key='{level}/T9']\")"
+                          ".click(); return performance.now() - t; })()")  # fmt: skip
+        assert took < 2000, f"opening {level} T9 took {took:.0f} ms"  # one page of cards, not all 4,200
         browser.js("document.querySelector('input.failed-only').click()")
         assert _count(browser) == f"showing {len(failed)} of 100 episodes"
         while browser.js("!document.querySelector('button.more').hidden"):
