@@ -117,3 +117,18 @@ def test_a_new_release_is_evaluated_in_a_folder_of_its_own(tmp_path: Path, monke
     assert [c["partition"] for c in calls] == ["all"] * 3 and calls[0]["episodes_per_task"] == RELEASED_EPISODES
     outs = [c["out"] for c in calls]
     assert outs[0] == outs[2] != outs[1] and outs[0].parent == tmp_path / "demo" / "eval"
+
+
+def test_without_torch_the_demo_names_what_it_needs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+) -> None:
+    import importlib.util
+
+    from midas.cli import main
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "torch" else real(name, *a))
+    assert main(["demo", "--out", str(tmp_path / "demo")]) == 5
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "needs torch" in err[0] and "midas-robot[torch]" in err[0]
+    assert not (tmp_path / "demo").exists()

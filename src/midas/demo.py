@@ -230,7 +230,22 @@ inverse-dynamics pretraining + {FINETUNE_STEPS} fine-tuning steps (batch {BATCH}
     return page
 
 
+def needs_torch() -> None:
+    """The demo trains a policy, and torch is an extra (`midas-robot[torch]`): without it, say so before any stage
+    starts rather than with an import traceback after data generation."""
+    import importlib.util
+
+    from midas.errors import EnvironmentFault
+
+    if importlib.util.find_spec("torch") is None:
+        raise EnvironmentFault(
+            "midas demo trains a policy and needs torch, which is not installed: pip install 'midas-robot[torch]' "
+            "(or torch itself; the Makefile pins torch==2.13.0, the CPU build)"
+        )
+
+
 def run_demo(out: Path) -> int:
+    needs_torch()
     t0 = time.time()
     out.mkdir(parents=True, exist_ok=True)
     tasks = list(TASKS_TRAINED)
