@@ -1,15 +1,22 @@
 """Checkpoints (safetensors + JSON config) and config (de)serialisation."""
 
 import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from safetensors import safe_open
+from safetensors.torch import load_file
 
 from midas.errors import ConfigError, DamagedError
-from midas.files import SHA256_KEY, SHA256_RECORD, sha256_file
+from midas.files import CHECKSUMS_NAME, SHA256_KEY, SHA256_RECORD, SKIP_ENV, sha256_file
+from midas.files import main as files_main
 from midas.policy import PRESETS, ActionTokenizer, Policy, PolicyConfig, PromptTokenizer, collate, count_parameters
-from midas.policy.model import POLICY_FILES
+from midas.policy.model import POLICY_FILES, deterministic_safetensors
 from midas.policy.synthetic import synthetic_sample, tiny_config
 
 torch.set_num_threads(2)
@@ -35,7 +42,7 @@ def _logits(policy, batch):
 def test_save_load_is_bit_identical(tmp_path, policy_and_batch, include_lm):
     policy, batch = policy_and_batch
     policy.save_pretrained(tmp_path, include_prompt_lm=include_lm)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["config.json", "model.safetensors"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["checksums.json", "config.json", "model.safetensors"]
     loaded = Policy.from_pretrained(tmp_path)
     assert loaded.config == policy.config
     assert all(torch.equal(a, b) for a, b in zip(_logits(policy, batch), _logits(loaded, batch)))
@@ -105,8 +112,10 @@ def test_config_errors_name_the_dotted_key_and_are_bad_input(overrides, message)
 
 
 def _training_checkpoint(policy, folder):
-    """A policy folder with a trainer_state.json recording the sha256 of its files, as training writes one."""
+    """A policy folder whose only record is a trainer_state.json with the sha256 of its files, as training
+    wrote one before every saved policy carried checksums.json."""
     policy.save_pretrained(folder)
+    (folder / CHECKSUMS_NAME).unlink()
     sums = {name: sha256_file(folder / name) for name in POLICY_FILES}
     (folder / SHA256_RECORD).write_text(json.dumps({SHA256_KEY: sums}))
     return folder
@@ -135,16 +144,93 @@ def test_loading_a_training_checkpoint_checks_the_recorded_sha256(tmp_path, poli
         load_checkpoint_policy(str(folder))
 
 
-def test_a_checkpoint_without_a_record_loads_and_a_cut_one_is_named(tmp_path, policy_and_batch):
-    """Released checkpoints have no trainer_state.json: they load with structural checks only."""
+def test_a_saved_policy_carries_its_checksums_and_a_flipped_or_cut_file_is_named(tmp_path, policy_and_batch):
     policy, _ = policy_and_batch
     policy.save_pretrained(tmp_path)
-    _flip_last_byte(tmp_path / "model.safetensors")  # unseen without a record: the last byte is weight data
-    Policy.from_pretrained(tmp_path)
+    record = json.loads((tmp_path / CHECKSUMS_NAME).read_text())[SHA256_KEY]
+    assert record == {name: sha256_file(tmp_path / name) for name in POLICY_FILES}
     weights = tmp_path / "model.safetensors"
-    weights.write_bytes(weights.read_bytes()[:-64])
+    original = weights.read_bytes()
+    _flip_last_byte(weights)  # the last byte is weight data: safetensors alone would load it
+    with pytest.raises(DamagedError, match=f"{tmp_path} is damaged: model.safetensors does not match the sha256"):
+        Policy.from_pretrained(tmp_path)
+    Policy.from_pretrained(tmp_path, verify=False)  # what the record is there to catch
+    weights.write_bytes(original[:-64])
     with pytest.raises(DamagedError, match=f"checkpoint {tmp_path} is damaged: model.safetensors"):
         Policy.from_pretrained(tmp_path)
     weights.unlink()
     with pytest.raises(DamagedError, match="incomplete: model.safetensors missing"):
         Policy.from_pretrained(tmp_path)
+
+
+def test_a_folder_without_a_record_is_refused_naming_the_way_out(tmp_path, policy_and_batch, monkeypatch):
+    """A folder saved before records existed (or with its record deleted); a trainer_state.json without a
+    sha256 (other JSON put in its place) is no record either."""
+    policy, _ = policy_and_batch
+    policy.save_pretrained(tmp_path)
+    (tmp_path / CHECKSUMS_NAME).unlink()
+    (tmp_path / SHA256_RECORD).write_text(json.dumps({"progress": {}}))
+    with pytest.raises(DamagedError, match=f"has no checksum record .*python -m midas.files record {tmp_path}") as err:
+        Policy.from_pretrained(tmp_path)
+    assert SKIP_ENV in str(err.value) and "\n" not in str(err.value)
+    monkeypatch.setenv(SKIP_ENV, "1")
+    Policy.from_pretrained(tmp_path)
+    monkeypatch.delenv(SKIP_ENV)
+    assert files_main(["record", str(tmp_path)]) == 0
+    Policy.from_pretrained(tmp_path)
+    _flip_last_byte(tmp_path / "model.safetensors")
+    with pytest.raises(DamagedError, match="does not match the sha256"):
+        Policy.from_pretrained(tmp_path)
+
+
+def test_the_released_checkpoint_verifies_and_one_flipped_byte_is_refused(tmp_path):
+    released = Path(__file__).parents[1] / "checkpoints" / "midas-2M-full"
+    record = json.loads((released / CHECKSUMS_NAME).read_text())[SHA256_KEY]
+    assert record == {name: sha256_file(released / name) for name in POLICY_FILES}
+    copy = tmp_path / "rel"
+    shutil.copytree(released, copy)
+    weights = copy / "model.safetensors"
+    data = bytearray(weights.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    weights.write_bytes(bytes(data))
+    with pytest.raises(DamagedError, match=f"{copy} is damaged: model.safetensors does not match the sha256"):
+        Policy.from_pretrained(copy)
+
+
+def test_non_finite_weights_are_refused(tmp_path, policy_and_batch):
+    policy, _ = policy_and_batch
+    broken = Policy(policy.config, load_lm=False)
+    broken.load_state_dict(policy.state_dict())
+    with torch.no_grad():
+        broken.action_embed[0].weight[0, 0] = float("nan")
+    broken.save_pretrained(tmp_path)
+    with pytest.raises(DamagedError, match=r"non-finite weights \(action_embed\.0\.weight\)"):
+        Policy.from_pretrained(tmp_path)
+
+
+_SAVE = """
+import sys, torch
+from midas.policy.model import Policy
+from midas.policy.synthetic import tiny_config
+torch.manual_seed(0)
+Policy(tiny_config(), load_lm=False).save_pretrained(sys.argv[1], include_prompt_lm=False)
+"""
+
+
+def test_identical_weights_give_identical_bytes_in_two_fresh_processes(tmp_path):
+    """safetensors writes its metadata map in a per-process order; save_pretrained sorts it, so a checkpoint's
+    bytes (and the evaluation's policy_fingerprint) name its weights, not the process that wrote them. Each file
+    must have the sorted header too, which unsorted writing misses in three pairs of processes out of four."""
+    for name in ("a", "b"):
+        subprocess.run([sys.executable, "-c", _SAVE, str(tmp_path / name)], check=True)
+        header = (tmp_path / name / "model.safetensors").read_bytes()[8:200]
+        assert header.startswith(b'{"__metadata__":{"format":"midas-policy","include_prompt_lm":"False"}')
+    assert sha256_file(tmp_path / "a" / "model.safetensors") == sha256_file(tmp_path / "b" / "model.safetensors")
+
+
+def test_the_deterministic_writer_reproduces_the_released_file():
+    """Re-saving the released weights gives its bytes: the writer's header layout is safetensors' own."""
+    released = Path(__file__).parents[1] / "checkpoints" / "midas-2M-full" / "model.safetensors"
+    with safe_open(released, "pt") as f:
+        metadata = f.metadata()
+    assert deterministic_safetensors(load_file(released), metadata) == released.read_bytes()

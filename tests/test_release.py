@@ -75,7 +75,7 @@ def test_release_strips_the_lm_writes_a_card_and_reloads_as_the_same_policy(layo
     _write_results(layout, _final(layout))
     out = layout / "checkpoints" / "midas-2M-full"
     assert main(["experiment", "release", NAME, "--out", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["README.md", "config.json", "model.safetensors"]
+    assert sorted(p.name for p in out.iterdir()) == ["README.md", "checksums.json", "config.json", "model.safetensors"]
     assert sum(p.stat().st_size for p in out.iterdir()) < 25 * 2**20
     state = load_file(out / "model.safetensors")
     assert not [k for k in state if k.startswith(LM_PREFIX)]

@@ -19,7 +19,7 @@ from test_train_helpers import tiny_train_config, write_tiny_dataset
 
 from midas.cli import main
 from midas.errors import ConfigError, EnvironmentFault, exit_code
-from midas.files import LOCK_NAME
+from midas.files import CHECKSUMS_NAME, LOCK_NAME
 from midas.train import TrainConfig, train
 from midas.train import checkpoint as ckpt
 from midas.train.config import apply_overrides
@@ -82,7 +82,7 @@ def test_checkpoints_record_the_sha256_of_every_file_and_a_flipped_byte_is_named
     run = _copy(finished, tmp_path)
     final = run / "pretrain" / "final"
     state = json.loads((final / ckpt.STATE_JSON).read_text())
-    assert set(state[ckpt.SHA256]) == set(ckpt.REQUIRED)
+    assert set(state[ckpt.SHA256]) == {*ckpt.REQUIRED, CHECKSUMS_NAME}
     assert ckpt.verify_checkpoint(final)["progress"]["step"] == 6
     _flip_byte(final / "model.safetensors")
     with pytest.raises(ckpt.CheckpointError, match=r"final is damaged: model\.safetensors does not match the sha256"):
@@ -227,7 +227,7 @@ def test_a_torn_last_metrics_line_is_dropped_with_a_warning(finished, tmp_path, 
 @pytest.mark.parametrize(
     "overrides, message",
     [
-        (["optim.lr=-1"], "optim.lr must be > 0, got -1"),
+        (["optim.lr=-1"], "optim.lr must be > 0 and <= 10, got -1"),
         (["pretrain.steps=0"], "pretrain.steps must be >= 1, got 0"),
         (["finetune.steps=-5"], "finetune.steps must be >= 1, got -5"),
         (["optim.batch_size=0"], "optim.batch_size must be >= 1, got 0"),
@@ -257,7 +257,7 @@ def test_disabled_stages_need_no_steps_and_the_defaults_pass():
 @pytest.mark.parametrize(
     "override, message",
     [
-        ("optim.lr=-1", "midas train: error: optim.lr must be > 0, got -1"),
+        ("optim.lr=-1", "midas train: error: optim.lr must be > 0 and <= 10, got -1"),
         ("pretrain.steps=0", "midas train: error: pretrain.steps must be >= 1, got 0"),
     ],
 )
@@ -284,7 +284,7 @@ def test_a_config_that_does_not_fit_the_dataset_is_bad_input(data, tmp_path, cap
 def test_a_config_changed_after_construction_is_checked_when_the_run_starts(data, tmp_path):
     cfg = _config(data, tmp_path / "run")
     cfg.optim.lr = -1.0
-    with pytest.raises(ConfigError, match="optim.lr must be > 0"):
+    with pytest.raises(ConfigError, match="optim.lr must be > 0 and <= 10"):
         train(cfg)
     assert not (tmp_path / "run").exists()
 
@@ -294,6 +294,47 @@ def test_cli_names_the_file_and_line_of_a_yaml_syntax_error(tmp_path, capsys):
     path.write_text("seed: 1\noptim: {lr: 1e-3\nlog: {progress: false}\n")
     assert main(["train", "--config", str(path)]) == 2
     assert _one_error_line(capsys, alone=True).startswith(f"midas train: error: {path}: YAML syntax error at line 3: ")
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf")])
+def test_training_stops_at_the_first_non_finite_gradient_naming_stage_step_and_checkpoint(
+    data, tmp_path, capsys, monkeypatch, value
+):
+    """What optim.lr=10 did at step 14: a NaN gradient norm (and loss). The run stops before the optimizer
+    writes it into the weights, with one line, exit 2, and nothing saved after the last good checkpoint."""
+    clip, calls = torch.nn.utils.clip_grad_norm_, []
+
+    def poisoned(params, max_norm):
+        calls.append(1)
+        norm = clip(params, max_norm)
+        return torch.full_like(norm, value) if len(calls) == 3 else norm
+
+    monkeypatch.setattr(torch.nn.utils, "clip_grad_norm_", poisoned)
+    cfg = _config(data, tmp_path / "run")
+    assert main(_cli(cfg, tmp_path)) == 2
+    line = _one_error_line(capsys)
+    assert f"training diverged: gradient norm is {value} at pretrain step 3/6 (optim.lr=0.003)" in line
+    assert f"the last checkpoint is {tmp_path / 'run' / 'pretrain' / 'step_00000002'}" in line
+    assert "lower optim.lr" in line
+    stage = tmp_path / "run" / "pretrain"
+    assert sorted(p.name for p in stage.iterdir()) == ["best", "step_00000002"]
+    records = [json.loads(ln) for ln in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in records if "loss" in r] == [1, 2]
+
+
+def test_a_diverging_first_step_says_no_checkpoint_was_saved(data, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(torch.nn.utils, "clip_grad_norm_", lambda params, max_norm: torch.tensor(float("nan")))
+    assert main(_cli(_config(data, tmp_path / "run"), tmp_path)) == 2
+    assert "at pretrain step 1/6" in (line := _one_error_line(capsys))
+    assert "no checkpoint of this stage was saved" in line
+
+
+@pytest.mark.parametrize("lr", [".inf", "1e30", ".nan"])
+def test_a_non_finite_or_absurd_learning_rate_is_refused(data, tmp_path, capsys, lr):
+    cfg = _config(data, tmp_path / "run")
+    assert main(_cli(cfg, tmp_path, "--override", f"optim.lr={lr}")) == 2
+    assert "optim.lr must be > 0 and <= 10, got" in _one_error_line(capsys, alone=True)
+    assert not (tmp_path / "run").exists()
 
 
 # --------------------------------------------------------------------------------- 6. the environment
@@ -369,7 +410,7 @@ def test_a_damaged_init_checkpoint_is_named(finished, tmp_path, capsys):
     """`midas finetune --init` from a policy-only folder (like a released checkpoint) cut short."""
     init = tmp_path / "init"
     init.mkdir()
-    for name in ckpt.POLICY_FILES:
+    for name in (*ckpt.POLICY_FILES, CHECKSUMS_NAME):
         shutil.copy2(finished / "pretrain" / "final" / name, init / name)
     model = init / "model.safetensors"
     model.write_bytes(model.read_bytes()[:-64])

@@ -36,6 +36,11 @@ class ConfigError(MidasError, ValueError):
     code = BAD_INPUT
 
 
+class DivergedError(ConfigError):
+    """Training met a non-finite loss or gradient norm: the settings (most often the learning rate) must change,
+    so it is bad input (exit 2); retrying the same config diverges again at the same step."""
+
+
 class DamagedError(MidasError):
     """A file that should be readable is not: truncated, bit-flipped, missing from a set. Retrying will not help;
     repairing (regenerate, fall back to an older checkpoint) will."""

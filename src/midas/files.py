@@ -19,12 +19,16 @@ from midas.errors import DamagedError, EnvironmentFault
 
 LOCK_NAME = ".lock"  # the whole-job lock in a dataset folder (generation) or a run folder (training)
 LOCK_POLL_S = 0.1
-# A training checkpoint's trainer_state.json records, under "sha256", the digest of every file of its folder
-# (midas.train.checkpoint writes it). Whoever loads a file from such a folder checks it against that record:
-# the trainer on resume, `Policy.from_pretrained` (and so evaluation) for the policy files. Released policy
-# folders have no record and load with structural checks only.
+# Every policy folder `Policy.save_pretrained` writes (a release, a training checkpoint, an export) holds
+# CHECKSUMS_NAME, {"sha256": {file name: hex digest}} for its policy files, and whoever loads one checks them.
+# A training checkpoint's trainer_state.json records, under the same key, the digest of every file of its folder
+# (midas.train.checkpoint writes it); training checkpoints saved before CHECKSUMS_NAME existed are checked
+# against that. A folder with neither record is refused unless SKIP_ENV is set (docs/reliability.md).
+CHECKSUMS_NAME = "checksums.json"
+POLICY_FILES = ("config.json", "model.safetensors")  # what `Policy.save_pretrained` writes beside the record
 SHA256_RECORD = "trainer_state.json"
 SHA256_KEY = "sha256"
+SKIP_ENV = "MIDAS_SKIP_CHECKSUMS"
 
 
 def sha256_file(path: str | os.PathLike) -> str:
@@ -33,20 +37,35 @@ def sha256_file(path: str | os.PathLike) -> str:
         return hashlib.file_digest(f, "sha256").hexdigest()
 
 
+def write_checksums(folder: str | os.PathLike, names: Iterable[str]) -> None:
+    """Record the sha256 of the files `names` of `folder` in its CHECKSUMS_NAME (through a temp file and a
+    rename, so a kill leaves the old record or the new one)."""
+    folder = Path(folder)
+    sums = {name: sha256_file(folder / name) for name in names}
+    tmp = folder / (CHECKSUMS_NAME + ".tmp")
+    tmp.write_text(json.dumps({SHA256_KEY: sums}, indent=1, sort_keys=True) + "\n")
+    tmp.replace(folder / CHECKSUMS_NAME)
+
+
 def recorded_sha256(folder: str | os.PathLike) -> dict[str, str] | None:
-    """The file digests `folder`'s SHA256_RECORD holds, or None when it has none (no record file, or one written
-    before checksums were recorded). A record that does not parse is DamagedError naming it."""
-    path = Path(folder) / SHA256_RECORD
-    if not path.is_file():
-        return None
-    try:
-        record = json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise DamagedError(f"checkpoint {folder} is damaged: {SHA256_RECORD} is not valid JSON ({err})") from err
-    sums = record.get(SHA256_KEY) if isinstance(record, dict) else None
-    if sums is not None and not isinstance(sums, dict):
-        raise DamagedError(f"checkpoint {folder} is damaged: {SHA256_RECORD} {SHA256_KEY!r} is not a mapping")
-    return sums
+    """The file digests recorded in `folder`: its CHECKSUMS_NAME, else its SHA256_RECORD's; None when it has
+    neither (a folder saved before checksums were recorded, or a record without the key). A record that does
+    not parse is DamagedError naming it."""
+    for name in (CHECKSUMS_NAME, SHA256_RECORD):
+        path = Path(folder) / name
+        if not path.is_file():
+            continue
+        try:
+            record = json.loads(path.read_text())
+        except (UnicodeDecodeError, json.JSONDecodeError) as err:
+            raise DamagedError(f"checkpoint {folder} is damaged: {name} is not valid JSON ({err})") from err
+        sums = record.get(SHA256_KEY) if isinstance(record, dict) else None
+        if sums is None and name == SHA256_RECORD:
+            continue
+        if not isinstance(sums, dict) or not all(isinstance(v, str) for v in sums.values()):
+            raise DamagedError(f"checkpoint {folder} is damaged: {name} {SHA256_KEY!r} is not a mapping of digests")
+        return sums
+    return None
 
 
 def check_sha256(
@@ -62,7 +81,7 @@ def check_sha256(
         if not (folder / name).is_file():
             raise error(f"checkpoint {folder} is incomplete: {name} missing")
         if name not in sums:
-            raise error(f"checkpoint {folder} is damaged: {SHA256_RECORD} records no sha256 for {name}")
+            raise error(f"checkpoint {folder} is damaged: its checksum record has no sha256 for {name}")
         if sha256_file(folder / name) != sums[name]:
             raise error(f"checkpoint {folder} is damaged: {name} does not match the sha256 recorded when it was saved")
 
@@ -118,3 +137,25 @@ class FolderLock:
         if self.fd is not None:
             os.close(self.fd)
             self.fd = None
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m midas.files record DIR...`: write the checksum record of policy folders saved before records
+    existed, after checking by hand that they are the files you mean (the record vouches for them from then on)."""
+    import sys
+
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) < 2 or args[0] != "record":
+        print("usage: python -m midas.files record POLICY_DIR...", file=sys.stderr)
+        return 2
+    for folder in args[1:]:
+        if not all((Path(folder) / n).is_file() for n in POLICY_FILES):
+            print(f"midas.files: error: {folder} lacks one of {', '.join(POLICY_FILES)}", file=sys.stderr)
+            return 2
+        write_checksums(folder, POLICY_FILES)
+        print(f"recorded {Path(folder) / CHECKSUMS_NAME}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,10 +33,11 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file
+from safetensors.torch import save as safetensors_save
 
 from midas.errors import DamagedError
-from midas.files import check_sha256, recorded_sha256
+from midas.files import POLICY_FILES, SKIP_ENV, check_sha256, recorded_sha256, write_checksums
 from midas.policy.actions import DIMS_6, DIMS_12
 from midas.policy.collate import Batch, ObservationInputs, PromptInputs
 from midas.policy.config import MATCH_FEATURES, PolicyConfig
@@ -45,7 +47,7 @@ from midas.policy.prompt_encoder import PromptEncoder
 KIND_PROMPT, KIND_OBS, KIND_ACTION = 0, 1, 2
 MATCH_TEMPERATURE = 0.1  # of the matching loss's cosine scores: a 0.1 margin in cosine is one nat
 LM_PREFIX = "prompt_encoder.lm."
-POLICY_FILES = ("config.json", "model.safetensors")  # what `save_pretrained` writes
+WEIGHTS_FORMAT = "midas-policy"  # the weights file's metadata "format"
 
 
 # ----------------------------------------------------------------------------------------------- decoder
@@ -655,8 +657,10 @@ class Policy(nn.Module):
     # ------------------------------------------------------------------------------------- checkpoints
 
     def save_pretrained(self, directory: str | Path, include_prompt_lm: bool = True) -> None:
-        """config.json + model.safetensors. Without the LM the file is small and the LM reloads from its
-        package/path; with it (default) a reload is bit-identical even if the LM files change."""
+        """config.json + model.safetensors + their checksums.json. Without the LM the file is small and the LM
+        reloads from its package/path; with it (default) a reload is bit-identical even if the LM files change.
+        The same weights give the same bytes in every process (`deterministic_safetensors`), so a checkpoint's
+        fingerprint names its weights, not the process that wrote them."""
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
         state = {
@@ -664,35 +668,47 @@ class Policy(nn.Module):
             for k, v in self.state_dict().items()
             if include_prompt_lm or not k.startswith(LM_PREFIX)
         }
-        save_file(
-            state,
-            directory / "model.safetensors",
-            metadata={"format": "midas-policy", "include_prompt_lm": str(include_prompt_lm)},
-        )
+        metadata = {"format": WEIGHTS_FORMAT, "include_prompt_lm": str(include_prompt_lm)}
+        (directory / "model.safetensors").write_bytes(deterministic_safetensors(state, metadata))
         self.config.save(directory / "config.json")
+        write_checksums(directory, POLICY_FILES)
 
     @classmethod
     def from_pretrained(
-        cls, directory: str | Path, config: PolicyConfig | None = None, map_location: str = "cpu"
+        cls, directory: str | Path, config: PolicyConfig | None = None, map_location: str = "cpu", verify: bool = True
     ) -> Policy:
         """Load a `save_pretrained` directory. Passing `config` loads the weights into that config instead
         and fails, naming keys and shapes, if they do not fit. Whatever loads a policy (evaluation, `--init`)
-        gets the same checks: a missing or unreadable file is DamagedError (exit 3) naming it, and in a training
-        checkpoint both files must match the sha256 its trainer_state.json recorded, since a flipped byte in
-        the weights would otherwise load silently as another policy."""
+        gets the same checks: a missing or unreadable file is DamagedError (exit 3) naming it, both files must
+        match the sha256 the folder records (checksums.json, or an older training checkpoint's
+        trainer_state.json), since a flipped byte in the weights would otherwise load silently as another policy,
+        and every weight must be finite. A folder without a record is refused too, unless `verify=False` or the
+        environment sets MIDAS_SKIP_CHECKSUMS=1 (which skips only that refusal)."""
         directory = Path(directory)
         for name in POLICY_FILES:
             if not (directory / name).is_file():
                 raise DamagedError(f"checkpoint {directory} is incomplete: {name} missing")
-        sums = recorded_sha256(directory)
+        sums = recorded_sha256(directory) if verify else None
         if sums is not None:
             check_sha256(directory, sums, POLICY_FILES)
+        elif verify and os.environ.get(SKIP_ENV) != "1":
+            raise DamagedError(
+                f"checkpoint {directory} has no checksum record (checksums.json), so a damaged file would load "
+                f"as another policy; if its files are the ones you mean, record them with `python -m midas.files "
+                f"record {directory}` (or set {SKIP_ENV}=1 to load it unchecked)"
+            )
         try:
             config = config or PolicyConfig.load(directory / "config.json")
             state = load_file(directory / "model.safetensors", device=map_location)
         except (UnicodeDecodeError, json.JSONDecodeError, SafetensorError) as err:
             name = "model.safetensors" if isinstance(err, SafetensorError) else "config.json"
             raise DamagedError(f"checkpoint {directory} is damaged: {name} ({err})") from err
+        bad = next((k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()), None)
+        if bad is not None:
+            raise DamagedError(
+                f"checkpoint {directory} holds non-finite weights ({bad}): it was saved from a diverged run; "
+                "use an earlier checkpoint of that run"
+            )
         has_lm = any(k.startswith(LM_PREFIX) for k in state)
         policy = cls(config, load_lm=not has_lm)
         policy.load_weights(state, allow_missing_lm=not has_lm)
@@ -714,6 +730,21 @@ class Policy(nn.Module):
                 f"  shape mismatches: {shapes}"
             )
         self.load_state_dict(state, strict=False)
+
+
+def deterministic_safetensors(tensors: dict[str, torch.Tensor], metadata: dict[str, str]) -> bytes:
+    """A safetensors file's bytes with `metadata` in sorted key order. safetensors writes its metadata map in an
+    order that differs from process to process, so identical weights would give different files (and
+    fingerprints); the tensors' entries it already orders. The header is 8 bytes of little-endian length, then
+    compact JSON padded with spaces to a multiple of 8 (the file format's alignment), then the data."""
+    raw = safetensors_save(tensors)
+    n = int.from_bytes(raw[:8], "little")
+    entries = json.loads(raw[8 : 8 + n])
+    header = json.dumps(
+        {"__metadata__": dict(sorted(metadata.items())), **entries}, separators=(",", ":"), ensure_ascii=False
+    ).encode()
+    header += b" " * (-len(header) % 8)
+    return len(header).to_bytes(8, "little") + header + raw[8 + n :]
 
 
 def count_parameters(module: nn.Module, exclude_prompt_lm: bool = True) -> int:

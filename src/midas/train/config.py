@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import types
 import typing
 from collections.abc import Collection, Sequence
@@ -38,6 +39,10 @@ from midas.train.precision import PRECISIONS
 
 OBJECTIVES = ("inverse_dynamics", "masked", "imitation")
 PAPER_WARMUP_FRACTION = 7000 / 103160
+# Bounds past which a value is a typo, not a setting: an AdamW step moves each weight by about lr, so lr > 10
+# throws the weights away at once; torch refuses more threads than it can start (an ImportError from OpenMP).
+MAX_LR = 10.0
+MAX_THREADS = 1024
 
 # The fields `--resume` lets differ from the checkpoint's config, each with why the resumed run still reproduces
 # the uninterrupted one bit for bit: they steer logging, speed or where files go, never the weights, the data
@@ -201,6 +206,7 @@ class TrainConfig:
         at_least_one += [("data.max_trajectories", d.max_trajectories)] if d.max_trajectories is not None else []
         for key, value in at_least_one:
             _check(key, value, value >= 1, ">= 1")
+        _check("threads", self.threads, self.threads <= MAX_THREADS, f"<= {MAX_THREADS}")
         _check("data.workers", d.workers, d.workers >= 0, ">= 0")
         _check("data.cache_gb", d.cache_gb, d.cache_gb >= 0, ">= 0")
         if d.cache_gb > 0 and d.workers > 0:
@@ -208,7 +214,7 @@ class TrainConfig:
                 f"data.cache_gb={d.cache_gb:g} needs data.workers=0 (got {d.workers}): loader workers are started "
                 "anew each epoch, so their caches would be thrown away"
             )
-        _check("optim.lr", o.lr, o.lr > 0, "> 0")
+        _check("optim.lr", o.lr, 0 < o.lr <= MAX_LR, f"> 0 and <= {MAX_LR:g}")
         _check("optim.min_lr", o.min_lr, 0 <= o.min_lr <= o.lr, f"in [0, optim.lr={o.lr:g}]")
         _check("optim.weight_decay", o.weight_decay, o.weight_decay >= 0, ">= 0")
         _check("optim.grad_clip", o.grad_clip, o.grad_clip > 0, "> 0 (a very large value turns clipping off)")
@@ -276,8 +282,10 @@ def _choice(name: str, value: str, choices: tuple[str, ...]) -> None:
 
 
 def _check(key: str, value: float, ok: bool, rule: str) -> None:
-    if not ok:
-        raise ConfigError(f"{key} must be {rule}, got {value:g}")
+    """Refuse `value` unless `ok`; a non-finite number (`.inf`, `.nan` in YAML) is refused whatever the rule,
+    since no setting means infinity and NaN would only show up later as NaN weights."""
+    if not ok or not math.isfinite(value):
+        raise ConfigError(f"{key} must be {rule}, got {value if isinstance(value, int) else format(value, 'g')}")
 
 
 def _policy(value: Any, where: str) -> PolicyConfig:

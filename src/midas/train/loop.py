@@ -37,7 +37,7 @@ from midas.data.manifest import read_manifest
 from midas.data.reader import TrajectoryDataset
 from midas.data.sample import Sample
 from midas.data.validate import validate_dataset
-from midas.errors import ConfigError, EnvironmentFault
+from midas.errors import ConfigError, DivergedError, EnvironmentFault
 from midas.files import LOCK_NAME, FolderLock
 from midas.policy.actions import ActionTokenizer
 from midas.policy.collate import Batch, collate
@@ -319,6 +319,7 @@ class StageRun:
     wait_s: float = 0.0
     t_log: float = field(default_factory=time.perf_counter)
     n_log: int = 0
+    saved: Path | None = None  # the stage's newest checkpoint on disk, named when training diverges
 
 
 class Trainer:
@@ -548,6 +549,7 @@ class Trainer:
             bar=bar,
         )
         run.batches = self._epoch_iter(run, progress.epoch, progress.batch_in_epoch)
+        run.saved = resume_from
         return run
 
     def _epoch_iter(self, run: StageRun, epoch: int, skip: int) -> Iterator[Batch]:
@@ -587,6 +589,11 @@ class Trainer:
                 match += torch.stack([out.match_loss.detach(), out.match_accuracy])
                 n_match += 1
         grad_norm = torch.nn.utils.clip_grad_norm_(run.params, self.config.optim.grad_clip)
+        # One host read for both (the norm was read alone before): a non-finite value stops the run before the
+        # optimizer writes it into the weights, so no NaN checkpoint is ever saved.
+        norm, loss = torch.stack([grad_norm.float(), total.float()]).tolist()
+        if not (math.isfinite(norm) and math.isfinite(loss)):
+            self._diverged(run, loss, norm)
         lr = run.sched.get_last_lr()[0]  # the LR this step used, before the schedule moves on
         run.opt.step()
         run.sched.step()
@@ -594,7 +601,19 @@ class Trainer:
         run.progress.step += 1
         run.n_log += 1
         run.bar.update(1)
-        return StepResult(total, float(grad_norm), lr, match / n_match if n_match else None)
+        return StepResult(total, norm, lr, match / n_match if n_match else None)
+
+    def _diverged(self, run: StageRun, loss: float, norm: float) -> None:
+        """Stop at the first non-finite loss or gradient norm (a too-high learning rate, bad data), naming the
+        stage, the step and the last checkpoint saved before it, instead of training on and saving NaN weights."""
+        step, last = run.progress.step + 1, run.saved
+        raise DivergedError(
+            f"training diverged: {'loss' if not math.isfinite(loss) else 'gradient norm'} is "
+            f"{loss if not math.isfinite(loss) else norm} at {run.stage.name} step {step}/{run.stage.steps} "
+            f"(optim.lr={self.config.optim.lr:g}); nothing after it was saved, "
+            + (f"the last checkpoint is {last}" if last else "no checkpoint of this stage was saved")
+            + "; lower optim.lr (or raise optim.warmup_fraction) and train into a new `out`"
+        )
 
     def _after_step(self, run: StageRun, result: StepResult, logger: Logger) -> None:
         """What follows an optimizer step: its metrics record, validation, one checkpoint when anything asks
@@ -655,6 +674,7 @@ class Trainer:
                 ckpt.copy_as(path, run.dir / ckpt.BEST)
             ckpt.prune(run.dir, config.log.keep_last)
         distributed.barrier(self.dist)
+        run.saved = path
         return path
 
     def _stop(self, run: StageRun, path: Path) -> None:
