@@ -172,7 +172,7 @@ def test_oracle_succeeds_through_the_evaluator(fake_vima: FakePybullet) -> None:
     first task's env alive on client 0, and every episode must start on client 0 and step the oracle as VIMA."""
     FakeEnv.fail_seeds = {7}
     results = evaluate("oracle", partition="L1", tasks="T1,T3", episodes_per_task=3, workers=0,
-                       backend="vima", seed_base=6, progress=False)  # fmt: skip
+                       backend="vima", seed_base=6, allow_training_seeds=True, progress=False)  # fmt: skip
     rows = results["episodes"]
     assert len(rows) == 6 and all(r["outcome"] == "success" for r in rows), rows
     assert fake_vima.clients == set()

@@ -94,7 +94,16 @@ def resolve_tasks(partition: str, tasks: Sequence[str] | None) -> tuple[str, lis
         if len(names) > 1:
             raise ValueError(f"'all' cannot be combined with other tasks (got {','.join(names)})")
         return level, default_tasks(level)
-    return level, list(dict.fromkeys(resolve_task(t) for t in names))
+    chosen = list(dict.fromkeys(resolve_task(t) for t in names))
+    # `train` takes any task (the ICL rows train on an L4 task); a level's scenes follow its rules only for its
+    # own tasks, so data "of L4" for T1 would be mislabelled
+    outside = [t for t in chosen if t not in default_tasks(level)] if level != "train" else []
+    if outside:
+        raise ConfigError(
+            f"{', '.join(outside)} {'is' if len(outside) == 1 else 'are'} not in partition {level} "
+            f"(its tasks: {', '.join(default_tasks(level))}); pick that task's partition (`midas bench list`)"
+        )
+    return level, chosen
 
 
 def plan_units(

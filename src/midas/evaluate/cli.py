@@ -42,6 +42,7 @@ def _eval(args: argparse.Namespace) -> int:
             progress=not args.quiet,
             executor=args.executor,
             ray_address=args.ray_address,
+            allow_training_seeds=args.allow_training_seeds,
         )
     except RuntimeError as err:  # a policy that cannot be built (a missing backend is a ConfigError: one line)
         return fail(args, err)
@@ -94,6 +95,11 @@ def add_eval_commands(subparsers: argparse._SubParsersAction) -> None:
     )
     add_videos(p, 2, "GIFs of the first N episodes of each task")
     add_seed(p, None, "first evaluation seed (default: 10,000,000)", old="--seed-base")
+    p.add_argument(
+        "--allow-training-seeds",
+        action="store_true",
+        help="allow seeds below 10,000,000, where training data is drawn (recorded in results.json)",
+    )
     p.add_argument("--pure-text", action="store_true", help="replace object images in every prompt by text")
     p.add_argument(
         "--backend", choices=["midas", "vima"], default="midas", help="vima = the original VIMA-Bench, if installed"

@@ -638,6 +638,27 @@ class EpisodeLog:
             f.flush()
 
 
+MAX_EPISODES_PER_TASK = 1_000_000  # a million episodes per task-level is weeks of simulation: more is a typo
+
+
+def check_eval_seeds(seed_base: int, episodes_per_task: int, allow_training_seeds: bool) -> None:
+    """Refuse seeds an evaluation must not use: negative ones (no scene has them) and, unless allowed, those below
+    EVAL_SEED_BASE, where `midas data generate` draws the training episodes: a policy scored there is scored on
+    the scenes it was trained on, which is no test result."""
+    if not 1 <= episodes_per_task <= MAX_EPISODES_PER_TASK:  # refused here, before planning lists them all
+        raise ConfigError(f"--episodes-per-task must be in [1, {MAX_EPISODES_PER_TASK:,}], got {episodes_per_task:,}")
+    if seed_base < 0:
+        raise ConfigError(f"--seed must be >= 0, got {seed_base}")
+    if seed_base + episodes_per_task > 2**32:
+        raise ConfigError(f"--seed {seed_base} + {episodes_per_task:,} episodes passes 2**32, the largest scene seed")
+    if seed_base < EVAL_SEED_BASE and not allow_training_seeds:
+        raise ConfigError(
+            f"--seed {seed_base} is inside the training seed range (below {EVAL_SEED_BASE}): these are the episodes "
+            "`midas data generate` trains on; use a seed >= that, or pass --allow-training-seeds to measure on "
+            "training scenes (results.json records it)"
+        )
+
+
 @dataclass(frozen=True)
 class EvalSettings:
     """The knobs of an evaluation (`evaluate`'s arguments after the policy); see `evaluate` for what they do."""
@@ -657,8 +678,10 @@ class EvalSettings:
     max_worker_restarts: int | None = None
     executor: str = "local"
     ray_address: str | None = None
+    allow_training_seeds: bool = False
 
     def __post_init__(self) -> None:
+        check_eval_seeds(self.seed_base, self.episodes_per_task, self.allow_training_seeds)
         if self.workers < 0 or self.envs_per_worker < 1:
             raise ValueError(
                 f"need workers >= 0 and envs_per_worker >= 1, got {self.workers} and {self.envs_per_worker}"
@@ -699,12 +722,14 @@ class EvalSettings:
     def described(self, label: str, fingerprint: str, started: str, scene_version: int | None) -> dict:
         """results.json's `settings`: the knobs and the protocol facts that make numbers differ between papers."""
         seeds = (f"episode i of every task uses seed {self.seed_base} + i (i = 0..{self.episodes_per_task - 1}); "
-                 f"training seeds are below {EVAL_SEED_BASE}")  # fmt: skip
+                 f"training seeds are below {EVAL_SEED_BASE}"
+                 + ("; training seeds allowed (--allow-training-seeds): not a test result"
+                    if self.allow_training_seeds and self.seed_base < EVAL_SEED_BASE else ""))  # fmt: skip
         return {
             "policy": label, "policy_fingerprint": fingerprint, "backend": self.backend,
             "scene_version": scene_version,
             "partition": self.partition, "tasks": self.tasks_text, "episodes_per_task": self.episodes_per_task,
-            "seed_base": self.seed_base, "seeds": seeds,
+            "seed_base": self.seed_base, "seeds": seeds, "allow_training_seeds": self.allow_training_seeds,
             "step_cap": "the env's step_limit (oracle max steps + 2), as VIMA's evaluation",
             "segmentation": "ground truth: observations carry the simulator's segmentation masks (as in the paper)",
             "pure_text": self.pure_text, "workers": self.workers, "envs_per_worker": self.envs_per_worker,
