@@ -209,6 +209,8 @@ def test_disk_full_in_a_worker_is_one_fault_and_a_rerun_resumes(reference, tmp_p
         (["--episodes-per-task", "0"], "episodes_per_task must be >= 1, got 0"),
         (["--tasks", "no_such_task"], "no_such_task"),
         (["--seed", "9999999"], "outside"),
+        (["--partition", "L4"], "visual_manipulation is not in partition L4"),
+        (["--episodes-per-task", str(10**12)], "outside"),
     ],
 )
 def test_generate_refuses_nonsense_before_making_a_folder(tmp_path, capsys, argv, message):

@@ -78,7 +78,15 @@ def test_plan_seeds_jobs_and_missing_tasks() -> None:
 
 def test_exceptions_fail_their_episodes_and_the_run_goes_on() -> None:
     res = evaluate(
-        RaisesOnSomeSeeds, "L1", TASKS, episodes_per_task=3, workers=1, envs_per_worker=2, seed_base=29, allow_training_seeds=True, progress=False
+        RaisesOnSomeSeeds,
+        "L1",
+        TASKS,
+        episodes_per_task=3,
+        workers=1,
+        envs_per_worker=2,
+        seed_base=29,
+        allow_training_seeds=True,
+        progress=False,
     )
     eps = res["episodes"]
     assert len(eps) == 6
@@ -280,7 +288,15 @@ class BurnsCpu(RaisesOnSomeSeeds):
 
 def test_episodes_record_the_policys_share_of_their_cpu_time() -> None:
     res = evaluate(
-        BurnsCpu, "L1", "T1", episodes_per_task=2, workers=0, envs_per_worker=1, seed_base=31, allow_training_seeds=True, progress=False
+        BurnsCpu,
+        "L1",
+        "T1",
+        episodes_per_task=2,
+        workers=0,
+        envs_per_worker=1,
+        seed_base=31,
+        allow_training_seeds=True,
+        progress=False,
     )
     for e in res["episodes"]:
         assert e["steps"] >= 1

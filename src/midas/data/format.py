@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import enum
 import functools
+import hashlib
 import json
 import math
 import os
@@ -103,6 +104,13 @@ class ShardInfo:
         if any(t.source for t in self.trajectories):
             out["source"] = [t.source for t in self.trajectories]
         return out
+
+    def contents_digest(self) -> str:
+        """The sha256 of what the shard holds (its trajectories' tasks, seeds, steps, sources), without its name,
+        size or checksum: equal for a manifest entry and the shard's own `index` attribute unless one of them was
+        edited, so a reader can check a shard against its entry with one attribute read per file."""
+        body = {k: v for k, v in self.to_json().items() if k not in ("name", "bytes", "sha256")}
+        return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
 
     @staticmethod
     def from_json(d: Mapping) -> ShardInfo:

@@ -25,7 +25,15 @@ from typing import Any
 from tqdm import tqdm
 
 from midas.data.format import SHARD_RE, Episode, ShardInfo, shard_name
-from midas.data.manifest import Manifest, drop_damaged, read_manifest, reconcile, write_manifest
+from midas.data.manifest import (
+    Manifest,
+    check_unique,
+    drop_damaged,
+    manifest_path,
+    read_manifest,
+    reconcile,
+    write_manifest,
+)
 from midas.data.writer import ShardWriter
 from midas.errors import (
     BAD_INPUT,
@@ -104,7 +112,7 @@ def open_output(
         # once it sees the new token, so none can rename its shard while `reconcile` decides what is stray.
         token = _new_token(root)
         if os.path.exists(os.path.join(root, "manifest.json")):
-            manifest = read_manifest(root)
+            manifest = read_manifest(root, log=tqdm.write)
             why = compatible(manifest.origin, origin)
             if why:
                 raise ConfigError(
@@ -115,6 +123,7 @@ def open_output(
             manifest = Manifest(origin=origin)
         reconcile(root, manifest, log=tqdm.write)
         repaired = drop_damaged(root, manifest, log=tqdm.write)
+        check_unique(manifest_path(root), manifest)  # what no entry restored from its shard explains
         write_manifest(root, manifest)
         return Output(root, manifest, fd, repaired, token)
     except BaseException:
