@@ -234,3 +234,9 @@ def test_the_deterministic_writer_reproduces_the_released_file():
     with safe_open(released, "pt") as f:
         metadata = f.metadata()
     assert deterministic_safetensors(load_file(released), metadata) == released.read_bytes()
+
+
+def test_a_missing_t5_folder_is_one_config_error():
+    """The hub client's OSError (midas never downloads) becomes one line naming the key."""
+    with pytest.raises(ConfigError, match="policy.lm_name_or_path '/nonexistent/t5' is not a local language model"):
+        Policy(tiny_config(prompt_encoder="t5", lm_name_or_path="/nonexistent/t5"))

@@ -228,6 +228,7 @@ def test_a_torn_last_metrics_line_is_dropped_with_a_warning(finished, tmp_path, 
     "overrides, message",
     [
         (["optim.lr=-1"], "optim.lr must be > 0 and <= 10, got -1"),
+        (["threads=1000000"], "threads must be <= 1024, got 1000000"),
         (["pretrain.steps=0"], "pretrain.steps must be >= 1, got 0"),
         (["finetune.steps=-5"], "finetune.steps must be >= 1, got -5"),
         (["optim.batch_size=0"], "optim.batch_size must be >= 1, got 0"),
@@ -335,6 +336,22 @@ def test_a_non_finite_or_absurd_learning_rate_is_refused(data, tmp_path, capsys,
     assert main(_cli(cfg, tmp_path, "--override", f"optim.lr={lr}")) == 2
     assert "optim.lr must be > 0 and <= 10, got" in _one_error_line(capsys, alone=True)
     assert not (tmp_path / "run").exists()
+
+
+def test_resume_with_nothing_to_resume_says_so(data, tmp_path, capsys):
+    cfg = _config(data, tmp_path / "run", pretrain=dict(steps=2))
+    train(cfg, resume=True)
+    assert f"--resume: no run (nothing to resume) in {tmp_path / 'run'} yet" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("where", ["file", "read-only"])
+def test_an_out_that_is_a_file_or_unwritable_is_one_line(data, tmp_path, capsys, where):
+    out = tmp_path / "afile" if where == "file" else Path("/sys/midas-test-run")
+    if where == "file":
+        out.write_text("x")
+    assert main(_cli(_config(data, out), tmp_path)) == (2 if where == "file" else 5)
+    line = _one_error_line(capsys, alone=True)
+    assert ("is a file, not a folder" if where == "file" else "point --out at a writable folder") in line
 
 
 # --------------------------------------------------------------------------------- 6. the environment

@@ -20,6 +20,8 @@ from __future__ import annotations
 import errno
 
 OK, SHORTFALL, BAD_INPUT, DAMAGED, ENVIRONMENT = 0, 1, 2, 3, 5
+# A folder the job may not write (a read-only mount, no permission): the machine's setup, not the input.
+_UNWRITABLE = (errno.EROFS, errno.EACCES, errno.EPERM)
 
 
 class MidasError(Exception):
@@ -59,9 +61,9 @@ def exit_code(err: BaseException) -> int | None:
     expected wherever it happens, so an OSError with ENOSPC maps to ENVIRONMENT without every writer wrapping it."""
     if isinstance(err, MidasError):
         return err.code
-    if isinstance(err, OSError) and err.errno in (errno.ENOSPC, errno.EDQUOT):
+    if isinstance(err, OSError) and err.errno in (errno.ENOSPC, errno.EDQUOT, *_UNWRITABLE):
         return ENVIRONMENT
-    if isinstance(err, (FileNotFoundError, NotADirectoryError)):
+    if isinstance(err, (FileNotFoundError, NotADirectoryError, FileExistsError, IsADirectoryError)):
         return BAD_INPUT
     if isinstance(err, ValueError):
         return BAD_INPUT
@@ -73,4 +75,9 @@ def describe(err: BaseException) -> str:
     if isinstance(err, OSError) and err.errno in (errno.ENOSPC, errno.EDQUOT):
         where = f" writing {err.filename}" if err.filename else ""
         return f"disk full{where}; free space (or point --out elsewhere) and rerun: finished work is kept"
+    if isinstance(err, OSError) and err.errno in _UNWRITABLE:
+        where = f"{err.filename}" if err.filename else "the output folder"
+        return f"cannot write {where} ({err.strerror}); point --out at a writable folder, or fix its permissions"
+    if isinstance(err, (FileExistsError, NotADirectoryError)) and err.filename:
+        return f"{err.filename} (or a folder above it) is a file, not a folder; give --out a folder path"
     return " ".join(str(err).split("\n")) if str(err) else type(err).__name__

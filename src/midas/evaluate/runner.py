@@ -40,7 +40,7 @@ from typing import Any
 from midas.bench.runner import NO_ACTION, Rollout
 from midas.cluster import check_executor
 from midas.contract import EVAL_SEED_BASE
-from midas.errors import ConfigError, MidasError
+from midas.errors import ConfigError, DamagedError, MidasError
 from midas.evaluate.backends import EvalEnv, get_backend
 from midas.evaluate.policies import ActionError, PolicySpec, error_summary, parse_policy_spec
 from midas.evaluate.results import CRASHED
@@ -625,17 +625,40 @@ class EpisodeLog:
                 f"{self.path} holds episodes of another evaluation ({'; '.join(differ)}); "
                 "use another out folder or delete it"
             )
-        records = [EpisodeRecord(**r) for r in rows]
+        records = [self._record(n, r, checked=bool(head.get(LINE_SHA256))) for n, r in enumerate(rows, start=2)]
         return {r.key: r for r in records}, head.get("started")
+
+    def _record(self, number: int, row: object, checked: bool) -> EpisodeRecord:
+        """Line `number` as a record; one that is not a record, or (in a log whose header says its lines carry
+        one) does not match its sha256, is DamagedError naming the line, since an edited outcome would otherwise
+        go into results.json as measured."""
+        fix = f"delete that line (its episodes are run again) or {self.path.name}, and rerun"
+        try:
+            body = dict(row)  # type: ignore[call-overload]
+            digest = body.pop(LINE_SHA256, None)
+            record = EpisodeRecord(**body)
+        except (TypeError, ValueError) as err:
+            raise DamagedError(f"{self.path} line {number} is not an episode record ({err}); {fix}") from None
+        if checked and digest != _row_digest(record.as_row()):
+            raise DamagedError(f"{self.path} line {number} does not match its sha256 (edited?); {fix}")
+        return record
 
     def _start(self) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.path.write_text(json.dumps(self.header) + "\n")
+        self.path.write_text(json.dumps({**self.header, LINE_SHA256: True}) + "\n")
 
     def append(self, record: EpisodeRecord) -> None:
+        row = record.as_row()
         with self.path.open("a") as f:
-            f.write(json.dumps(record.as_row()) + "\n")
+            f.write(json.dumps({**row, LINE_SHA256: _row_digest(row)}) + "\n")
             f.flush()
+
+
+LINE_SHA256 = "sha256"  # in each line of a log whose header has it: the digest of the line's record
+
+
+def _row_digest(row: dict) -> str:
+    return hashlib.sha256(json.dumps(row, sort_keys=True).encode()).hexdigest()
 
 
 MAX_EPISODES_PER_TASK = 1_000_000  # a million episodes per task-level is weeks of simulation: more is a typo
@@ -682,6 +705,8 @@ class EvalSettings:
 
     def __post_init__(self) -> None:
         check_eval_seeds(self.seed_base, self.episodes_per_task, self.allow_training_seeds)
+        if self.videos_per_task < 0:
+            raise ConfigError(f"--videos must be >= 0, got {self.videos_per_task}")
         if self.workers < 0 or self.envs_per_worker < 1:
             raise ValueError(
                 f"need workers >= 0 and envs_per_worker >= 1, got {self.workers} and {self.envs_per_worker}"

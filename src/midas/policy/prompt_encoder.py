@@ -15,7 +15,7 @@ from transformers import AutoConfig, BertModel, PreTrainedModel, T5EncoderModel
 from transformers.utils import logging as hf_logging
 
 from midas.policy.config import PolicyConfig
-from midas.policy.prompt_tokenizer import lm_path
+from midas.policy.prompt_tokenizer import lm_path, load_local
 
 
 def _load_lm(config: PolicyConfig, pretrained: bool) -> PreTrainedModel:
@@ -30,12 +30,12 @@ def _load_lm(config: PolicyConfig, pretrained: bool) -> PreTrainedModel:
         hf_logging.set_verbosity_error()
         hf_logging.disable_progress_bar()
         try:
-            return model_cls.from_pretrained(path, local_files_only=True, **kwargs)
+            return load_local(model_cls.from_pretrained, path, **kwargs)
         finally:
             hf_logging.set_verbosity(verbosity)
             if bar:
                 hf_logging.enable_progress_bar()
-    return model_cls(AutoConfig.from_pretrained(path, local_files_only=True), **kwargs)
+    return model_cls(load_local(AutoConfig.from_pretrained, path), **kwargs)
 
 
 class PromptEncoder(nn.Module):

@@ -9,11 +9,16 @@ from __future__ import annotations
 
 import importlib.util
 import re
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, TypeVar
 
 from transformers import AutoTokenizer
 
+from midas.errors import ConfigError
 from midas.policy.config import PolicyConfig
+
+T = TypeVar("T")
 
 PLACEHOLDER = re.compile(r"\{(\w+)\}")
 Segment = int | str  # a token id, or the name of a prompt asset whose object tokens go here
@@ -31,8 +36,21 @@ def lm_path(config: PolicyConfig) -> str:
     if config.lm_name_or_path:
         return config.lm_name_or_path
     if config.prompt_encoder == "t5":
-        raise ValueError("prompt_encoder='t5' needs lm_name_or_path (a local T5 folder or cached name)")
+        raise ConfigError("prompt_encoder='t5' needs lm_name_or_path (a local T5 folder or cached name)")
     return str(minilm_path())
+
+
+def load_local(load: Callable[..., T], path: str, **kwargs: Any) -> T:
+    """`load(path, local_files_only=True, ...)` (a transformers `from_pretrained`), with a missing folder or an
+    uncached name as one ConfigError naming the key, rather than the hub client's OSError: midas never
+    downloads at run time."""
+    try:
+        return load(path, local_files_only=True, **kwargs)
+    except (OSError, ValueError) as err:  # ValueError: the hub client's check of a name that is no folder
+        raise ConfigError(
+            f"policy.lm_name_or_path {path!r} is not a local language model folder or a cached name "
+            f"({str(err).splitlines()[0][:160]}); give a folder that holds one"
+        ) from err
 
 
 class PromptTokenizer:
@@ -42,7 +60,7 @@ class PromptTokenizer:
     BERT-style tokenizers get [CLS] ... [SEP]; T5-style ones just the trailing </s>, as each LM was trained."""
 
     def __init__(self, path: str) -> None:
-        self.hf = AutoTokenizer.from_pretrained(path, local_files_only=True)
+        self.hf = load_local(AutoTokenizer.from_pretrained, path)
         self.prefix = [self.hf.cls_token_id] if self.hf.cls_token_id is not None else []
         end = self.hf.sep_token_id if self.hf.sep_token_id is not None else self.hf.eos_token_id
         self.suffix = [end] if end is not None else []

@@ -471,9 +471,8 @@ class Trainer:
             ckpt.check_config(path, self.config)
             points[s.name] = path
         if not points and self.dist.is_main:
-            print(
-                f"midas train: --resume: no checkpoint in {self.out} yet, starting from the beginning", file=sys.stderr
-            )
+            what = "no checkpoint" if (self.out / "train_config.json").is_file() else "no run (nothing to resume)"
+            print(f"midas train: --resume: {what} in {self.out} yet, starting from the beginning", file=sys.stderr)
         return points
 
     def _run_stage(
