@@ -23,7 +23,13 @@ import numpy as np
 from numpy._core import multiarray as _np_multiarray
 from numpy._core import numeric as _np_numeric
 
-MAX_PICKLE_BYTES = 1 << 30  # refuse anything larger before reading it into memory
+# Limits on what one file may make, so that a small hostile pickle cannot take unbounded time or memory. The
+# released trajectories' largest file is 2.1 MB, with at most 146 containers (the seven files of the VIMA sample).
+MAX_PICKLE_BYTES = 64 << 20  # the file, refused before it is read; bounds what the C unpickler can build
+MAX_ALLOC_BYTES = 256 << 20  # memory the allow-listed constructors may allocate from a size argument
+MAX_OBJECTS = 2_000_000  # distinct containers and placeholders
+MAX_CONTAINER = 1_000_000  # items in one list, tuple, dict or set
+MAX_EXPANDED = 5_000_000  # nodes once shared references are expanded: what a walk such as `to_plain` visits
 
 
 class UnsafePickleError(pickle.UnpicklingError):
@@ -100,11 +106,56 @@ def placeholder_type(module: str, name: str) -> type[Placeholder]:
     return _PLACEHOLDER_TYPES[key]
 
 
+class LimitError(UnsafePickleError):
+    """The pickle would make more than a limit allows (objects, container items, allocated bytes)."""
+
+
+class _Budget:
+    """Bytes allocated from size arguments during one load (thread-local enough: one load per unpickler)."""
+
+    def __init__(self) -> None:
+        self.left = MAX_ALLOC_BYTES
+
+    def take(self, nbytes: int, what: str) -> None:
+        if nbytes > self.left:
+            raise LimitError(f"{what} would allocate {nbytes:,} bytes, past the {MAX_ALLOC_BYTES:,}-byte limit")
+        self.left -= nbytes
+
+
+_budget = _Budget()
+
+
+def _array_bytes(shape: Any, dtype: Any) -> int:
+    dims = (shape,) if isinstance(shape, int) else tuple(shape) if isinstance(shape, (tuple, list)) else None
+    if dims is None or not all(isinstance(d, int) and d >= 0 for d in dims):
+        raise UnsafePickleError(f"array shape {shape!r} refused")
+    n = 1
+    for d in dims:
+        n *= d
+    return n * np.dtype(dtype if dtype is not None else float).itemsize
+
+
+def _ndarray(shape: Any, dtype: Any = None, *args: Any) -> np.ndarray:
+    """`numpy.ndarray(shape, dtype)` with its allocation counted against the load's budget."""
+    if args:
+        raise UnsafePickleError("numpy.ndarray with a buffer argument refused")
+    _budget.take(_array_bytes(shape, dtype), "numpy.ndarray")
+    return np.ndarray(shape, dtype)
+
+
+def _bytearray(*args: Any) -> bytearray:
+    """`bytearray(...)`: an int argument allocates that many bytes, so it is counted against the budget."""
+    if args and isinstance(args[0], int):
+        _budget.take(args[0], "bytearray")
+    return bytearray(*args)
+
+
 def _reconstruct(cls: Any, shape: Any, dtype: Any) -> np.ndarray:
     """numpy's array-unpickling entry point, restricted to plain ndarrays (no subclass constructors)."""
-    if cls is not np.ndarray:
+    if cls is not np.ndarray and cls is not _ndarray:
         raise UnsafePickleError(f"array reconstruction for {cls!r} refused: only numpy.ndarray is allowed")
-    return _np_multiarray._reconstruct(cls, shape, dtype)
+    _budget.take(_array_bytes(shape, np.uint8), "numpy array reconstruction")
+    return _np_multiarray._reconstruct(np.ndarray, shape, dtype)
 
 
 def _frombuffer(buf: Any, dtype: Any, shape: Any, order: Any) -> np.ndarray:
@@ -128,7 +179,7 @@ def _defaultdict(*_factory: Any) -> dict:
 
 _NUMPY_FUNCS: dict[str, Callable[..., Any]] = {"_reconstruct": _reconstruct, "scalar": _scalar}
 _ALLOWED: dict[tuple[str, str], Any] = {
-    ("numpy", "ndarray"): np.ndarray,
+    ("numpy", "ndarray"): _ndarray,
     ("numpy", "dtype"): np.dtype,
     ("collections", "OrderedDict"): OrderedDict,
     ("collections", "defaultdict"): _defaultdict,
@@ -136,7 +187,7 @@ _ALLOWED: dict[tuple[str, str], Any] = {
     ("builtins", "frozenset"): frozenset,
     ("builtins", "slice"): slice,
     ("builtins", "complex"): complex,
-    ("builtins", "bytearray"): bytearray,
+    ("builtins", "bytearray"): _bytearray,
     # Type objects appear as values (OmegaConf metadata `key_type`); calling them only builds plain values.
     ("builtins", "list"): list,
     ("builtins", "dict"): dict,
@@ -183,13 +234,75 @@ class RestrictedUnpickler(pickle.Unpickler):
 
 
 def loads(data: bytes) -> Any:
-    """Unpickle bytes with the restricted unpickler. Any failure surfaces as pickle.UnpicklingError."""
+    """Unpickle bytes with the restricted unpickler, then check the result against the object limits (in time
+    linear in its distinct objects). Any failure surfaces as pickle.UnpicklingError (LimitError past a limit)."""
+    if len(data) > MAX_PICKLE_BYTES:
+        raise LimitError(f"{len(data):,} bytes exceeds the {MAX_PICKLE_BYTES:,}-byte limit")
+    global _budget
+    _budget = _Budget()
     try:
-        return RestrictedUnpickler(io.BytesIO(data)).load()
+        obj = RestrictedUnpickler(io.BytesIO(data)).load()
     except pickle.UnpicklingError:
         raise
+    except MemoryError as exc:
+        raise LimitError("out of memory while unpickling") from exc
     except Exception as exc:  # EOFError, TypeError from a malformed REDUCE, ValueError from numpy, ...
         raise pickle.UnpicklingError(f"{type(exc).__name__}: {exc}") from exc
+    check_limits(obj)
+    return obj
+
+
+def _children(obj: Any) -> list[Any] | None:
+    """The values a walk goes into (None for a leaf): container items, a placeholder's recorded parts."""
+    if isinstance(obj, dict):
+        return [*obj.keys(), *obj.values()]
+    if isinstance(obj, (list, tuple, set, frozenset)):
+        return list(obj)
+    if isinstance(obj, Placeholder):
+        ph = obj._ph
+        return [
+            *ph["args"],
+            *ph["kwargs"].values(),
+            ph["state"],
+            *ph["items"],
+            *ph["dict"].keys(),
+            *ph["dict"].values(),
+        ]
+    return None
+
+
+def check_limits(root: Any) -> None:
+    """Refuse a structure with more than MAX_OBJECTS distinct containers, a container of more than MAX_CONTAINER
+    items, or more than MAX_EXPANDED nodes once shared references are expanded (a list holding one list twice,
+    forty levels deep, is 80 objects and 2**40 leaves: every walk over it would never end). One iterative pass over
+    the distinct objects, each counted once with its expanded size memoised; a reference back into an object
+    still being walked (a cycle) counts as one node, as `to_plain` turns it into "<cycle>"."""
+    size: dict[int, int] = {}
+    active: set[int] = set()
+    stack: list[tuple[Any, list[Any] | None]] = [(root, None)]
+    while stack:
+        obj, kids = stack[-1]
+        if kids is None:
+            children = _children(obj)
+            if children is None or id(obj) in size:
+                stack.pop()
+                continue
+            if len(children) > MAX_CONTAINER:
+                raise LimitError(f"a {type(obj).__name__} of {len(children):,} items, past the {MAX_CONTAINER:,} limit")
+            if len(size) + len(active) >= MAX_OBJECTS:
+                raise LimitError(f"more than {MAX_OBJECTS:,} objects")
+            active.add(id(obj))
+            stack[-1] = (obj, children)
+            for child in children:
+                if _children(child) is not None and id(child) not in size and id(child) not in active:
+                    stack.append((child, None))
+            continue
+        stack.pop()
+        active.discard(id(obj))
+        total = 1 + sum(size.get(id(c), 1) for c in kids)
+        if total > MAX_EXPANDED:
+            raise LimitError(f"more than {MAX_EXPANDED:,} nodes once shared references are expanded")
+        size[id(obj)] = total
 
 
 def load_file(path: str) -> Any:
@@ -197,7 +310,7 @@ def load_file(path: str) -> Any:
     the file: UnsafePickleError (BlockedCallError for a blocked global) with the path in front."""
     size = os.path.getsize(path)
     if size > MAX_PICKLE_BYTES:
-        raise UnsafePickleError(f"{path}: {size} bytes exceeds the {MAX_PICKLE_BYTES}-byte limit")
+        raise LimitError(f"{path}: {size:,} bytes exceeds the {MAX_PICKLE_BYTES:,}-byte limit")
     with open(path, "rb") as fh:
         data = fh.read()
     try:
