@@ -11,7 +11,11 @@ the same command (training with `--resume`) until it finishes, and compare with 
   eval   results.json, timing fields aside (wall and CPU seconds, `timing`, the run's start time)
 
 Everything is written below one temporary folder, removed at the end. Run:
-    python benchmarks/fault_matrix.py --kills 50 [--kinds gen,train,eval] [--seed S]"""
+    python benchmarks/fault_matrix.py --kills 50 [--kinds gen,train,eval] [--seed S]
+
+`--probes` runs instead the bad-input probes (`PROBES`, issue 40): each a `midas` command on a prepared folder,
+the exit code it must give and a fragment of the one error line it must print (no traceback); the table they
+print is the one in docs/reliability.md."""
 
 from __future__ import annotations
 
@@ -288,6 +292,134 @@ def run_kind(job: Job, root: Path, kills: int, rng: random.Random) -> Row:
     return row
 
 
+# -- probes: bad input gives one line and its exit code ---------------------------------------------------------
+@dataclass
+class Probe:
+    """`argv` (with `{tmp}` for the probe folder and `{data}` / `{ckpt}` / `{evald}` for the prepared ones) must
+    exit with `code` and print one error line containing `line`; `prepare(tmp)` damages what it needs first."""
+
+    name: str
+    argv: list[str]
+    code: int
+    line: str
+    prepare: Callable[[Path], None] | None = None
+
+
+RELEASED = Path(__file__).resolve().parents[1] / "checkpoints" / "midas-2M-full"
+EVAL_T1 = ["--partition", "L1", "--tasks", "T1", "--episodes-per-task", "1", "--workers", "0", "--videos", "0"]
+GEN_T1 = ["--tasks", "T1", "--episodes-per-task", "1", "--workers", "1"]
+
+
+def _edit_json(path: Path, change: Callable[[dict], None]) -> None:
+    d = json.loads(path.read_text())
+    change(d)
+    path.write_text(json.dumps(d))
+
+
+def _copy_release(tmp: Path, flip: bool = False, unrecorded: bool = False) -> None:
+    import shutil
+
+    shutil.copytree(RELEASED, tmp / "ckpt")
+    if flip:
+        weights = tmp / "ckpt" / "model.safetensors"
+        raw = bytearray(weights.read_bytes())
+        raw[len(raw) // 2] ^= 1
+        weights.write_bytes(bytes(raw))
+    if unrecorded:
+        (tmp / "ckpt" / "checksums.json").unlink()
+
+
+def _tiny_data(tmp: Path) -> None:
+    subprocess.run(_midas("data", "generate", "--out", str(tmp / "data"), *GEN_T1, "--quiet"), check=True,
+                   capture_output=True, timeout=JOB_TIMEOUT_S, env=_env())  # fmt: skip
+
+
+def _edited_counts(tmp: Path) -> None:
+    _tiny_data(tmp)
+    _edit_json(tmp / "data" / "manifest.json", lambda d: d.update(counts={k: v + 5 for k, v in d["counts"].items()}))
+
+
+def _edited_episode_log(tmp: Path) -> None:
+    subprocess.run(_midas("eval", "--policy", "oracle", *EVAL_T1, "--out", str(tmp / "evald"), "--quiet"),
+                   check=True, capture_output=True, timeout=JOB_TIMEOUT_S, env=_env())  # fmt: skip
+    log = tmp / "evald" / "episodes.jsonl"
+    lines = log.read_text().splitlines()
+    row = json.loads(lines[1])
+    row["success"], row["outcome"] = not row["success"], "step limit" if row["success"] else "success"
+    log.write_text("\n".join([lines[0], json.dumps(row), *lines[2:]]) + "\n")
+
+
+def _a_file(tmp: Path) -> None:
+    (tmp / "afile").write_text("not a folder")
+
+
+PROBES = [
+    Probe("lr .inf", ["train", "--print-config", "--override", "optim.lr=.inf"], 2,
+          "optim.lr must be > 0 and <= 10, got inf"),
+    Probe("lr 1e30", ["train", "--print-config", "--override", "optim.lr=1e30"], 2,
+          "optim.lr must be > 0 and <= 10, got 1e+30"),
+    Probe("threads 1000000", ["train", "--print-config", "--override", "threads=1000000"], 2,
+          "threads must be <= 1024, got 1000000"),
+    Probe("released checkpoint, one flipped byte", ["eval", "--checkpoint", "{tmp}/ckpt", *EVAL_T1, "--out",
+          "{tmp}/e"], 3, "model.safetensors does not match the sha256", lambda t: _copy_release(t, flip=True)),
+    Probe("checkpoint without a checksum record", ["eval", "--checkpoint", "{tmp}/ckpt", *EVAL_T1, "--out",
+          "{tmp}/e"], 3, "has no checksum record", lambda t: _copy_release(t, unrecorded=True)),
+    Probe("eval --seed 5", ["eval", "--policy", "oracle", *EVAL_T1, "--seed", "5", "--out", "{tmp}/e"], 2,
+          "--seed 5 is inside the training seed range"),
+    Probe("eval --seed -1", ["eval", "--policy", "oracle", *EVAL_T1, "--seed", "-1", "--out", "{tmp}/e"], 2,
+          "--seed must be >= 0, got -1"),
+    Probe("eval --videos -1", ["eval", "--policy", "oracle", *EVAL_T1, "--videos", "-1", "--out", "{tmp}/e"], 2,
+          "--videos must be >= 0, got -1"),
+    Probe("eval --episodes-per-task 10**12", ["eval", "--policy", "oracle", "--partition", "L1", "--tasks", "T1",
+          "--episodes-per-task", str(10**12), "--out", "{tmp}/e"], 2, "--episodes-per-task must be in [1, 1,000,000]"),
+    Probe("generate a task outside its partition", ["data", "generate", "--partition", "L4", *GEN_T1, "--out",
+          "{tmp}/d"], 2, "visual_manipulation is not in partition L4"),
+    Probe("generate --episodes-per-task 10**12", ["data", "generate", "--tasks", "T1", "--episodes-per-task",
+          str(10**12), "--out", "{tmp}/d"], 2, "outside"),
+    Probe("generate --out a file", ["data", "generate", *GEN_T1, "--out", "{tmp}/afile"], 2,
+          "is a file, not a folder", _a_file),
+    Probe("eval --out a file", ["eval", "--policy", "oracle", *EVAL_T1, "--out", "{tmp}/afile"], 2,
+          "is a file, not a folder", _a_file),
+    Probe("generate --out read-only", ["data", "generate", *GEN_T1, "--out", "/sys/midas-probe"], 5,
+          "point --out at a writable folder"),
+    Probe("manifest counts edited", ["data", "info", "{tmp}/data"], 3, "does not match its shard entries",
+          _edited_counts),
+    Probe("episode log outcome edited", ["eval", "--policy", "oracle", *EVAL_T1, "--out", "{tmp}/evald"], 3,
+          "line 2 does not match its sha256", _edited_episode_log),
+]  # fmt: skip
+
+
+def run_probe(probe: Probe, root: Path) -> tuple[int, str, str | None]:
+    """(exit code, the error line, why it failed or None)."""
+    tmp = root / f"probe-{PROBES.index(probe)}"
+    tmp.mkdir()
+    if probe.prepare is not None:
+        probe.prepare(tmp)
+    argv = [a.replace("{tmp}", str(tmp)) for a in probe.argv]
+    done = subprocess.run(_midas(*argv), capture_output=True, text=True, timeout=JOB_TIMEOUT_S, env=_env())
+    errors = [ln for ln in done.stderr.splitlines() if ": error: " in ln]
+    line = errors[0] if errors else ""
+    why = None
+    if "Traceback" in done.stderr or len(errors) != 1:
+        why = f"not one error line: {done.stderr[-500:]!r}"
+    elif done.returncode != probe.code or probe.line not in line:
+        why = f"exit {done.returncode} (want {probe.code}), line {line!r} (want {probe.line!r})"
+    return done.returncode, line, why
+
+
+def probe_table(root: Path) -> tuple[list[str], list[str]]:
+    """Markdown rows (probe, exit code, line) and the failures."""
+    lines, failures = ["| probe | exit | line |", "|---|---|---|"], []
+    for probe in PROBES:
+        code, line, why = run_probe(probe, root)
+        shown = line.split(": error: ", 1)[-1].replace(str(root / f"probe-{PROBES.index(probe)}"), "DIR")
+        lines.append(f"| {probe.name} | {code} | {shown.replace('`', '').replace('|', '/')} |")
+        print(lines[-1], flush=True)
+        if why:
+            failures.append(f"{probe.name}: {why}")
+    return lines, failures
+
+
 def table(rows: list[Row]) -> list[str]:
     """Markdown: job kind, kills, kill-time range, passed, failed, mean seconds per kill-and-resume cycle."""
     lines = ["| job | kills | kill time (s) | passed | failed | mean s |", "|---|---|---|---|---|---|"]
@@ -303,7 +435,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--kills", type=int, default=50, help="kill-and-resume cycles per job kind")
     parser.add_argument("--kinds", default=",".join(KINDS), help="comma list of gen, train, eval")
     parser.add_argument("--seed", type=int, default=None, help="the kill times' RNG seed (default: drawn, printed)")
+    parser.add_argument("--probes", action="store_true", help="run the bad-input probes instead of the kills")
     args = parser.parse_args(argv)
+    if args.probes:
+        with tempfile.TemporaryDirectory(prefix="midas-probes-") as tmp:
+            lines, failures = probe_table(Path(tmp))
+        print("\n".join(lines))
+        for failure in failures:
+            print(f"FAILED {failure}")
+        return 1 if failures else 0
     kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
     unknown = sorted(set(kinds) - set(KINDS))
     if unknown or args.kills < 1:

@@ -89,3 +89,16 @@ def test_every_job_kind_survives_kill_9_at_random_moments(capsys):
     assert fm.main(["--kills", "2", "--seed", "20"]) == 0
     out = capsys.readouterr().out
     assert "seed 20" in out and all(f"| {kind} | 2 |" in out for kind in fm.KINDS)
+
+
+def test_the_probes_are_named_once_with_a_documented_exit_code():
+    names = [p.name for p in fm.PROBES]
+    assert len(names) == len(set(names)) and all(p.code in (2, 3, 5) and p.line for p in fm.PROBES)
+    docs = (Path(__file__).parents[1] / "docs" / "reliability.md").read_text()
+    assert all(f"| {name} | " in docs for name in names)  # the table there lists every probe
+
+
+@pytest.mark.slow
+def test_every_probe_gives_its_one_line_and_exit_code(capsys):
+    assert fm.main(["--probes"]) == 0
+    assert "FAILED" not in capsys.readouterr().out
