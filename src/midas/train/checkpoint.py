@@ -1,7 +1,8 @@
 """Training checkpoints: policy weights + resolved config + full trainer state, no pickle anywhere.
 
 A checkpoint directory holds
-  config.json, model.safetensors   the policy (`Policy.save_pretrained`), loadable on its own for evaluation
+  config.json, model.safetensors   the policy (`Policy.save_pretrained`), loadable on its own for evaluation,
+  checksums.json                   with the sha256 of those two that `Policy.from_pretrained` checks
   train_config.json                the resolved TrainConfig that produced it
   trainer_state.json               step, epoch, data position, best validation loss, scheduler and optimizer
                                    hyper-parameters, python/numpy RNG states
