@@ -40,7 +40,7 @@ from typing import Any
 from midas.bench.runner import NO_ACTION, Rollout
 from midas.cluster import check_executor
 from midas.contract import EVAL_SEED_BASE
-from midas.errors import ConfigError, MidasError
+from midas.errors import ConfigError, DamagedError, MidasError
 from midas.evaluate.backends import EvalEnv, get_backend
 from midas.evaluate.policies import ActionError, PolicySpec, error_summary, parse_policy_spec
 from midas.evaluate.results import CRASHED
@@ -625,17 +625,61 @@ class EpisodeLog:
                 f"{self.path} holds episodes of another evaluation ({'; '.join(differ)}); "
                 "use another out folder or delete it"
             )
-        records = [EpisodeRecord(**r) for r in rows]
+        records = [self._record(n, r, checked=bool(head.get(LINE_SHA256))) for n, r in enumerate(rows, start=2)]
         return {r.key: r for r in records}, head.get("started")
+
+    def _record(self, number: int, row: object, checked: bool) -> EpisodeRecord:
+        """Line `number` as a record; one that is not a record, or (in a log whose header says its lines carry
+        one) does not match its sha256, is DamagedError naming the line, since an edited outcome would otherwise
+        go into results.json as measured."""
+        fix = f"delete that line (its episodes are run again) or {self.path.name}, and rerun"
+        try:
+            body = dict(row)  # type: ignore[call-overload]
+            digest = body.pop(LINE_SHA256, None)
+            record = EpisodeRecord(**body)
+        except (TypeError, ValueError) as err:
+            raise DamagedError(f"{self.path} line {number} is not an episode record ({err}); {fix}") from None
+        if checked and digest != _row_digest(record.as_row()):
+            raise DamagedError(f"{self.path} line {number} does not match its sha256 (edited?); {fix}")
+        return record
 
     def _start(self) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.path.write_text(json.dumps(self.header) + "\n")
+        self.path.write_text(json.dumps({**self.header, LINE_SHA256: True}) + "\n")
 
     def append(self, record: EpisodeRecord) -> None:
+        row = record.as_row()
         with self.path.open("a") as f:
-            f.write(json.dumps(record.as_row()) + "\n")
+            f.write(json.dumps({**row, LINE_SHA256: _row_digest(row)}) + "\n")
             f.flush()
+
+
+LINE_SHA256 = "sha256"  # in each line of a log whose header has it: the digest of the line's record
+
+
+def _row_digest(row: dict) -> str:
+    return hashlib.sha256(json.dumps(row, sort_keys=True).encode()).hexdigest()
+
+
+MAX_EPISODES_PER_TASK = 1_000_000  # a million episodes per task-level is weeks of simulation: more is a typo
+
+
+def check_eval_seeds(seed_base: int, episodes_per_task: int, allow_training_seeds: bool) -> None:
+    """Refuse seeds an evaluation must not use: negative ones (no scene has them) and, unless allowed, those below
+    EVAL_SEED_BASE, where `midas data generate` draws the training episodes: a policy scored there is scored on
+    the scenes it was trained on, which is no test result."""
+    if not 1 <= episodes_per_task <= MAX_EPISODES_PER_TASK:  # refused here, before planning lists them all
+        raise ConfigError(f"--episodes-per-task must be in [1, {MAX_EPISODES_PER_TASK:,}], got {episodes_per_task:,}")
+    if seed_base < 0:
+        raise ConfigError(f"--seed must be >= 0, got {seed_base}")
+    if seed_base + episodes_per_task > 2**32:
+        raise ConfigError(f"--seed {seed_base} + {episodes_per_task:,} episodes passes 2**32, the largest scene seed")
+    if seed_base < EVAL_SEED_BASE and not allow_training_seeds:
+        raise ConfigError(
+            f"--seed {seed_base} is inside the training seed range (below {EVAL_SEED_BASE}): these are the episodes "
+            "`midas data generate` trains on; use a seed >= that, or pass --allow-training-seeds to measure on "
+            "training scenes (results.json records it)"
+        )
 
 
 @dataclass(frozen=True)
@@ -657,8 +701,12 @@ class EvalSettings:
     max_worker_restarts: int | None = None
     executor: str = "local"
     ray_address: str | None = None
+    allow_training_seeds: bool = False
 
     def __post_init__(self) -> None:
+        check_eval_seeds(self.seed_base, self.episodes_per_task, self.allow_training_seeds)
+        if self.videos_per_task < 0:
+            raise ConfigError(f"--videos must be >= 0, got {self.videos_per_task}")
         if self.workers < 0 or self.envs_per_worker < 1:
             raise ValueError(
                 f"need workers >= 0 and envs_per_worker >= 1, got {self.workers} and {self.envs_per_worker}"
@@ -702,12 +750,14 @@ class EvalSettings:
     ) -> dict:
         """results.json's `settings`: the knobs and the protocol facts that make numbers differ between papers."""
         seeds = (f"episode i of every task uses seed {self.seed_base} + i (i = 0..{self.episodes_per_task - 1}); "
-                 f"training seeds are below {EVAL_SEED_BASE}")  # fmt: skip
+                 f"training seeds are below {EVAL_SEED_BASE}"
+                 + ("; training seeds allowed (--allow-training-seeds): not a test result"
+                    if self.allow_training_seeds and self.seed_base < EVAL_SEED_BASE else ""))  # fmt: skip
         return {
             "policy": label, "policy_fingerprint": fingerprint, "backend": self.backend,
             "scene_version": scene_version, "rules_version": rules_version,
             "partition": self.partition, "tasks": self.tasks_text, "episodes_per_task": self.episodes_per_task,
-            "seed_base": self.seed_base, "seeds": seeds,
+            "seed_base": self.seed_base, "seeds": seeds, "allow_training_seeds": self.allow_training_seeds,
             "step_cap": "the env's step_limit (oracle max steps + 2), as VIMA's evaluation",
             "segmentation": "ground truth: observations carry the simulator's segmentation masks (as in the paper)",
             "pure_text": self.pure_text, "workers": self.workers, "envs_per_worker": self.envs_per_worker,
