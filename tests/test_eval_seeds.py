@@ -41,6 +41,6 @@ def test_training_seeds_run_only_when_allowed_and_results_json_says_so(tmp_path)
     )
     settings = results["settings"]
     assert settings["allow_training_seeds"] is True and "not a test result" in settings["seeds"]
-    default = EvalSettings().described("oracle", "oracle", "now", None)
+    default = EvalSettings().described("oracle", "oracle", "now", None, None)
     assert default["allow_training_seeds"] is False and "not a test result" not in default["seeds"]
     assert EvalSettings(seed_base=EVAL_SEED_BASE, episodes_per_task=MAX_EPISODES_PER_TASK).seed_base == EVAL_SEED_BASE
