@@ -19,7 +19,8 @@ import torch
 
 from midas.bench.tasks import resolve_task
 from midas.data.reader import TrajectoryDataset
-from midas.policy import ActionTokenizer, Policy, PromptTokenizer, collate
+from midas.policy import ActionTokenizer, Policy, PromptTokenizer
+from midas.policy.collate import collate
 
 TOLERANCES = (0, 2, 5)
 

@@ -23,7 +23,8 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 import midas.policy.inference as inference
-from midas.policy import PRESETS, ActionTokenizer, Policy, PolicyRunner, PromptTokenizer, collate, count_parameters
+from midas.policy import PRESETS, ActionTokenizer, Policy, PolicyRunner, PromptTokenizer, count_parameters
+from midas.policy.collate import collate
 from midas.policy.synthetic import SyntheticEpisode, synthetic_sample
 
 

@@ -145,7 +145,7 @@ def run(args: argparse.Namespace) -> None:
     from midas.policy.model import Policy
     from midas.train.batching import epoch_batches
     from midas.train.config import TrainConfig
-    from midas.train.loop import Collator, StageDataset
+    from midas.train.dataset import Collator, StageDataset
     from midas.train.objectives import SampleTransform
 
     torch.set_num_threads(args.threads)

@@ -36,7 +36,7 @@ from midas.experiment import (
     table1_report,
     train_config,
 )
-from midas.train.loop import plan_stages
+from midas.train.stages import plan_stages
 
 REPO_EXPERIMENTS = Path(__file__).resolve().parents[1] / ROOT
 ROWS = {n: scale_of(load_experiment(n, REPO_EXPERIMENTS)[1]) for n in experiment_names(REPO_EXPERIMENTS)}
@@ -123,17 +123,22 @@ def test_a_row_file_with_a_yaml_error_is_one_line_naming_the_file_and_line(tmp_p
     assert exit_code(err.value) == 2 and "\n" not in str(err.value)
 
 
-def test_reading_the_rows_does_not_load_torch() -> None:
-    """`experiment list` reads every row's YAML; the one config reader (midas.config_file) keeps that torch-free."""
+@pytest.mark.parametrize("verb", [["plan", "midas_pretrain", "full_midas_pretrain"], ["list"]])
+def test_experiment_plan_and_list_do_not_load_torch(verb: list[str]) -> None:
+    """`experiment plan` counts every stage's steps (midas.train.stages) and `list` reads every row: both run in a
+    fresh process through the real command line and import neither torch nor transformers."""
     import subprocess
     import sys
 
     code = (
-        "import sys; from midas import experiment; "
-        "[experiment.load_experiment(n) for n in experiment.experiment_names()]; "
-        "assert 'torch' not in sys.modules, 'torch was imported'"
+        "import sys; from midas.cli import main; "
+        f"code = main(['experiment', *{verb!r}]); "
+        "heavy = sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'transformers')); "
+        "assert code == 0 and not heavy, (code, heavy[:5])"
     )
-    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert ("plan for midas_pretrain" if verb[0] == "plan" else "midas_pretrain") in done.stdout
 
 
 def test_the_listing_keeps_its_columns_for_the_longest_name() -> None:

@@ -8,7 +8,8 @@ import torch
 
 from midas.errors import ConfigError, DamagedError
 from midas.files import SHA256_KEY, SHA256_RECORD, sha256_file
-from midas.policy import PRESETS, ActionTokenizer, Policy, PolicyConfig, PromptTokenizer, collate, count_parameters
+from midas.policy import PRESETS, ActionTokenizer, Policy, PolicyConfig, PromptTokenizer, count_parameters
+from midas.policy.collate import collate
 from midas.policy.model import POLICY_FILES
 from midas.policy.synthetic import synthetic_sample, tiny_config
 

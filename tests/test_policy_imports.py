@@ -13,7 +13,8 @@ PROBE = """
 import json, sys
 import midas.policy.collate, midas.policy.config, midas.policy.actions
 from midas.policy.prompt_tokenizer import PromptTokenizer, minilm_path
-from midas.policy import collate, PromptTokenizer as Exported
+from midas.policy import PromptTokenizer as Exported
+from midas.policy.collate import collate
 assert callable(collate) and Exported is PromptTokenizer
 PromptTokenizer(str(minilm_path())).segments("Put the {a} into the {b}.")
 print(json.dumps(sorted(sys.modules)))

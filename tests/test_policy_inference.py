@@ -7,7 +7,8 @@ import torch
 
 from midas.data.objects import extract_objects
 from midas.data.sample import Sample
-from midas.policy import ActionTokenizer, Policy, PolicyRunner, PromptTokenizer, collate
+from midas.policy import ActionTokenizer, Policy, PolicyRunner, PromptTokenizer
+from midas.policy.collate import collate
 from midas.policy.inference import load_policy, prompt_assets_to_objects
 from midas.policy.synthetic import SyntheticEpisode, tiny_config
 

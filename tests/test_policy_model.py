@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from midas.policy import ActionTokenizer, Policy, PromptTokenizer, collate, count_parameters
+from midas.policy import ActionTokenizer, Policy, PromptTokenizer, count_parameters
+from midas.policy.collate import collate
 from midas.policy.model import PromptObjects
 from midas.policy.synthetic import synthetic_sample, tiny_config
 

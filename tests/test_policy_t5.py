@@ -6,7 +6,8 @@ import torch
 from tokenizers import Tokenizer, models, pre_tokenizers
 from transformers import PreTrainedTokenizerFast, T5Config, T5EncoderModel
 
-from midas.policy import ActionTokenizer, Policy, PolicyRunner, PromptTokenizer, collate
+from midas.policy import ActionTokenizer, Policy, PolicyRunner, PromptTokenizer
+from midas.policy.collate import collate
 from midas.policy.synthetic import SyntheticEpisode, synthetic_sample, tiny_config
 
 torch.set_num_threads(2)

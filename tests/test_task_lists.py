@@ -13,7 +13,7 @@ from midas.data.generate import generate, resolve_tasks
 from midas.data.manifest import read_manifest
 from midas.data.vima_import import import_vima
 from midas.train.config import DataConfig, TrainConfig
-from midas.train.loop import check_dataset
+from midas.train.dataset import check_dataset
 
 FAKE = "test_data_helpers:make_fake_env"
 

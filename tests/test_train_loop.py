@@ -18,7 +18,9 @@ from midas.data.reader import TrajectoryDataset
 from midas.errors import ConfigError
 from midas.policy.model import Policy
 from midas.train import TrainConfig, train
-from midas.train.loop import Collator, Trainer, plan_stages
+from midas.train.dataset import Collator
+from midas.train.loop import Trainer
+from midas.train.stages import plan_stages
 
 
 @pytest.fixture(scope="module")

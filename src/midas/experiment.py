@@ -203,7 +203,7 @@ def estimate_minutes(name: str, root: Path = ROOT) -> tuple[float, int] | None:
     """(minutes, rows it is based on): the median over finished rows of the same scale of their measured wall
     time scaled by training steps (this row's / theirs), or None when no row of the scale has been timed. Rough:
     evaluation and data time do not scale with steps, and a larger policy steps slower."""
-    from midas.train.loop import plan_stages
+    from midas.train.stages import plan_stages
 
     scale = scale_of(load_experiment(name, root)[1])
     steps = sum(st.steps for st in plan_stages(train_config(name, root)))
@@ -231,7 +231,7 @@ def plan_text(name: str, root: Path = ROOT) -> str:
     and whether it is already finished, the evaluation episodes, and an estimate from measured rows."""
     from midas.data.manifest import read_manifest
     from midas.evaluate.suites import plan
-    from midas.train.loop import plan_stages
+    from midas.train.stages import plan_stages
 
     scale, exp = load_experiment(name, root)
     config = train_config(name, root)
@@ -280,7 +280,7 @@ def run_experiment(name: str, root: Path = ROOT, executor: str | None = None, ra
     from midas.data.generate import generate
     from midas.evaluate.runner import evaluate
     from midas.train import train
-    from midas.train.loop import plan_stages
+    from midas.train.stages import plan_stages
 
     scale, exp = load_experiment(name, root)
     config = train_config(name, root)
@@ -464,7 +464,7 @@ def release(name: str, out: Path, root: Path = ROOT) -> Path:
     from midas.evaluate.results import load_results
     from midas.evaluate.runner import policy_fingerprint
     from midas.policy.model import Policy
-    from midas.train.loop import plan_stages
+    from midas.train.stages import plan_stages
 
     config = train_config(name, root)
     final = Path(config.out) / plan_stages(config)[-1].name / "final"
@@ -550,7 +550,7 @@ def _card_data_and_training(
     """The demonstrations it learnt from, the stages and recipe, and the commits of release and evaluation."""
     from midas.bench.tasks import TASK_NUMBERS
     from midas.evaluate.runner import git_commit
-    from midas.train.loop import plan_stages
+    from midas.train.stages import plan_stages
 
     o = config.optim
     tasks = ", ".join(f"T{TASK_NUMBERS[t]} {t}" for t in d["tasks"])

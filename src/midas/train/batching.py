@@ -17,7 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 from torch.utils.data import DistributedSampler
 
-BATCH_GROUPINGS = ("task", "none")
+from midas.train.config import BATCH_GROUPINGS
 
 
 def epoch_batches(

@@ -33,10 +33,10 @@ import yaml
 from midas.config_file import read_mapping
 from midas.errors import ConfigError
 from midas.policy.config import PRESETS, PolicyConfig
-from midas.train.batching import BATCH_GROUPINGS
-from midas.train.precision import PRECISIONS
 
 OBJECTIVES = ("inverse_dynamics", "masked", "imitation")
+PRECISIONS = ("auto", "bf16", "fp32")  # what midas.train.precision resolves
+BATCH_GROUPINGS = ("task", "none")  # how midas.train.batching cuts an epoch into micro-batches
 PAPER_WARMUP_FRACTION = 7000 / 103160
 
 # The fields `--resume` lets differ from the checkpoint's config, each with why the resumed run still reproduces

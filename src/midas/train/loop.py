@@ -13,53 +13,33 @@ Output layout: <out>/<stage>/{step_XXXXXXXX, best, final}/, <out>/metrics.jsonl,
 from __future__ import annotations
 
 import contextlib
-import functools
-import json
-import math
-import os
 import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
-from midas.data.format import DatasetError
-from midas.data.manifest import read_manifest
 from midas.data.reader import TrajectoryDataset
-from midas.data.sample import Sample
-from midas.data.validate import validate_dataset
 from midas.errors import ConfigError, EnvironmentFault
 from midas.files import LOCK_NAME, FolderLock
-from midas.policy.actions import ActionTokenizer
-from midas.policy.collate import Batch, collate
+from midas.policy.collate import Batch
 from midas.policy.model import Policy
-from midas.policy.prompt_tokenizer import PromptTokenizer
 from midas.train import checkpoint as ckpt
 from midas.train import distributed
 from midas.train.batching import epoch_batches
 from midas.train.config import TrainConfig
-from midas.train.objectives import SampleTransform
+from midas.train.dataset import Collator, StageDataset, check_dataset
+from midas.train.metrics import Logger
 from midas.train.precision import autocast, describe, resolve_precision
-
-STAGE_IDS = {"pretrain": 1, "pretrain2": 2, "finetune": 3}
-
-
-@dataclass(frozen=True)
-class Stage:
-    name: str
-    steps: int
-    attention: str  # "causal" | "masked"
-    transform: SampleTransform
-    init: str | None = None  # "previous" (whole policy), "object_encoder" (two-step), a path, or None (fresh)
+from midas.train.stages import STAGE_IDS, Stage, lr_lambda, plan_stages
 
 
 class StopRequest:
@@ -86,205 +66,6 @@ class StopRequest:
     def __exit__(self, *exc: object) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
-
-
-def plan_stages(config: TrainConfig) -> list[Stage]:
-    """The stages this config runs, in order."""
-    stages: list[Stage] = []
-    p = config.pretrain
-    if p.enabled:
-        t = SampleTransform(
-            rewrite_inverse_dynamics=p.objective != "imitation",
-            modified_ft_prob=p.modified_ft_prob,
-            augment=p.augment,
-            color_jitter=p.color_jitter,
-            grayscale_prob=p.grayscale_prob,
-            bbox_shift_px=p.bbox_shift_px,
-        )
-        attn = "masked" if p.objective == "masked" else "causal"
-        stages.append(Stage("pretrain", p.steps, attn, t))
-        if p.two_step:
-            stages.append(Stage("pretrain2", p.two_step_steps, attn, t, init="object_encoder"))
-    f = config.finetune
-    if f.enabled:
-        init = "previous" if stages else f.init
-        stages.append(Stage("finetune", f.steps, "causal", SampleTransform(False, f.modified_ft_prob), init=init))
-    return stages  # never empty: TrainConfig.validate refuses a config with both stages off
-
-
-class StageDataset(Dataset):
-    """A trajectory dataset seen through one stage's transform; randomness keyed by (seed, stage, epoch, index)."""
-
-    def __init__(self, base: Dataset, transform: SampleTransform, seed: int, stage_id: int, train: bool) -> None:
-        self.base, self.transform, self.seed, self.stage_id, self.train = base, transform, seed, stage_id, train
-        self.epoch = 0
-
-    def __len__(self) -> int:
-        return len(self.base)  # type: ignore[arg-type]
-
-    @functools.cached_property
-    def tasks(self) -> list[str]:
-        """The task of every index: what task-grouped batching groups by, read once rather than every epoch."""
-        return [self.base.record(i).task for i in range(len(self))]  # type: ignore[attr-defined]
-
-    def __getitem__(self, index: int) -> Sample:
-        rng = np.random.default_rng([self.seed, self.stage_id, self.epoch, index])
-        return self.transform(self.base[index], rng, self.train)
-
-
-class Collator:
-    """Picklable collate_fn for DataLoader workers."""
-
-    def __init__(self, config: TrainConfig) -> None:
-        self.actions = ActionTokenizer(action_dims=config.policy.action_dims)
-        self.prompts = PromptTokenizer.from_config(config.policy)
-        self.max_prompt_tokens = config.policy.max_prompt_tokens
-
-    def __call__(self, samples: Sequence[Sample]) -> Batch:
-        return collate(samples, self.actions, self.prompts, self.max_prompt_tokens)
-
-
-def lr_lambda(steps: int, warmup_fraction: float, lr: float, min_lr: float):
-    """Linear warm-up over `warmup_fraction * steps` (step 0 already at lr / warm-up steps), then cosine from `lr`
-    towards `min_lr`, which it would reach at step `steps` (one past the last).
-
-    Kept rather than transformers' schedules, because neither gives the same LR at every step, and a changed LR
-    would make a resumed run (its config unchanged, so check_config cannot notice) and every rerun with the same
-    seed follow another loss curve than the runs already made (compared over the 103,160 / 51,580 / 200 / 12-step
-    schedules of our configs): `get_cosine_with_min_lr_schedule_with_warmup` has the same cosine bit for bit but
-    a warm-up one step behind (LR 0 at step 0: an optimizer step that moves nothing), and
-    `get_cosine_with_min_lr_schedule_with_warmup_lr_rate` has this warm-up but its cosine one step ahead."""
-    warmup = max(1, round(warmup_fraction * steps))
-    floor = min_lr / lr
-
-    def f(step: int) -> float:
-        if step < warmup:
-            return (step + 1) / warmup
-        progress = min(1.0, (step - warmup) / max(1, steps - warmup))
-        return floor + (1.0 - floor) * 0.5 * (1.0 + math.cos(math.pi * progress))
-
-    return f
-
-
-def _canonical_task(name: str) -> str:
-    """The benchmark's name for a task alias or T-number; a name it does not know (an imported dataset's
-    own task) stays as it is."""
-    from midas.bench.tasks import resolve_task
-
-    try:
-        return resolve_task(name)
-    except ValueError:
-        return name
-
-
-def check_dataset(config: TrainConfig) -> list[str]:
-    """Validate the dataset before the first step and resolve the task list (tasks minus exclude_tasks). With
-    `data.validate_checksums` (the default) every shard's sha256 is compared with the manifest, so damage that
-    no cheaper check sees stops the run before it trains on it."""
-    root = config.data.path
-    if not os.path.isdir(root):
-        raise DatasetError(f"dataset folder {root} does not exist (generate one with `midas data generate`)")
-    errors = [str(p) for p in validate_dataset(root, checksums=config.data.validate_checksums) if p.severity == "error"]
-    if errors:
-        raise DatasetError(f"dataset {root} is not usable:\n  " + "\n  ".join(errors[:20]))
-    counts = read_manifest(root).counts
-    # Names are compared canonically (T9 = twist), so an alias in the config, or in a dataset written before
-    # generation canonicalised its names, cannot let an excluded task leak into training.
-    stored: dict[str, list[str]] = {}
-    for t in sorted(counts):
-        stored.setdefault(_canonical_task(t), []).append(t)
-    wanted = [_canonical_task(t) for t in config.data.tasks] if config.data.tasks is not None else list(stored)
-    unknown = sorted(set(wanted) - set(stored))
-    if unknown:
-        raise ConfigError(f"data.tasks {unknown} not in dataset {root} (has {sorted(counts)})")
-    excluded = {_canonical_task(t) for t in config.data.exclude_tasks}
-    tasks = [name for t in dict.fromkeys(wanted) if t not in excluded for name in stored[t]]
-    if not tasks:
-        raise ConfigError(f"no tasks left after data.exclude_tasks={config.data.exclude_tasks}")
-    return tasks
-
-
-class Logger:
-    """metrics.jsonl always (plots without TensorBoard); TensorBoard by default; W&B when asked. Rank 0 only."""
-
-    def __init__(self, config: TrainConfig, out: Path, active: bool) -> None:
-        self.active = active
-        self.path = out / "metrics.jsonl"
-        self.tb: dict[str, Any] = {}
-        self.config = config
-        self.wandb = None
-        if active and config.log.wandb:
-            try:
-                import wandb
-            except ImportError:
-                print(
-                    "midas train: log.wandb=true but wandb is not installed (pip install wandb); "
-                    "logging to TensorBoard and metrics.jsonl only",
-                    file=sys.stderr,
-                )
-            else:
-                self.wandb = wandb.init(
-                    project=config.log.wandb_project, mode=config.log.wandb_mode, dir=str(out), config=config.to_dict()
-                )
-
-    def truncate(self, keep: set[str], stage: str, step: int) -> None:
-        """After a resume: drop records written after the checkpoint (the run is about to redo them), and lines
-        that are not records: the torn last line of a run stopped by a full disk or a power loss, with a warning
-        naming them. Rewritten through a temp file, so a failure here cannot cut the log short."""
-        if not self.active or not self.path.exists():
-            return
-        kept, torn = [], []
-        for number, line in enumerate(self.path.read_text(errors="replace").splitlines(), 1):
-            record = _record(line)
-            if record is None:
-                torn += [number] if line.strip() else []
-            elif record["stage"] in keep or (record["stage"] == stage and record["step"] <= step):
-                kept.append(line)
-        if torn:
-            print(
-                f"midas train: {self.path}: dropped line(s) {', '.join(map(str, torn))}, not a complete record "
-                "(a write cut short)",
-                file=sys.stderr,
-            )
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        try:
-            with ckpt.writing(tmp):
-                tmp.write_text("".join(ln + "\n" for ln in kept))
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
-        tmp.replace(self.path)
-
-    def log(self, stage: str, step: int, values: dict[str, float]) -> None:
-        if not self.active:
-            return
-        with ckpt.writing(self.path), self.path.open("a") as f:
-            f.write(json.dumps({"stage": stage, "step": step, **values}) + "\n")
-        if self.config.log.tensorboard:
-            if stage not in self.tb:
-                from torch.utils.tensorboard import SummaryWriter
-
-                self.tb[stage] = SummaryWriter(str(self.path.parent / "tb" / stage))
-            for k, v in values.items():
-                self.tb[stage].add_scalar(k, v, step)
-        if self.wandb is not None:
-            self.wandb.log({f"{stage}/{k}": v for k, v in values.items()}, step=None)
-
-    def close(self) -> None:
-        for w in self.tb.values():
-            w.close()
-        if self.wandb is not None:
-            self.wandb.finish()
-
-
-def _record(line: str) -> dict[str, Any] | None:
-    """A metrics.jsonl line as its record, or None for one that is not a whole record."""
-    try:
-        record = json.loads(line)
-    except json.JSONDecodeError:
-        return None
-    ok = isinstance(record, dict) and isinstance(record.get("stage"), str) and isinstance(record.get("step"), int)
-    return record if ok else None
 
 
 @dataclass

@@ -16,7 +16,8 @@ import time
 
 import torch
 
-PRECISIONS = ("auto", "bf16", "fp32")
+from midas.train.config import PRECISIONS
+
 PROBE_SIZE = 256  # big enough to reach a kernel's steady state, small enough that emulated bf16 takes ~0.1 s
 
 
