@@ -28,7 +28,8 @@ def table_rows(tasks: list[str] | None) -> list[tuple[str, str, str]]:
 
 def run_row(job: tuple[str, str, str, int]) -> dict:
     from midas.bench.env import MidasEnv
-    from midas.bench.runner import EVAL_SEED_BASE, run_episode
+    from midas.bench.runner import run_episode
+    from midas.contract import EVAL_SEED_BASE
 
     task, partition, label, episodes = job
     env = MidasEnv(task, partition)

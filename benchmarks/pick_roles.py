@@ -21,7 +21,7 @@ import numpy as np
 from midas.bench import make_env
 from midas.bench.runner import NO_ACTION, Rollout
 from midas.bench.tasks import resolve_task
-from midas.evaluate.runner import EVAL_SEED_BASE
+from midas.contract import EVAL_SEED_BASE
 from midas.policy.inference import load_policy
 
 MOVED_M = 0.01

@@ -28,7 +28,7 @@ SWEEP_ASSETS = ("bounds", "constraint")
 def midas_episodes(task: str, n: int) -> Iterator[tuple[dict, dict, dict[int, str], int]]:
     """(obs, prompt_assets, body id -> shape name, pybullet client) for n L1 evaluation seeds of midas."""
     from midas.bench.env import MidasEnv
-    from midas.bench.runner import EVAL_SEED_BASE
+    from midas.contract import EVAL_SEED_BASE
 
     env = MidasEnv(task, "L1")
     try:

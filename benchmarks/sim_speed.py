@@ -19,8 +19,9 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 from midas.bench import camera
 from midas.bench.env import MidasEnv
 from midas.bench.partitions import LEVEL_TASKS
-from midas.bench.runner import EVAL_SEED_BASE, run_episode
+from midas.bench.runner import run_episode
 from midas.bench.tasks import TASK_NUMBERS, TASKS
+from midas.contract import EVAL_SEED_BASE
 
 ORIGINAL_MS = {"visual_manipulation": 1000.0, "rearrange": 1650.0}  # measured on this machine kind (issue 2)
 

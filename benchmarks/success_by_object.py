@@ -17,7 +17,7 @@ import time
 from midas.bench import make_env
 from midas.bench.runner import Rollout
 from midas.bench.tasks import resolve_task
-from midas.evaluate.runner import EVAL_SEED_BASE
+from midas.contract import EVAL_SEED_BASE
 from midas.policy.inference import load_policy
 
 

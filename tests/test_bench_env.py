@@ -8,7 +8,8 @@ import pytest
 
 import midas.bench  # noqa: F401  (registers the gymnasium ids)
 from midas.bench.env import MidasEnv
-from midas.bench.runner import EVAL_SEED_BASE, random_action, run_episode
+from midas.bench.runner import random_action, run_episode
+from midas.contract import EVAL_SEED_BASE
 
 FOUNDATION_TASKS = ["visual_manipulation", "rotate", "rearrange", "sweep_without_exceeding"]
 

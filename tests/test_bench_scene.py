@@ -6,8 +6,8 @@ import pytest
 
 from midas.bench.assets import get_shape, get_texture
 from midas.bench.env import MidasEnv
-from midas.bench.runner import EVAL_SEED_BASE
 from midas.bench.world import World
+from midas.contract import EVAL_SEED_BASE
 
 
 @pytest.fixture(scope="module")

@@ -11,9 +11,9 @@ import time
 
 import pytest
 
+from midas.contract import EVAL_SEED_BASE
 from midas.data.generate import generate, plan_units
 from midas.data.manifest import read_manifest
-from midas.data.seeds import EVAL_SEED_BASE
 from midas.data.validate import validate_dataset
 
 FAKE = "test_data_helpers:make_fake_env"

@@ -50,8 +50,9 @@ def test_report_tables_every_policy_and_links_the_bar_chart_and_curves(tmp_path:
 
 def _results(partition: str, tasks: str | None, wins: int) -> dict:
     """A results document from the real builder: 2 episodes per task, `wins` of them won."""
+    from midas.contract import EVAL_SEED_BASE
+    from midas.evaluate.lockstep import episode_record
     from midas.evaluate.results import build_results
-    from midas.evaluate.runner import EVAL_SEED_BASE, episode_record
     from midas.evaluate.suites import plan
 
     cells, items = plan(partition, tasks, 2, EVAL_SEED_BASE, 0)

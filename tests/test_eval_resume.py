@@ -10,8 +10,9 @@ from pathlib import Path
 import pytest
 
 from midas.contract import SCENE_VERSION
+from midas.evaluate.episode_log import EPISODE_LOG, policy_fingerprint
 from midas.evaluate.policies import PolicySpec, RandomAgent
-from midas.evaluate.runner import EPISODE_LOG, evaluate, policy_fingerprint
+from midas.evaluate.runner import evaluate
 
 TASKS = "T1,T3"  # one-step oracle tasks: the cheapest episodes
 RUN = {"partition": "L1", "tasks": TASKS, "episodes_per_task": 3, "workers": 0, "envs_per_worker": 2,

@@ -10,10 +10,12 @@ from pathlib import Path
 
 import pytest
 
+from midas.contract import EVAL_SEED_BASE
 from midas.evaluate.policies import RandomAgent
-from midas.evaluate.results import lost_text
-from midas.evaluate.runner import CRASHED, EVAL_SEED_BASE, evaluate, make_jobs
+from midas.evaluate.results import CRASHED, lost_text
+from midas.evaluate.runner import evaluate
 from midas.evaluate.suites import plan
+from midas.evaluate.workers import make_jobs
 
 TASKS = "T1,T3"  # visual_manipulation and rotate: one-step oracle tasks, the cheapest episodes
 MARKER_ENV = "MIDAS_TEST_KILLED_MARKER"
@@ -223,7 +225,7 @@ def test_an_episode_record_is_todays_row() -> None:
     """episodes.jsonl and results.json keep their format: the record's JSON is the row written before it was typed."""
     import json
 
-    from midas.evaluate.runner import EpisodeRecord
+    from midas.evaluate.lockstep import EpisodeRecord
 
     _, items = plan("L1", "T3", 1, EVAL_SEED_BASE, 1)
     record = EpisodeRecord.of(items[0], "step limit", "no success within 5 steps", 5, 5, 1.23456, 0.98765,

@@ -15,7 +15,8 @@ from gymnasium import spaces
 
 from midas.errors import ConfigError, EnvironmentFault
 from midas.evaluate.backends import RESET_TRIES, VimaBenchEnv, get_backend
-from midas.evaluate.runner import EnvPool, evaluate
+from midas.evaluate.lockstep import EnvPool
+from midas.evaluate.runner import evaluate
 
 ACTION_SPACE = {
     "pose0_position": spaces.Box(np.array([0.25, -0.5], np.float32), np.array([0.75, 0.5], np.float32)),

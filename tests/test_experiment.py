@@ -15,9 +15,10 @@ import yaml
 
 from midas import experiment
 from midas.bench.partitions import TRAIN_TASKS
+from midas.contract import EVAL_SEED_BASE
 from midas.errors import ConfigError
+from midas.evaluate.lockstep import episode_record
 from midas.evaluate.results import SCHEMA, build_results
-from midas.evaluate.runner import EVAL_SEED_BASE, episode_record
 from midas.evaluate.suites import plan
 from midas.experiment import (
     DEFAULT_SCALE,

@@ -13,7 +13,7 @@ from PIL import Image
 from midas.bench import camera as cam
 from midas.bench.constants import IMAGE_HEIGHT, IMAGE_WIDTH
 from midas.bench.env import MidasEnv
-from midas.bench.runner import EVAL_SEED_BASE, run_episode
+from midas.bench.runner import run_episode
 from midas.bench.video import (
     LABEL_H,
     MARGIN,
@@ -26,7 +26,7 @@ from midas.bench.video import (
     prompt_strip,
     thumbnail,
 )
-from midas.contract import VIEWS
+from midas.contract import EVAL_SEED_BASE, VIEWS
 
 
 def _gif_frames(path: Path) -> list[np.ndarray]:
@@ -158,8 +158,8 @@ def test_the_bar_chart_has_a_full_title_axis_labels_and_its_legend_outside(
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
 
+    from midas.evaluate.lockstep import episode_record
     from midas.evaluate.results import build_results, plot_groups
-    from midas.evaluate.runner import episode_record
     from midas.evaluate.suites import plan
 
     cells, items = plan("L1", ["T1", "T12"], 2, EVAL_SEED_BASE, 0)

@@ -21,13 +21,15 @@ ray = pytest.importorskip("ray")
 from test_data_helpers import FakeEnv  # noqa: E402
 
 from midas.cluster import check_shared_folder, import_ray, local_runtime_env  # noqa: E402
+from midas.contract import EVAL_SEED_BASE  # noqa: E402
 from midas.data.generate import generate  # noqa: E402
 from midas.data.manifest import read_manifest  # noqa: E402
 from midas.data.reader import TrajectoryDataset  # noqa: E402
 from midas.data.validate import validate_dataset  # noqa: E402
 from midas.errors import ConfigError, EnvironmentFault  # noqa: E402
+from midas.evaluate.episode_log import EPISODE_LOG  # noqa: E402
 from midas.evaluate.results import CRASHED  # noqa: E402
-from midas.evaluate.runner import EPISODE_LOG, EVAL_SEED_BASE, evaluate  # noqa: E402
+from midas.evaluate.runner import evaluate  # noqa: E402
 
 pytestmark = pytest.mark.xdist_group("ray")  # one Ray instance per test process: keep the module together
 

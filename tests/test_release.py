@@ -15,10 +15,11 @@ import yaml
 from safetensors.torch import load_file
 
 from midas.cli import main
-from midas.contract import SCENE_VERSION
+from midas.contract import EVAL_SEED_BASE, SCENE_VERSION
+from midas.evaluate.episode_log import policy_fingerprint
+from midas.evaluate.lockstep import episode_record
 from midas.evaluate.policies import PolicySpec
 from midas.evaluate.results import build_results
-from midas.evaluate.runner import EVAL_SEED_BASE, episode_record, policy_fingerprint
 from midas.evaluate.suites import plan
 from midas.experiment import STORE_ENV
 from midas.policy.config import PRESETS

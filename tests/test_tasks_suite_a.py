@@ -13,8 +13,9 @@ from midas.bench.assets import textures as X
 from midas.bench.constants import NEUTRAL_GREY
 from midas.bench.env import MidasEnv
 from midas.bench.partitions import task_kwargs
-from midas.bench.runner import EVAL_SEED_BASE, run_episode
+from midas.bench.runner import run_episode
 from midas.bench.tasks.base import Scene
+from midas.contract import EVAL_SEED_BASE
 
 # task -> the level its tests run at (T8 and T14 are only evaluated at L4).
 SUITE_A = {

@@ -12,9 +12,10 @@ from midas.bench.assets import shapes as S
 from midas.bench.assets import textures as X
 from midas.bench.env import MidasEnv
 from midas.bench.partitions import ICL_TRAIN_TASKS, SUITES, TRAIN_TASKS, resolve_partition, resolve_suite, task_kwargs
-from midas.bench.runner import EVAL_SEED_BASE, run_episode
+from midas.bench.runner import run_episode
 from midas.bench.tasks import TASKS
 from midas.bench.tasks.follow_order import apply_move, move_sequences
+from midas.contract import EVAL_SEED_BASE
 
 NEW = ("move_then_rotate", "rotate_then_move", "move_then_stack", "stack_then_move")
 TEMPLATES = {

@@ -92,8 +92,9 @@ def stage_eval(out: Path, checkpoint: Path, tasks: list[str]) -> dict[str, dict]
 def stage_released(out: Path) -> dict | None:
     """The released checkpoint on every task-level, or None (and one line) when this checkout has none. Its folder
     is named by the checkpoint's content, so a new release is measured afresh and an interrupted run resumes."""
+    from midas.evaluate.episode_log import policy_fingerprint
     from midas.evaluate.policies import parse_policy_spec
-    from midas.evaluate.runner import evaluate, policy_fingerprint
+    from midas.evaluate.runner import evaluate
 
     if not (RELEASED / "model.safetensors").is_file():
         print(f"  no released checkpoint at {RELEASED}; skipping its L1-L4 table")

@@ -460,9 +460,9 @@ def release(name: str, out: Path, root: Path = ROOT) -> Path:
     is the checkpoint the row's results measured, so the card's numbers are the released weights'. Refused, before
     anything is written, for a run without a final checkpoint or results, results measured on another checkpoint,
     a trained prompt LM (leaving it out would change the policy) or an output over 25 MB."""
+    from midas.evaluate.episode_log import policy_fingerprint
     from midas.evaluate.policies import PolicySpec
     from midas.evaluate.results import load_results
-    from midas.evaluate.runner import policy_fingerprint
     from midas.policy.model import Policy
     from midas.train.stages import plan_stages
 

@@ -72,7 +72,8 @@ def build_gallery(out: Path, seed: int | None = None, tasks: Sequence[str] | Non
     """Write `out/index.html` (one oracle episode per task and level, all with `seed`, by default the first
     evaluation seed) and return its path."""
     from midas.bench.env import MidasEnv
-    from midas.bench.runner import EVAL_SEED_BASE, run_episode
+    from midas.bench.runner import run_episode
+    from midas.contract import EVAL_SEED_BASE
 
     seed = EVAL_SEED_BASE if seed is None else seed
 

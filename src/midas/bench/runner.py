@@ -3,7 +3,7 @@
 There is one rollout rule in midas and it lives here: `Rollout.step` steps an env (or its video recorder) and says
 whether that step ended the episode and how. `run_episode` (the benchmark's own sanity check and timer, `midas
 bench run`, the gallery, the task tests) loops it over one env; the evaluator's lock-step jobs
-(midas.evaluate.runner) step one `Rollout` per env of a batch, so both name outcomes, and count steps, the same
+(midas.evaluate.lockstep) step one `Rollout` per env of a batch, so both name outcomes, and count steps, the same
 way. The random floor (`random_action`, seeded by `random_generator`) is likewise the one the evaluator's random
 policy draws from, so `bench run --policy random` and `eval --policy random` play the same actions for a seed.
 

@@ -22,8 +22,9 @@ from midas.cli_common import (
 
 
 def _eval(args: argparse.Namespace) -> int:
+    from midas.contract import EVAL_SEED_BASE
     from midas.evaluate.results import lost_text
-    from midas.evaluate.runner import EVAL_SEED_BASE, evaluate
+    from midas.evaluate.runner import evaluate
 
     spec = args.checkpoint if args.checkpoint else args.policy
     try:

@@ -18,9 +18,10 @@ from typing import Any
 
 from midas.cluster import check_shared_folder, ray_session
 from midas.errors import MidasError
+from midas.evaluate.lockstep import Emit, EnvPool, EpisodeRecord, run_job
 from midas.evaluate.policies import PolicySpec, error_summary
-from midas.evaluate.runner import Emit, EnvPool, EpisodeRecord, JobBook, raise_fatal, run_job
 from midas.evaluate.suites import EvalItem
+from midas.evaluate.workers import JobBook, raise_fatal
 
 
 class EvalActor:
