@@ -549,7 +549,7 @@ def _card_data_and_training(
 ) -> str:
     """The demonstrations it learnt from, the stages and recipe, and the commits of release and evaluation."""
     from midas.bench.tasks import TASK_NUMBERS
-    from midas.evaluate.runner import git_commit
+    from midas.evaluate.settings import git_commit
     from midas.train.stages import plan_stages
 
     o = config.optim

@@ -14,6 +14,7 @@ import numpy as np
 from midas.contract import BONUS_STEPS, LEVEL_LONG_NAMES, SCENE_VERSION, VIMA_TASKS
 from midas.errors import ConfigError, EnvironmentFault
 
+BACKENDS = ("midas", "vima")  # the simulators `get_backend` adapts
 RESET_TRIES = 10  # the original evaluation's reset retries, seed + 1 each (its ResetFaultToleranceWrapper)
 
 
@@ -210,4 +211,4 @@ def get_backend(name: str) -> MidasBackend | VimaBenchBackend:
         return MidasBackend()
     if name == "vima":
         return VimaBenchBackend()
-    raise ConfigError(f"unknown backend {name!r}; valid backends: midas, vima")
+    raise ConfigError(f"unknown backend {name!r}; valid backends: {', '.join(BACKENDS)}")
