@@ -44,6 +44,18 @@ ROWS = {n: scale_of(load_experiment(n, REPO_EXPERIMENTS)[1]) for n in experiment
 FULL_ROWS = sorted(n for n, scale in ROWS.items() if scale == "full")
 
 
+def _scale(**sections: dict | str) -> str:
+    """A complete scale's YAML (one task, two episodes, one L1 evaluation), with the keys of `sections` changed."""
+    scale: dict = {
+        "data": {"partition": "train", "tasks": ["rotate"], "episodes_per_task": 2, "workers": 1},
+        "train": {},
+        "eval": {"partition": "L1", "episodes_per_task": 2, "workers": 1, "videos_per_task": 0},
+    }
+    for key, value in sections.items():
+        scale[key] = {**scale[key], **value} if isinstance(value, dict) and key in scale else value
+    return yaml.safe_dump(scale)
+
+
 @pytest.fixture(autouse=True)
 def _no_store_env(monkeypatch: pytest.MonkeyPatch) -> None:
     """Results must not depend on the caller's MIDAS_EXPERIMENT_STORE."""
@@ -61,7 +73,7 @@ def test_every_committed_experiment_fits_the_shared_scale(name: str) -> None:
     left in place (e.g. the paper's 25790 two-step pretraining steps) would turn a 30-minute row into a day."""
     scale, exp = load_experiment(name, REPO_EXPERIMENTS)
     config = train_config(name, REPO_EXPERIMENTS)
-    budget = max(scale["train"]["pretrain"]["steps"], scale["train"]["finetune"]["steps"])
+    budget = max(scale.train["pretrain"]["steps"], scale.train["finetune"]["steps"])
     assert all(stage.steps <= budget for stage in plan_stages(config)), [(s.name, s.steps) for s in plan_stages(config)]
     assert config.out == str(REPO_EXPERIMENTS / "runs" / name)
     assert Path(config.data.path) == data_dir(data_section(scale, exp), REPO_EXPERIMENTS)
@@ -73,7 +85,7 @@ def test_rows_share_data_unless_their_data_section_differs() -> None:
     _, icl = load_experiment("icl_modified_ft", REPO_EXPERIMENTS)
     assert data_dir(data_section(scale, pre)) == data_dir(data_section(scale, vima))
     icl_data = data_section(scale, icl)
-    assert "follow_motion" in icl_data["tasks"] and icl_data["episodes_per_task"] == scale["data"]["episodes_per_task"]
+    assert "follow_motion" in icl_data.tasks and icl_data.episodes_per_task == scale.data.episodes_per_task
     assert data_dir(icl_data) != data_dir(data_section(scale, pre))
 
 
@@ -87,7 +99,7 @@ def test_the_sweep_rows_share_one_generation_and_differ_only_in_data_share_steps
     assert len(rows) == 13 and len({c.data.path for c in configs.values()}) == 1
     scale, exp = load_experiment(rows[0], REPO_EXPERIMENTS)
     tasks = ["rearrange_then_restore", "twist", "manipulate_old_neighbor", "pick_in_order_then_restore"]
-    assert data_section(scale, exp)["tasks"] == tasks and scale["data"]["episodes_per_task"] == 5000
+    assert data_section(scale, exp).tasks == tasks and scale.data.episodes_per_task == 5000
     for name, config in configs.items():
         assert config.data.max_trajectories == (8000 if name.startswith("sweep_2k") else None)
         steps = (1000, 3000) if "_4k" in name else (500, 1500)
@@ -117,7 +129,7 @@ def test_a_row_file_with_a_yaml_error_is_one_line_naming_the_file_and_line(tmp_p
     from midas.errors import exit_code
 
     (tmp_path / "configs").mkdir()
-    (tmp_path / "scale.yaml").write_text("data: {}\n")
+    (tmp_path / "scale.yaml").write_text(_scale())
     (tmp_path / "configs" / "bad.yaml").write_text("description: a row: with a colon\nscale: scale\n")
     with pytest.raises(ConfigError, match=r"bad\.yaml: YAML syntax error at line 1: mapping values") as err:
         load_experiment("bad", tmp_path)
@@ -155,9 +167,9 @@ def test_the_listing_keeps_its_columns_for_the_longest_name() -> None:
 
 
 def test_a_misspelt_data_key_is_refused_not_ignored() -> None:
-    scale, _ = load_experiment("midas_pretrain", REPO_EXPERIMENTS)
-    with pytest.raises(ValueError, match=r"unknown data keys \['task'\]"):
-        data_section(scale, {"data": {"task": ["rotate"]}})
+    scale, row = load_experiment("midas_pretrain", REPO_EXPERIMENTS)
+    with pytest.raises(ConfigError, match=r"unknown key\(s\) \['data.task'\]; valid keys of data: \['partition', "):
+        data_section(scale, dataclasses.replace(row, data={"task": ["rotate"]}))
 
 
 def _results(group: str, cells: list[tuple[int, str, float]]) -> dict:
@@ -172,7 +184,7 @@ def _results(group: str, cells: list[tuple[int, str, float]]) -> dict:
 
 def test_report_has_one_table_per_group_with_the_paper_row(tmp_path: Path) -> None:
     (tmp_path / "configs").mkdir()
-    (tmp_path / "scale.yaml").write_text(yaml.safe_dump({"data": {"tasks": ["rotate"]}, "train": {}}))
+    (tmp_path / "scale.yaml").write_text(_scale())
     rows = {
         "a": ("MIDAS w/ Pretrain", _results("L1", [(1, "visual_manipulation", 40.0), (3, "rotate", 60.0)])),
         "b": ("VIMA", _results("L1", [(1, "visual_manipulation", 10.0)])),
@@ -205,11 +217,13 @@ def test_a_queue_checks_every_row_before_running_the_first(monkeypatch: pytest.M
 
 
 def test_the_executor_comes_from_the_command_line_then_the_scale() -> None:
-    assert experiment.executor_of({}) == ("local", None)
-    assert experiment.executor_of({"executor": "ray", "ray_address": "auto"}) == ("ray", "auto")
-    assert experiment.executor_of({"executor": "ray"}, "local") == ("local", None)
+    scale = load_experiment("midas_pretrain", REPO_EXPERIMENTS)[0]
+    assert experiment.executor_of(scale) == ("local", None)
+    ray = dataclasses.replace(scale, executor="ray", ray_address="auto")
+    assert experiment.executor_of(ray) == ("ray", "auto")
+    assert experiment.executor_of(dataclasses.replace(ray, ray_address=None), "local") == ("local", None)
     with pytest.raises(ConfigError, match="needs --executor ray"):
-        experiment.executor_of({"ray_address": "auto"})
+        experiment.executor_of(dataclasses.replace(scale, ray_address="auto"))
 
 
 @pytest.mark.parametrize("name", FULL_ROWS)
@@ -218,13 +232,13 @@ def test_every_full_suite_row_fits_the_full_scale(name: str) -> None:
     it trains on all 13 training tasks and is evaluated on every task-level."""
     scale, exp = load_experiment(name, REPO_EXPERIMENTS)
     config = train_config(name, REPO_EXPERIMENTS)
-    budget = max(scale["train"]["pretrain"]["steps"], scale["train"]["finetune"]["steps"])
+    budget = max(scale.train["pretrain"]["steps"], scale.train["finetune"]["steps"])
     assert all(stage.steps <= budget for stage in plan_stages(config)), [(s.name, s.steps) for s in plan_stages(config)]
     store = Path("~/.cache/midas/experiments/full").expanduser()
     assert config.out == str(store / "runs" / name)
     assert Path(config.data.path) == data_dir(data_section(scale, exp), store)
-    assert tuple(data_section(scale, exp)["tasks"]) == TRAIN_TASKS and scale["data"]["partition"] == "train"
-    assert (scale["eval"]["partition"], scale["eval"]["tasks"], scale["eval"]["episodes_per_task"]) == (
+    assert tuple(data_section(scale, exp).tasks) == TRAIN_TASKS and scale.data.partition == "train"
+    assert (scale.eval.partition, scale.eval.tasks, scale.eval.episodes_per_task) == (
         "all",
         "all",
         100,
@@ -269,15 +283,15 @@ def test_the_long_row_doubles_the_full_suite_steps_on_an_extension_of_its_data()
     }
     assert steps["long_midas_pretrain"] == {k: 2 * v for k, v in steps["full_midas_pretrain"].items()}
     full_data, long_data = data_section(full_scale, full), data_section(long_scale, long)
-    assert (full_data["episodes_per_task"], long_data["episodes_per_task"]) == (2000, 3000)
-    assert {**full_data, "episodes_per_task": 0} == {**long_data, "episodes_per_task": 0}
-    assert long_scale["eval"] == full_scale["eval"]
-    short = plan_units(full_data["tasks"], 2000, 0, {})
-    extended = plan_units(full_data["tasks"], 3000, 0, {})
+    assert (full_data.episodes_per_task, long_data.episodes_per_task) == (2000, 3000)
+    assert dataclasses.replace(full_data, episodes_per_task=0) == dataclasses.replace(long_data, episodes_per_task=0)
+    assert long_scale.eval == full_scale.eval
+    short = plan_units(full_data.tasks, 2000, 0, {})
+    extended = plan_units(full_data.tasks, 3000, 0, {})
     per_task = {
-        t: [(u.chunk, u.seed_start, u.seed_stop, u.target) for u in extended if u.task == t] for t in full_data["tasks"]
+        t: [(u.chunk, u.seed_start, u.seed_stop, u.target) for u in extended if u.task == t] for t in full_data.tasks
     }
-    for t in full_data["tasks"]:
+    for t in full_data.tasks:
         assert [(u.chunk, u.seed_start, u.seed_stop, u.target) for u in short if u.task == t] == per_task[t][:20]
 
 
@@ -291,7 +305,7 @@ def test_the_store_env_var_moves_full_rows_only(monkeypatch: pytest.MonkeyPatch,
 
 def test_a_row_naming_an_unknown_scale_is_refused(tmp_path: Path) -> None:
     (tmp_path / "configs").mkdir()
-    (tmp_path / "scale.yaml").write_text("data: {}\n")
+    (tmp_path / "scale.yaml").write_text(_scale())
     (tmp_path / "configs" / "x.yaml").write_text("scale: ful\n")
     with pytest.raises(ValueError, match="experiment 'x' names scale 'ful'; valid scales: scale"):
         load_experiment("x", tmp_path)
@@ -376,9 +390,8 @@ def _full_results(partition: str, wins: int, tasks: list[str] | None = None) -> 
 
 def test_a_scale_evaluated_on_one_level_reports_that_level_only_and_says_so(tmp_path: Path) -> None:
     (tmp_path / "configs").mkdir()
-    (tmp_path / "scale.yaml").write_text(yaml.safe_dump({"data": {"tasks": ["rotate"]}, "train": {}}))
-    sweep = {"store": "x", "data": {}, "eval": {"partition": "L1", "episodes_per_task": 2}}
-    (tmp_path / "sweep.yaml").write_text(yaml.safe_dump(sweep))
+    (tmp_path / "scale.yaml").write_text(_scale())
+    (tmp_path / "sweep.yaml").write_text(_scale(store="x"))
     (tmp_path / "configs" / "sweep_a.yaml").write_text(yaml.safe_dump({"scale": "sweep", "paper_row": None}))
     (tmp_path / "results" / "sweep_a").mkdir(parents=True)
     (tmp_path / "results" / "sweep_a" / "results.json").write_text(json.dumps(_full_results("L1", 1)))
@@ -390,9 +403,8 @@ def test_a_scale_evaluated_on_one_level_reports_that_level_only_and_says_so(tmp_
 
 def test_a_scale_trained_on_a_few_tasks_reports_only_the_measured_task_columns(tmp_path: Path) -> None:
     (tmp_path / "configs").mkdir()
-    (tmp_path / "scale.yaml").write_text(yaml.safe_dump({"data": {"tasks": ["rotate"]}, "train": {}}))
-    sweep = {"store": "x", "data": {}, "eval": {"partition": "L1", "episodes_per_task": 2}}
-    (tmp_path / "sweep.yaml").write_text(yaml.safe_dump(sweep))
+    (tmp_path / "scale.yaml").write_text(_scale())
+    (tmp_path / "sweep.yaml").write_text(_scale(store="x"))
     for name, tasks in {"sweep_a": ["rearrange_then_restore", "twist"], "sweep_b": ["twist"]}.items():
         (tmp_path / "configs" / f"{name}.yaml").write_text(yaml.safe_dump({"scale": "sweep", "paper_row": None}))
         (tmp_path / "results" / name).mkdir(parents=True)
@@ -404,8 +416,8 @@ def test_a_scale_trained_on_a_few_tasks_reports_only_the_measured_task_columns(t
 
 def test_the_full_scale_report_is_the_papers_table_1_layout(tmp_path: Path) -> None:
     (tmp_path / "configs").mkdir()
-    (tmp_path / "scale.yaml").write_text(yaml.safe_dump({"data": {"tasks": ["rotate"]}, "train": {}}))
-    (tmp_path / "full.yaml").write_text(yaml.safe_dump({"store": "x", "data": {}, "eval": {"episodes_per_task": 2}}))
+    (tmp_path / "scale.yaml").write_text(_scale())
+    (tmp_path / "full.yaml").write_text(_scale(store="x", eval={"partition": "all"}))
     rows = {
         "full_a": ("full", "MIDAS w/ Pretrain", _full_results("all", 1)),
         "full_b": ("full", "VIMA", _full_results("L1", 2)),
@@ -483,3 +495,49 @@ def test_plan_says_what_a_run_would_do_and_runs_nothing(
     assert main(["experiment", "plan", "long_midas_pretrain", "long_midas_pretrian"]) == 2
     captured = capsys.readouterr()
     assert "plan for" not in captured.out and "unknown experiment 'long_midas_pretrian'" in captured.err
+
+
+@pytest.mark.parametrize(
+    ("scale", "row", "message"),
+    [
+        (
+            _scale(eval={"episodes_per_tasks": 3}),
+            {},
+            r"unknown key\(s\) \['eval.episodes_per_tasks'\]; valid keys of eval: \['partition', 'episodes_per_task'",
+        ),
+        (_scale(stor="x"), {}, r"unknown key\(s\) \['stor'\]; valid keys: \['data', 'train', 'eval', 'store'"),
+        (_scale(data={"episodes_per_task": "many"}), {}, r"data.episodes_per_task: expected an integer, got 'many'"),
+        (_scale(eval={"workers": -1}), {}, r"eval: evaluation setting workers must be >= 0, got -1"),
+        (
+            yaml.safe_dump({"data": {}, "train": {}, "eval": {}}),
+            {},
+            r"missing key\(s\) \['data.partition', 'data.tasks'",
+        ),
+        (
+            _scale(),
+            {"overides": ["seed=1"]},
+            r"configs/row.yaml: unknown key\(s\) \['overides'\]; valid keys: \['description'",
+        ),
+        (
+            _scale(),
+            {"data": {"task": ["twist"]}},
+            r"unknown key\(s\) \['data.task'\]; valid keys of data: \['partition'",
+        ),
+        (_scale(), {"overrides": ["optim.lrr=1"]}, r"unknown key\(s\) \['optim.lrr'\]; valid keys of optim: \['lr'"),
+    ],
+)
+def test_a_bad_scale_or_row_is_refused_before_work_starts_naming_the_dotted_key(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, scale: str, row: dict, message: str
+) -> None:
+    """Every key of a scale and a row is checked when the row is planned or queued, with the dotted key and the
+    valid keys in one line (exit code 2), so a typo costs no generation, training or evaluation."""
+    from midas.errors import exit_code
+
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "tiny.yaml").write_text(scale)
+    (tmp_path / "configs" / "row.yaml").write_text(yaml.safe_dump({"scale": "tiny", **row}))
+    monkeypatch.setattr(experiment, "run_experiment", lambda *a: pytest.fail("a row ran"))
+    for verb in (lambda: experiment.run_experiments(["row"], tmp_path), lambda: experiment.plan_text("row", tmp_path)):
+        with pytest.raises(ConfigError, match=message) as err:
+            verb()
+        assert exit_code(err.value) == 2 and "\n" not in str(err.value)

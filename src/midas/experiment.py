@@ -23,11 +23,13 @@ import shutil
 import threading
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from midas.config_file import read_mapping
 from midas.contract import SCENE_VERSION
+from midas.train.config import build_config
 
 if TYPE_CHECKING:
     from midas.policy.model import Policy
@@ -40,6 +42,66 @@ WALL_TIMES = "wall_times.json"
 RELEASE_LIMIT_MB = 25.0
 
 
+@dataclass(frozen=True)
+class DataSection:
+    """A scale's `data:` section, what `midas data generate` makes; a row's own `data:` may change any key."""
+
+    partition: str
+    tasks: list[str]
+    episodes_per_task: int
+    workers: int
+
+
+@dataclass(frozen=True)
+class EvalSection:
+    """A scale's `eval:` section: `tasks` defaults to the tasks the row trained on; the values are checked as
+    `midas eval` checks its flags (EvalSettings) when the scale is read."""
+
+    partition: str
+    episodes_per_task: int
+    workers: int
+    videos_per_task: int
+    tasks: str | list[str] | None = None
+
+    def __post_init__(self) -> None:
+        from midas.errors import ConfigError
+        from midas.evaluate.settings import EvalSettings
+
+        try:
+            EvalSettings(**{k: v for k, v in asdict(self).items() if v is not None})
+        except ConfigError as err:
+            raise ConfigError(f"eval: {err}") from None
+
+
+@dataclass(frozen=True)
+class Scale:
+    """`experiments/NAME.yaml`: what every row of the scale shares. `train` is a training config's mapping,
+    checked as one when a row's config is built (`train_config`, which every verb calls before work starts);
+    `store` moves the data and run folders out of the work tree; `executor`/`ray_address` say where
+    generation and evaluation run."""
+
+    data: DataSection
+    train: Any
+    eval: EvalSection
+    store: str | None = None
+    executor: str | None = None
+    ray_address: str | None = None
+
+
+@dataclass(frozen=True)
+class Row:
+    """`experiments/configs/NAME.yaml`: one experiment on a scale. `overrides` are `--override` strings on the
+    scale's train section; `data` changes keys of the scale's data section; `suite` evaluates on a suite instead
+    of the scale's partition; `paper_row` names the paper's row its reports put beside it."""
+
+    description: str = ""
+    scale: str = DEFAULT_SCALE
+    paper_row: str | None = None
+    overrides: list[str] = field(default_factory=list)
+    suite: str | None = None
+    data: Any = None
+
+
 def experiment_names(root: Path = ROOT) -> list[str]:
     return sorted(p.stem for p in (root / "configs").glob("*.yaml"))
 
@@ -48,29 +110,47 @@ def scale_names(root: Path = ROOT) -> list[str]:
     return sorted(p.stem for p in root.glob("*.yaml"))
 
 
-def scale_of(exp: dict) -> str:
-    return exp.get("scale", DEFAULT_SCALE)
+def scale_of(exp: Row) -> str:
+    return exp.scale
 
 
-def load_experiment(name: str, root: Path = ROOT) -> tuple[dict, dict]:
-    """(the row's scale, the row's own config)."""
+def load_scale(name: str, root: Path = ROOT) -> Scale:
+    """The scale `root/NAME.yaml`, every key checked (`build_config`): a misspelt key is refused when it is read,
+    naming the file and the dotted key, not a KeyError deep in a run."""
+    path = root / f"{name}.yaml"
+    return _built(Scale, read_mapping(path), path)
+
+
+def load_experiment(name: str, root: Path = ROOT) -> tuple[Scale, Row]:
+    """(the row's scale, the row's own config), both checked."""
     names = experiment_names(root)
     if name not in names:
         raise ValueError(f"unknown experiment {name!r}; valid experiments: {', '.join(names)}")
-    exp = read_mapping(root / "configs" / f"{name}.yaml")
+    path = root / "configs" / f"{name}.yaml"
+    exp = _built(Row, read_mapping(path), path)
     scales = scale_names(root)
     if scale_of(exp) not in scales:
         raise ValueError(f"experiment {name!r} names scale {scale_of(exp)!r}; valid scales: {', '.join(scales)}")
-    return read_mapping(root / f"{scale_of(exp)}.yaml"), exp
+    return load_scale(scale_of(exp), root), exp
 
 
-def store_dir(scale_name: str, scale: dict, root: Path = ROOT) -> Path:
+def _built(cls: type, raw: dict, path: Path) -> Any:
+    """`cls` from a file's mapping; an error names the file (ConfigError: exit code 2)."""
+    from midas.errors import ConfigError
+
+    try:
+        return build_config(cls, raw)
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from None
+
+
+def store_dir(scale_name: str, scale: Scale, root: Path = ROOT) -> Path:
     """Where a scale keeps its data/ and runs/: the work tree (`root`) unless the scale names a `store:` base,
     then `<base>/<scale name>/` with `MIDAS_EXPERIMENT_STORE` (if set) as the base. Rows without a store keep
     the paths their committed results were made with."""
-    if "store" not in scale:
+    if scale.store is None:
         return root
-    return Path(os.environ.get(STORE_ENV) or scale["store"]).expanduser() / scale_name
+    return Path(os.environ.get(STORE_ENV) or scale.store).expanduser() / scale_name
 
 
 def experiment_store(name: str, root: Path = ROOT) -> Path:
@@ -78,21 +158,21 @@ def experiment_store(name: str, root: Path = ROOT) -> Path:
     return store_dir(scale_of(exp), scale, root)
 
 
-def data_section(scale: dict, exp: dict) -> dict:
-    """The row's data: the shared scale's, with the keys the row's own `data:` section changes."""
-    own = exp.get("data") or {}
-    unknown = sorted(set(own) - set(scale["data"]))
-    if unknown:
-        raise ValueError(
-            f"unknown data keys {unknown} in an experiment config; the scale's are {sorted(scale['data'])}"
-        )
-    return {**scale["data"], **own}
+def data_section(scale: Scale, exp: Row) -> DataSection:
+    """The row's data: the shared scale's, with the keys the row's own `data:` section changes (checked as the
+    scale's are)."""
+    from midas.errors import ConfigError
+
+    own = exp.data or {}
+    if not isinstance(own, dict):
+        raise ConfigError(f"data: expected a mapping, got {own!r}")
+    return build_config(DataSection, {**asdict(scale.data), **own}, "data.")
 
 
-def data_dir(data: dict, store: Path = ROOT) -> Path:
+def data_dir(data: DataSection, store: Path = ROOT) -> Path:
     """One directory per distinct data section and scene revision, so rows with the same data share one
     generation and data of other scenes is never reused."""
-    key = json.dumps({**data, "scene_version": SCENE_VERSION}, sort_keys=True).encode()
+    key = json.dumps({**asdict(data), "scene_version": SCENE_VERSION}, sort_keys=True).encode()
     return store / "data" / hashlib.sha1(key).hexdigest()[:10]
 
 
@@ -104,10 +184,10 @@ def train_config(name: str, root: Path = ROOT) -> TrainConfig:
 
     scale, exp = load_experiment(name, root)
     store = store_dir(scale_of(exp), scale, root)
-    raw = json.loads(json.dumps(scale["train"]))
+    raw = json.loads(json.dumps(scale.train or {}))
     raw["out"] = str(store / "runs" / name)
     raw.setdefault("data", {})["path"] = str(data_dir(data_section(scale, exp), store))
-    return TrainConfig.from_dict(apply_overrides(raw, exp.get("overrides", [])))
+    return TrainConfig.from_dict(apply_overrides(raw, exp.overrides))
 
 
 class StageClock:
@@ -171,13 +251,13 @@ def _current_stage(run: Path, stages: list) -> str:
     return next((s.name for s in stages if not _stage_done(run, s.name)), stages[-1].name)
 
 
-def _eval_target(scale: dict, exp: dict) -> tuple[str, list[str] | str | None]:
+def _eval_target(scale: Scale, exp: Row) -> tuple[str, list[str] | str | None]:
     """(partition, tasks) a row is evaluated on: its own suite if it names one, else the scale's evaluation
     partition over the scale's `eval.tasks` (default: the tasks it trained on)."""
-    if exp.get("suite"):
-        return exp["suite"], None
-    e = scale["eval"]
-    return e["partition"], e.get("tasks", data_section(scale, exp)["tasks"])
+    if exp.suite:
+        return exp.suite, None
+    e = scale.eval
+    return e.partition, e.tasks if e.tasks is not None else data_section(scale, exp).tasks
 
 
 def _publish(eval_dir: Path, out: Path) -> None:
@@ -235,24 +315,22 @@ def plan_text(name: str, root: Path = ROOT) -> str:
 
     scale, exp = load_experiment(name, root)
     config = train_config(name, root)
-    d, e, run = data_section(scale, exp), scale["eval"], Path(config.out)
-    need = d["episodes_per_task"] * len(d["tasks"])
+    d, e, run = data_section(scale, exp), scale.eval, Path(config.out)
+    need = d.episodes_per_task * len(d.tasks)
     have = read_manifest(config.data.path).total if (Path(config.data.path) / "manifest.json").is_file() else 0
     lines = [
         f"plan for {name} ({root / scale_of(exp)}.yaml):",
         (
-            f"  data      {need} oracle episodes ({d['episodes_per_task']} x {len(d['tasks'])} tasks, partition "
-            f"{d['partition']}); {min(have, need)} already in {config.data.path}"
+            f"  data      {need} oracle episodes ({d.episodes_per_task} x {len(d.tasks)} tasks, partition "
+            f"{d.partition}); {min(have, need)} already in {config.data.path}"
         ),
     ]
     for st in plan_stages(config):
         done = " (finished)" if _stage_done(run, st.name) else ""
         lines.append(f"  {st.name:<9s} {st.steps} steps at batch {config.optim.batch_size}{done}")
     partition, tasks = _eval_target(scale, exp)
-    cells, items = plan(partition, tasks, e["episodes_per_task"], 0, 0)
-    lines.append(
-        f"  evaluate  {len(items)} episodes ({e['episodes_per_task']} x {len(cells)} task-levels, {partition})"
-    )
+    cells, items = plan(partition, tasks, e.episodes_per_task, 0, 0)
+    lines.append(f"  evaluate  {len(items)} episodes ({e.episodes_per_task} x {len(cells)} task-levels, {partition})")
     est = estimate_minutes(name, root)
     lines.append(
         f"  estimate  ~{est[0]:.0f} min from scratch (median of {est[1]} timed rows of this scale, scaled by "
@@ -263,14 +341,14 @@ def plan_text(name: str, root: Path = ROOT) -> str:
     return "\n".join(lines)
 
 
-def executor_of(scale: dict, executor: str | None = None, ray_address: str | None = None) -> tuple[str, str | None]:
+def executor_of(scale: Scale, executor: str | None = None, ray_address: str | None = None) -> tuple[str, str | None]:
     """Where a scale's generation and evaluation run: the command line's choice, else the scale's `executor:`
     and `ray_address:` keys, else here. Not part of the data's identity (`data_dir`): both executors make the
     same trajectories, so a folder either one filled is shared."""
     from midas.cluster import check_executor
 
-    address = ray_address or scale.get("ray_address")
-    return check_executor(executor or scale.get("executor", "local"), address), address
+    address = ray_address or scale.ray_address
+    return check_executor(executor or scale.executor or "local", address), address
 
 
 def run_experiment(name: str, root: Path = ROOT, executor: str | None = None, ray_address: str | None = None) -> Path:
@@ -294,10 +372,10 @@ def run_experiment(name: str, root: Path = ROOT, executor: str | None = None, ra
     with clock.timing(lambda: "data"):
         generate(
             config.data.path,
-            partition=d["partition"],
-            tasks=d["tasks"],
-            episodes_per_task=d["episodes_per_task"],
-            workers=d["workers"],
+            partition=d.partition,
+            tasks=d.tasks,
+            episodes_per_task=d.episodes_per_task,
+            workers=d.workers,
             **engine,
         )
     print(f"=== {name}: train ({run}) ===", flush=True)
@@ -305,7 +383,7 @@ def run_experiment(name: str, root: Path = ROOT, executor: str | None = None, ra
     if not _stage_done(run, stages[-1].name):
         with clock.timing(lambda: _current_stage(run, stages)):
             final = Path(train(config, resume=True))
-    e = scale["eval"]
+    e = scale.eval
     print(f"=== {name}: evaluate ({run / 'eval'}) ===", flush=True)
     with clock.timing(lambda: "evaluate"):
         partition, tasks = _eval_target(scale, exp)
@@ -313,18 +391,18 @@ def run_experiment(name: str, root: Path = ROOT, executor: str | None = None, ra
             str(final),
             partition=partition,
             tasks=tasks,
-            episodes_per_task=e["episodes_per_task"],
-            workers=e["workers"],
+            episodes_per_task=e.episodes_per_task,
+            workers=e.workers,
             out=run / "eval",
-            videos_per_task=e["videos_per_task"],
+            videos_per_task=e.videos_per_task,
             **engine,
         )
     out = root / "results" / name
     _publish(run / "eval", out)
-    where = f" (store {store_dir(scale_of(exp), scale, root)})" if "store" in scale else ""
+    where = f" (store {store_dir(scale_of(exp), scale, root)})" if scale.store is not None else ""
     (out / "command.txt").write_text(
-        f"midas experiment run {name}\n# scale: {root / scale_of(exp)}.yaml{where}, overrides: {shlex.join(exp.get('overrides', []))}\n"
-        + (f"# data: {json.dumps(exp['data'])}\n" if exp.get("data") else "")
+        f"midas experiment run {name}\n# scale: {root / scale_of(exp)}.yaml{where}, overrides: {shlex.join(exp.overrides)}\n"
+        + (f"# data: {json.dumps(exp.data)}\n" if exp.data else "")
         + f"# {clock.summary()}\n"
     )
     print(f"results: {out}")
@@ -346,7 +424,7 @@ def report(root: Path = ROOT) -> Path:
         exp = load_experiment(name, root)[1] if path.exists() else None
         if exp is None or scale_of(exp) != DEFAULT_SCALE:
             continue
-        paper_rows[name] = exp.get("paper_row") or ""
+        paper_rows[name] = exp.paper_row or ""
         for c in load_results(path)["tasks"]:
             if c["success_pct"] is not None:
                 groups.setdefault(c["group"], {}).setdefault(name, {})[c["task_number"]] = c
@@ -410,21 +488,17 @@ def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
         path = root / "results" / name / "results.json"
         exp = load_experiment(name, root)[1] if path.exists() else None
         if exp is not None and scale_of(exp) == scale_name:
-            entries.append((name, load_results(path), exp.get("paper_row")))
+            entries.append((name, load_results(path), exp.paper_row))
     if not entries:
         return None
-    scale = read_mapping(root / f"{scale_name}.yaml")
+    scale = load_scale(scale_name, root)
     long = {v: k for k, v in LONG_NAMES.items()}
     names = ", ".join(f"T{n} {t}" for t, n in sorted(TASK_NUMBERS.items(), key=lambda kv: kv[1]))
-    e = scale["eval"]
-    where = (
-        "every task of every level"
-        if e.get("partition", "all") == "all"
-        else f"{e['partition']}, on the tasks it trained on"
-    )
+    e = scale.eval
+    where = "every task of every level" if e.partition == "all" else f"{e.partition}, on the tasks it trained on"
     intro = (
         f"Scale: `{root / scale_name}.yaml` plus each row's `{root}/configs/NAME.yaml`: one policy per row, "
-        f"evaluated on {where}, {e['episodes_per_task']} episodes per task-level. "
+        f"evaluated on {where}, {e.episodes_per_task} episodes per task-level. "
         "Success % with 95% Wilson intervals; mean = mean over the level's tasks. The `paper (reference)` line "
         "under a row is the paper's figure for the same method (original VIMA-Bench, 650K demonstrations, "
         f"92M policy; per task for {PER_TASK_PAPER_ROW} only, the level mean for the others), not a result "
@@ -523,13 +597,13 @@ def model_card(name: str, config: TrainConfig, policy: Policy, results: dict, ou
     )
 
 
-def _card_intro(name: str, scale: dict, exp: dict, config: TrainConfig, size: str, out: Path) -> str:
+def _card_intro(name: str, scale: Scale, exp: Row, config: TrainConfig, size: str, out: Path) -> str:
     """Title, what the policy is and how to load it."""
     from midas.train.config import apply_overrides
 
     c = config.policy
-    preset = json.dumps(apply_overrides(scale["train"], exp.get("overrides", [])).get("policy"))
-    return f"""# {out.name}: {exp.get("description", name)}
+    preset = json.dumps(apply_overrides(scale.train or {}, exp.overrides).get("policy"))
+    return f"""# {out.name}: {exp.description or name}
 
 A {c.variant} policy (preset {preset}: {size} parameters without the prompt LM, embed {c.embed_dim}, {c.n_layers}
 layer(s)), trained by `midas experiment run {name}`. This folder holds `config.json` and `model.safetensors` without the frozen prompt
@@ -545,7 +619,7 @@ policy = Policy.from_pretrained("{out}")
 
 
 def _card_data_and_training(
-    name: str, scale: dict, exp: dict, config: TrainConfig, d: dict, settings: dict, root: Path
+    name: str, scale: Scale, exp: Row, config: TrainConfig, d: DataSection, settings: dict, root: Path
 ) -> str:
     """The demonstrations it learnt from, the stages and recipe, and the commits of release and evaluation."""
     from midas.bench.tasks import TASK_NUMBERS
@@ -553,17 +627,17 @@ def _card_data_and_training(
     from midas.train.stages import plan_stages
 
     o = config.optim
-    tasks = ", ".join(f"T{TASK_NUMBERS[t]} {t}" for t in d["tasks"])
+    tasks = ", ".join(f"T{TASK_NUMBERS[t]} {t}" for t in d.tasks)
     scenes = (
         f"Scenes: the demonstrations were generated on SCENE_VERSION {_data_scene_version(config)} and the "
         f"evaluation ran on SCENE_VERSION {settings.get('scene_version', 'not recorded')} (midas.contract; a "
         "new scene revision changes every number, docs/data.md)."
     )
     stages = ", then ".join(f"{st.name} {st.steps} steps" for st in plan_stages(config))
-    overrides = f"`{shlex.join(exp['overrides'])}`" if exp.get("overrides") else "none"
+    overrides = f"`{shlex.join(exp.overrides)}`" if exp.overrides else "none"
     return f"""## Data
 
-{d["episodes_per_task"]} oracle demonstrations per task, `{d["partition"]}` partition, {len(d["tasks"])} tasks: {tasks}.
+{d.episodes_per_task} oracle demonstrations per task, `{d.partition}` partition, {len(d.tasks)} tasks: {tasks}.
 
 ## Training
 
@@ -590,12 +664,12 @@ def _data_scene_version(config: TrainConfig) -> int | str:
 CARD_WEAK_PCT = 50  # a model card names every task-level below this success rate: where not to rely on the policy
 
 
-def _card_results(name: str, exp: dict, results: dict) -> str:
+def _card_results(name: str, exp: Row, results: dict) -> str:
     """Success per level beside the paper's figure for the same row, which is a reference and not a result."""
     from midas.evaluate.paper_numbers import PAPER_ROW_MEANS
 
     s = results["settings"]
-    paper_row = exp.get("paper_row") or "this method"
+    paper_row = exp.paper_row or "this method"
     paper = PAPER_ROW_MEANS.get(paper_row, {})
     levels = "\n".join(
         f"| {g['group']} | {g['mean_success_pct']:.1f} | {g['tasks_evaluated']}/{g['tasks_planned']} | "
@@ -640,14 +714,14 @@ midas eval --checkpoint {out} --partition {settings["partition"]} --episodes-per
 """
 
 
-def _card_limits(d: dict, size: str) -> str:
+def _card_limits(d: DataSection, size: str) -> str:
     """What the numbers do not say."""
     return f"""## Limits
 
 - Trained and measured on midas.bench, a clean-room re-implementation of VIMA-Bench in pybullet, not on the original
   benchmark: the numbers frame, but are not interchangeable with, the paper's.
 - Observations carry ground-truth segmentation masks (as in the paper); the policy has never seen detector output.
-- {d["episodes_per_task"]} demonstrations per task and {size} parameters, far below the paper's 650K demonstrations and
+- {d.episodes_per_task} demonstrations per task and {size} parameters, far below the paper's 650K demonstrations and
   92M; L4's tasks are never trained on.
 - The prompt LM comes from its installed package: another version of that package makes another policy.
 """
@@ -680,7 +754,7 @@ def list_lines(names: list[str], root: Path = ROOT) -> list[str]:
     for name in names:
         exp = load_experiment(name, root)[1]
         scale = "" if scale_of(exp) == DEFAULT_SCALE else f"[{scale_of(exp)}] "
-        lines.append(f"{name:<{width}s}{row_status(name, root):<9s}{scale}{exp.get('description', '')}")
+        lines.append(f"{name:<{width}s}{row_status(name, root):<9s}{scale}{exp.description}")
     return lines
 
 

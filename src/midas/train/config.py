@@ -9,7 +9,7 @@ Configs load from YAML/JSON and take `--override key.sub=value`; every value is 
 dataclass annotations and unknown keys are refused with the list of valid ones, because a typo that silently
 falls back to a default trains a different model than the one asked for.
 
-The coercion (`_build`, `_coerce`) is our own rather than draccus' or dacite's, because both were measured
+The coercion (`build_config`, `_coerce`) is our own rather than draccus' or dacite's, because both were measured
 (draccus 0.11.6, dacite 1.9.3; docs/training.md, "Why not a config library") to make errors worse on this file's
 configs: an unknown key loses the list of valid keys (both) or its dotted path (dacite), `seed: true` trains
 with seed 1 (draccus) or True (dacite), YAML 1.1's `lr: 1e-4` (a string) is refused (dacite), and an int for a
@@ -233,7 +233,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
-        return _build(cls, data, "")
+        return build_config(cls, data)
 
     def save(self, path: str | Path) -> None:
         Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
@@ -307,26 +307,34 @@ def _policy(value: Any, where: str) -> PolicyConfig:
     return PolicyConfig(**base)
 
 
-def _build(cls: type, data: Any, where: str) -> Any:
+def build_config(cls: type, data: Any, where: str = "") -> Any:
+    """The dataclass `cls` (nested dataclasses too) from a raw mapping, every value checked against its annotation:
+    the one builder of every config a user writes (training here; an experiment's scale and row in
+    midas.experiment). Unknown keys are refused with the valid ones, a missing required key is named, and every
+    error names its dotted key (`where` is the prefix, e.g. "eval.")."""
     if isinstance(data, cls):
         return data
     if not isinstance(data, dict):
-        raise ConfigError(f"{where or 'config'}: expected a mapping, got {data!r}")
+        raise ConfigError(f"{where.rstrip('.') or 'config'}: expected a mapping, got {data!r}")
     hints = typing.get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
+    fields = dataclasses.fields(cls)
+    names = [f.name for f in fields]
+    of = f" of {where.rstrip('.')}" if where else ""
     unknown = sorted(set(data) - set(names))
     if unknown:
-        raise ConfigError(
-            f"unknown key(s) {[f'{where}{k}' for k in unknown]}; valid keys"
-            f"{' of ' + where.rstrip('.') if where else ''}: {names}"
-        )
+        raise ConfigError(f"unknown key(s) {[f'{where}{k}' for k in unknown]}; valid keys{of}: {names}")
+    required = dataclasses.MISSING
+    missing = [f"{where}{f.name}" for f in fields if f.default is required and f.default_factory is required]
+    missing = [k for k in missing if k[len(where) :] not in data]
+    if missing:
+        raise ConfigError(f"missing key(s) {missing}; valid keys{of}: {names}")
     kwargs = {}
     for name, value in data.items():
         tp, key = hints[name], f"{where}{name}"
         if tp is PolicyConfig:
             kwargs[name] = _policy(value, key)
         elif dataclasses.is_dataclass(tp):
-            kwargs[name] = _build(tp, value, key + ".")
+            kwargs[name] = build_config(tp, value, key + ".")
         else:
             kwargs[name] = _coerce(value, tp, key)
     return cls(**kwargs)
