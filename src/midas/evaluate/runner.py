@@ -63,6 +63,17 @@ def _run_jobs(spec: PolicySpec, settings: EvalSettings, jobs: list[list[EvalItem
     return pool.run(s.workers)
 
 
+def _settings_for_backend(args: tuple, knobs: dict[str, Any]) -> tuple[EvalSettings, Any]:
+    """`evaluate`'s settings (an `EvalSettings` or its fields) and their backend. A simulator that allows fewer live
+    envs per process (the original VIMA-Bench: one) gets smaller jobs; results.json and the episode log record the
+    value used."""
+    settings = replace(args[0], **knobs) if args and isinstance(args[0], EvalSettings) else EvalSettings(*args, **knobs)
+    be = get_backend(settings.backend)
+    if be.max_live_envs is not None and settings.envs_per_worker > be.max_live_envs:
+        settings = replace(settings, envs_per_worker=be.max_live_envs)
+    return settings, be
+
+
 def evaluate(policy_spec: PolicySpec | str | Callable[[], Any], *args: Any, **knobs: Any) -> dict:
     """Evaluate a policy on a partition (L1..L4, all) or suite (icl, new, text) and return the results dict.
 
@@ -75,16 +86,7 @@ def evaluate(policy_spec: PolicySpec | str | Callable[[], Any], *args: Any, **kn
     from midas.evaluate.results import build_results, write_outputs
 
     spec = parse_policy_spec(policy_spec)
-    if args and isinstance(args[0], EvalSettings):
-        settings = replace(args[0], **knobs)
-    else:
-        settings = EvalSettings(*args, **knobs)
-    be = get_backend(settings.backend)
-    if be.max_live_envs is not None and settings.envs_per_worker > be.max_live_envs:
-        # a simulator that allows fewer live envs per process (the original VIMA-Bench: one) gets smaller jobs;
-        # results.json and the episode log record the value used
-        settings = replace(settings, envs_per_worker=be.max_live_envs)
-    s = settings
+    s, be = _settings_for_backend(args, knobs)
     cells, items = plan(s.partition, s.tasks, s.episodes_per_task, s.seed_base, s.videos, s.pure_text,
                         be.available_tasks())  # fmt: skip
     if s.video_dir is not None:
