@@ -172,14 +172,20 @@ def test_a_misspelt_data_key_is_refused_not_ignored() -> None:
         data_section(scale, dataclasses.replace(row, data={"task": ["rotate"]}))
 
 
+SETTINGS = {"policy": "x", "backend": "midas", "partition": "L1", "episodes_per_task": 100, "seed_base": 0,
+            "pure_text": False, "step_cap": "env", "segmentation": "ground truth"}  # fmt: skip
+# What the typed reader needs of a results file's settings (midas.evaluate.results_file.RunSettings).
+
+
 def _results(group: str, cells: list[tuple[int, str, float]]) -> dict:
-    return {
-        "schema": SCHEMA,
-        "tasks": [
-            {"group": group, "task": task, "task_number": n, "success_pct": pct, "ci95_pct": [pct - 5, pct + 5]}
-            for n, task, pct in cells
-        ],
-    }
+    """A results document with these cells' rates (intervals of +-5 points), as the typed reader reads it."""
+    settings = {**SETTINGS, "partition": group}
+    tasks = [
+        {"group": group, "task": task, "task_number": n, "status": "ok", "episodes": 100, "successes": int(pct),
+         "success_pct": pct, "ci95_pct": [pct - 5, pct + 5]}
+        for n, task, pct in cells
+    ]  # fmt: skip
+    return {"schema": SCHEMA, "settings": settings, "groups": [], "tasks": tasks}
 
 
 def test_report_has_one_table_per_group_with_the_paper_row(tmp_path: Path) -> None:
@@ -385,7 +391,7 @@ def _full_results(partition: str, wins: int, tasks: list[str] | None = None) -> 
     them won."""
     cells, items = plan(partition, tasks, 2, EVAL_SEED_BASE, 0)
     rows = [episode_record(it, "success" if it.index < wins else "step limit", "") for it in items]
-    return build_results(cells, rows, {"policy": "x"}, {})
+    return build_results(cells, rows, {**SETTINGS, "partition": partition}, {})
 
 
 def test_a_scale_evaluated_on_one_level_reports_that_level_only_and_says_so(tmp_path: Path) -> None:

@@ -62,7 +62,8 @@ def _write_results(base: Path, checkpoint: Path) -> None:
     rows = [episode_record(it, "success" if it.index == 0 else "step limit", "") for it in items]
     settings = {"policy": f"checkpoint:{checkpoint}", "policy_fingerprint": policy_fingerprint(PolicySpec("checkpoint", checkpoint=str(checkpoint))),
                 "partition": "all", "episodes_per_task": 2, "seed_base": EVAL_SEED_BASE, "git_commit": "abc1234",
-                "scene_version": SCENE_VERSION}  # fmt: skip
+                "scene_version": SCENE_VERSION, "backend": "midas", "pure_text": False, "step_cap": "env",
+                "segmentation": "ground truth"}  # fmt: skip
     out = base / "experiments" / "results" / NAME
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(build_results(cells, rows, settings, {})))

@@ -32,6 +32,7 @@ from midas.contract import SCENE_VERSION
 from midas.train.config import build_config
 
 if TYPE_CHECKING:
+    from midas.evaluate.results_file import Results, RunSettings
     from midas.policy.model import Policy
     from midas.train import TrainConfig
 
@@ -414,9 +415,9 @@ def report(root: Path = ROOT) -> Path:
     different suites are not comparable, per task success with 95% intervals, and the paper's number for the
     row (`paper_row`) as a labelled reference column."""
     from midas.evaluate.paper_numbers import PAPER_ROW_MEANS
-    from midas.evaluate.results import load_results
+    from midas.evaluate.results_file import TaskResult, read_results
 
-    groups: dict[str, dict[str, dict[int, dict]]] = {}  # group -> experiment -> task number -> cell
+    groups: dict[str, dict[str, dict[int, TaskResult]]] = {}  # group -> experiment -> task number -> cell
     names: dict[int, str] = {}
     paper_rows: dict[str, str] = {}
     for name in experiment_names(root):
@@ -425,10 +426,10 @@ def report(root: Path = ROOT) -> Path:
         if exp is None or scale_of(exp) != DEFAULT_SCALE:
             continue
         paper_rows[name] = exp.paper_row or ""
-        for c in load_results(path)["tasks"]:
-            if c["success_pct"] is not None:
-                groups.setdefault(c["group"], {}).setdefault(name, {})[c["task_number"]] = c
-                names[c["task_number"]] = c["task"]
+        for c in read_results(path).tasks:
+            if c.success_pct is not None:
+                groups.setdefault(c.group, {}).setdefault(name, {})[c.task_number] = c
+                names[c.task_number] = c.task
     lines = [
         "# Experiments at the CPU scale",
         "",
@@ -450,9 +451,10 @@ def report(root: Path = ROOT) -> Path:
         for name, cells in rows.items():
             vals = [cells.get(n) for n in numbers]
             text = [
-                f"{c['success_pct']:.0f} [{c['ci95_pct'][0]:.0f}, {c['ci95_pct'][1]:.0f}]" if c else "-" for c in vals
+                f"{c.success_pct:.0f} [{c.ci95_pct[0]:.0f}, {c.ci95_pct[1]:.0f}]" if c and c.ci95_pct else "-"
+                for c in vals
             ]
-            done = [c["success_pct"] for c in vals if c]
+            done = [c.success_pct for c in vals if c and c.success_pct is not None]
             paper = PAPER_ROW_MEANS.get(paper_rows[name], {}).get(group)
             lines.append(
                 f"| {name} | "
@@ -478,9 +480,9 @@ def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
     from midas.evaluate.results import (
         PER_TASK_PAPER_ROW,
         level_table,
-        load_results,
         markdown_table,
     )
+    from midas.evaluate.results_file import read_results
     from midas.evaluate.suites import LEVELS
 
     entries = []
@@ -488,7 +490,7 @@ def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
         path = root / "results" / name / "results.json"
         exp = load_experiment(name, root)[1] if path.exists() else None
         if exp is not None and scale_of(exp) == scale_name:
-            entries.append((name, load_results(path), exp.paper_row))
+            entries.append((name, read_results(path).document, exp.paper_row))
     if not entries:
         return None
     scale = load_scale(scale_name, root)
@@ -536,7 +538,7 @@ def release(name: str, out: Path, root: Path = ROOT) -> Path:
     a trained prompt LM (leaving it out would change the policy) or an output over 25 MB."""
     from midas.evaluate.episode_log import policy_fingerprint
     from midas.evaluate.policies import PolicySpec
-    from midas.evaluate.results import load_results
+    from midas.evaluate.results_file import read_results
     from midas.policy.model import Policy
     from midas.train.stages import plan_stages
 
@@ -551,10 +553,8 @@ def release(name: str, out: Path, root: Path = ROOT) -> Path:
         raise FileNotFoundError(
             f"experiment {name!r} has no results at {path}; run `midas experiment run {name}` first"
         )
-    results = load_results(path)
-    if results["settings"].get("policy_fingerprint") != policy_fingerprint(
-        PolicySpec("checkpoint", checkpoint=str(final))
-    ):
+    results = read_results(path)
+    if results.settings.policy_fingerprint != policy_fingerprint(PolicySpec("checkpoint", checkpoint=str(final))):
         raise ValueError(
             f"{path} was not measured on {final} (policy fingerprints differ); rerun `midas experiment run {name}`"
         )
@@ -581,7 +581,7 @@ def release(name: str, out: Path, root: Path = ROOT) -> Path:
     return out
 
 
-def model_card(name: str, config: TrainConfig, policy: Policy, results: dict, out: Path, root: Path = ROOT) -> str:
+def model_card(name: str, config: TrainConfig, policy: Policy, results: Results, out: Path, root: Path = ROOT) -> str:
     """The release's README.md, written from the row's own config and results so it cannot drift from them."""
     from midas.policy.model import count_parameters
 
@@ -590,9 +590,9 @@ def model_card(name: str, config: TrainConfig, policy: Policy, results: dict, ou
     size = f"{count_parameters(policy) / 1e6:.1f}M"
     return (
         _card_intro(name, scale, exp, config, size, out)
-        + _card_data_and_training(name, scale, exp, config, d, results["settings"], root)
+        + _card_data_and_training(name, scale, exp, config, d, results.settings, root)
         + _card_results(name, exp, results)
-        + _card_reproduce(name, results["settings"], out, root)
+        + _card_reproduce(name, results.settings, out, root)
         + _card_limits(d, size)
     )
 
@@ -619,7 +619,7 @@ policy = Policy.from_pretrained("{out}")
 
 
 def _card_data_and_training(
-    name: str, scale: Scale, exp: Row, config: TrainConfig, d: DataSection, settings: dict, root: Path
+    name: str, scale: Scale, exp: Row, config: TrainConfig, d: DataSection, settings: RunSettings, root: Path
 ) -> str:
     """The demonstrations it learnt from, the stages and recipe, and the commits of release and evaluation."""
     from midas.bench.tasks import TASK_NUMBERS
@@ -630,7 +630,7 @@ def _card_data_and_training(
     tasks = ", ".join(f"T{TASK_NUMBERS[t]} {t}" for t in d.tasks)
     scenes = (
         f"Scenes: the demonstrations were generated on SCENE_VERSION {_data_scene_version(config)} and the "
-        f"evaluation ran on SCENE_VERSION {settings.get('scene_version', 'not recorded')} (midas.contract; a "
+        f"evaluation ran on SCENE_VERSION {'not recorded' if settings.scene_version is None else settings.scene_version} (midas.contract; a "
         "new scene revision changes every number, docs/data.md)."
     )
     stages = ", then ".join(f"{st.name} {st.steps} steps" for st in plan_stages(config))
@@ -645,7 +645,7 @@ def _card_data_and_training(
 {config.precision}, seed {config.seed}, batch grouping `{config.data.batch_grouping}`. Scale
 `{root / scale_of(exp)}.yaml`, overrides {overrides}.
 
-Released at commit `{git_commit(short=False)}`; evaluated at commit `{settings.get("git_commit")}`. {scenes}
+Released at commit `{git_commit(short=False)}`; evaluated at commit `{settings.git_commit}`. {scenes}
 
 """
 
@@ -664,27 +664,27 @@ def _data_scene_version(config: TrainConfig) -> int | str:
 CARD_WEAK_PCT = 50  # a model card names every task-level below this success rate: where not to rely on the policy
 
 
-def _card_results(name: str, exp: Row, results: dict) -> str:
+def _card_results(name: str, exp: Row, results: Results) -> str:
     """Success per level beside the paper's figure for the same row, which is a reference and not a result."""
     from midas.evaluate.paper_numbers import PAPER_ROW_MEANS
 
-    s = results["settings"]
+    s = results.settings
     paper_row = exp.paper_row or "this method"
     paper = PAPER_ROW_MEANS.get(paper_row, {})
     levels = "\n".join(
-        f"| {g['group']} | {g['mean_success_pct']:.1f} | {g['tasks_evaluated']}/{g['tasks_planned']} | "
-        f"{g['episodes']} | {paper.get(g['group'], '-')} |"
-        for g in results["groups"]
-        if g["mean_success_pct"] is not None
+        f"| {g.group} | {g.mean_success_pct:.1f} | {g.tasks_evaluated}/{g.tasks_planned} | "
+        f"{g.episodes} | {paper.get(g.group, '-')} |"
+        for g in results.groups
+        if g.mean_success_pct is not None
     )
     weak = ", ".join(
-        f"{c['group']} T{c['task_number']} {c['task']} {c['success_pct']:.0f}"
-        for c in sorted(results["tasks"], key=lambda c: (c["success_pct"] or 0.0, c["group"]))
-        if c["success_pct"] is not None and c["success_pct"] < CARD_WEAK_PCT
+        f"{c.group} T{c.task_number} {c.task} {c.success_pct:.0f}"
+        for c in sorted(results.tasks, key=lambda c: (c.success_pct or 0.0, c.group))
+        if c.success_pct is not None and c.success_pct < CARD_WEAK_PCT
     )
     return f"""## Results
 
-{s["episodes_per_task"]} episodes per task-level (seeds from {s["seed_base"]}, the env's step cap as in VIMA); a level's
+{s.episodes_per_task} episodes per task-level (seeds from {s.seed_base}, the env's step cap as in VIMA); a level's
 success % is the mean over its tasks. Per task, with 95% Wilson intervals: `experiments/results/{name}/results.md`.
 The paper column is the paper's figure for {paper_row} (original VIMA-Bench, 650K demonstrations, 92M policy): a
 reference, not a result of this project.
@@ -698,7 +698,7 @@ Task-levels under {CARD_WEAK_PCT}% (weakest first), where the policy is not yet 
 """
 
 
-def _card_reproduce(name: str, settings: dict, out: Path, root: Path) -> str:
+def _card_reproduce(name: str, settings: RunSettings, out: Path, root: Path) -> str:
     """The commands that remake the row, then the exact command line it was run with when one was recorded."""
     command = root / "results" / name / "command.txt"
     how = f"How it was run:\n\n```\n{command.read_text().strip()}\n```\n" if command.is_file() else ""
@@ -707,7 +707,7 @@ def _card_reproduce(name: str, settings: dict, out: Path, root: Path) -> str:
 ```bash
 midas experiment run {name}
 midas experiment release {name} --out {out}
-midas eval --checkpoint {out} --partition {settings["partition"]} --episodes-per-task {settings["episodes_per_task"]}
+midas eval --checkpoint {out} --partition {settings.partition} --episodes-per-task {settings.episodes_per_task}
 ```
 
 {how}

@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from midas.evaluate.results import load_results
+from midas.evaluate.results_file import TaskResult, read_results
 from midas.evaluate.stats import intervals_overlap, two_proportion_z, wilson_interval
 
 TESTS = {
@@ -50,16 +50,16 @@ def compare(paths: Sequence[str | Path], test: str = "ztest") -> dict:
         raise ValueError("compare needs at least two result folders")
     if test not in TESTS:
         raise ValueError(f"unknown test {test!r}; valid tests: {', '.join(TESTS)}")
-    runs = [load_results(p) for p in paths]
+    runs = [read_results(p) for p in paths]
     labels = _labels(paths)
-    cells = [{(c["group"], c["task_number"]): c for c in r["tasks"]} for r in runs]
-    keys = list(dict.fromkeys((c["group"], c["task_number"]) for r in runs for c in r["tasks"]))
+    cells = [{(c.group, c.task_number): c for c in r.tasks} for r in runs]
+    keys = list(dict.fromkeys((c.group, c.task_number) for r in runs for c in r.tasks))
     group_order = list(dict.fromkeys(g for g, _ in keys))
     keys.sort(key=lambda k: (group_order.index(k[0]), k[1]))
     rows = []
     for group, num in keys:
         some = next(cs[(group, num)] for cs in cells if (group, num) in cs)
-        rows.append({"group": group, "task_number": num, "task": some["task"], "kind": "task",
+        rows.append({"group": group, "task_number": num, "task": some.task, "kind": "task",
                      "runs": [_entry(cs.get((group, num))) for cs in cells]})  # fmt: skip
     rows += [_mean_row(group, [num for g, num in keys if g == group], cells) for group in group_order]
     for row in rows:
@@ -67,26 +67,21 @@ def compare(paths: Sequence[str | Path], test: str = "ztest") -> dict:
         row["diffs"] = [_diff(base, other, test) for other in row["runs"][1:]]
     warnings = []
     for key in SETTINGS_THAT_MATTER:
-        values = [r["settings"].get(key) for r in runs]
+        values = [getattr(r.settings, key) for r in runs]
         if len({repr(v) for v in values}) > 1:
             warnings.append(f"setting {key!r} differs: " + ", ".join(f"{lab}={v!r}" for lab, v in zip(labels, values)))
     return {"labels": labels, "paths": [str(p) for p in paths], "test": test, "test_description": TESTS[test],
-            "policies": [r["settings"]["policy"] for r in runs], "warnings": warnings, "rows": rows}  # fmt: skip
+            "policies": [r.settings.policy for r in runs], "warnings": warnings, "rows": rows}  # fmt: skip
 
 
-def _entry(c: dict | None) -> dict | None:
+def _entry(c: TaskResult | None) -> dict | None:
     """A run's counts in one cell, or None where it has no measured episodes there."""
-    if c is None or c["status"] != "ok" or not c["episodes"]:
+    if c is None or c.status != "ok" or not c.episodes:
         return None
-    return {
-        "successes": c["successes"],
-        "episodes": c["episodes"],
-        "success_pct": c["success_pct"],
-        "ci95_pct": c["ci95_pct"],
-    }
+    return {"successes": c.successes, "episodes": c.episodes, "success_pct": c.success_pct, "ci95_pct": c.ci95_pct}
 
 
-def _mean_row(group: str, numbers: list[int], cells: list[dict]) -> dict:
+def _mean_row(group: str, numbers: list[int], cells: list[dict[tuple[str, int], TaskResult]]) -> dict:
     """The mean over the tasks every run evaluated, with pooled counts for the test."""
     common = [num for num in numbers if all(_entry(cs.get((group, num))) for cs in cells)]
     per_run = []
