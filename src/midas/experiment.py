@@ -9,7 +9,10 @@ Follow Motion, whose prompt format its edited test prompts use) changes the `dat
 and gets its own data directory. A scale with a `store:` keeps its data and run folders outside the work tree
 (which is laid anew each session, while hours-long runs must survive one). Runs resume (data, finished training
 stages, finished evaluation jobs); results land in `experiments/results/NAME/` (results.json/.md, committed) and
-the reports put them side by side with the paper's numbers as labelled references."""
+the reports put them side by side with the paper's numbers as labelled references.
+
+One idea, over 500 lines (the experiment verbs over one scale-plus-row model: its typed configs, plan, run, reports and
+release with its model card); the reports and the card are the natural pieces to move out when it is split."""
 
 from __future__ import annotations
 
