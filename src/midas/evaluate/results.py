@@ -30,7 +30,7 @@ from midas.evaluate.stats import wilson_interval
 from midas.evaluate.suites import Cell
 
 SCHEMA = "midas-eval-results/1"
-CRASHED = "worker crashed"  # the outcome of an episode lost to a crashed worker (see runner.py)
+CRASHED = "worker crashed"  # the outcome of an episode lost to a crashed worker (see workers.py)
 RERUN_HINT = "rerun the same command with the same --out to run them again"
 MAX_REASONS = 5  # distinct error reasons kept per cell; the episode rows keep every one
 PER_TASK_PAPER_ROW = "MIDAS w/ Pretrain"  # the row PAPER_TASK_RATES transcribes; the others have level means only
