@@ -57,8 +57,9 @@ def test_the_report_is_the_results_explorer_of_the_demo_evaluations(tmp_path: Pa
 
 def _results(partition: str, tasks: str | None, wins: int) -> dict:
     """A results document from the real builder: 2 episodes per task, `wins` of them won."""
+    from midas.contract import EVAL_SEED_BASE
+    from midas.evaluate.lockstep import episode_record
     from midas.evaluate.results import build_results
-    from midas.evaluate.runner import EVAL_SEED_BASE, episode_record
     from midas.evaluate.suites import plan
 
     cells, items = plan(partition, tasks, 2, EVAL_SEED_BASE, 0)

@@ -9,7 +9,8 @@ import pytest
 
 from midas.cli import main
 from midas.errors import DamagedError
-from midas.evaluate.runner import EPISODE_LOG, evaluate
+from midas.evaluate.episode_log import EPISODE_LOG
+from midas.evaluate.runner import evaluate
 
 RUN = dict(partition="L1", tasks="T1", episodes_per_task=2, workers=0, videos_per_task=0, progress=False)
 

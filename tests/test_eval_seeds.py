@@ -7,7 +7,8 @@ import pytest
 from midas.cli import main
 from midas.contract import EVAL_SEED_BASE
 from midas.errors import ConfigError
-from midas.evaluate.runner import MAX_EPISODES_PER_TASK, EvalSettings, evaluate
+from midas.evaluate.runner import evaluate
+from midas.evaluate.settings import MAX_EPISODES_PER_TASK, EvalSettings
 
 
 def _one_line(capsys) -> str:
@@ -20,7 +21,7 @@ def _one_line(capsys) -> str:
     "flags, message",
     [
         (["--seed", "5"], "--seed 5 is inside the training seed range (below 10000000)"),
-        (["--seed", "-1"], "--seed must be >= 0, got -1"),
+        (["--seed", "-1"], "seed_base must be >= 0, got -1"),
         (["--episodes-per-task", str(10**12)], "--episodes-per-task must be in [1, 1,000,000]"),
         (["--seed", str(2**32 - 5), "--episodes-per-task", "10"], "passes 2**32"),
     ],

@@ -28,4 +28,4 @@ def test_an_unusable_out_is_one_line(tmp_path, capsys, verb, where):
 
 def test_eval_refuses_a_negative_video_count(tmp_path, capsys):
     assert main([*VERBS["eval"], "--videos", "-1", "--out", str(tmp_path / "o")]) == 2
-    assert "--videos must be >= 0, got -1" in capsys.readouterr().err
+    assert "videos_per_task must be >= 0, got -1" in capsys.readouterr().err

@@ -15,7 +15,8 @@ from safetensors.torch import load_file
 from midas.errors import ConfigError, DamagedError
 from midas.files import CHECKSUMS_NAME, SHA256_KEY, SHA256_RECORD, SKIP_ENV, sha256_file
 from midas.files import main as files_main
-from midas.policy import PRESETS, ActionTokenizer, Policy, PolicyConfig, PromptTokenizer, collate, count_parameters
+from midas.policy import PRESETS, ActionTokenizer, Policy, PolicyConfig, PromptTokenizer, count_parameters
+from midas.policy.collate import collate
 from midas.policy.model import POLICY_FILES, deterministic_safetensors
 from midas.policy.synthetic import synthetic_sample, tiny_config
 

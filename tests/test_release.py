@@ -15,10 +15,11 @@ import yaml
 from safetensors.torch import load_file
 
 from midas.cli import main
-from midas.contract import SCENE_VERSION
+from midas.contract import EVAL_SEED_BASE, SCENE_VERSION
+from midas.evaluate.episode_log import policy_fingerprint
+from midas.evaluate.lockstep import episode_record
 from midas.evaluate.policies import PolicySpec
 from midas.evaluate.results import build_results
-from midas.evaluate.runner import EVAL_SEED_BASE, episode_record, policy_fingerprint
 from midas.evaluate.suites import plan
 from midas.experiment import STORE_ENV
 from midas.policy.config import PRESETS
@@ -61,7 +62,8 @@ def _write_results(base: Path, checkpoint: Path) -> None:
     rows = [episode_record(it, "success" if it.index == 0 else "step limit", "") for it in items]
     settings = {"policy": f"checkpoint:{checkpoint}", "policy_fingerprint": policy_fingerprint(PolicySpec("checkpoint", checkpoint=str(checkpoint))),
                 "partition": "all", "episodes_per_task": 2, "seed_base": EVAL_SEED_BASE, "git_commit": "abc1234",
-                "scene_version": SCENE_VERSION}  # fmt: skip
+                "scene_version": SCENE_VERSION, "backend": "midas", "pure_text": False, "step_cap": "env",
+                "segmentation": "ground truth"}  # fmt: skip
     out = base / "experiments" / "results" / NAME
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(build_results(cells, rows, settings, {})))

@@ -29,7 +29,7 @@ def write_run(folder: Path, wins: dict[str, int], episodes: int = 10, policy: st
     """A results folder from the real builder for L1 T1 and T9: `wins[task]` of `episodes` won (the first ones);
     failures alternate between a step limit and the task's failure condition. Episode 0 of T1 has a GIF."""
     from midas.evaluate.results import build_results
-    from midas.evaluate.runner import episode_record
+    from midas.evaluate.lockstep import episode_record
     from midas.evaluate.suites import plan
 
     cells, items = plan("L1", "visual_manipulation,twist", episodes, EVAL_SEED_BASE, 0)
@@ -42,7 +42,8 @@ def write_run(folder: Path, wins: dict[str, int], episodes: int = 10, policy: st
             row["video"] = "videos/L1_T01_visual_manipulation_10000000.gif"
         rows.append(row)
     settings = {"policy": policy, "partition": "L1", "episodes_per_task": episodes, "backend": "midas",
-                "scene_version": SCENE_VERSION, "videos_per_task": 1}  # fmt: skip
+                "scene_version": SCENE_VERSION, "videos_per_task": 1, "seed_base": EVAL_SEED_BASE,
+                "pure_text": False, "step_cap": "oracle max steps + 2", "segmentation": "ground truth"}  # fmt: skip
     doc = build_results(cells, rows, settings, {"episodes": len(rows)})
     folder.mkdir(parents=True)
     (folder / "results.json").write_text(json.dumps(doc))
