@@ -28,8 +28,8 @@ needs_chromium = pytest.mark.skipif(
 def write_run(folder: Path, wins: dict[str, int], episodes: int = 10, policy: str = "oracle", gif: bool = True) -> Path:
     """A results folder from the real builder for L1 T1 and T9: `wins[task]` of `episodes` won (the first ones);
     failures alternate between a step limit and the task's failure condition. Episode 0 of T1 has a GIF."""
-    from midas.evaluate.results import build_results
     from midas.evaluate.lockstep import episode_record
+    from midas.evaluate.results import build_results
     from midas.evaluate.suites import plan
 
     cells, items = plan("L1", "visual_manipulation,twist", episodes, EVAL_SEED_BASE, 0)
