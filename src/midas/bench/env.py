@@ -105,18 +105,15 @@ class MidasEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         super().reset(seed=seed)
         base_seed = int(seed) if seed is not None else int(self.np_random.integers(2**31))
-        last_error: Exception | None = None
-        for attempt in range(RESET_TRIES):
-            rng = np.random.default_rng(base_seed if attempt == 0 else [base_seed, attempt])
+        described = (options or {}).get("scene")
+        if described is not None:  # a twin episode: the scene as described, nothing sampled (midas.bench.twin)
+            from midas.bench import twin
+
             self.world.reset()
-            self.scene = Scene(self.world, self.studio, rng)
-            try:
-                self.task.begin(self.scene)
-                break
-            except SamplingError as err:  # VIMA retries a failed reset; we keep the seed and derive a new stream
-                last_error = err
+            self.scene = Scene(self.world, self.studio, np.random.default_rng(base_seed))
+            twin.build(self.task, self.scene, described)
         else:
-            raise RuntimeError(f"{self.task_name}: could not sample a scene for seed {base_seed}: {last_error}")
+            self._sample(base_seed)
         self.world.settle()
         self.elapsed_steps = 0
         self.seed_used = base_seed
@@ -134,6 +131,19 @@ class MidasEnv(gym.Env):
             "partition": self.partition,
         }
         return self._observe(), {"prompt": self.prompt, "success": False, "failure": False}
+
+    def _sample(self, base_seed: int) -> None:
+        last_error: Exception | None = None
+        for attempt in range(RESET_TRIES):
+            rng = np.random.default_rng(base_seed if attempt == 0 else [base_seed, attempt])
+            self.world.reset()
+            self.scene = Scene(self.world, self.studio, rng)
+            try:
+                self.task.begin(self.scene)
+                return
+            except SamplingError as err:  # VIMA retries a failed reset; we keep the seed and derive a new stream
+                last_error = err
+        raise RuntimeError(f"{self.task_name}: could not sample a scene for seed {base_seed}: {last_error}")
 
     def step(self, action: dict) -> tuple[dict, float, bool, bool, dict]:
         if self.scene is None:

@@ -103,6 +103,15 @@ class VimaBenchEnv:
         benchmarks/fidelity.py reads its pybullet client and object ids."""
         return self._env
 
+    def scene_description(self) -> Any:
+        """The scene just reset, as a `midas.bench.twin.SceneSpec` that `MidasEnv.reset(options={"scene": ...})`
+        builds: the vima half of a twin episode (benchmarks/twins.py; what is read: `midas.evaluate.vima_scene`)."""
+        from midas.evaluate.vima_scene import read_scene
+
+        if self._env is None:
+            raise RuntimeError("call reset() before scene_description()")
+        return read_scene(self._env, self.task_name)
+
     @property
     def prompt(self) -> str:
         return self._env.prompt

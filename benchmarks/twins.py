@@ -1,0 +1,237 @@
+"""Twin episodes: one scene in both simulators, stepped with the same actions, compared step by step.
+
+    python benchmarks/twins.py [--tasks all|T1,T16,...] [--scenes 20] [--level L1] [--json FILE]
+
+For each task and scene (seed `EVAL_SEED_BASE + i`), the original VIMA-Bench is reset through the evaluator's
+adapter (`midas.evaluate.backends.VimaBenchEnv`) and its scene is read (`scene_description`); midas builds that
+scene (`MidasEnv.reset(options={"scene": spec})`, `midas.bench.twin`). Both are then stepped with five action
+sequences: the original's oracle (stepped as its scripts do, `skip_oracle=False`; midas gets the same actions)
+and four perturbations of it, each a fresh reset of the same scene on both sides:
+- wrong object: the first pick at another object (a distractor, else another loose object);
+- wrong container: the first place on a fixed object that is not the first goal's target;
+- skipped step: the oracle's sequence without its first action;
+- out of workspace: the first place at the workspace's far corner.
+At every step the outcome (success, failure, continue, or the original's 'ended': its episode stopped by an
+arm timeout) is compared; an episode agrees when every step's does.
+Printed: per task, episodes that agree (all, and per sequence), and the median and largest distance between an
+object's final place on the two sides. Tasks whose scene cannot be described (the zone-judged sweeps, tasks with
+no builder) are listed with the reason. Needs `vima_bench` importable (docs/evaluation.md); without it the
+script says so in one line and exits 0."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np
+
+from midas.contract import ACTION_HIGH, EVAL_SEED_BASE, TASK_NUMBERS, VIMA_TASKS
+
+SEQUENCES = ("oracle", "wrong object", "wrong container", "skipped step", "out of workspace")
+Action = dict[str, np.ndarray]
+# The rollout's end reasons as outcomes: the step limit is not the task's verdict, so it reads as continue (the
+# original's adapter truncates there too, outside its `done`).
+MIDAS_OUTCOME = {"success": "success", "task failure": "failure", "step limit": "continue", "terminated": "failure"}
+
+
+@dataclass
+class Episode:
+    sequence: str
+    vima: list[str]
+    midas: list[str]
+    drift: float  # m: the largest distance between an object's final xy on the two sides
+
+    @property
+    def agrees(self) -> bool:
+        return self.vima == self.midas
+
+
+@dataclass
+class TaskResult:
+    task: str
+    episodes: list[Episode] = field(default_factory=list)
+    skipped: str = ""
+
+
+def outcome(info: dict, done: bool) -> str:
+    """The original's step as an outcome; "ended" is its `done` without success or failure, which its env gives
+    when the arm's motion times out (e.g. a pick that finds nothing to hold)."""
+    if info.get("success"):
+        return "success"
+    return "failure" if info.get("failure") else "ended" if done else "continue"
+
+
+def with_pose(action: Action, key: str, xy: Any) -> Action:
+    out = {k: np.array(v, np.float32) for k, v in action.items()}
+    out[key] = np.asarray(xy, np.float32)
+    return out
+
+
+def variants(spec: Any, oracle: list[Action]) -> dict[str, list[Action]]:
+    """The perturbed sequences of `oracle` for this scene; one that the scene has no material for is left out."""
+    out: dict[str, list[Action]] = {}
+    if not oracle:
+        return out
+    first = spec.stages[0] if spec.stages else None
+    loose = [k for k, o in enumerate(spec.objects) if not o.fixed and (first is None or k != first.object)]
+    loose.sort(key=lambda k: spec.objects[k].role != "distractor")
+    if loose:
+        out["wrong object"] = [with_pose(oracle[0], "pose0_position", spec.objects[loose[0]].position[:2]), *oracle[1:]]
+    fixed = [k for k, o in enumerate(spec.objects) if o.fixed and (first is None or k != first.target)]
+    if fixed:
+        out["wrong container"] = [with_pose(oracle[0], "pose1_position", spec.objects[fixed[0]].position[:2]),
+                                  *oracle[1:]]  # fmt: skip
+    if len(oracle) >= 2:
+        out["skipped step"] = oracle[1:]
+    out["out of workspace"] = [with_pose(oracle[0], "pose1_position", ACTION_HIGH), *oracle[1:]]
+    return out
+
+
+def final_xy_vima(vima: Any) -> list[np.ndarray]:
+    import pybullet as p
+
+    from midas.evaluate.vima_scene import link_origin
+
+    raw = vima.original
+    return [np.asarray(link_origin(p, raw.client_id, b)) for b in raw.meta_info["obj_id_to_info"]]
+
+
+def run_pair(vima: Any, midas: Any, seed: int, spec: Any, actions: list[Action] | None) -> tuple[Episode, list]:
+    """One twin episode; `actions` None runs the original's oracle live and hands its actions to midas. Returns
+    the episode and the actions stepped."""
+    from midas.bench.runner import Rollout
+
+    vima.reset(seed=seed)
+    midas.reset(seed=seed, options={"scene": spec})
+    rollout = Rollout(midas, int(vima.step_limit))
+    v_out, m_out, stepped = [], [], []
+    k = 0
+    while len(stepped) < vima.step_limit:
+        if actions is None:
+            action = vima.oracle_action()
+        else:
+            action = actions[k] if k < len(actions) else None
+        k += 1
+        if action is None:
+            break
+        stepped.append(action)
+        _, _, done, trunc, info = vima.step(action)
+        v_out.append(outcome(info, done))
+        _, ended = rollout.step(action)
+        m_out.append(MIDAS_OUTCOME[ended[0]] if ended is not None else "continue")
+        if done or ended is not None:
+            break
+    m_xy = [midas.world.xy(b) for b in midas.world.objects]
+    drift = max((float(np.hypot(*(a - b))) for a, b in zip(m_xy, final_xy_vima(vima))), default=0.0)
+    return Episode("", v_out, m_out, drift), stepped
+
+
+def run_task(task: str, level: str, scenes: int, log: Callable[[str], None]) -> TaskResult:
+    from midas.bench.env import MidasEnv
+    from midas.errors import ConfigError
+    from midas.evaluate.backends import VimaBenchEnv
+
+    result = TaskResult(task)
+    vima = VimaBenchEnv(task, level)  # built at its first reset, before the midas env: it gets client 0
+    midas = None
+    try:
+        for i in range(scenes):
+            seed = EVAL_SEED_BASE + i
+            _, info = vima.reset(seed=seed)
+            seed = int(info["reset_seed"])  # the original's retry may have moved on; both replays use that seed
+            try:
+                spec = vima.scene_description()
+                if midas is None:
+                    midas = MidasEnv(task, level)
+                midas.reset(seed=seed, options={"scene": spec})
+            except ConfigError as err:
+                result.skipped = str(err)
+                return result
+            except Exception as err:  # a builder that breaks on this scene: say so in the table, go on
+                result.skipped = f"scene {i}: {type(err).__name__}: {err}"
+                return result
+            episode, oracle = run_pair(vima, midas, seed, spec, None)
+            episode.sequence = "oracle"
+            result.episodes.append(episode)
+            for name, actions in variants(spec, oracle).items():
+                ep, _ = run_pair(vima, midas, seed, spec, actions)
+                ep.sequence = name
+                result.episodes.append(ep)
+            bad = [e.sequence for e in result.episodes[-5:] if not e.agrees]
+            log(f"  T{TASK_NUMBERS[task]} scene {i}: {'agree' if not bad else 'differ: ' + ', '.join(bad)}")
+    finally:
+        vima.close()
+        if midas is not None:
+            midas.close()
+    return result
+
+
+def print_table(results: list[TaskResult], scenes: int, level: str, minutes: float) -> None:
+    print(f"{scenes} scenes per task at {level} (seeds {EVAL_SEED_BASE} + i), 5 action sequences each where the "
+          f"scene allows; {minutes:.1f} min in all.\n")  # fmt: skip
+    print("| task | episodes | agree % | " + " | ".join(SEQUENCES) + " | final xy drift median / max (m) |")
+    print("|---|---|---|" + "---|" * len(SEQUENCES) + "---|")
+    for r in results:
+        name = f"T{TASK_NUMBERS[r.task]} {r.task}"
+        if r.skipped:
+            print(f"| {name} | - | - |" + " - |" * len(SEQUENCES) + f" not compared: {r.skipped} |")
+            continue
+        n = len(r.episodes)
+        agree = sum(e.agrees for e in r.episodes)
+        cells = []
+        for s in SEQUENCES:
+            eps = [e for e in r.episodes if e.sequence == s]
+            cells.append(f"{sum(e.agrees for e in eps)}/{len(eps)}" if eps else "-")
+        drifts = [e.drift for e in r.episodes]
+        print(f"| {name} | {n} | {100 * agree / n:.0f} | " + " | ".join(cells)
+              + f" | {statistics.median(drifts):.3f} / {max(drifts):.3f} |")  # fmt: skip
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--tasks", default="all", help="all, or a comma list of VIMA task names or T-numbers")
+    ap.add_argument("--scenes", type=int, default=20)
+    ap.add_argument("--level", default="L1")
+    ap.add_argument("--json", default=None, help="also write every episode's outcomes here")
+    args = ap.parse_args()
+    if importlib.util.find_spec("vima_bench") is None:
+        print("twins: the original VIMA-Bench (vima_bench) is not importable here; nothing to compare")
+        return 0
+    from fidelity import chatter_to_stderr
+
+    from midas.bench.tasks import resolve_task
+
+    try:
+        tasks = list(VIMA_TASKS) if args.tasks == "all" else [resolve_task(t) for t in args.tasks.split(",")]
+    except ValueError as err:
+        print(f"twins: {err}", file=sys.stderr)
+        return 2
+    if any(t not in VIMA_TASKS for t in tasks):
+        print(f"twins: the original has tasks T1-T17 only, not {[t for t in tasks if t not in VIMA_TASKS]}",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    t0 = time.perf_counter()
+    results = []
+    with chatter_to_stderr():
+        for task in tasks:
+            results.append(run_task(task, args.level, args.scenes, lambda s: print(s, file=sys.stderr, flush=True)))
+    print_table(results, args.scenes, args.level, (time.perf_counter() - t0) / 60)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump([{"task": r.task, "skipped": r.skipped, "episodes": [e.__dict__ for e in r.episodes]}
+                       for r in results], f, indent=1)  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
