@@ -10,7 +10,8 @@ and four perturbations of it, each a fresh reset of the same scene on both sides
 - wrong object: the first pick at another object (a distractor, else another loose object);
 - wrong container: the first place on a fixed object that is not the first goal's target;
 - skipped step: the oracle's sequence without its first action;
-- out of workspace: the first place at the workspace's far corner.
+- out of workspace: the first place on the workspace's edge, so that the object's centre lands outside it
+  (`out_of_workspace_place`).
 At every step the outcome (success, failure, continue, or the original's 'ended': its episode stopped by an
 arm timeout) is compared; an episode agrees when every step's does.
 Printed: per task, episodes that agree (all, and per sequence), and the median and largest distance between an
@@ -35,8 +36,9 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
-from midas.contract import ACTION_HIGH, EVAL_SEED_BASE, TASK_NUMBERS, VIMA_TASKS
+from midas.contract import ACTION_HIGH, ACTION_LOW, EVAL_SEED_BASE, TASK_NUMBERS, VIMA_TASKS
 
+OUTSIDE_BY = 0.01  # m: the out-of-workspace place puts the object's centre at least this far past the edge
 SEQUENCES = ("oracle", "wrong object", "wrong container", "skipped step", "out of workspace")
 Action = dict[str, np.ndarray]
 # The rollout's end reasons as outcomes: the step limit is not the task's verdict, so it reads as continue (the
@@ -93,8 +95,29 @@ def variants(spec: Any, oracle: list[Action]) -> dict[str, list[Action]]:
                                   *oracle[1:]]  # fmt: skip
     if len(oracle) >= 2:
         out["skipped step"] = oracle[1:]
-    out["out of workspace"] = [with_pose(oracle[0], "pose1_position", ACTION_HIGH), *oracle[1:]]
+    outside = out_of_workspace_place(spec, oracle[0])
+    if outside is not None:
+        out["out of workspace"] = [with_pose(oracle[0], "pose1_position", outside), *oracle[1:]]
     return out
+
+
+def out_of_workspace_place(spec: Any, action: Action) -> np.ndarray | None:
+    """A place point on the workspace's edge that puts the first goal's object `OUTSIDE_BY` or more beyond it.
+
+    Actions cannot leave the workspace (its box is the action box), but the object hangs off the suction point
+    by the pick's offset: placing on the edge that the offset points across lands its centre outside. None when
+    the pick is too close to the object's centre for that (the centre would land on the edge itself, where
+    the two simulators' last millimetre decides)."""
+    if not spec.stages:
+        return None
+    centre = np.asarray(spec.objects[spec.stages[0].object].position[:2])
+    offset = centre - np.asarray(action["pose0_position"], np.float64)
+    place = np.asarray(action["pose1_position"], np.float64).copy()
+    axis = int(np.argmax(np.abs(offset)))
+    if abs(offset[axis]) < OUTSIDE_BY:
+        return None
+    place[axis] = ACTION_HIGH[axis] if offset[axis] > 0 else ACTION_LOW[axis]
+    return place
 
 
 def final_xy_vima(vima: Any) -> list[np.ndarray]:
@@ -160,6 +183,7 @@ def run_task(task: str, level: str, scenes: int, log: Callable[[str], None]) -> 
             except Exception as err:  # a builder that breaks on this scene: say so in the table, go on
                 result.skipped = f"scene {i}: {type(err).__name__}: {err}"
                 return result
+            first = len(result.episodes)
             episode, oracle = run_pair(vima, midas, seed, spec, None)
             episode.sequence = "oracle"
             result.episodes.append(episode)
@@ -167,7 +191,7 @@ def run_task(task: str, level: str, scenes: int, log: Callable[[str], None]) -> 
                 ep, _ = run_pair(vima, midas, seed, spec, actions)
                 ep.sequence = name
                 result.episodes.append(ep)
-            bad = [e.sequence for e in result.episodes[-5:] if not e.agrees]
+            bad = [e.sequence for e in result.episodes[first:] if not e.agrees]
             log(f"  T{TASK_NUMBERS[task]} scene {i}: {'agree' if not bad else 'differ: ' + ', '.join(bad)}")
     finally:
         vima.close()
@@ -225,12 +249,18 @@ def main() -> int:
     with chatter_to_stderr():
         for task in tasks:
             results.append(run_task(task, args.level, args.scenes, lambda s: print(s, file=sys.stderr, flush=True)))
+            if args.json:  # after every task, so an interrupted run keeps what it measured
+                save(results, args.json)
     print_table(results, args.scenes, args.level, (time.perf_counter() - t0) / 60)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump([{"task": r.task, "skipped": r.skipped, "episodes": [e.__dict__ for e in r.episodes]}
-                       for r in results], f, indent=1)  # fmt: skip
     return 0
+
+
+def save(results: list[TaskResult], path: str) -> None:
+    tmp = f"{path}.tmp"
+    with open(tmp, "w") as f:
+        json.dump([{"task": r.task, "skipped": r.skipped, "episodes": [e.__dict__ for e in r.episodes]}
+                   for r in results], f, indent=1)  # fmt: skip
+    os.replace(tmp, path)
 
 
 if __name__ == "__main__":

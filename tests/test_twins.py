@@ -124,6 +124,24 @@ def test_t17_order_comes_from_the_stages(env_factory):
     assert done and info["failure"]
 
 
+def one_object_spec(task: str, stages: list[Stage]) -> SceneSpec:
+    objects = [ObjectSpec("heart", "red", LETTER, [0.4, -0.2, 0.02], 0.0, "dragged", False),
+               ObjectSpec("cross", "blue", [0.128, 0.128, 0.032], [0.6, 0.3, 0.02], 0.0, "distractor", False)]  # fmt: skip
+    return SceneSpec(task, "", objects, stages)
+
+
+@pytest.mark.parametrize("task", ["rearrange", "follow_motion"])
+def test_point_goals_are_judged_in_order(env_factory, task):
+    """T4's goal place, and T10's path of places: the last stage's point reached in order is a success."""
+    stages = [Stage(0, xy=[0.55, -0.1]), Stage(0, xy=[0.55, 0.15])][: 1 if task == "rearrange" else 2]
+    env = env_factory(task)
+    env.reset(seed=0, options={"scene": one_object_spec(task, stages)})
+    heart = list(env.world.objects)[0]
+    for k, stage in enumerate(stages):
+        _, _, done, _, info = env.step(pick_place_action(env.world, heart, stage.xy))
+        assert done == (k == len(stages) - 1) and info["success"] == done and not info["failure"]
+
+
 def test_an_object_off_the_table_is_spawned_at_its_height():
     """`resting` False (the original's T17 object starts in its container) keeps the described centre height; a
     resting object is put on the table whatever z says."""
@@ -237,14 +255,17 @@ def test_perturbed_sequences_change_what_they_say():
     twins = load_benchmark("twins")
     spec = put_into_spec()
     spec.objects.append(ObjectSpec("heart", "red", LETTER, [0.3, 0.4, 0.02], 0.0, "distractor", False))
-    a = {"pose0_position": np.array([0.4, -0.2]), "pose0_rotation": np.array([0, 0, 0, 1.0]),
+    a = {"pose0_position": np.array([0.4, -0.22]), "pose0_rotation": np.array([0, 0, 0, 1.0]),
          "pose1_position": np.array([0.6, 0.2]), "pose1_rotation": np.array([0, 0, 0, 1.0])}  # fmt: skip
     b = {k: v + 0.01 for k, v in a.items()}
     out = twins.variants(spec, [a, b])
     assert set(out) == {"wrong object", "wrong container", "skipped step", "out of workspace"}
     assert out["wrong container"][0]["pose1_position"] == pytest.approx([0.4, 0.25])  # the distractor bowl
     assert out["skipped step"] == [b]
-    assert out["out of workspace"][0]["pose1_position"] == pytest.approx([0.75, 0.5])
+    # picked 0.02 m short of its centre in y: placed on the y = 0.5 edge, the letter's centre ends 0.02 m outside
+    assert out["out of workspace"][0]["pose1_position"] == pytest.approx([0.6, 0.5])
+    a["pose0_position"] = np.array([0.4, -0.2])  # picked at its centre: no place lands it outside
+    assert "out of workspace" not in twins.variants(spec, [a, b])
     assert out["wrong object"][0]["pose0_position"] == pytest.approx([0.3, 0.4])  # the loose distractor
     assert twins.outcome({"success": False, "failure": False}, True) == "ended"
     assert twins.outcome({"success": False, "failure": True}, True) == "failure"

@@ -129,11 +129,35 @@ Adopter = Callable[[Any, Scene, SceneSpec, list[WorldObject]], None]
 
 
 def _put_into(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]) -> None:
-    """T1, T2 (PutIntoTask): every stage's object into the first stage's target; the distractors as described."""
+    """T1, T2, T6-T8 (PutIntoTask): every stage's object into the first stage's target; the distractors as
+    described."""
     base = objs[spec.stages[0].target] if spec.stages[0].target is not None else None
     if base is None:
         raise ConfigError(f"{spec.task}: the first stage needs a target object (the base)")
     task.setup_put(scene, base, [objs[s.object] for s in spec.stages], [objs[k] for k in spec.indices("distractor")])
+
+
+def _put_all_matching(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]) -> None:
+    """T14, T15: as T1, with the task's ε for the base (smaller for a bowl)."""
+    from midas.bench.tasks.same_texture import BOWL_EPS
+
+    _put_into(task, scene, spec, objs)
+    task.pos_eps = BOWL_EPS if task.base.shape.name == "bowl" else type(task).pos_eps
+
+
+def _rearrange(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]) -> None:
+    """T4, T5: the first stage of each object is its goal pose; T5 then restores every one to where it starts."""
+    firsts: dict[int, Stage] = {}
+    for s in spec.stages:
+        firsts.setdefault(s.object, s)
+    task.dragged = [objs[k] for k in firsts]
+    task.goals = [(np.asarray(target_xy(objs, scene, s)), float(s.yaw or 0.0)) for s in firsts.values()]
+    task.distractors = [objs[k] for k in spec.indices("distractor")]
+    task.conflict = False
+    if task.name == "rearrange_then_restore":
+        task.starts = [scene.world.pose(o.body_id) for o in task.dragged]
+        task.restore_order = list(range(len(task.dragged)))
+        task.rearranged_once = False
 
 
 def _old_neighbor(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]) -> None:
@@ -164,6 +188,26 @@ def _rotate(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]) -
     task.goal_yaw = wrap_angle(float(stage.yaw if stage.yaw is not None else 0.0))
 
 
+def _twist(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]) -> None:
+    """T9: each stage is one target's pose, its own place turned by the angle."""
+    task.targets = [objs[s.object] for s in spec.stages]
+    task.distractors = [objs[k] for k in spec.indices("distractor")]
+    task.angle = int(spec.params.get("angle", 0))
+    task.goals = [(np.asarray(target_xy(objs, scene, s)), wrap_angle(float(s.yaw or 0.0))) for s in spec.stages]
+
+
+def _follow_motion(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]) -> None:
+    """T10: the mover visits the stages' points in order."""
+    from midas.bench.tasks.imitation import Target
+
+    task.max_steps = len(spec.stages)
+    task.mover = objs[spec.stages[0].object]
+    others = spec.indices("distractor")
+    task.distractor = objs[others[0]] if others else None
+    start = (Target(task.mover, tuple(float(v) for v in scene.world.xy(task.mover.body_id))),)
+    task.set_sequence(start, [(Target(task.mover, target_xy(objs, scene, s)),) for s in spec.stages])
+
+
 def _follow_order(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]) -> None:
     """T11: each stage stacks one piece onto the pile at its xy; the task's goal states follow from the moves."""
     from midas.bench.tasks.follow_order import SLOTS, apply_move
@@ -188,7 +232,16 @@ def _follow_order(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObje
 ADOPTERS: dict[str, Adopter] = {
     "visual_manipulation": _put_into,
     "scene_understanding": _put_into,
+    "novel_adj": _put_into,
+    "novel_noun": _put_into,
+    "novel_adj_and_noun": _put_into,
+    "same_texture": _put_all_matching,
+    "same_shape": _put_all_matching,
+    "rearrange": _rearrange,
+    "rearrange_then_restore": _rearrange,
     "rotate": _rotate,
+    "twist": _twist,
+    "follow_motion": _follow_motion,
     "follow_order": _follow_order,
     "manipulate_old_neighbor": _old_neighbor,
     "pick_in_order_then_restore": _in_order_then_restore,

@@ -6,8 +6,8 @@ What is read, and from where (facts about the original, read from its code; noth
 - sizes: the original draws its kitting shapes (letters, hexagon...) at a fixed mesh scale whatever size it
   sampled, so those get midas's middle size, which midas draws at the same box (`ShapeSpec.visible`); a ranged
   shape drawn at its sampled size (the container) gets the side its box implies at its yaw;
-- the goal: the task's `goals` list, one `(objects, matches, target poses, ...)` entry per step in order; each
-  target pose is matched to the fixed object standing there (within `TARGET_MATCH`), else kept as a point;
+- the goal: the task's `goals` list, one `(objects, matches, target poses, ...)` entry per step in order, less
+  the oracle-only ones (T4's distractor moved off a goal); each target pose is matched to the fixed object standing there (within `TARGET_MATCH`), else kept as a point;
 - roles: a goal's objects are "dragged", matched targets "base", the task's `distractors` "distractor", and
   everything else "other".
 Goals judged by zones (the sweeps, T12 and T13) have no point to go to and are refused (`ConfigError`)."""
@@ -75,7 +75,9 @@ def read_scene(raw: Any, task: str) -> SceneSpec:
         ))  # fmt: skip
     stages: list[Stage] = []
     for goal in list(raw.task.goals):
-        goal_objs, _, targets, _, _, metric, _, _ = goal
+        goal_objs, _, targets, _, _, metric, params, _ = goal
+        if isinstance(params, dict) and params.get("oracle_only"):
+            continue  # a move only the oracle makes (T4's distractor off a goal): no agent is judged by it
         if metric != "pose":
             raise ConfigError(f"{task}: the original judges it by {metric!r}, which a twin scene cannot describe")
         for (body, _), (t_pos, t_quat) in zip(goal_objs, targets):
