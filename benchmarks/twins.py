@@ -1,6 +1,7 @@
 """Twin episodes: one scene in both simulators, stepped with the same actions, compared step by step.
 
     python benchmarks/twins.py [--tasks all|T1,T16,...] [--scenes 20] [--level L1] [--json FILE]
+    python benchmarks/twins.py --from-json FILE [FILE ...]      # the table of saved runs
 
 For each task and scene (seed `EVAL_SEED_BASE + i`), the original VIMA-Bench is reset through the evaluator's
 adapter (`midas.evaluate.backends.VimaBenchEnv`) and its scene is read (`scene_description`); midas builds that
@@ -201,8 +202,9 @@ def run_task(task: str, level: str, scenes: int, log: Callable[[str], None]) -> 
 
 
 def print_table(results: list[TaskResult], scenes: int, level: str, minutes: float) -> None:
-    print(f"{scenes} scenes per task at {level} (seeds {EVAL_SEED_BASE} + i), 5 action sequences each where the "
-          f"scene allows; {minutes:.1f} min in all.\n")  # fmt: skip
+    took = f"; {minutes:.1f} min in all" if minutes == minutes else ""  # NaN: a table of saved runs
+    print(f"Up to {scenes} scenes per task at {level} (seeds {EVAL_SEED_BASE} + i), 5 action sequences each where "
+          f"the scene allows{took}.\n")  # fmt: skip
     print("| task | episodes | agree % | " + " | ".join(SEQUENCES) + " | final xy drift median / max (m) |")
     print("|---|---|---|" + "---|" * len(SEQUENCES) + "---|")
     for r in results:
@@ -227,7 +229,11 @@ def main() -> int:
     ap.add_argument("--scenes", type=int, default=20)
     ap.add_argument("--level", default="L1")
     ap.add_argument("--json", default=None, help="also write every episode's outcomes here")
+    ap.add_argument("--from-json", nargs="+", default=None, help="print the table of saved runs; run nothing")
     args = ap.parse_args()
+    if args.from_json:
+        print_table([r for path in args.from_json for r in load(path)], args.scenes, args.level, float("nan"))
+        return 0
     if importlib.util.find_spec("vima_bench") is None:
         print("twins: the original VIMA-Bench (vima_bench) is not importable here; nothing to compare")
         return 0
@@ -253,6 +259,11 @@ def main() -> int:
                 save(results, args.json)
     print_table(results, args.scenes, args.level, (time.perf_counter() - t0) / 60)
     return 0
+
+
+def load(path: str) -> list[TaskResult]:
+    with open(path) as f:
+        return [TaskResult(r["task"], [Episode(**e) for e in r["episodes"]], r["skipped"]) for r in json.load(f)]
 
 
 def save(results: list[TaskResult], path: str) -> None:

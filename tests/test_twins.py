@@ -280,3 +280,15 @@ def test_twin_oracle_agrees_on_the_original():
     assert not result.skipped
     oracle = [e for e in result.episodes if e.sequence == "oracle"]
     assert oracle and oracle[0].vima[-1] == "success" and oracle[0].agrees
+
+
+def test_saved_results_print_the_same_table(tmp_path, capsys):
+    twins = load_benchmark("twins")
+    result = twins.TaskResult("rotate", [twins.Episode("oracle", ["success"], ["success"], 0.001),
+                                         twins.Episode("wrong object", ["failure"], ["continue"], 0.002)])  # fmt: skip
+    path = str(tmp_path / "twins.json")
+    twins.save([result], path)
+    assert twins.load(path) == [result]
+    twins.print_table(twins.load(path), 1, "L1", float("nan"))
+    row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| T3"))
+    assert row.startswith("| T3 rotate | 2 | 50 | 1/1 | 0/1 |")
