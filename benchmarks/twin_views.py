@@ -5,7 +5,8 @@
 For each scene (seed `EVAL_SEED_BASE + i`), the original is reset and its scene built in midas (as
 benchmarks/twins.py does); both are stepped with the original's oracle, and after reset and after every step
 each object's observation is measured on both sides from the segmentation and RGB of both views: its pixel area,
-its bounding box (centre and size, in px), the mean RGB inside it, and its height (top of its box, m). Objects
+its bounding box (centre and size, in px), the mean RGB inside it (and, object by object, the largest gap
+between the two sides' channel means), and its height (the highest point of it that a ray cast down finds, m). Objects
 are paired by their order in `meta_info` (the scene description keeps it). Printed per task: medians over objects
 and steps, split into the dragged object loose on the table, the dragged object inside a container (its
 visible area there is what a policy must find), and the containers; then each side's area of the dragged object
@@ -28,6 +29,9 @@ from midas.contract import EVAL_SEED_BASE, TASK_NUMBERS, VIEWS
 
 GROUPS = ("dragged, loose", "dragged, in a container", "containers")
 IN_CONTAINER = 0.05  # m: the dragged object is "in" a fixed object whose centre is this close
+# Rays 5 mm apart over +-3 cm around an object's centre: its top is the highest one that lands on it (a ray at
+# the centre alone misses a ring; the box pybullet reports has a collision margin on top).
+TOP_GRID = np.stack(np.meshgrid(*[np.linspace(-0.03, 0.03, 13)] * 2), -1).reshape(-1, 2)
 
 
 @dataclass
@@ -82,8 +86,13 @@ def measure(vima, midas, spec, v_obs: dict, m_obs: dict, out: Pairs) -> None:
             m = look(np.asarray(m_obs["segm"][view]), np.asarray(m_obs["rgb"][view]), mb)
             v = look(np.asarray(v_obs["segm"][view]), np.asarray(v_obs["rgb"][view]), vb)
             out.add(group, view, m, v)
-        v_top = p.getAABB(vb, physicsClientId=raw.client_id)[1][2]
-        out.heights.setdefault(group, []).append((float(midas.world.aabb(mb)[1][2]), float(v_top)))
+        grid = midas.world.xy(mb) + TOP_GRID
+        m_ids, m_z = midas.world.rays_down(grid)
+        v_hits = p.rayTestBatch([(x, y, 1.0) for x, y in grid], [(x, y, -0.05) for x, y in grid],
+                                physicsClientId=raw.client_id)  # fmt: skip
+        v_z = [h[3][2] for h in v_hits if h[0] == vb]
+        m_top = float(m_z[m_ids == mb].max()) if (m_ids == mb).any() else float("nan")
+        out.heights.setdefault(group, []).append((m_top, float(max(v_z)) if v_z else float("nan")))
 
 
 def run_task(task: str, level: str, scenes: int) -> Pairs:
@@ -122,8 +131,9 @@ def med(values: list[float]) -> float:
 
 def print_task(task: str, pairs: Pairs) -> None:
     print(f"\nT{TASK_NUMBERS[task]} {task}: each cell is midas / original (medians over objects and steps)\n")
-    print("| objects | view | n | area px | unseen % | box rows x cols | box centre offset px (row, col) | mean RGB |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| objects | view | n | area px | unseen % | box rows x cols | box centre offset px (row, col) | mean RGB "
+          "| largest channel gap, same object |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|")
     for group in GROUPS:
         for view in VIEWS:
             items = pairs.looks.get((group, view), [])
@@ -141,12 +151,13 @@ def print_task(task: str, pairs: Pairs) -> None:
             ]
             d_row = med([m.centre[0] - v.centre[0] for m, v in items])
             d_col = med([m.centre[1] - v.centre[1] for m, v in items])
+            d_rgb = med([float(np.abs(np.subtract(m.rgb, v.rgb)).max()) for m, v in items])
             rgb = [np.round([med([x.rgb[c] for x in side]) for c in range(3)]).astype(int).tolist()
                    for side in ([m for m, _ in items], [v for _, v in items])]  # fmt: skip
             print(f"| {group} | {view} | {len(items)} | {m_area:.0f} / {v_area:.0f} | {unseen[0]:.0f} / {unseen[1]:.0f} "
                   f"| {box[0]:.0f}x{box[1]:.0f} / {box[2]:.0f}x{box[3]:.0f} | {d_row:+.1f}, {d_col:+.1f} "
-                  f"| {rgb[0]} / {rgb[1]} |")  # fmt: skip
-    print("\n| objects | top of box (m) |\n|---|---|")
+                  f"| {rgb[0]} / {rgb[1]} | {d_rgb:.0f} |")  # fmt: skip
+    print("\n| objects | top (m) |\n|---|---|")
     for group in GROUPS:
         h = pairs.heights.get(group, [])
         if h:

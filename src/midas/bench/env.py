@@ -103,6 +103,8 @@ class MidasEnv(gym.Env):
 
     # -- Gymnasium API -------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        """Sample the episode's scene from `seed`, or build `options["scene"]` (a `midas.bench.twin.SceneSpec` or
+        its dict) as described: the midas half of a twin episode."""
         super().reset(seed=seed)
         base_seed = int(seed) if seed is not None else int(self.np_random.integers(2**31))
         described = (options or {}).get("scene")
