@@ -6,7 +6,9 @@ re-recorded when the scenes took the original's camera scale and lighting (issue
 passes at 81836f1, so the decoding code itself did not change) and when objects took the original's sizes and
 collision (issue 19, SCENE_VERSION 4; the previous fixture passes at ff9b7c6), and when the release was retrained on
 those scenes (issue 14; the previous weights and fixture are at 33e8804), and when the release took the matched prompt
-context (full_midas_pretrain_inject; the previous weights and fixture are at 94df6bf).
+context (full_midas_pretrain_inject; the previous weights and fixture are at 94df6bf), and when RULES_VERSION 2 ended
+T4 seed 10000000 at step 2 (the object put on its goal with the parked distractor still there fails; every bin
+is unchanged, the third step is gone; the previous fixture passes at 22f8463).
 `python tests/test_decode_fixture.py --write` rewrites it; do that only on purpose. Episodes run single-env and, the
 evaluator's way, batched in lockstep (a finished env passes None); both must give the recorded bins."""
 
