@@ -70,6 +70,8 @@ def run_batched(runner) -> list[list[list[int]]]:
         runner.reset_batch([(env.prompt, env.prompt_assets, env.meta_info) for env in envs])
         bins: list[list[list[int]]] = [[] for _ in envs]
         for _ in range(STEPS):
+            if all(o is None for o in observations):  # every episode ended: nothing left to decode
+                break
             actions = runner.act_batch(observations)
             for i, (env, action) in enumerate(zip(envs, actions)):
                 if action is None:
