@@ -22,6 +22,7 @@ import numpy as np
 
 from midas.bench.assets import get_shape, get_texture
 from midas.bench.tasks.base import Scene, Task, wrap_angle
+from midas.bench.tasks.rules import Latch
 from midas.bench.world import WorldObject
 from midas.errors import ConfigError
 
@@ -154,17 +155,18 @@ def _rearrange(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]
     task.goals = [(np.asarray(target_xy(objs, scene, s)), float(s.yaw or 0.0)) for s in firsts.values()]
     task.distractors = [objs[k] for k in spec.indices("distractor")]
     task.conflict = False
+    task.placed = Latch(len(task.dragged))  # the rules' state (tasks/rules.py), as reset starts it
     if task.name == "rearrange_then_restore":
         task.starts = [scene.world.pose(o.body_id) for o in task.dragged]
         task.restore_order = list(range(len(task.dragged)))
         task.rearranged_once = False
+        task.restored = Latch(len(task.dragged))
 
 
 def _old_neighbor(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]) -> None:
     """T16: stage 0 is the first object, stage 1 its old neighbour, both into the same base."""
     _put_into(task, scene, spec, objs)
     task.first, task.neighbour = objs[spec.stages[0].object], objs[spec.stages[1].object]
-    task.first_done = False
 
 
 def _in_order_then_restore(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]) -> None:
@@ -194,6 +196,7 @@ def _twist(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]) ->
     task.distractors = [objs[k] for k in spec.indices("distractor")]
     task.angle = int(spec.params.get("angle", 0))
     task.goals = [(np.asarray(target_xy(objs, scene, s)), wrap_angle(float(s.yaw or 0.0))) for s in spec.stages]
+    task.twisted = Latch(len(task.targets))
 
 
 def _follow_motion(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]) -> None:
