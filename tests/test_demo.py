@@ -63,7 +63,9 @@ def _results(partition: str, tasks: str | None, wins: int) -> dict:
     from midas.evaluate.suites import plan
 
     cells, items = plan(partition, tasks, 2, EVAL_SEED_BASE, 0)
-    settings = {"policy": "test", "partition": partition, "episodes_per_task": 2, "backend": "midas"}
+    from midas.evaluate.settings import EvalSettings
+
+    settings = EvalSettings(partition=partition, episodes_per_task=2).described("test", "test", "now", None, None)
     return build_results(
         cells, [episode_record(it, "success" if it.index < wins else "step limit", "") for it in items], settings, {}
     )
