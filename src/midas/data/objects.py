@@ -119,3 +119,31 @@ def scene_slots(obj_info: Mapping | Sequence[Mapping] | None, obj_id_to_info: Ma
         if len(hits) == 1:
             out[i] = hits[0]
     return out
+
+
+# -- the turn between a prompt's before/after pictures ---------------------------------------------------------
+TURN_STEP_DEG = 30  # one turn class: T9 twist turns by a multiple of 30 degrees (spec/vima-bench.md §2)
+TURN_CLASSES = 360 // TURN_STEP_DEG  # 0, 30, ..., 330 degrees of yaw, counter-clockwise seen from above
+BEFORE_PREFIX, AFTER_PREFIX = "before_", "after_"
+
+
+def turn_partner(name: str) -> str | None:
+    """The before-picture placeholder an after-picture pairs with (`after_twist_1` -> `before_twist_1`), else None.
+
+    Why names: they are what a prompt shows at inference too, so the policy pairs the pictures the same way in
+    training and in the env. T9 twist is the benchmark's one task with such pairs."""
+    return BEFORE_PREFIX + name[len(AFTER_PREFIX) :] if name.startswith(AFTER_PREFIX) else None
+
+
+def turn_classes(turn: float, symmetry: float | None) -> np.ndarray:
+    """bool (TURN_CLASSES,): the classes whose yaw shows the same picture as a turn of `turn` radians for a shape
+    that maps onto itself every `symmetry` radians (2π: none; a square shape turned by 90° looks unturned). All
+    False where the turn is not a class (more than a quarter class from every one) or rotation is never visible
+    (symmetry 0 or None): then there is no target."""
+    if not symmetry or symmetry <= 0:
+        return np.zeros(TURN_CLASSES, bool)
+    step = np.deg2rad(TURN_STEP_DEG)
+    delta = (np.arange(TURN_CLASSES) * step - turn) % symmetry
+    error = np.minimum(delta, symmetry - delta)
+    hits = error < step / 4
+    return hits if hits.any() else np.zeros(TURN_CLASSES, bool)

@@ -22,7 +22,7 @@ from torch.utils.data import Dataset, IterableDataset, Subset, get_worker_info
 from midas.contract import ACTION_KEYS
 from midas.data.format import ACTION_DIMS, DatasetError, ShardInfo, TrajectoryRecord
 from midas.data.manifest import REPAIR, read_manifest, shard_damage, trajectory_key
-from midas.data.objects import VIEWS, ObjectView, scene_slots
+from midas.data.objects import TURN_CLASSES, VIEWS, ObjectView, scene_slots, turn_classes, turn_partner
 from midas.data.sample import PromptAssetObjects, Sample
 
 SPLITS = ("train", "val")
@@ -115,10 +115,40 @@ def _scene_slots(g: h5py.Group, name: str, n_objects: int, table: dict) -> np.nd
     return slots if len(slots) == n_objects else np.full(n_objects, -1, np.int64)
 
 
-def read_sample(f: h5py.File, shard: str, group: str, load_frames: bool = False, scene_slots: bool = False) -> Sample:
+def _turns(g: h5py.Group, name: str, n_objects: int, first_rotation: np.ndarray | None) -> np.ndarray:
+    """The turn targets of after-picture `name` (`PromptAssetObjects.turn`): the classes of the trajectory's first
+    place rotation, seen through each object's symmetry; all False where that is unknown.
+
+    Why the first action: the stored pictures hold no pose, and T9 twist (the one task with before/after pairs)
+    turns every demonstration by the same angle A and its oracle's first action turns the first target by the same
+    -A (yaw - A, `midas.bench.tasks.twist`), which is the yaw from the before- to the after-picture."""
+    from midas.bench.assets.shapes import get_shape  # only here: reading without turn targets imports no shapes
+
+    asset = g.get(f"prompt_assets/{name}")
+    info = None if asset is None else asset.attrs.get("obj_info")
+    listed = json.loads(info) if info else []
+    listed = [listed] if isinstance(listed, dict) else listed
+    out = np.zeros((n_objects, TURN_CLASSES), bool)
+    if first_rotation is None or len(listed) != n_objects:
+        return out
+    x, y, z, w = (float(v) for v in first_rotation)
+    turn = 2.0 * np.arctan2(z, w)  # a yaw-only (x, y, z, w) quaternion; q and -q give turns 2π apart
+    for i, o in enumerate(listed):
+        try:
+            out[i] = turn_classes(turn, get_shape(str(o.get("obj_name"))).symmetry)
+        except KeyError:  # a shape this benchmark does not know: its symmetry, and so the target, is unknown
+            pass
+    return out
+
+
+def read_sample(
+    f: h5py.File, shard: str, group: str, load_frames: bool = False, scene_slots: bool = False, turns: bool = False
+) -> Sample:
     """Decode one trajectory group; any HDF5 or schema failure becomes a DatasetError naming shard and group.
     `scene_slots`: also name each prompt object's table slot (`PromptAssetObjects.scene_slots`, the matching loss's
-    targets), one more group and attribute read per prompt asset (~40% more time per trajectory); else None."""
+    targets), one more group and attribute read per prompt asset (~40% more time per trajectory); else None.
+    `turns`: also give each after-picture with a before-picture its turn (`PromptAssetObjects.turn`, the turn
+    loss's targets, `_turns`), one more attribute read per such picture; else None."""
     try:
         g = f[group]
         meta = json.loads(g.attrs["meta"])
@@ -139,6 +169,11 @@ def read_sample(f: h5py.File, shard: str, group: str, load_frames: bool = False,
             )
             for a in json.loads(pg.attrs["assets"])
         }
+        if turns:
+            first = actions["pose1_rotation"][0] if len(actions["pose1_rotation"]) else None
+            for name, asset in assets.items():
+                if turn_partner(name) in assets:
+                    asset.turn = _turns(g, name, asset.objects.n_objects, first)
         bounds = meta.get("action_bounds") or {}
         kwargs: dict[str, Any] = dict(
             task=str(g.attrs["task"]),
@@ -216,9 +251,9 @@ class TrajectoryDataset(Dataset):
     tasks: keep only these tasks. split: "train" / "val" keeps one side of the deterministic per-trajectory
     split (`is_val` with val_fraction and split_seed); None keeps all. cache_bytes: keep decoded samples in this
     process's memory up to that many bytes (first come, first kept), so later epochs skip the HDF5 read and
-    decompression; scene_slots: name each prompt object's table slot (`read_sample`). A cached sample is returned
-    itself, not a copy, which is safe because the training transforms
-    and collate build new arrays rather than write into a sample's."""
+    decompression; scene_slots: name each prompt object's table slot, turns: each after-picture's turn (`read_sample`).
+    A cached sample is returned itself, not a copy, which is safe because the training transforms and collate build
+    new arrays rather than write into a sample's."""
 
     def __init__(
         self,
@@ -231,9 +266,10 @@ class TrajectoryDataset(Dataset):
         load_frames: bool = False,
         cache_bytes: int = 0,
         scene_slots: bool = False,
+        turns: bool = False,
     ) -> None:
         self.root = os.fspath(root)
-        self.load_frames, self.scene_slots = load_frames, scene_slots
+        self.load_frames, self.scene_slots, self.turns = load_frames, scene_slots, turns
         self.entries, sizes = _entries(self.root, tasks, split, val_fraction, split_seed)
         self._files = _ShardFiles(self.root, sizes)
         self.cache_bytes, self.cached_bytes = cache_bytes, 0
@@ -250,7 +286,9 @@ class TrajectoryDataset(Dataset):
         if hit is not None:
             return hit
         e = self.entries[index]
-        sample = read_sample(self._files.get(e.shard), e.shard, e.record.group, self.load_frames, self.scene_slots)
+        sample = read_sample(
+            self._files.get(e.shard), e.shard, e.record.group, self.load_frames, self.scene_slots, self.turns
+        )
         if self.cached_bytes < self.cache_bytes:
             size = sample_nbytes(sample)
             if self.cached_bytes + size <= self.cache_bytes:

@@ -16,13 +16,17 @@ from midas.data.objects import ObjectView
 
 @dataclass
 class PromptAssetObjects:
-    """One placeholder of the prompt: its kind, its objects, a text stand-in for Modified FT, and which
-    observation slot shows each of its objects (`midas.data.objects.scene_slots`; the matching loss's targets)."""
+    """One placeholder of the prompt: its kind, its objects, a text stand-in for Modified FT, which
+    observation slot shows each of its objects (`midas.data.objects.scene_slots`; the matching loss's targets),
+    and, for an after-picture, the turn from its before-picture (`midas.data.reader`; the turn loss's targets)."""
 
     kind: str  # "object" | "scene"
     objects: ObjectView
     description: str | None = None  # e.g. "the red and blue stripe letter V"; None for scenes
     scene_slots: np.ndarray | None = None  # int64 (n_obj,): slot on the table, -1 none; None = unknown (inference)
+    # bool (n_obj, TURN_CLASSES): the turn classes that show this object as turned from its before-picture (all False:
+    # no target); None = unknown (inference, or not asked for)
+    turn: np.ndarray | None = None
 
 
 @dataclass

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from midas.data.objects import CROP_SIZE
+from midas.data.objects import CROP_SIZE, TURN_CLASSES, turn_partner
 from midas.data.sample import PromptAssetObjects, Sample
 from midas.policy.actions import ActionTokenizer
 from midas.policy.prompt_tokenizer import PromptTokenizer
@@ -37,6 +37,7 @@ class PromptInputs:
     crops: torch.Tensor  # uint8 (B, P, 3, 32, 32), zeros at word positions
     bboxes: torch.Tensor  # float32 (B, P, 4)
     views: torch.Tensor  # long (B, P): which view each object token comes from
+    pair: torch.Tensor  # long (B, P): at an after-picture's object token, its before-picture token (`turn_pairs`); -1
 
     def to(self, device: torch.device | str) -> PromptInputs:
         return _to(self, device)
@@ -67,6 +68,8 @@ class Batch:
     prompt_bboxes: torch.Tensor  # float32 (B, P, 4)
     prompt_views: torch.Tensor  # long (B, P): which view each object token comes from
     prompt_match: torch.Tensor  # long (B, P): the observation slot showing the same object, -1 none (the matching loss)
+    prompt_pair: torch.Tensor  # long (B, P): an after-picture token's before-picture token, -1 none (`turn_pairs`)
+    prompt_turn: torch.Tensor  # bool (B, P, TURN_CLASSES): the classes naming that pair's turn, all False none
     obs_crops: torch.Tensor  # uint8 (B, T, N, V, 3, 32, 32)
     obs_bboxes: torch.Tensor  # float32 (B, T, N, V, 4)
     obs_mask: torch.Tensor  # bool (B, T, N, V)
@@ -90,6 +93,7 @@ class Batch:
             self.prompt_crops,
             self.prompt_bboxes,
             self.prompt_views,
+            self.prompt_pair,
         )
 
     @property
@@ -102,6 +106,7 @@ def prompt_arrays(
 ) -> dict[str, np.ndarray]:
     """One prompt as flat token rows. A placeholder expands to its valid (object, view) pairs, all front
     tokens before all top tokens (VIMA's order); a scene expands to all of its objects."""
+    where: dict[tuple[str, int, int], int] = {}  # (placeholder, object, view) -> its token
     ids: list[int] = []
     crops: list[np.ndarray] = []
     bboxes: list[np.ndarray] = []
@@ -128,6 +133,7 @@ def prompt_arrays(
         objects, slots = assets[seg].objects, assets[seg].scene_slots
         for v in range(objects.mask.shape[1]):
             for i in np.flatnonzero(objects.mask[:, v]):
+                where[seg, int(i), v] = len(ids)
                 add(0, objects.crops[i, v], objects.bboxes[i, v], v, True, -1 if slots is None else int(slots[i]))
     if len(ids) > max_tokens:
         raise ValueError(f"prompt has {len(ids)} tokens, more than max_prompt_tokens={max_tokens}: {prompt!r}")
@@ -138,7 +144,27 @@ def prompt_arrays(
         "bboxes": np.stack(bboxes).astype(np.float32),
         "views": np.array(views, np.int64),
         "match": np.array(match, np.int64),
+        **turn_pairs(where, assets, len(ids)),
     }
+
+
+def turn_pairs(
+    where: Mapping[tuple[str, int, int], int], assets: Mapping[str, PromptAssetObjects], n_tokens: int
+) -> dict[str, np.ndarray]:
+    """The turn head's pairs of one prompt: "pair" long (n_tokens,), at each token of an after-picture's object
+    (`midas.data.objects.turn_partner`) the token of the same object in the same view of its before-picture, -1
+    elsewhere or where that view does not show it; "turn" bool (n_tokens, TURN_CLASSES), that pair's target
+    (`PromptAssetObjects.turn`), all False where unknown."""
+    pair = np.full(n_tokens, -1, np.int64)
+    turn = np.zeros((n_tokens, TURN_CLASSES), bool)
+    for (name, i, v), token in where.items():
+        before = where.get((turn_partner(name) or "", i, v))
+        if before is None:
+            continue
+        pair[token] = before
+        if assets[name].turn is not None:
+            turn[token] = assets[name].turn[i]
+    return {"pair": pair, "turn": turn}
 
 
 def pad_prompts(rows: Sequence[dict[str, np.ndarray]]) -> PromptInputs:
@@ -151,6 +177,7 @@ def pad_prompts(rows: Sequence[dict[str, np.ndarray]]) -> PromptInputs:
         crops=torch.zeros(b, p, 3, CROP_SIZE, CROP_SIZE, dtype=torch.uint8),
         bboxes=torch.zeros(b, p, 4),
         views=torch.zeros(b, p, dtype=torch.long),
+        pair=torch.full((b, p), -1, dtype=torch.long),
     )
     for j, r in enumerate(rows):
         n = len(r["ids"])
@@ -160,6 +187,7 @@ def pad_prompts(rows: Sequence[dict[str, np.ndarray]]) -> PromptInputs:
         out.crops[j, :n] = torch.from_numpy(r["crops"])
         out.bboxes[j, :n] = torch.from_numpy(r["bboxes"])
         out.views[j, :n] = torch.from_numpy(r["views"])
+        out.pair[j, :n] = torch.from_numpy(r["pair"])
     return out
 
 
@@ -198,8 +226,10 @@ def collate(
         [s.obs_mask[:t] for s, t in zip(samples, steps)],
     )
     match = torch.full(prompt.ids.shape, -1, dtype=torch.long)
+    turn = torch.zeros(*prompt.ids.shape, TURN_CLASSES, dtype=torch.bool)
     for j, r in enumerate(rows):
         match[j, : len(r["match"])] = torch.from_numpy(r["match"])
+        turn[j, : len(r["turn"])] = torch.from_numpy(r["turn"])
     actions = torch.zeros(len(samples), max(steps), action_tokenizer.n_dims, dtype=torch.long)
     step_valid = torch.zeros(len(samples), max(steps), dtype=torch.bool)
     for j, (s, t) in enumerate(zip(samples, steps)):
@@ -213,6 +243,8 @@ def collate(
         prompt_bboxes=prompt.bboxes,
         prompt_views=prompt.views,
         prompt_match=match,
+        prompt_pair=prompt.pair,
+        prompt_turn=turn,
         obs_crops=obs_c,
         obs_bboxes=obs_b,
         obs_mask=obs_m,

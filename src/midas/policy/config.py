@@ -78,6 +78,13 @@ class PolicyConfig:
     # off the table token instead of having to match pictures itself. Beyond the paper; off by default, the paper's
     # configuration. With match_weight=0.1 and GELU it is the released checkpoint's recipe (its effect: docs/results.md).
     match_inject: bool = False
+    # Weight of the turn loss, an auxiliary objective beyond the paper (model.py, `Policy._turn_logits` says why): a
+    # small head on the matching features (`match_features`) of a prompt's before- and after-picture of one object
+    # names the turn between them (T9 twist's unstated angle). 0 (the default) builds no turn head.
+    turn_weight: float = 0.0
+    # Add to each after-picture's prompt tokens the turn the head reads off the prompt's pairs (model.py,
+    # `Policy._turn_context`), zero-initialised: the decoder then reads the angle off one token. Off by default.
+    turn_inject: bool = False
 
     def __post_init__(self) -> None:
         """Refuse a config that cannot build, naming the dotted key as a training config's errors do
@@ -90,6 +97,7 @@ class PolicyConfig:
         _check("action_dims", self.action_dims in (6, 12), "6 or 12", self.action_dims)
         _check("bbox_fourier", self.bbox_fourier >= 0, ">= 0", self.bbox_fourier)
         _check("match_weight", self.match_weight >= 0, ">= 0", self.match_weight)
+        _check("turn_weight", self.turn_weight >= 0, ">= 0", self.turn_weight)
         for name in (
             "embed_dim",
             "n_layers",

@@ -36,6 +36,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file
 from safetensors.torch import save as safetensors_save
 
+from midas.data.objects import TURN_CLASSES
 from midas.errors import DamagedError
 from midas.files import POLICY_FILES, SKIP_ENV, check_sha256, recorded_sha256, write_checksums
 from midas.policy.actions import DIMS_6, DIMS_12
@@ -220,12 +221,17 @@ class PolicyOutput:
     # also average them per task (one mean over 13 tasks hides a task that stops learning while the others go on).
     trajectory_loss: torch.Tensor
     trajectory_tokens: torch.Tensor
-    # What training minimises: `loss` plus match_weight x `match_loss` (the loss itself when matching is off).
+    # What training minimises: `loss` plus match_weight x `match_loss` plus turn_weight x `turn_loss` (the loss itself
+    # when both are off).
     objective: torch.Tensor
     # Prompt-to-scene matching (`Policy._match_loss`): cross-entropy and argmax accuracy over the prompt object
     # tokens that have a target; None when the policy has no matching head or the batch no targets.
     match_loss: torch.Tensor | None = None
     match_accuracy: torch.Tensor | None = None
+    # The turn between a prompt's before/after pictures (`Policy._turn_loss`): cross-entropy and argmax accuracy over
+    # the after-picture tokens that have a target; None when the policy has no turn loss or the batch no targets.
+    turn_loss: torch.Tensor | None = None
+    turn_accuracy: torch.Tensor | None = None
 
 
 @dataclass
@@ -309,9 +315,17 @@ class Policy(nn.Module):
         matching = config.match_weight > 0 or config.match_inject
         self.match_head = nn.Linear(width, width, bias=False) if matching else None
         self.match_context = nn.Linear(e, e, bias=False) if config.match_inject else None
+        # The turn from a before- to an after-picture, read off both pictures' matching features (`_turn_logits`).
+        turning = config.turn_weight > 0 or config.turn_inject
+        h = config.head_hidden
+        self.turn_head = (
+            nn.Sequential(nn.Linear(2 * width, h), nn.GELU(), nn.Linear(h, TURN_CLASSES)) if turning else None
+        )
+        self.turn_context = nn.Linear(TURN_CLASSES, e, bias=False) if config.turn_inject else None
         self._init_weights()
-        if self.match_context is not None:  # the policy starts as if it had none, and learns how much to take
-            nn.init.zeros_(self.match_context.weight)
+        for context in (self.match_context, self.turn_context):  # the policy starts as if it had none of them
+            if context is not None:
+                nn.init.zeros_(context.weight)
 
     def _init_weights(self) -> None:
         """GPT-2 style: N(0, 0.02) for new linears/embeddings, residual projections scaled by depth. The
@@ -338,13 +352,46 @@ class Policy(nn.Module):
         """Flat prompt rows -> (B, P, E) prompt tokens with prompt positions added."""
         return self._embed_prompt(prompt, match=False)[0]
 
-    def _embed_prompt(self, prompt: PromptInputs, match: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Prompt tokens and, if `match`, what the matching reads of its objects (B, P, width), zeros at words."""
+    def _embed_prompt(
+        self, prompt: PromptInputs, match: bool
+    ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+        """Prompt tokens (with the turn context under `turn_inject`); if `match`, what the matching reads of its
+        objects (B, P, width), zeros at words; and, with a turn head, its logits (B, P, TURN_CLASSES), else None."""
         valid = prompt.is_obj & prompt.valid
-        obj, match = self._encode_objects(prompt.crops, prompt.bboxes, prompt.views, valid, match)
+        turning = self.turn_head is not None
+        obj, features = self._encode_objects(prompt.crops, prompt.bboxes, prompt.views, valid, match or turning)
         tokens = self.prompt_encoder(prompt.ids, obj, prompt.is_obj, prompt.valid)
         pos = (prompt.valid.long().cumsum(1) - 1).clamp(min=0)
-        return tokens + self.prompt_pos(pos), match
+        tokens = tokens + self.prompt_pos(pos)
+        turn = self._turn_logits(features, prompt) if turning else None
+        if self.turn_context is not None:
+            tokens = tokens + self._turn_context(turn, prompt).to(tokens.dtype)
+        return tokens, features if match else None, turn
+
+    def _turn_logits(self, features: torch.Tensor, prompt: PromptInputs) -> torch.Tensor:
+        """(B, P, TURN_CLASSES): at each after-picture object token with a before-picture (`PromptInputs.pair`), the
+        turn head's logits of the turn between the two, from both tokens' matching features; zeros elsewhere.
+
+        Why: T9 twist shows its unstated angle only as before/after pictures, and action training left the crop
+        features hardly better than random ones at naming it, while a fresh crop ViT trained on the angle alone names
+        it (benchmarks/twist_probe.py; numbers in docs/policy.md). As `_match_loss` did for T16/T17's matching, this
+        asks the object encoder for it directly. One head reads the concatenated pair: the turn is a difference of
+        the two pictures, which no map of one picture alone can give."""
+        has = (prompt.pair >= 0) & prompt.valid & prompt.is_obj
+        before = features.gather(1, prompt.pair.clamp(min=0)[..., None].expand_as(features))
+        return self.turn_head(torch.cat([before, features], dim=-1)) * has[..., None]
+
+    def _turn_context(self, logits: torch.Tensor, prompt: PromptInputs) -> torch.Tensor:
+        """(B, P, E): at each after-picture token with a before-picture, `turn_context` of the prompt's turn, the
+        softmax of its pairs' mean logits (every demonstration shows the same turn, so their average is the surer
+        reading); zeros elsewhere and, at initialisation, everywhere.
+
+        Why the after-pictures' tokens: the turn is a fact of the prompt, so it goes where the prompt is read (the
+        prefix, or the cross-attention memory), computed once per episode at `start`; the decoder already attends to
+        those tokens to find the angle, and now reads it off them instead of comparing two pictures."""
+        has = (prompt.pair >= 0) & prompt.valid & prompt.is_obj
+        mean = logits.sum(1) / has.sum(1, keepdim=True).clamp(min=1)
+        return self.turn_context(mean.float().softmax(-1))[:, None] * has[..., None]
 
     def embed_observations(
         self, obs: ObservationInputs, prompt_objects: PromptObjects | None = None
@@ -457,9 +504,10 @@ class Policy(nn.Module):
         if attention == "masked":
             prompt = self.mask_token.expand(b, 1, -1)
             prompt_valid = torch.ones(b, 1, dtype=torch.bool, device=prompt.device)
-            prompt_objects = None
+            prompt_objects = turn = None
         else:
-            (prompt, prompt_objects), prompt_valid = self._embed_prompt(batch.prompt, matching), batch.prompt_valid
+            prompt, prompt_objects, turn = self._embed_prompt(batch.prompt, matching)
+            prompt_valid = batch.prompt_valid
 
         inject = None
         if self.match_context is not None and prompt_objects is not None:
@@ -488,15 +536,31 @@ class Policy(nn.Module):
         h_read = h.gather(1, read[..., None].expand(-1, -1, h.shape[-1])).view(b, t, len(self.bins), -1)
         logits = [self.action_logits(h_read[:, :, d], d) for d in range(len(self.bins))]
         out = self._loss(logits, batch.actions, batch.step_valid)
-        if self.config.match_weight == 0 or prompt_objects is None or table is None:  # off, or no prompt (masked)
-            return out
-        match = self._match_loss(prompt_objects, batch, table[:, 0], batch.obs_mask[:, 0])
-        if match is None:  # no prompt object with a target in this batch (twist's, say)
-            return out
-        loss, accuracy = match
-        return dataclasses.replace(
-            out, objective=out.loss + self.config.match_weight * loss, match_loss=loss, match_accuracy=accuracy
-        )
+        objective, extra = out.loss, {}
+        # Each auxiliary loss: off, or no prompt (masked), or no target in this batch (twist's for matching, say).
+        if self.config.match_weight > 0 and prompt_objects is not None and table is not None:
+            match = self._match_loss(prompt_objects, batch, table[:, 0], batch.obs_mask[:, 0])
+            if match is not None:
+                objective = objective + self.config.match_weight * match[0]
+                extra.update(match_loss=match[0], match_accuracy=match[1])
+        if self.config.turn_weight > 0 and turn is not None:
+            turned = self._turn_loss(turn, batch)
+            if turned is not None:
+                objective = objective + self.config.turn_weight * turned[0]
+                extra.update(turn_loss=turned[0], turn_accuracy=turned[1])
+        return dataclasses.replace(out, objective=objective, **extra) if extra else out
+
+    def _turn_loss(self, logits: torch.Tensor, batch: Batch) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """Cross-entropy of the turn head's logits (`_turn_logits`) at each after-picture token with a target
+        (`Batch.prompt_turn`), with accuracy; None when no token has one. A symmetric shape's turn has several right
+        classes (a square turned by 90° looks unturned): the loss is that of their summed probability."""
+        target = batch.prompt_turn
+        use = (batch.prompt_pair >= 0) & batch.prompt_is_obj & batch.prompt_valid & target.any(-1)
+        if not bool(use.any()):
+            return None
+        lg, right = logits[use].float(), target[use]
+        loss = (lg.logsumexp(-1) - lg.masked_fill(~right, float("-inf")).logsumexp(-1)).mean()
+        return loss, right.gather(-1, lg.argmax(-1, keepdim=True)).float().mean().detach()
 
     def _match_loss(
         self, prompt_objects: torch.Tensor, batch: Batch, table: torch.Tensor, table_mask: torch.Tensor
@@ -551,7 +615,7 @@ class Policy(nn.Module):
     def start(self, prompt: PromptInputs, use_cache: bool = True) -> DecodeState:
         """Encode each episode's prompt once and begin its sequence (call in eval mode). `use_cache=False`
         re-runs the whole sequence at every call instead of keeping keys/values."""
-        tokens, features = self._embed_prompt(prompt, match=self.match_context is not None)
+        tokens, features, _ = self._embed_prompt(prompt, match=self.match_context is not None)
         prefix, prefix_valid, memory, memory_mask = self._context(tokens, prompt.valid)
         b = tokens.shape[0]
         state = DecodeState(

@@ -296,6 +296,7 @@ class StepResult:
     grad_norm: float
     lr: float
     match: torch.Tensor | None = None  # (2,) mean match_loss and match_accuracy over the micro-batches that had one
+    turn: torch.Tensor | None = None  # (2,) mean turn_loss and turn_accuracy, the same way
 
 
 @dataclass
@@ -342,7 +343,8 @@ class Trainer:
         d = self.config.data
         cache = int(d.cache_gb * 2**30)
         slots = self.config.policy.match_weight > 0  # the matching loss's targets, read only when it trains
-        split = dict(val_fraction=d.val_fraction, split_seed=0, scene_slots=slots)
+        turns = self.config.policy.turn_weight > 0  # the turn loss's targets, likewise
+        split = dict(val_fraction=d.val_fraction, split_seed=0, scene_slots=slots, turns=turns)
         train = TrajectoryDataset(d.path, tasks, "train", cache_bytes=cache, **split)
         val = TrajectoryDataset(d.path, tasks, "val", **split)
         if d.max_trajectories is not None:
@@ -577,6 +579,7 @@ class Trainer:
         accum, dist = self.config.optim.grad_accum, self.dist
         total = torch.zeros((), device=dist.device)
         match, n_match = torch.zeros(2, device=dist.device), 0
+        turn, n_turn = torch.zeros(2, device=dist.device), 0
         for micro_i in range(accum):
             batch = self._next_batch(run)
             sync = micro_i == accum - 1 or not dist.enabled
@@ -587,6 +590,9 @@ class Trainer:
             if out.match_loss is not None:
                 match += torch.stack([out.match_loss.detach(), out.match_accuracy])
                 n_match += 1
+            if out.turn_loss is not None:
+                turn += torch.stack([out.turn_loss.detach(), out.turn_accuracy])
+                n_turn += 1
         grad_norm = torch.nn.utils.clip_grad_norm_(run.params, self.config.optim.grad_clip)
         # One host read for both (the norm was read alone before): a non-finite value stops the run before the
         # optimizer writes it into the weights, so no NaN checkpoint is ever saved.
@@ -600,7 +606,7 @@ class Trainer:
         run.progress.step += 1
         run.n_log += 1
         run.bar.update(1)
-        return StepResult(total, norm, lr, match / n_match if n_match else None)
+        return StepResult(total, norm, lr, match / n_match if n_match else None, turn / n_turn if n_turn else None)
 
     def _diverged(self, run: StageRun, loss: float, norm: float) -> None:
         """Stop at the first non-finite loss or gradient norm (a too-high learning rate, bad data), naming the
@@ -642,6 +648,8 @@ class Trainer:
         }
         if result.match is not None:  # this rank's: a rank may have had no targets in its batch
             values["match_loss"], values["match_accuracy"] = (float(x) for x in result.match)
+        if result.turn is not None:
+            values["turn_loss"], values["turn_accuracy"] = (float(x) for x in result.turn)
         logger.log(run.stage.name, run.progress.step, values)
         run.bar.set_postfix(loss=f"{mean_loss:.4f}", lr=f"{result.lr:.2e}", sps=f"{rate:.1f}")
         run.wait_s, run.t_log, run.n_log = 0.0, time.perf_counter(), 0
