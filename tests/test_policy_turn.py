@@ -3,10 +3,12 @@ turn handed to the after-pictures' tokens (`policy.turn_inject`): off, nothing c
 changes; decoding with it equals the training forward; and the head learns a turn from synthetic pictures."""
 
 import dataclasses
+import sys
 
 import numpy as np
 import pytest
 import torch
+from test_benchmark_helpers import load_benchmark
 
 from midas.contract import ACTION_KEYS
 from midas.data.objects import TURN_CLASSES, TURN_STEP_DEG, ObjectView, extract_objects, turn_classes, turn_partner
@@ -238,7 +240,7 @@ def test_turn_head_learns_a_synthetic_turn():
     assert before < 0.2 and after > 0.35, (before, after)
 
 
-def test_reader_names_twists_angle_from_the_stored_trajectory_only_when_asked(tmp_path):
+def test_reader_names_twists_angle_from_the_stored_trajectory_only_when_asked(tmp_path, capsys, monkeypatch):
     """Real T9 episodes, written and read back: each after-picture's turn target is the episode's unstated angle
     (clockwise, so the class of -A), read only with turns=True; the pairs' tokens carry it through collate."""
     from midas.bench import make_env
@@ -272,3 +274,18 @@ def test_reader_names_twists_angle_from_the_stored_trajectory_only_when_asked(tm
             assert np.flatnonzero(sample.prompt_assets[f"after_twist_{k}"].turn[0]).tolist() == [expected]
         b = _batch([sample], tiny_config())
         assert (b.prompt_turn[0][b.prompt_pair[0] >= 0].float().argmax(-1) == expected).all()
+
+    # benchmarks/turn_accuracy.py reads the same targets: a head that always names the first episode's class is
+    # right on that episode's 3 pairs x 2 views, and per prompt, only there (the two angles differ).
+    assert angles[0] != angles[1]
+    torch.manual_seed(0)
+    policy = Policy(tiny_config(prompt_encoder="none", turn_weight=1.0))
+    with torch.no_grad():
+        policy.turn_head[2].weight.zero_()
+        policy.turn_head[2].bias.copy_(torch.arange(TURN_CLASSES) == (-angles[0] // TURN_STEP_DEG) % TURN_CLASSES)
+    policy.save_pretrained(tmp_path / "policy", include_prompt_lm=False)
+    bench = load_benchmark("turn_accuracy")
+    monkeypatch.setattr(sys, "argv", ["turn_accuracy.py", str(tmp_path / "policy"), str(tmp_path), "--split", "all"])
+    bench.main()
+    out = capsys.readouterr().out
+    assert "| per paired token (12) | 50% |" in out and "| per prompt, mean logits (2) | 50% |" in out
