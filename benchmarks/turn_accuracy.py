@@ -14,7 +14,8 @@ import argparse
 import torch
 
 from midas.data.reader import TrajectoryDataset
-from midas.policy import ActionTokenizer, Policy, PromptTokenizer, collate
+from midas.policy import ActionTokenizer, Policy, PromptTokenizer
+from midas.policy.collate import collate
 
 
 def main() -> None:

@@ -14,7 +14,8 @@ from midas.contract import ACTION_KEYS
 from midas.data.objects import TURN_CLASSES, TURN_STEP_DEG, ObjectView, extract_objects, turn_classes, turn_partner
 from midas.data.sample import PromptAssetObjects, Sample
 from midas.errors import ConfigError
-from midas.policy import ActionTokenizer, Policy, PolicyRunner, PromptTokenizer, collate
+from midas.policy import ActionTokenizer, Policy, PolicyRunner, PromptTokenizer
+from midas.policy.collate import collate
 from midas.policy.inference import prompt_assets_to_objects
 from midas.policy.synthetic import SyntheticEpisode, synthetic_sample, tiny_config
 
