@@ -9,13 +9,12 @@ Keys this reader does not name are left in the document: a results file holds mo
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from midas.errors import ConfigError
-from midas.evaluate.results import SCHEMA
+from midas.evaluate.results import load_results
 
 
 @dataclass(frozen=True)
@@ -78,13 +77,8 @@ class Results:
 def read_results(path: str | Path) -> Results:
     """results.json from a run folder (or the file itself), checked for the schema and the fields read here."""
     p = Path(path)
-    if p.is_dir():
-        p = p / "results.json"
-    if not p.is_file():
-        raise FileNotFoundError(f"no results.json at {path}")
-    data = json.loads(p.read_text())
-    if data.get("schema") != SCHEMA:
-        raise ValueError(f"{p} has schema {data.get('schema')!r}; this midas reads {SCHEMA!r}")
+    p = p / "results.json" if p.is_dir() else p
+    data = load_results(p)  # the one reader of the file and its schema
     return Results(
         p,
         _typed(RunSettings, data.get("settings"), p, "settings"),
