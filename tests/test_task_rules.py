@@ -73,8 +73,8 @@ def test_t11_second_move_first_fails(envs):
     env.reset(seed=EVAL_SEED_BASE + 4)
     task = env.task
     _, (second,) = task.changes
-    if any(second.obj is t.obj for t in task.changes[0]):
-        pytest.skip("this seed moves the same piece twice")
+    # The seed is chosen so the two moves take different pieces (a scene change that breaks this must fail here).
+    assert not any(second.obj is t.obj for t in task.changes[0]), "this seed now moves the same piece twice"
     put(env, second.obj, second.xy, z=0.105)
     assert task.check(env.scene) == (False, True)
 
@@ -182,8 +182,8 @@ def test_t15_matches_stay_met_once_met(envs):
     assert task.check(env.scene) == (False, False)
     put(env, task.dragged[0], (0.3, -0.45))
     put(env, task.dragged[1], base)
-    if any(np.linalg.norm(xy_of(env, task.dragged[0]) - xy_of(env, d)) <= task.pos_eps for d in far):
-        pytest.skip("the parking spot is next to a distractor on this seed")
+    # The parking spot is chosen clear of this seed's distractors, so no distractor rule can decide the verdict.
+    assert all(np.linalg.norm(xy_of(env, task.dragged[0]) - xy_of(env, d)) > task.pos_eps for d in far)
     assert task.check(env.scene) == (True, False)
 
 
