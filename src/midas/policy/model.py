@@ -363,12 +363,15 @@ class Policy(nn.Module):
         tokens = self.prompt_encoder(prompt.ids, obj, prompt.is_obj, prompt.valid)
         pos = (prompt.valid.long().cumsum(1) - 1).clamp(min=0)
         tokens = tokens + self.prompt_pos(pos)
-        turn = self._turn_logits(features, prompt) if turning else None
-        if self.turn_context is not None:
-            tokens = tokens + self._turn_context(turn, prompt).to(tokens.dtype)
+        turn = None
+        if turning:
+            paired = (prompt.pair >= 0) & prompt.valid & prompt.is_obj  # after-pictures with a before-picture
+            turn = self._turn_logits(features, prompt.pair, paired)
+            if self.turn_context is not None:
+                tokens = tokens + self._turn_context(turn, paired).to(tokens.dtype)
         return tokens, features if match else None, turn
 
-    def _turn_logits(self, features: torch.Tensor, prompt: PromptInputs) -> torch.Tensor:
+    def _turn_logits(self, features: torch.Tensor, pair: torch.Tensor, paired: torch.Tensor) -> torch.Tensor:
         """(B, P, TURN_CLASSES): at each after-picture object token with a before-picture (`PromptInputs.pair`), the
         turn head's logits of the turn between the two, from both tokens' matching features; zeros elsewhere.
 
@@ -377,11 +380,10 @@ class Policy(nn.Module):
         it (benchmarks/twist_probe.py; numbers in docs/policy.md). As `_match_loss` did for T16/T17's matching, this
         asks the object encoder for it directly. One head reads the concatenated pair: the turn is a difference of
         the two pictures, which no map of one picture alone can give."""
-        has = (prompt.pair >= 0) & prompt.valid & prompt.is_obj
-        before = features.gather(1, prompt.pair.clamp(min=0)[..., None].expand_as(features))
-        return self.turn_head(torch.cat([before, features], dim=-1)) * has[..., None]
+        before = features.gather(1, pair.clamp(min=0)[..., None].expand_as(features))
+        return self.turn_head(torch.cat([before, features], dim=-1)) * paired[..., None]
 
-    def _turn_context(self, logits: torch.Tensor, prompt: PromptInputs) -> torch.Tensor:
+    def _turn_context(self, logits: torch.Tensor, paired: torch.Tensor) -> torch.Tensor:
         """(B, P, E): at each after-picture token with a before-picture, `turn_context` of the prompt's turn, the
         softmax of its pairs' mean logits (every demonstration shows the same turn, so their average is the surer
         reading); zeros elsewhere and, at initialisation, everywhere.
@@ -389,9 +391,8 @@ class Policy(nn.Module):
         Why the after-pictures' tokens: the turn is a fact of the prompt, so it goes where the prompt is read (the
         prefix, or the cross-attention memory), computed once per episode at `start`; the decoder already attends to
         those tokens to find the angle, and now reads it off them instead of comparing two pictures."""
-        has = (prompt.pair >= 0) & prompt.valid & prompt.is_obj
-        mean = logits.sum(1) / has.sum(1, keepdim=True).clamp(min=1)
-        return self.turn_context(mean.float().softmax(-1))[:, None] * has[..., None]
+        mean = logits.sum(1) / paired.sum(1, keepdim=True).clamp(min=1)
+        return self.turn_context(mean.float().softmax(-1))[:, None] * paired[..., None]
 
     def embed_observations(
         self, obs: ObservationInputs, prompt_objects: PromptObjects | None = None
