@@ -22,7 +22,6 @@ import numpy as np
 
 from midas.bench.assets import get_shape, get_texture
 from midas.bench.tasks.base import Scene, Task, wrap_angle
-from midas.bench.tasks.rules import Latch
 from midas.bench.world import WorldObject
 from midas.errors import ConfigError
 
@@ -155,12 +154,9 @@ def _rearrange(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]
     task.goals = [(np.asarray(target_xy(objs, scene, s)), float(s.yaw or 0.0)) for s in firsts.values()]
     task.distractors = [objs[k] for k in spec.indices("distractor")]
     task.conflict = False
-    task.placed = Latch(len(task.dragged))  # the rules' state (tasks/rules.py), as reset starts it
     if task.name == "rearrange_then_restore":
         task.starts = [scene.world.pose(o.body_id) for o in task.dragged]
         task.restore_order = list(range(len(task.dragged)))
-        task.rearranged_once = False
-        task.restored = Latch(len(task.dragged))
 
 
 def _old_neighbor(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]) -> None:
@@ -196,7 +192,6 @@ def _twist(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]) ->
     task.distractors = [objs[k] for k in spec.indices("distractor")]
     task.angle = int(spec.params.get("angle", 0))
     task.goals = [(np.asarray(target_xy(objs, scene, s)), wrap_angle(float(s.yaw or 0.0))) for s in spec.stages]
-    task.twisted = Latch(len(task.targets))
 
 
 def _follow_motion(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]) -> None:
@@ -266,4 +261,5 @@ def build(task: Task, scene: Scene, spec: SceneSpec | dict) -> None:
     task.max_steps = task.oracle_max_steps
     objs = spawn(scene, spec)
     adopter(task, scene, spec, objs)
+    task.start_progress()  # as `begin` does after `reset`: the rules' per-episode state (Task.start_progress)
     task.prompt, task.prompt_assets = spec.prompt, {}

@@ -252,10 +252,18 @@ class Task(ABC):
         self.prompt, self.prompt_assets = "", {}
         self.max_steps = self.oracle_max_steps
         self.reset(scene)
+        self.start_progress()
 
     @abstractmethod
     def reset(self, scene: Scene) -> None:
         """Spawn the scene and set `self.prompt` and `self.prompt_assets`."""
+
+    def start_progress(self) -> None:
+        """Start what `check` keeps from step to step (goals met for good, tasks/rules.py), once the episode's
+        objects and goals are set: `begin` calls it after `reset`, and a twin scene (bench/twin.py) after it sets
+        them from a description, so both start an episode's progress the same way. Tasks without such state keep
+        this one, which keeps nothing."""
+        return None
 
     @abstractmethod
     def oracle(self, scene: Scene) -> Action | None:

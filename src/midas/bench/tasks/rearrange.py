@@ -38,7 +38,6 @@ class Rearrange(Task):
         for _, _, size in specs:
             self.goals.append((np.array(scene.sample_xy(size)), scene.yaw()))
         self.dragged = [scene.spawn(shape, tex, size=size, fixed=False, role="dragged") for shape, tex, size in specs]
-        self.placed = Latch(n)
         self.distractors = []
         self.conflict = False
         if n == 1:
@@ -93,6 +92,9 @@ class Rearrange(Task):
 
     def oracle(self, scene: Scene) -> Action | None:
         return self.rearrange_oracle(scene)
+
+    def start_progress(self) -> None:
+        self.placed = Latch(len(self.dragged))
 
     def update_placed(self, scene: Scene) -> bool:
         """Latch the rearrange goals met now; whether all are met."""

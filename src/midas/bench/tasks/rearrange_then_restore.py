@@ -23,10 +23,13 @@ class RearrangeThenRestore(Rearrange):
         self.spawn_rearrangement(scene)
         self.starts = [scene.world.pose(o.body_id) for o in self.dragged]
         self.restore_order = [int(k) for k in scene.rng.permutation(len(self.dragged))]
-        self.rearranged_once = False
-        self.restored = Latch(len(self.dragged))
         self.prompt = "Rearrange objects to this setup {scene} and then restore."
         self.prompt_assets = {"scene": self.scene_image}
+
+    def start_progress(self) -> None:
+        super().start_progress()
+        self.rearranged_once = False
+        self.restored = Latch(len(self.dragged))
 
     def oracle(self, scene: Scene) -> Action | None:
         """Rearrange (moving a conflicting distractor off a goal first), then restore in a shuffled order. The

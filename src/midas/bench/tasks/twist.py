@@ -55,7 +55,6 @@ class Twist(Task):
             for _ in range(N_OBJECTS - n_targets)
         ]
         self.goals = []
-        self.twisted = Latch(len(self.targets))
         for t in self.targets:
             pos, yaw = scene.world.pose(t.body_id)
             self.goals.append((pos[:2].copy(), wrap_angle(yaw - np.deg2rad(self.angle))))
@@ -84,6 +83,9 @@ class Twist(Task):
         xy, goal_yaw = self.goals[k]
         _, yaw = world.pose(target.body_id)
         return self.within(world, target, xy, eps) and rotation_error(yaw, goal_yaw, target.shape.symmetry) <= ROT_EPS
+
+    def start_progress(self) -> None:
+        self.twisted = Latch(len(self.targets))
 
     def oracle(self, scene: Scene) -> Action | None:
         world = scene.world
