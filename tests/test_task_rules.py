@@ -1,6 +1,7 @@
 """Each task rule of RULES_VERSION 2 (docs/benchmark.md "Task rules, side by side") pinned on a scripted episode:
 objects are placed with `world.set_pose` and `task.check` is called once per scripted step, as the env does after
-every action. Every test states what the rule of RULES_VERSION 1 would have answered, so it fails on the old rule."""
+every action. Every test states what the rule of RULES_VERSION 1 would have answered, so it fails on the old rule.
+RULES_VERSION 3 added the suction's reach, pinned in tests/test_pick_reach.py."""
 
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ def test_the_rules_version_is_recorded_once() -> None:
     from midas.evaluate.backends import MidasBackend, VimaBenchBackend
     from midas.evaluate.compare import SETTINGS_THAT_MATTER
 
-    assert RULES_VERSION == 2 and MidasBackend.rules_version == RULES_VERSION and VimaBenchBackend.rules_version is None
+    assert RULES_VERSION == 3 and MidasBackend.rules_version == RULES_VERSION and VimaBenchBackend.rules_version is None
     assert "rules_version" in SETTINGS_THAT_MATTER
 
 

@@ -18,12 +18,14 @@ import numpy as np
 # 3: objects drawn at the original's sizes (issue 19); 4: its kitting shapes collide as their convex hulls (issue 19).
 SCENE_VERSION = 4
 
-# The revision of the tasks' rules: what ends an episode as success or failure, and when (docs/benchmark.md "Task
-# rules, side by side"). A rule change changes evaluation outcomes but neither the scenes nor the oracle's
-# demonstrations, so it is recorded in results.json's settings next to SCENE_VERSION (and `midas compare` warns
-# when two runs differ in it) without forcing new data. 1: the rules until issue 34; 2: every original task's
-# rules read off the original (issue 34: T10/T11 strict per step, T16, T17, distractor and latching rules).
-RULES_VERSION = 2
+# The revision of the tasks' rules and of what an action does: what ends an episode as success or failure, and
+# when (docs/benchmark.md "Task rules, side by side"), and what a pick holds. A change of these changes evaluation
+# outcomes but neither the scenes nor the oracle's demonstrations (checked on generated episodes when it is
+# bumped), so it is recorded in results.json's settings next to SCENE_VERSION (and `midas compare` warns when two
+# runs differ in it) without forcing new data. 1: the rules until issue 34; 2: every original task's rules read off
+# the original (issue 34: T10/T11 strict per step, T16, T17, distractor and latching rules); 3: the suction's reach,
+# a pick just outside an object's edge holds it as in the original (issue 34, `midas.bench.primitives.PICK_REACH`).
+RULES_VERSION = 3
 
 # Actions: two poses (pick/push-start, place/push-end), each a table-plane position and an (x, y, z, w) quaternion.
 ACTION_KEYS = ("pose0_position", "pose0_rotation", "pose1_position", "pose1_rotation")

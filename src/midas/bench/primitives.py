@@ -20,6 +20,12 @@ LOWER_STEP = 0.002  # m per simulated step on the final approach, so contact is 
 APPROACH = 0.04  # start the slow descent this far above the estimated landing height
 CARRY_CLEARANCE = 0.05  # carry the object this far above the tallest thing in the scene
 MAX_FORCE = 500.0
+# The original's suction holds an object when its tip comes down a little outside the object's top-view edge
+# (its tip is a 1 mm cylinder whose contacts are checked with pybullet's margins; twin episodes measured ~2 mm,
+# docs/benchmark.md "Pick reach"). The tool here meets the highest thing within this radius of the pick point.
+PICK_REACH = 0.002
+_ANGLES = np.linspace(0.0, 2 * np.pi, 16, endpoint=False)  # 16 rays on the circle meet any edge inside 0.98 reach
+_REACH_OFFSETS = np.concatenate([np.zeros((1, 2)), PICK_REACH * np.stack([np.cos(_ANGLES), np.sin(_ANGLES)], 1)])
 
 SPATULA_HALF = (0.005, 0.05, 0.02)  # paddle: 1 cm thick, 10 cm wide, 4 cm tall
 PUSH_HEIGHT = 0.005 + SPATULA_HALF[2]  # paddle centre height: its lower edge 5 mm above the table
@@ -63,6 +69,17 @@ class _Grip:
         p.removeConstraint(self.cid, physicsClientId=self.world.client)
 
 
+def touch_down(world: World, xy: np.ndarray) -> tuple[int, float]:
+    """The body the suction tool meets coming down at `xy`, and the height where it meets it: the body a vertical
+    ray at `xy` hits when that is an object, else the highest object hit by rays on a circle of radius PICK_REACH
+    around it. A single ray missed objects the original picks: its oracle picks ring and block edges (issue 34).
+    The centre's object keeps its priority, so a pick on an object is the same as before the reach."""
+    ids, zs = world.rays_down(_REACH_OFFSETS + np.asarray(xy, dtype=np.float64)[:2])
+    movable = np.array([i in world.objects and not world.objects[i].fixed for i in ids.tolist()])
+    k = 0 if movable[0] or not movable.any() else int(np.argmax(np.where(movable, zs, -np.inf)))
+    return int(ids[k]), float(zs[k])
+
+
 def _scene_top(world: World, exclude: int) -> float:
     tops = [world.aabb(b)[1][2] for b in world.objects if b != exclude]
     return max(tops, default=0.0)
@@ -85,7 +102,7 @@ def pick_place(
     Longer than 60 lines on purpose (the one exception in src/): it is one physical sequence whose phases share
     the grasp transform and the step count, and reads best as the motion it performs, top to bottom."""
     start_steps = world.sim_steps
-    body, hit_z = world.ray_down(float(pose0_xy[0]), float(pose0_xy[1]))
+    body, hit_z = touch_down(world, pose0_xy)
     obj = world.objects.get(body)
     if obj is None or obj.fixed or body in (PLANE_ID, WORKSPACE_ID):
         world.settle()
