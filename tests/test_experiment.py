@@ -13,34 +13,32 @@ from pathlib import Path
 import pytest
 import yaml
 
-from midas import experiment
 from midas.bench.partitions import TRAIN_TASKS
 from midas.contract import EVAL_SEED_BASE
 from midas.errors import ConfigError
 from midas.evaluate.lockstep import episode_record
 from midas.evaluate.results import SCHEMA, build_results
 from midas.evaluate.suites import plan
-from midas.experiment import (
+from midas.experiments import catalog
+from midas.experiments import run as pipeline
+from midas.experiments.catalog import (
     DEFAULT_SCALE,
     ROOT,
     STORE_ENV,
-    WALL_TIMES,
-    StageClock,
     data_dir,
     data_section,
+    executor_of,
     experiment_names,
     load_experiment,
-    report,
-    reports,
-    run_experiment,
-    scale_of,
-    table1_report,
     train_config,
 )
+from midas.experiments.plan import list_lines, plan_text, row_status
+from midas.experiments.reports import report, reports, table1_report
+from midas.experiments.run import WALL_TIMES, StageClock, run_experiment, run_experiments
 from midas.train.stages import plan_stages
 
 REPO_EXPERIMENTS = Path(__file__).resolve().parents[1] / ROOT
-ROWS = {n: scale_of(load_experiment(n, REPO_EXPERIMENTS)[1]) for n in experiment_names(REPO_EXPERIMENTS)}
+ROWS = {n: load_experiment(n, REPO_EXPERIMENTS)[1].scale for n in experiment_names(REPO_EXPERIMENTS)}
 FULL_ROWS = sorted(n for n, scale in ROWS.items() if scale == "full")
 ICL_FULL_TASKS = tuple(t for t in TRAIN_TASKS if t not in ("twist", "follow_order"))
 
@@ -121,7 +119,7 @@ def test_a_new_scene_revision_generates_its_data_anew(monkeypatch) -> None:
     trains on what the older scenes drew."""
     scale, pre = load_experiment("midas_pretrain", REPO_EXPERIMENTS)
     now = data_dir(data_section(scale, pre))
-    monkeypatch.setattr(experiment, "SCENE_VERSION", experiment.SCENE_VERSION + 1)
+    monkeypatch.setattr(catalog, "SCENE_VERSION", catalog.SCENE_VERSION + 1)
     assert data_dir(data_section(scale, pre)) != now
 
 
@@ -157,8 +155,6 @@ def test_experiment_plan_and_list_do_not_load_torch(verb: list[str]) -> None:
 
 def test_the_listing_keeps_its_columns_for_the_longest_name() -> None:
     """Every status starts in one column, so a long row name never runs into it."""
-    from midas.experiment import experiment_names, list_lines
-
     names = experiment_names(REPO_EXPERIMENTS)
     lines = list_lines(names, REPO_EXPERIMENTS)
     longest = max(names, key=len)
@@ -213,24 +209,24 @@ def test_report_has_one_table_per_group_with_the_paper_row(tmp_path: Path) -> No
 
 def test_a_queue_checks_every_row_before_running_the_first(monkeypatch: pytest.MonkeyPatch) -> None:
     ran: list[str] = []
-    monkeypatch.setattr(experiment, "run_experiment", lambda name, root, *engine: ran.append((name, *engine)))
+    monkeypatch.setattr(pipeline, "run_experiment", lambda name, root, *engine: ran.append((name, *engine)))
     with pytest.raises(ValueError, match="unknown experiment 'midas_pretrian'"):
-        experiment.run_experiments(["midas_pretrain", "midas_pretrian"], REPO_EXPERIMENTS)
+        run_experiments(["midas_pretrain", "midas_pretrian"], REPO_EXPERIMENTS)
     with pytest.raises(ConfigError, match="unknown executor 'spark'"):
-        experiment.run_experiments(["midas_pretrain"], REPO_EXPERIMENTS, executor="spark")
+        run_experiments(["midas_pretrain"], REPO_EXPERIMENTS, executor="spark")
     assert ran == []
-    experiment.run_experiments(["midas_pretrain", "vima"], REPO_EXPERIMENTS)
+    run_experiments(["midas_pretrain", "vima"], REPO_EXPERIMENTS)
     assert ran == [("midas_pretrain", None, None), ("vima", None, None)]
 
 
 def test_the_executor_comes_from_the_command_line_then_the_scale() -> None:
     scale = load_experiment("midas_pretrain", REPO_EXPERIMENTS)[0]
-    assert experiment.executor_of(scale) == ("local", None)
+    assert executor_of(scale) == ("local", None)
     ray = dataclasses.replace(scale, executor="ray", ray_address="auto")
-    assert experiment.executor_of(ray) == ("ray", "auto")
-    assert experiment.executor_of(dataclasses.replace(ray, ray_address=None), "local") == ("local", None)
+    assert executor_of(ray) == ("ray", "auto")
+    assert executor_of(dataclasses.replace(ray, ray_address=None), "local") == ("local", None)
     with pytest.raises(ConfigError, match="needs --executor ray"):
-        experiment.executor_of(dataclasses.replace(scale, ray_address="auto"))
+        executor_of(dataclasses.replace(scale, ray_address="auto"))
 
 
 @pytest.mark.parametrize("name", FULL_ROWS)
@@ -490,8 +486,6 @@ def test_the_full_scale_report_is_the_papers_table_1_layout(tmp_path: Path) -> N
 
 
 def test_list_marks_rows_and_run_prints_its_plan_with_an_estimate(tmp_path: Path) -> None:
-    from midas.experiment import plan_text, row_status
-
     root, store = tmp_path / "experiments", tmp_path / "store"
     _tiny_root(root, store)
     assert row_status("row", root) == "not run"
@@ -587,8 +581,8 @@ def test_a_bad_scale_or_row_is_refused_before_work_starts_naming_the_dotted_key(
     (tmp_path / "configs").mkdir()
     (tmp_path / "tiny.yaml").write_text(scale)
     (tmp_path / "configs" / "row.yaml").write_text(yaml.safe_dump({"scale": "tiny", **row}))
-    monkeypatch.setattr(experiment, "run_experiment", lambda *a: pytest.fail("a row ran"))
-    for verb in (lambda: experiment.run_experiments(["row"], tmp_path), lambda: experiment.plan_text("row", tmp_path)):
+    monkeypatch.setattr(pipeline, "run_experiment", lambda *a: pytest.fail("a row ran"))
+    for verb in (lambda: run_experiments(["row"], tmp_path), lambda: plan_text("row", tmp_path)):
         with pytest.raises(ConfigError, match=message) as err:
             verb()
         assert exit_code(err.value) == 2 and "\n" not in str(err.value)

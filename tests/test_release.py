@@ -21,7 +21,7 @@ from midas.evaluate.lockstep import episode_record
 from midas.evaluate.policies import PolicySpec
 from midas.evaluate.results import build_results
 from midas.evaluate.suites import plan
-from midas.experiment import STORE_ENV
+from midas.experiments.catalog import STORE_ENV
 from midas.policy.config import PRESETS
 from midas.policy.model import LM_PREFIX, Policy
 

@@ -165,7 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("midas.data.cli", "add_data_commands"),
         ("midas.train.cli", "add_train_commands"),
         ("midas.evaluate.cli", "add_eval_commands"),
-        ("midas.experiment", "add_experiment_commands"),
+        ("midas.experiments.cli", "add_experiment_commands"),
     ):
         _add_commands(sub, module, hook)
     from midas.evaluate.view import DEFAULT_PROMPTS  # light: no torch, no pybullet
