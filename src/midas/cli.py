@@ -118,7 +118,7 @@ def _bench_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from midas.demo import run_demo
+    from midas.experiments.demo import run_demo
 
     return run_demo(Path(args.out))
 

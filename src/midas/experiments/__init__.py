@@ -1,4 +1,4 @@
-"""Experiments: the paper's comparison rows as one pipeline over a *scale* plus a *row*.
+"""Experiments: the paper's comparison rows, and the demo, as one pipeline over a *scale* plus a *row*.
 
 A scale (`experiments/NAME.yaml`: data, training, evaluation) is what every row on it shares; a row
 (`experiments/configs/NAME.yaml`) changes only what the paper varies. The modules, each one idea and each importing
@@ -10,4 +10,6 @@ only the ones above it in this list:
 - `run`: the pipeline, data -> train -> evaluate, resumable and timed per stage, and `experiment run`;
 - `reports`: finished rows side by side (`experiment report`);
 - `release`: a row's checkpoint published with its model card (`experiment release`);
+- `demo`: `midas demo`, the pipeline on the packaged `demo.yaml` scale plus its own steps (the random and oracle
+  floors, the released checkpoint's table, the HTML report);
 - `cli`: the `midas experiment` verbs."""

@@ -1,95 +1,73 @@
-"""`midas demo` / `make demo`: the main job, end to end, on a laptop CPU.
+"""`midas demo` / `make demo`: the main job, end to end, on a laptop CPU, as an experiment.
 
-generate a small dataset -> inverse-dynamics pretraining -> multi-task fine-tuning -> evaluation (the trained
-policy beside the random floor and the oracle ceiling) -> the released full-suite checkpoint, when the checkout has
-one, on every task-level -> reports/demo/index.html.
+The packaged scale `demo.yaml` (two tasks, a 2M policy, 150 + 2250 steps, 50 L1 episodes per task) runs through
+the catalogue's pipeline (`run.run_stages`: data -> inverse-dynamics pretraining -> fine-tuning -> evaluation),
+with its folders under `--out` instead of a store. This module holds only what the demo adds: the random floor and
+the oracle ceiling evaluated beside the trained policy, the released full-suite checkpoint (when the checkout has
+one) on every task-level, and the HTML report, reports/demo/index.html.
 
-Every stage reuses what an earlier run left in the output folder (generation and training resume, evaluation
-results are kept), so a second run is quick. Each stage prints a heading; long ones show a progress bar."""
+Every stage reuses what an earlier run left in the output folder (generation and training resume, evaluations
+resume from their episode logs), so a second run is quick. Each stage prints a heading; long ones show a
+progress bar."""
 
 from __future__ import annotations
 
 import html
 import json
 import time
-from dataclasses import replace
 from pathlib import Path
 
-# The two cheapest tasks to train, so that the whole demo fits 15 minutes on 2 cores (10.6 min, docs/results.md). A
-# follow_order batch costs about twice a visual_manipulation or rotate one (docs/training.md); with it as a third task,
-# 150 + 2250 steps took 16 of the demo's 20.2 minutes (T1 96, T3 94, follow_order 28). Fewer steps do not do: the
-# policy learns between 1350 and 2400, and a 3.3x higher learning rate learned less, not faster. Every task,
-# follow_order among them, is in the released checkpoint's table beside the demo's own policy.
-TASKS_TRAINED = ("visual_manipulation", "rotate")
-EPISODES_PER_TASK = 1000
-PRETRAIN_STEPS = 150
-FINETUNE_STEPS = 2250
-EVAL_EPISODES = 50
-BATCH = 16
+from midas.experiments.catalog import Experiment, Row, build_train_config, executor_of, load_scale
+from midas.experiments.run import WALL_TIMES, StageClock, run_stages
+
+DEMO_SCALE = Path(__file__).with_name("demo.yaml")
 # The policy `midas experiment release full_midas_pretrain_inject` publishes, measured on all 42 task-levels with few
 # episodes each so the demo stays near 15 minutes on 2 cores: 42 x 10 episodes took 25 s of an 8.7-minute
 # `make demo` (2026-12-18, 2 workers).
 RELEASED = Path("checkpoints/midas-2M-full")
 RELEASED_PAPER_ROW = "MIDAS w/ Pretrain"
 RELEASED_EPISODES = 10
+TRAINED = "midas"  # the trained policy's label: its folder out/eval/midas and its column in the report
+FLOORS = ("random", "oracle")  # evaluated beside the trained policy: what no learning and perfect play score
+STEPS = 5
+HEADINGS = {
+    "data": (1, "generate oracle demonstrations"),
+    "train": (2, "pretrain (inverse dynamics) and fine-tune the policy"),
+    "evaluate": (3, "evaluate: trained policy, random floor, oracle ceiling"),
+}
 
 
-def _heading(k: int, n: int, text: str) -> None:
-    print(f"\n=== [{k}/{n}] {text} ===", flush=True)
+def _heading(k: int, text: str) -> None:
+    print(f"\n=== [{k}/{STEPS}] {text} ===", flush=True)
 
 
-def stage_data(out: Path, tasks: list[str]) -> Path:
-    from midas.data.generate import generate
-
-    root = out / "data"
-    report = generate(str(root), partition="train", tasks=tasks, episodes_per_task=EPISODES_PER_TASK, workers=2)
-    print(f"  {report}")
-    return root
-
-
-def stage_train(out: Path, data: Path, tasks: list[str]) -> Path:
-    from midas.policy.config import PRESETS
-    from midas.train import TrainConfig, train
-    from midas.train.config import DataConfig, FinetuneConfig, LogConfig, OptimConfig, PretrainConfig
-
-    run = out / "run"
-    final = run / "finetune" / "final"
-    if (final / "model.safetensors").exists():
-        print(f"  reusing {final}")
-        return final
-    config = TrainConfig(
-        out=str(run),
-        seed=0,
-        precision="auto",
-        data=DataConfig(path=str(data), tasks=tasks, val_fraction=0.05, workers=0, cache_gb=1.0),
-        policy=replace(PRESETS["2M"]),
-        optim=OptimConfig(lr=3e-4, min_lr=1e-6, batch_size=BATCH, warmup_fraction=0.1),
-        pretrain=PretrainConfig(steps=PRETRAIN_STEPS),
-        finetune=FinetuneConfig(steps=FINETUNE_STEPS),
-        log=LogConfig(log_every=10, eval_every=50, val_batches=2, checkpoint_every=100, keep_last=1),
-    )
-    return Path(train(config, resume=(run / "pretrain").exists()))
+def demo_experiment(out: Path) -> Experiment:
+    """The demo's scale as an experiment whose data, run and evaluation folders are out/data, out/run and
+    out/eval/midas (the trained policy's evaluation beside the floors' out/eval/random and out/eval/oracle)."""
+    scale = load_scale(DEMO_SCALE.stem, DEMO_SCALE.parent)
+    row = Row(description="midas demo", scale=DEMO_SCALE.stem)
+    config = build_train_config(scale, row, out / "run", out / "data")
+    return Experiment("demo", scale, row, config, out / "eval" / TRAINED)
 
 
-def stage_eval(out: Path, checkpoint: Path, tasks: list[str]) -> dict[str, dict]:
+def evaluate_floors(exp: Experiment) -> dict[str, dict]:
+    """The random policy and the oracle on the trained policy's evaluation plan, without videos, each in a folder
+    beside the trained policy's (resumed from its episode log on a rerun)."""
     from midas.evaluate.runner import evaluate
 
+    e = exp.scale.eval
+    partition, tasks = exp.eval_target()
     results = {}
-    for label, spec in (("midas", str(checkpoint)), ("random", "random"), ("oracle", "oracle")):
-        folder = out / "eval" / label
-        if (folder / "results.json").exists():
-            results[label] = json.loads((folder / "results.json").read_text())
-            print(f"  reusing {folder}")
-            continue
+    for label in FLOORS:
         print(f"  {label}:")
         results[label] = evaluate(
-            spec, partition="L1", tasks=tasks, episodes_per_task=EVAL_EPISODES, workers=2, out=folder,
-            videos_per_task=2 if label == "midas" else 0,
+            label, partition=partition, tasks=tasks, episodes_per_task=e.episodes_per_task, workers=e.workers,
+            out=exp.eval_dir.parent / label, videos_per_task=0,
         )  # fmt: skip
     return results
 
 
-def stage_released(out: Path) -> dict | None:
+def evaluate_released(out: Path) -> dict | None:
     """The released checkpoint on every task-level, or None (and one line) when this checkout has none. Its folder
     is named by the checkpoint's content, so a new release is measured afresh and an interrupted run resumes."""
     from midas.evaluate.episode_log import policy_fingerprint
@@ -110,7 +88,7 @@ def stage_released(out: Path) -> dict | None:
     )
 
 
-def released_section(own: dict, released: dict | None) -> tuple[str, str]:
+def released_section(own: dict, own_episodes: int, released: dict | None) -> tuple[str, str]:
     """(HTML, markdown) of the released checkpoint's part of the report: its L1-L4 tables with the paper's row,
     and the demo's own policy where it was measured (L1, its tasks); one line when there is no release."""
     from midas.evaluate.results import level_table, markdown_table
@@ -129,7 +107,7 @@ def released_section(own: dict, released: dict | None) -> tuple[str, str]:
     )
     entries = [
         (f"released {RELEASED.name} ({RELEASED_EPISODES} episodes per task)", released, RELEASED_PAPER_ROW),
-        (f"this demo's policy ({EVAL_EPISODES} episodes per task)", own, None),
+        (f"this demo's policy ({own_episodes} episodes per task)", own, None),
     ]
     page, md = [f"<p>{html.escape(note)}</p>"], [note, ""]
     for level in LEVELS:
@@ -141,7 +119,7 @@ def released_section(own: dict, released: dict | None) -> tuple[str, str]:
     return "".join(page), "\n".join(md)
 
 
-def _curves_png(run: Path, out: Path) -> Path | None:
+def curves_png(run: Path, out: Path, policy: str) -> Path | None:
     """Training curves from metrics.jsonl (train and validation loss per stage); None when it holds no loss."""
     import matplotlib
 
@@ -166,7 +144,7 @@ def _curves_png(run: Path, out: Path) -> Path | None:
         plt.close(fig)
         return None
     ax.set_title(
-        "Training curves of the demo's 2M policy: inverse-dynamics pretraining, then fine-tuning",
+        f"Training curves of the demo's {policy} policy: inverse-dynamics pretraining, then fine-tuning",
         fontsize=10,
         loc="left",
     )
@@ -193,17 +171,20 @@ def _rate(results: dict, task: str) -> tuple[float, float, float] | None:
 
 
 def write_report(
-    out: Path, tasks: list[str], results: dict[str, dict], minutes: float, released: dict | None = None
+    out: Path, exp: Experiment, results: dict[str, dict], minutes: float, released: dict | None = None
 ) -> Path:
     """index.html is the results explorer of `midas view` over the demo's evaluations (out/eval/<label>/; the
     trained policy is the baseline of the differences), with the demo's own sections around it: the summary, the
-    evaluator's bar charts, the released checkpoint's tables and the training curves. index.md has the tables."""
+    evaluator's bar charts, the released checkpoint's tables and the training curves. index.md has the tables.
+    The summary's numbers are read from the demo's experiment, the one place they are set."""
     from midas.evaluate.view import build_view
 
+    c, d, e = exp.config, exp.data, exp.scale.eval
+    policy = exp.scale.train.get("policy")
     labels = list(results)
     head = "".join(f"<th>{html.escape(label)}</th>" for label in labels)
     rows, md = [], ["| task | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
-    for task in tasks:
+    for task in d.tasks:
         cells, mcells = [], []
         for label in labels:
             r = _rate(results[label], task)
@@ -212,18 +193,18 @@ def write_report(
             mcells.append(text)
         rows.append(f"<tr><td>{html.escape(task)}</td>{''.join(cells)}</tr>")
         md.append(f"| {task} | " + " | ".join(mcells) + " |")
-    charts = sorted((out / "eval" / "midas").rglob("*.png"))  # the evaluator's per-level bar charts
-    curves = _curves_png(out / "run", out)
-    full_html, full_md = released_section(results["midas"], released)
-    intro = f"""<p>{len(tasks)} tasks, {EPISODES_PER_TASK} oracle demonstrations each; 2M policy, {PRETRAIN_STEPS}
-inverse-dynamics pretraining + {FINETUNE_STEPS} fine-tuning steps (batch {BATCH}); evaluation on L1 with
-{EVAL_EPISODES} episodes per task (95% Wilson intervals). Total {minutes:.1f} min.</p>
-<h2>Success rate (L1)</h2><table><tr><th>task</th>{head}</tr>{"".join(rows)}</table>
+    charts = sorted(exp.eval_dir.rglob("*.png"))  # the evaluator's per-level bar charts
+    curves = curves_png(Path(c.out), out, policy)
+    full_html, full_md = released_section(results[TRAINED], e.episodes_per_task, released)
+    intro = f"""<p>{len(d.tasks)} tasks, {d.episodes_per_task} oracle demonstrations each; {policy} policy, {c.pretrain.steps}
+inverse-dynamics pretraining + {c.finetune.steps} fine-tuning steps (batch {c.optim.batch_size}); evaluation on {e.partition} with
+{e.episodes_per_task} episodes per task (95% Wilson intervals). Total {minutes:.1f} min.</p>
+<h2>Success rate ({e.partition})</h2><table><tr><th>task</th>{head}</tr>{"".join(rows)}</table>
 <h2>Every evaluation, episode by episode</h2>"""
     extra = f"""{"".join(f"<p><img src='{c.relative_to(out)}' width='600'></p>" for c in charts)}
 <h2>The released full-suite checkpoint on every level</h2>{full_html}
 <h2>Training curves</h2>{f"<img src='{curves.name}' width='700'>" if curves else "<p>no metrics</p>"}"""
-    folders = [out / "eval" / label for label in labels]
+    folders = [exp.eval_dir.parent / label for label in labels]
     page = build_view(folders, out, title="midas demo", intro_html=intro, extra_html=extra, progress=lambda _: None)
     (out / "index.md").write_text(
         "# midas demo\n\n" + "\n".join(md) + "\n\n# The released checkpoint, every level\n\n" + full_md + "\n"
@@ -246,21 +227,20 @@ def needs_torch() -> None:
 
 
 def run_demo(out: Path) -> int:
+    """The demo's experiment through the pipeline (headings 1-3), its floors, the released checkpoint (4) and the
+    report (5); 0 when it finished."""
     needs_torch()
     t0 = time.time()
     out.mkdir(parents=True, exist_ok=True)
-    tasks = list(TASKS_TRAINED)
-    print(f"midas demo: tasks {', '.join(tasks)}; output in {out.resolve()}")
-    _heading(1, 5, "generate oracle demonstrations")
-    data = stage_data(out, tasks)
-    _heading(2, 5, "pretrain (inverse dynamics) and fine-tune the policy")
-    checkpoint = stage_train(out, data, tasks)
-    _heading(3, 5, "evaluate: trained policy, random floor, oracle ceiling")
-    results = stage_eval(out, checkpoint, tasks)
-    _heading(4, 5, f"evaluate the released checkpoint on every task-level ({RELEASED_EPISODES} episodes each)")
-    released = stage_released(out)
-    _heading(5, 5, "report")
-    report = write_report(out, tasks, results, (time.time() - t0) / 60, released)
+    exp = demo_experiment(out)
+    print(f"midas demo: tasks {', '.join(exp.data.tasks)}; output in {out.resolve()}")
+    clock = StageClock(Path(exp.config.out) / WALL_TIMES)
+    results = {TRAINED: run_stages(exp, executor_of(exp.scale), clock, lambda stage, _: _heading(*HEADINGS[stage]))}
+    results |= evaluate_floors(exp)
+    _heading(4, f"evaluate the released checkpoint on every task-level ({RELEASED_EPISODES} episodes each)")
+    released = evaluate_released(out)
+    _heading(5, "report")
+    report = write_report(out, exp, results, (time.time() - t0) / 60, released)
     print((out / "index.md").read_text())
     print(f"report: {report.resolve()}  ({(time.time() - t0) / 60:.1f} min)")
     return 0
