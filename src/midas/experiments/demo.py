@@ -1,10 +1,10 @@
 """`midas demo` / `make demo`: the main job, end to end, on a laptop CPU, as an experiment.
 
-The packaged scale `demo.yaml` (two tasks, a 2M policy, 150 + 2250 steps, 50 L1 episodes per task) runs through
-the catalogue's pipeline (`run.run_stages`: data -> inverse-dynamics pretraining -> fine-tuning -> evaluation),
-with its folders under `--out` instead of a store. This module holds only what the demo adds: the random floor and
-the oracle ceiling evaluated beside the trained policy, the released full-suite checkpoint (when the checkout has
-one) on every task-level, and the HTML report, reports/demo/index.html.
+The packaged scale `demo.yaml` (the recipe, and why it is that small, are there) runs through the catalogue's
+pipeline (`run.run_stages`: data -> inverse-dynamics pretraining -> fine-tuning -> evaluation) with its folders
+under `--out` instead of a store. This module holds only what the demo adds: the random floor and the oracle
+ceiling evaluated beside the trained policy, the released full-suite checkpoint (when the checkout has one) on
+every task-level, and the HTML report, reports/demo/index.html.
 
 Every stage reuses what an earlier run left in the output folder (generation and training resume, evaluations
 resume from their episode logs), so a second run is quick. Each stage prints a heading; long ones show a
@@ -29,7 +29,7 @@ RELEASED_PAPER_ROW = "MIDAS w/ Pretrain"
 RELEASED_EPISODES = 10
 TRAINED = "midas"  # the trained policy's label: its folder out/eval/midas and its column in the report
 FLOORS = ("random", "oracle")  # evaluated beside the trained policy: what no learning and perfect play score
-STEPS = 5
+PARTS = 5  # the demo's headings, [1/5] to [5/5]: the pipeline's three stages, the release, the report
 HEADINGS = {
     "data": (1, "generate oracle demonstrations"),
     "train": (2, "pretrain (inverse dynamics) and fine-tune the policy"),
@@ -38,7 +38,7 @@ HEADINGS = {
 
 
 def _heading(k: int, text: str) -> None:
-    print(f"\n=== [{k}/{STEPS}] {text} ===", flush=True)
+    print(f"\n=== [{k}/{PARTS}] {text} ===", flush=True)
 
 
 def demo_experiment(out: Path) -> Experiment:

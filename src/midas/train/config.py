@@ -318,7 +318,7 @@ def _policy(value: Any, where: str) -> PolicyConfig:
 def build_config(cls: type, data: Any, where: str = "") -> Any:
     """The dataclass `cls` (nested dataclasses too) from a raw mapping, every value checked against its annotation:
     the one builder of every config a user writes (training here; an experiment's scale and row in
-    midas.experiment). Unknown keys are refused with the valid ones, a missing required key is named, and every
+    midas.experiments.catalog). Unknown keys are refused with the valid ones, a missing required key is named, and every
     error names its dotted key (`where` is the prefix, e.g. "eval.")."""
     if isinstance(data, cls):
         return data
