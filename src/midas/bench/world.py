@@ -257,11 +257,13 @@ class World:
         zs = np.zeros(len(xy))
         for start in range(0, len(xy), 8192):
             chunk = xy[start : start + 8192]
-            src = [[x, y, 1.0] for x, y in chunk]
-            dst = [[x, y, -0.05] for x, y in chunk]
-            for k, hit in enumerate(p.rayTestBatch(src, dst, physicsClientId=self.client)):
-                ids[start + k] = hit[0]
-                zs[start + k] = hit[3][2]
+            # Rows built by numpy and handed over as Python floats: the same doubles as a per-point list, without
+            # a Python loop over numpy scalars (that loop cost as much as the rays; pick_point casts ~600 a call).
+            src = np.column_stack([chunk, np.full(len(chunk), 1.0)]).tolist()
+            dst = np.column_stack([chunk, np.full(len(chunk), -0.05)]).tolist()
+            hits = p.rayTestBatch(src, dst, physicsClientId=self.client)
+            ids[start : start + len(hits)] = [hit[0] for hit in hits]
+            zs[start : start + len(hits)] = [hit[3][2] for hit in hits]
         return ids, zs
 
     def contacts(self, body: int) -> list[int]:
@@ -281,6 +283,5 @@ class World:
         """Studio rendering for object prompt assets: white background, object = 0, background = 255."""
         rgb, seg = cam.render(self.client, cam.CAMERAS[view])
         empty = seg < 2
-        rgb = rgb.copy()
-        rgb[:, empty] = 255
+        rgb = np.where(empty[None], np.uint8(255), rgb)  # a new array; a masked assignment took 4x as long
         return rgb, np.where(empty, 255, 0).astype(np.uint8)

@@ -95,8 +95,13 @@ def cache_dir() -> Path:
     """Where generated assets live. $MIDAS_CACHE is read on every call, so tests and workers can redirect it."""
     root = os.environ.get("MIDAS_CACHE")
     path = (Path(root) if root else Path.home() / ".cache" / "midas") / "assets"
-    path.mkdir(parents=True, exist_ok=True)
+    if path not in _MADE:  # a mkdir per call was ~0.2 ms, and every spawned object asks; writers mkdir again
+        path.mkdir(parents=True, exist_ok=True)
+        _MADE.add(path)
     return path
+
+
+_MADE: set[Path] = set()
 
 
 def build_geometry(name: str, size: Sequence[float]) -> Geometry:
@@ -115,6 +120,7 @@ def _cached_geometry(name: str, key: tuple[int, ...], root: str) -> Geometry:
     visual = Path(root) / f"{stem}.obj"
     collision = Path(root) / f"{stem}.collision.obj"
     if not (visual.exists() and collision.exists()):
+        Path(root).mkdir(parents=True, exist_ok=True)  # cache_dir made it once; it may have gone since
         size = np.array(key, dtype=np.float64) * 1e-4
         triangles, parts = _centred(*_BUILDERS[name](size))
         if get_shape(name).hull:

@@ -162,7 +162,7 @@ def texture_file(name: str) -> str | None:
     folder = cache_dir() / "textures"
     path = folder / f"{name.replace(' ', '_')}-v{_VERSION}.bmp"
     if not path.exists():
-        folder.mkdir(exist_ok=True)
+        folder.mkdir(parents=True, exist_ok=True)
         bmp = io.BytesIO()
         Image.fromarray(spec.image()).save(bmp, format="BMP")
         write_atomic(path, bmp.getvalue())
