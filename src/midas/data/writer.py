@@ -35,6 +35,12 @@ from midas.data.format import (
 from midas.data.objects import VIEWS, ObjectView, extract_objects, extract_prompt_asset
 from midas.files import sha256_file
 
+# The HDF5 file-format objects of HDF5 1.10 (readable by 1.10 and later): their chunk indexes are sized to the few
+# chunks each dataset has, where the 1.8 default gave every chunked dataset a B-tree node of ~3 kB and every group
+# its own heap, two thirds of a shard's bytes (147 kB per trajectory against 49, the same datasets and the same
+# compressed chunks; measured on 32 oracle episodes of T1/T4/T12/T9). Writing is a little faster, reading ~30%.
+LIBVER = ("v110", "v110")
+
 
 def obj_ids_of(meta_info: Mapping) -> list[int]:
     """Observation object slots: the ids of obj_id_to_info in its order (VIMA's slot order, spec §9)."""
@@ -78,7 +84,7 @@ class ShardWriter:
             raise FileExistsError(f"{self.path} exists; shards are never overwritten")
         self.max_trajectories = max_trajectories
         self.records: list[TrajectoryRecord] = []
-        self._file: h5py.File | None = h5py.File(self.tmp_path, "w")
+        self._file: h5py.File | None = h5py.File(self.tmp_path, "w", libver=LIBVER)
         self._file.attrs["format"] = FORMAT_NAME
         self._file.attrs["schema_version"] = SCHEMA_VERSION
         self._file.attrs["created"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
