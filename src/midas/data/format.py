@@ -29,7 +29,10 @@ FORMAT_NAME = "midas-trajectories"
 MANIFEST_NAME = "manifest.json"
 ACTION_DIMS = {"pose0_position": 2, "pose0_rotation": 4, "pose1_position": 2, "pose1_rotation": 4}
 COMPRESSION = "gzip"
-COMPRESSION_LEVEL = 4
+# zlib 1-3 match fast (deflate_fast), 4 and up lazily: 3 writes an oracle episode's datasets a third faster than 4
+# (20 against 30 ms, 32 episodes of T1/T4/T12/T9) for shards 12% larger (55 against 49 kB per trajectory). Shards
+# written at 4 (before issue 39) read back the same arrays; only their compressed bytes differ.
+COMPRESSION_LEVEL = 3
 
 SHARD_RE = re.compile(r"^shard-(\d+)-(\d+)\.h5$")
 TMP_SUFFIX = ".tmp"
