@@ -51,3 +51,21 @@ def test_rates_round_trip_and_missing_file(tmp_path):
     assert load_rates(path) == _rates(note="quiet")
     path.write_text("{not json")
     assert load_rates(path) is None
+
+
+def test_recipe_for_counts_a_training_config_and_skips_finished_stages():
+    from midas.pipeline_rates import recipe_for
+    from midas.train.config import TrainConfig
+
+    config = TrainConfig.from_dict(
+        {"out": "run", "data": {"path": "d", "val_fraction": 0.02}, "optim": {"batch_size": 16},
+         "pretrain": {"steps": 25}, "finetune": {"steps": 75}}
+    )  # fmt: skip
+    r = recipe_for(config, episodes=1000, gen_workers=2, eval_episodes=4200, eval_workers=2, policy="2M")
+    assert r.stage_steps == {"pretrain": 25, "finetune": 75} and r.trajectories == 980 and r.batch_size == 16
+    done = recipe_for(config, episodes=0, gen_workers=2, eval_episodes=0, eval_workers=2, policy="2M",
+                      done_stages={"pretrain"}, dataset_episodes=1000)  # fmt: skip
+    assert done.stage_steps == {"pretrain": 0, "finetune": 75} and done.trajectories == 980 and done.episodes == 0
+    trained = recipe_for(config, episodes=0, gen_workers=2, eval_episodes=10, eval_workers=2, policy="2M",
+                         done_stages={"pretrain", "finetune"}, dataset_episodes=1000)  # fmt: skip
+    assert trained.trajectories == 0 and project(trained, _rates()).seconds == {"data": 0.0, "evaluate": 3 + 10 / 20}

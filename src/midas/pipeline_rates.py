@@ -37,6 +37,30 @@ class Recipe:
     eval_workers: int
 
 
+def recipe_for(
+    config: Any, *, episodes: int, gen_workers: int, eval_episodes: int, eval_workers: int, policy: str,
+    done_stages: Any = (), dataset_episodes: int | None = None,
+) -> Recipe:  # fmt: skip
+    """The Recipe of a training config (`midas.train.TrainConfig`: its stages' steps, batch, validation share) with
+    `episodes` still to generate and `eval_episodes` to evaluate; stages named in `done_stages` count 0 steps, and
+    training reads `dataset_episodes` (default `episodes`: a run from nothing) once when any stage is left. What
+    `experiment plan` and the pipeline benchmark both build, so they count a row alike."""
+    from midas.train.stages import plan_stages
+
+    steps = {s.name: 0 if s.name in done_stages else int(s.steps) for s in plan_stages(config)}
+    dataset = int(episodes if dataset_episodes is None else dataset_episodes)
+    return Recipe(
+        episodes=max(0, int(episodes)),
+        gen_workers=int(gen_workers),
+        stage_steps=steps,
+        batch_size=int(config.optim.batch_size),
+        policy=str(policy),
+        trajectories=round(dataset * (1 - float(config.data.val_fraction))) if any(steps.values()) else 0,
+        eval_episodes=int(eval_episodes),
+        eval_workers=int(eval_workers),
+    )
+
+
 @dataclass
 class StageRates:
     """Measured rates (`benchmarks/pipeline_speed.py`); `note` says on what and how (machine, load, commit)."""
