@@ -506,6 +506,24 @@ def test_list_marks_rows_and_run_prints_its_plan_with_an_estimate(tmp_path: Path
     assert "estimate  ~8 min from scratch (median of 1 timed rows" in plan_text("row", root)  # 16 min x 4 / 8 steps
 
 
+def test_plan_projects_what_is_left_from_saved_stage_rates(tmp_path: Path) -> None:
+    from midas.pipeline_rates import RATES_FILE, StageRates, save_rates
+
+    root, store = tmp_path / "experiments", tmp_path / "store"
+    _tiny_root(root, store)
+    assert "rates " not in plan_text("row", root)
+    rates = StageRates(
+        gen_workers=1, gen_episodes_per_s=0.02, gen_startup_s=0.0, policy="2M", batch_size=128,
+        steps_per_s={"pretrain": 0.01, "finetune": 0.01}, read_s_per_trajectory=0.0, train_startup_s=0.0,
+        eval_workers=1, eval_episodes_per_s=1.0, eval_startup_s=0.0, measured="2026-12-24",
+    )  # fmt: skip
+    save_rates(root / RATES_FILE, rates)
+    line = next(ln for ln in plan_text("row", root).splitlines() if ln.lstrip().startswith("rates"))
+    # 2 episodes at 0.02/s, 2 steps at 0.01/s per stage, 42 evaluation episodes at 1/s
+    assert "data 1.7, pretrain 3.3, finetune 3.3, evaluate 0.7 min" in line
+    assert "measured 2026-12-24" in line
+
+
 def test_plan_says_what_a_run_would_do_and_runs_nothing(
     monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:

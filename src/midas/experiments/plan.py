@@ -17,6 +17,7 @@ from midas.experiments.catalog import (
     store_dir,
     train_config,
 )
+from midas.pipeline_rates import RATES_FILE, load_rates, project, recipe_for
 
 
 def stage_done(run: Path, stage: str) -> bool:
@@ -90,6 +91,15 @@ def plan_text(name: str, root: Path = ROOT) -> str:
         if est
         else "  estimate  none yet: no row of this scale has a measured wall time"
     )
+    rates = load_rates(root / RATES_FILE)
+    if rates is not None:
+        done = {st.name for st in plan_stages(config) if stage_done(run, st.name)}
+        recipe = recipe_for(
+            config, episodes=max(0, need - have), dataset_episodes=need, gen_workers=d.workers,
+            eval_episodes=len(items), eval_workers=e.workers, policy=str(exp.scale.train.get("policy", "2M")),
+            done_stages=done,
+        )  # fmt: skip
+        lines.append(f"  rates     {project(recipe, rates).summary()} left, from stage rates measured {rates.measured}")
     return "\n".join(lines)
 
 
