@@ -33,20 +33,7 @@ Printed: per shape and direction, the largest offset at which a pick held, and "
 up to which every pick from the innermost control on held (the two differ where holding is not monotonic in the
 offset). `--detail` adds, per offset, how many of the placements' picks held.
 
-Measured (2026-12-21, VIMABench 97e0af1, the 2-core machine under a load of about 8, `--directions +x,-x,+y,-y
---max 7 --detail` over block, shorter block, small block, ring, round and letter A, in three processes of two
-shapes, 20-23 min of wall time each for the original, 2-3 s for midas): the original held every pick up to 0.5-3.5
-mm beyond its edge, median 2.0 mm over the 24 shape-directions; by direction +x 0.5-2.0, +y 1.0-1.5, -x 2.5-3.5,
--y 2.0-3.0 mm (shorter block's +x 0.5 stops at a timed-out pick at +1.0), where its arm's tip came down 0.4-0.7 mm
-outward of the command in +x and +y and 0.5-0.9 mm inward in -x and -y. Neither the height (block 0.07 m, shorter
-block 0.03 m, same footprint) nor the shape (ring and round gave the same outcome at every offset) moved it
-beyond that spread. Beyond it, single picks still held up to 5.5 mm out (blocks and letter A, not ring, round or
-small block), between misses: there the suction head, 5 mm in radius and not among the contacts that stop the
-descent and make the grip (those are the tip's, a 1 mm-radius cylinder 13 mm longer than the head), lands on the
-object's top edge and tilts it, and the tip then meets the object or the table (traced on block +y). midas before
-the pick reach (ray only) held up to +0.0 mm everywhere; with PICK_REACH = 2 mm, +2.0 everywhere (step 0.25 mm).
-Its meshes' margins put its edges 1-2 mm further out than the original's for the blocks and letter A (block
-0.0369 against 0.0359 m from the base); the ring's and round's are the same on both (0.0497-0.0499 m).
+What it measured, and when: docs/benchmark.md, "Pick reach".
 """
 
 from __future__ import annotations
