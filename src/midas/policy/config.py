@@ -85,6 +85,10 @@ class PolicyConfig:
     # Add to each after-picture's prompt tokens the turn the head reads off the prompt's pairs (model.py,
     # `Policy._turn_context`), zero-initialised: the decoder then reads the angle off one token. Off by default.
     turn_inject: bool = False
+    # Add to each object's token, at every step, a zero-initialised linear map of the same object's token in the
+    # episode's first observation (start_context.py says why): T5's restore steps return objects to places only that
+    # observation shows. The object's identity is its slot, the same at every step. Off by default.
+    start_inject: bool = False
 
     def __post_init__(self) -> None:
         """Refuse a config that cannot build, naming the dotted key as a training config's errors do

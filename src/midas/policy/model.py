@@ -44,6 +44,7 @@ from midas.policy.collate import Batch, ObservationInputs, PromptInputs
 from midas.policy.config import MATCH_FEATURES, PolicyConfig
 from midas.policy.object_encoder import ObjectEncoder, encode_valid, encode_valid_parts
 from midas.policy.prompt_encoder import PromptEncoder
+from midas.policy.start_context import StartContext
 
 KIND_PROMPT, KIND_OBS, KIND_ACTION = 0, 1, 2
 MATCH_TEMPERATURE = 0.1  # of the matching loss's cosine scores: a 0.1 margin in cosine is one nat
@@ -261,6 +262,7 @@ class DecodeState:
     history: list[torch.Tensor] = field(default_factory=list)  # chunks fed so far, for the uncached path
     pending: torch.Tensor | None = None  # the previous step's action token(s), fed with the next observation
     prompt_objects: PromptObjects | None = None  # under match_inject, what each observation takes from the prompt
+    start: torch.Tensor | None = None  # under start_inject, the first observation's object tokens (B, 1, N, V, E)
     n_fed: int = 0  # stream tokens fed, valid or not: bounds every position so far
 
 
@@ -322,8 +324,11 @@ class Policy(nn.Module):
             nn.Sequential(nn.Linear(2 * width, h), nn.GELU(), nn.Linear(h, TURN_CLASSES)) if turning else None
         )
         self.turn_context = nn.Linear(TURN_CLASSES, e, bias=False) if config.turn_inject else None
+        # Each object's token from the episode's first observation, handed to its later tokens (start_context.py).
+        self.start_context = StartContext(e) if config.start_inject else None
         self._init_weights()
-        for context in (self.match_context, self.turn_context):  # the policy starts as if it had none of them
+        start = None if self.start_context is None else self.start_context.proj
+        for context in (self.match_context, self.turn_context, start):  # the policy starts as if it had none of them
             if context is not None:
                 nn.init.zeros_(context.weight)
 
@@ -395,20 +400,28 @@ class Policy(nn.Module):
         return self.turn_context(mean.float().softmax(-1))[:, None] * paired[..., None]
 
     def embed_observations(
-        self, obs: ObservationInputs, prompt_objects: PromptObjects | None = None
+        self, obs: ObservationInputs, prompt_objects: PromptObjects | None = None, start: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, T, N, V, ...) object slots -> tokens (B, T, V*N, E) and validity (B, T, V*N), all front tokens
         before all top tokens. The tool embedding is fused into every token; under `match_inject`, the context of
-        the prompt objects each slot looks like (`prompt_objects`)."""
-        return self._embed_observations(obs, prompt_objects, match=prompt_objects is not None)[:2]
+        the prompt objects each slot looks like (`prompt_objects`); under `start_inject`, each slot's start
+        (`start`, the episode's first object tokens; None: these observations' own first step)."""
+        return self._embed_observations(obs, prompt_objects, match=prompt_objects is not None, start=start)[:2]
 
     def _embed_observations(
-        self, obs: ObservationInputs, prompt_objects: PromptObjects | None, match: bool
+        self,
+        obs: ObservationInputs,
+        prompt_objects: PromptObjects | None,
+        match: bool,
+        start: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """Observation tokens, their validity, and, if `match`, what the matching reads per slot (B, T, N, V, width)."""
         mask, ee = obs.mask, obs.ee
         views = torch.arange(mask.shape[-1], device=mask.device)
         slots, match = self._encode_objects(obs.crops, obs.bboxes, views, mask, match)  # (B, T, N, V, E)
+        if self.start_context is not None:  # from the object tokens alone: where each object stood, what it looked like
+            first = slots[:, :1] if start is None else start
+            slots = slots + self.start_context(first, slots.shape[2]).to(slots.dtype)
         if prompt_objects is not None:
             slots = slots + self._matched_context(match, mask, prompt_objects).to(slots.dtype)
         b, t, n, v, e = slots.shape
@@ -645,7 +658,10 @@ class Policy(nn.Module):
         Autoregressive variants decode dimension by dimension, feeding each chosen bin back before reading the
         next; independent heads read every dimension at once. The step's last action token(s) wait in
         `state.pending` and go in with the next observation, as they follow in the training sequence."""
-        tokens, valid = self.embed_observations(obs, state.prompt_objects)
+        if self.start_context is not None and state.start is None:  # the episode's first step: its start scene
+            views = torch.arange(obs.mask.shape[-1], device=obs.mask.device)
+            state.start = encode_valid(self.object_encoder, obs.crops, obs.bboxes, views, obs.mask)
+        tokens, valid = self.embed_observations(obs, state.prompt_objects, state.start)
         chunk, valid = tokens[:, 0], valid[:, 0]
         if state.pending is not None:
             chunk = torch.cat([state.pending.to(chunk.dtype), chunk], dim=1)
