@@ -272,6 +272,21 @@ def test_the_full_rows_are_the_papers_three_and_ours_on_the_same_data_and_fine_t
     assert configs["full_midas_no_pretrain_inject"].policy == ours.policy  # w/ vs w/o pretraining at our recipe
 
 
+@pytest.mark.parametrize(
+    ("row", "switches"),
+    [
+        ("full_midas_pretrain_inject_turn", {"turn_weight": 0.1, "turn_inject": True}),
+        ("full_midas_pretrain_inject_restore", {"start_inject": True}),
+    ],
+)
+def test_each_lever_row_is_the_release_row_plus_its_switches(row, switches) -> None:
+    """Issue 35's levers are measured beside the released recipe, on its data and stages: only their switches differ."""
+    lever, release = train_config(row, REPO_EXPERIMENTS), train_config("full_midas_pretrain_inject", REPO_EXPERIMENTS)
+    assert lever.data.path == release.data.path
+    assert {s.name: s.steps for s in plan_stages(lever)} == {s.name: s.steps for s in plan_stages(release)}
+    assert lever.policy == dataclasses.replace(release.policy, **switches)
+
+
 def test_the_papers_other_rows_on_the_full_suite_change_one_thing_each() -> None:
     """Table 1's remaining rows, the prompt encoder, size and data rows are the paper configuration with the
     paper's one change each, on the same data and steps; the in-context rows share one 11-task data folder."""
