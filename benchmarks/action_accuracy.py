@@ -12,12 +12,17 @@ column that tracks success."""
 from __future__ import annotations
 
 import argparse
+import sys
 from collections import defaultdict
+from pathlib import Path
+
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import numpy as np
 import torch
 
-from midas.bench.tasks import resolve_task
+from benchmarks.common import add_checkpoint, add_tasks, task_names
 from midas.data.reader import TrajectoryDataset
 from midas.policy import ActionTokenizer, Policy, PromptTokenizer
 from midas.policy.collate import collate
@@ -80,17 +85,21 @@ def accuracy(
     return dict(counts)
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("checkpoint")
+    add_checkpoint(ap, required=True)
     ap.add_argument("dataset")
     ap.add_argument("--split", choices=["train", "val"], default="val")
     ap.add_argument("--val-fraction", type=float, default=0.05, help="as in the training config")
     ap.add_argument("--max", type=int, default=150, help="trajectories to read (evenly spaced)")
-    ap.add_argument("--tasks", default=None, help="comma list (names or T-numbers); default: every task")
+    add_tasks(ap, None, "comma list (names or T-numbers); default: every task")
     ap.add_argument("--by-step", action="store_true", help="one table per task and step index")
-    args = ap.parse_args()
-    tasks = None if args.tasks is None else [resolve_task(t) for t in args.tasks.split(",")]
+    return ap
+
+
+def main() -> None:
+    args = parser().parse_args()
+    tasks = None if args.tasks is None else task_names(args.tasks)
     torch.set_num_threads(2)
     policy = Policy.from_pretrained(args.checkpoint)
     names = [d.name for d in policy.dims]

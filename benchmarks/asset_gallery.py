@@ -62,10 +62,14 @@ def swatch(name: str) -> np.ndarray:
     return image
 
 
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="reports/assets.png", help="PNG path of the contact sheet")
+    return ap
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="reports/assets.png", help="PNG path of the contact sheet")
-    args = parser.parse_args()
+    args = parser().parse_args()
 
     client = p.connect(p.DIRECT)
     start = time.perf_counter()

@@ -1,7 +1,7 @@
 """Do midas.bench and the original VIMA-Bench rank policies alike? Trained checkpoints on both simulators.
 
-    python benchmarks/cross_sim.py CHECKPOINT [CHECKPOINT ...] [--tasks T1,T3,T11] [--episodes 50] [--workers 2]
-                                   [--out DIR]
+    python benchmarks/cross_sim.py CHECKPOINT [CHECKPOINT ...] [--tasks T1,T3,T11] [--episodes-per-task 50]
+                                   [--workers 2] [--out DIR]
 
 Each checkpoint is evaluated at L1 on the given tasks, with the same seeds, once with `--backend midas` and once
 with `--backend vima` (the original, through the evaluator's adapter: one live env per process, its reset
@@ -19,23 +19,31 @@ import sys
 import time
 from pathlib import Path
 
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+from benchmarks.common import add_checkpoints, add_episodes_per_task, add_tasks
+
 BACKENDS = ("midas", "vima")
 
 
-def main() -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("checkpoints", nargs="+")
-    ap.add_argument("--tasks", default="T1,T3,T11")
-    ap.add_argument("--episodes", type=int, default=50)
+    add_checkpoints(ap, "policies evaluated on both simulators", at_least_one=True)
+    add_tasks(ap, "T1,T3,T11")
+    add_episodes_per_task(ap, 50)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default=None, help="keep each evaluation's results folder here (resumable)")
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> int:
+    args = parser().parse_args()
     if importlib.util.find_spec("vima_bench") is None:
         print("cross_sim: the original VIMA-Bench (vima_bench) is not importable here; nothing to compare")
         return 0
 
-    from fidelity import chatter_to_stderr  # the original prints from C: keep stdout for the tables
-
+    from benchmarks.fidelity import chatter_to_stderr  # the original prints from C: keep stdout for the tables
     from midas.evaluate.runner import evaluate
     from midas.evaluate.stats import two_proportion_z, wilson_interval
 
@@ -47,7 +55,7 @@ def main() -> int:
             out = Path(args.out) / f"{names[ckpt]}-{backend}" if args.out else None
             t0 = time.perf_counter()
             with chatter_to_stderr():
-                res = evaluate(ckpt, partition="L1", tasks=args.tasks, episodes_per_task=args.episodes,
+                res = evaluate(ckpt, partition="L1", tasks=args.tasks, episodes_per_task=args.episodes_per_task,
                                workers=args.workers, backend=backend, out=out, videos_per_task=0,
                                progress=False)  # fmt: skip
             print(f"{names[ckpt]} on {backend}: {time.perf_counter() - t0:.0f} s", file=sys.stderr)

@@ -12,12 +12,18 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import tempfile
 import time
+from pathlib import Path
+
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import torch
 from torch.utils.data import DataLoader, RandomSampler
 
+from benchmarks.common import add_json
 from midas.data.manifest import Manifest, write_manifest
 from midas.data.reader import TrajectoryDataset
 from midas.data.vima_import import convert, discover, import_vima
@@ -98,14 +104,18 @@ def generation_speed(tmp: str, episodes: int, tasks: list[str]) -> dict:
     return out
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--vima-sample", default="/work/shared/vima-data-sample")
     ap.add_argument("--copies", type=int, default=30)
     ap.add_argument("--gen-episodes", type=int, default=10, help="per task; 0 skips generation")
     ap.add_argument("--gen-tasks", default="visual_manipulation,rotate,rearrange,sweep_without_exceeding")
-    ap.add_argument("--json", default=None)
-    args = ap.parse_args()
+    add_json(ap)
+    return ap
+
+
+def main() -> None:
+    args = parser().parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         res = {"size": size_vs_vima(args.vima_sample, tmp), "reader": reader_speed(args.vima_sample, tmp, args.copies)}
         if args.gen_episodes:

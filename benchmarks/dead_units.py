@@ -14,9 +14,15 @@ the crop cannot change a token)."""
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
+
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import torch
 
+from benchmarks.common import add_checkpoints
 from midas.data.reader import TrajectoryDataset
 from midas.policy import ActionTokenizer, Policy, PromptTokenizer
 from midas.policy.collate import collate
@@ -79,14 +85,18 @@ def fresh_policy(name: str) -> Policy:
     return Policy(preset(name))
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("dataset")
-    ap.add_argument("checkpoints", nargs="*")
+    add_checkpoints(ap, "policies whose units are counted")
     ap.add_argument("--fresh", default=None, help="also a newly initialised policy of this preset (seed 0)")
     ap.add_argument("--trajectories", type=int, default=48, help="held-out trajectories read (evenly spaced)")
     ap.add_argument("--val-fraction", type=float, default=0.02, help="as in the training config")
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = parser().parse_args()
     torch.set_num_threads(2)
     data = TrajectoryDataset(args.dataset, split="val", val_fraction=args.val_fraction)
     samples = [data[i] for i in range(0, len(data), max(1, len(data) // args.trajectories))][: args.trajectories]

@@ -1,8 +1,8 @@
 """Evaluation throughput: episodes per second per worker for a policy, and the projected time of the full protocol
 (42 task-levels x 100 episodes) on 2 cores. Goal (issue 7): <= 20 minutes.
 
-    python benchmarks/eval_speed.py [--policy random|oracle | --checkpoint DIR | --preset 4M]
-                                    [--episodes 10] [--envs-per-worker 4] [--json FILE]
+    python benchmarks/eval_speed.py [--policy random|oracle | CHECKPOINT | --preset 4M]
+                                    [--episodes-per-task 10] [--envs-per-worker 4] [--json FILE]
 
 `--preset 4M` times a freshly initialised MIDAS policy of that size (`midas.policy.PolicyRunner(Policy(preset(name)))`;
 speed does not depend on the weights); when midas.policy cannot build one the script times the random policy and
@@ -21,6 +21,12 @@ import json
 import os
 import statistics
 import sys
+from pathlib import Path
+
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+from benchmarks.common import add_checkpoint, add_episodes_per_task, add_json
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -57,24 +63,38 @@ def resolve_policy(args: argparse.Namespace) -> tuple[object, str]:
     return args.policy, args.policy
 
 
-def main() -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     who = ap.add_mutually_exclusive_group()
     who.add_argument("--policy", choices=["random", "oracle"], default="random")
-    who.add_argument("--checkpoint", default=None)
+    add_checkpoint(who, default=None, help="time this checkpoint instead of --policy")
     who.add_argument("--preset", default=None, help="e.g. 4M")
-    ap.add_argument("--episodes", type=int, default=10, help="episodes per implemented task-level")
+    add_episodes_per_task(ap, 10, "episodes per implemented task-level")
     ap.add_argument("--envs-per-worker", type=int, default=4)
-    ap.add_argument("--json", default=None)
-    args = ap.parse_args()
+    add_json(ap)
+    return ap
+
+
+def main() -> int:
+    args = parser().parse_args()
     spec, label = resolve_policy(args)
 
     # One worker process over every implemented task-level: the per-worker rate, without the other core's load.
     one = evaluate(
-        spec, "all", episodes_per_task=args.episodes, workers=1, envs_per_worker=args.envs_per_worker, videos_per_task=0
+        spec,
+        "all",
+        episodes_per_task=args.episodes_per_task,
+        workers=1,
+        envs_per_worker=args.envs_per_worker,
+        videos_per_task=0,
     )
     two = evaluate(
-        spec, "all", episodes_per_task=args.episodes, workers=2, envs_per_worker=args.envs_per_worker, videos_per_task=0
+        spec,
+        "all",
+        episodes_per_task=args.episodes_per_task,
+        workers=2,
+        envs_per_worker=args.envs_per_worker,
+        videos_per_task=0,
     )
     per_task: dict[str, list[float]] = {}
     wall_task: dict[str, list[float]] = {}
@@ -91,7 +111,7 @@ def main() -> int:
     scaling = two["timing"]["episodes_per_second"] / one["timing"]["episodes_per_second"]
     projected_min = cpu_seconds / CORES / 60
 
-    print(f"\npolicy: {label}; {args.episodes} episodes per task-level; envs per worker {args.envs_per_worker}; "
+    print(f"\npolicy: {label}; {args.episodes_per_task} episodes per task-level; envs per worker {args.envs_per_worker}; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")  # fmt: skip
     print(f"{'task':<32s}{'steps':>6s}{'CPU s/ep':>9s}{'wall s/ep':>10s}{'episodes/s (CPU)':>18s}")
     for t in sorted(sec, key=TASK_NUMBERS.__getitem__):

@@ -14,10 +14,15 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
 
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+from benchmarks.common import add_json
 from midas.cluster import import_ray, local_runtime_env
 from midas.data.generate import generate
 from midas.data.manifest import read_manifest
@@ -44,14 +49,18 @@ def _eval(executor: str, workers: int, episodes: int) -> tuple[float, list]:
     return len(rows) / seconds, rows
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--gen-episodes", type=int, default=40)
     ap.add_argument("--eval-episodes", type=int, default=10)
     ap.add_argument("--rounds", type=int, default=2)
-    ap.add_argument("--json", default=None, help="also write the figures here")
-    args = ap.parse_args()
+    add_json(ap)
+    return ap
+
+
+def main() -> None:
+    args = parser().parse_args()
 
     ray = import_ray()
     t0 = time.perf_counter()

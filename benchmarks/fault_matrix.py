@@ -430,13 +430,18 @@ def table(rows: list[Row]) -> list[str]:
     return lines
 
 
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--kills", type=int, default=50, help="kill-and-resume cycles per job kind")
+    ap.add_argument("--kinds", default=",".join(KINDS), help="comma list of gen, train, eval")
+    ap.add_argument("--seed", type=int, default=None, help="the kill times' RNG seed (default: drawn, printed)")
+    ap.add_argument("--probes", action="store_true", help="run the bad-input probes instead of the kills")
+    return ap
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--kills", type=int, default=50, help="kill-and-resume cycles per job kind")
-    parser.add_argument("--kinds", default=",".join(KINDS), help="comma list of gen, train, eval")
-    parser.add_argument("--seed", type=int, default=None, help="the kill times' RNG seed (default: drawn, printed)")
-    parser.add_argument("--probes", action="store_true", help="run the bad-input probes instead of the kills")
-    args = parser.parse_args(argv)
+    ap = parser()
+    args = ap.parse_args(argv)
     if args.probes:
         with tempfile.TemporaryDirectory(prefix="midas-probes-") as tmp:
             lines, failures = probe_table(Path(tmp))
@@ -447,7 +452,7 @@ def main(argv: list[str] | None = None) -> int:
     kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
     unknown = sorted(set(kinds) - set(KINDS))
     if unknown or args.kills < 1:
-        parser.error(f"--kinds takes {','.join(KINDS)} (got {unknown}) and --kills >= 1")
+        ap.error(f"--kinds takes {','.join(KINDS)} (got {unknown}) and --kills >= 1")
     seed = args.seed if args.seed is not None else random.SystemRandom().randrange(2**32)
     print(f"fault matrix: seed {seed}, {args.kills} kills per job kind", flush=True)
     rng = random.Random(seed)

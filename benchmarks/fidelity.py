@@ -1,10 +1,10 @@
 """How close midas.bench is to the original VIMA-Bench, task by task, measured on both simulators for the same seeds.
 
-    python benchmarks/fidelity.py [--seeds 10] [--tasks all]
+    python benchmarks/fidelity.py [--episodes-per-task 10] [--tasks all]
 
 Needs the original package (`vima_bench`) importable beside midas; without it the script says so in one line and
 exits 0 (CI has no copy of the original; docs/evaluation.md says how to install one). For each VIMA task at L1,
-and the four L4-only tasks at L4, it runs `--seeds` oracle episodes on each simulator, alternating the two in one
+and the four L4-only tasks at L4, it runs `--episodes-per-task` oracle episodes on each simulator, alternating the two in one
 process (so load from other jobs hits both alike and the CPU-time ratio stays fair), and compares:
 
 - the prompt template: the words that every prompt of the task has and the placeholder names it uses
@@ -30,7 +30,13 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
+
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+from benchmarks.common import add_episodes_per_task, add_tasks, task_names
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -181,11 +187,15 @@ def span(values: list[float]) -> str:
     return f"{min(values):.2f}..{max(values):.2f}" if values else "-"
 
 
-def main() -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seeds", type=int, default=10, help="oracle episodes per task on each simulator")
-    ap.add_argument("--tasks", default="all", help="comma list of VIMA task names, or all")
-    args = ap.parse_args()
+    add_episodes_per_task(ap, 10, "oracle episodes per task on each simulator")
+    add_tasks(ap, "all", "comma list of VIMA tasks, or all")
+    return ap
+
+
+def main() -> int:
+    args = parser().parse_args()
     try:
         with chatter_to_stderr():
             import vima_bench  # noqa: F401
@@ -193,13 +203,14 @@ def main() -> int:
         print(f"fidelity: the original VIMA-Bench (`vima_bench`) is not importable here ({err}); nothing to compare")
         return 0
     cells = [(t, "L1") for t in LEVEL_TASKS["L1"]] + [(t, "L4") for t in LEVEL_TASKS["L4"]]
-    cells = [(t, lv) for t, lv in cells if t in VIMA_TASKS and (args.tasks == "all" or t in args.tasks.split(","))]
+    wanted = set(task_names(args.tasks, VIMA_TASKS))
+    cells = [(t, lv) for t, lv in cells if t in VIMA_TASKS and t in wanted]
     cells.sort(key=lambda c: (c[1], TASK_NUMBERS[c[0]]))
     t_start = time.perf_counter()
     with chatter_to_stderr():
-        rows = [compare(task, level, args.seeds) for task, level in cells]
+        rows = [compare(task, level, args.episodes_per_task) for task, level in cells]
     minutes = (time.perf_counter() - t_start) / 60
-    print_tables(rows, args.seeds, minutes)
+    print_tables(rows, args.episodes_per_task, minutes)
     return 0
 
 

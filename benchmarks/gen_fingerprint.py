@@ -1,6 +1,6 @@
 """A fingerprint of what `midas data generate` writes, to show a speed change left the data bit-identical.
 
-    python benchmarks/gen_fingerprint.py make OUT.json [--episodes 4] [--tasks train] [--workers 1] [--keep DIR]
+    python benchmarks/gen_fingerprint.py make OUT.json [--episodes-per-task 4] [--tasks train] [--workers 1] [--keep DIR]
     python benchmarks/gen_fingerprint.py compare A.json B.json
 
 `make` generates a small folder with the real simulator and records, per trajectory (task, seed), the sha256 of
@@ -18,10 +18,15 @@ import json
 import os
 import sys
 import tempfile
+from pathlib import Path
+
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import h5py
 import numpy as np
 
+from benchmarks.common import add_episodes_per_task, add_tasks, comma_list
 from midas.data.generate import generate
 from midas.data.manifest import read_manifest
 
@@ -77,8 +82,8 @@ def fingerprint(root: str) -> dict:
 def make(args: argparse.Namespace) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = args.keep or os.path.join(tmp, "data")
-        tasks = None if args.tasks == "train" else args.tasks.split(",")
-        report = generate(root, "train", tasks, episodes_per_task=args.episodes, workers=args.workers)
+        tasks = None if args.tasks == "train" else comma_list(args.tasks)
+        report = generate(root, "train", tasks, episodes_per_task=args.episodes_per_task, workers=args.workers)
         print(report, file=sys.stderr)
         fp = fingerprint(root)
     with open(args.out, "w") as fh:
@@ -119,19 +124,23 @@ def compare(args: argparse.Namespace) -> int:
     return 0
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     m = sub.add_parser("make")
     m.add_argument("out")
-    m.add_argument("--episodes", type=int, default=4)
-    m.add_argument("--tasks", default="train")
+    add_episodes_per_task(m, 4)
+    add_tasks(m, "train", "comma list of tasks, or train (the training tasks)")
     m.add_argument("--workers", type=int, default=1)
     m.add_argument("--keep", default=None, help="generate into this folder and keep it")
     c = sub.add_parser("compare")
     c.add_argument("a")
     c.add_argument("b")
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = parser().parse_args()
     if args.cmd == "make":
         make(args)
     else:

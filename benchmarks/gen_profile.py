@@ -1,7 +1,7 @@
 """Where `midas data generate`'s time goes, per task: one oracle episode through the generator's own per-episode
 path (`midas.data.generate.run_episode`, then `ShardWriter.add` and, once per task, `close`), split into parts.
 
-    python benchmarks/gen_profile.py [--episodes 10] [--tasks train] [--json OUT] [--cprofile OUT.pstats]
+    python benchmarks/gen_profile.py [--episodes-per-task 10] [--tasks train] [--json OUT] [--cprofile OUT.pstats]
 
 Every pybullet call and every stage function is wrapped by a timer that charges its *exclusive* time to a part
 (a call inside another, e.g. a render inside a prompt image, goes to the inner part), so the parts add up to the
@@ -32,6 +32,12 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
+from pathlib import Path
+
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+from benchmarks.common import add_episodes_per_task, add_json, add_tasks, task_names
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -186,14 +192,18 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--episodes", type=int, default=10, help="successful episodes per task")
-    ap.add_argument("--tasks", default="train", help="comma list, or a partition name for its tasks")
-    ap.add_argument("--json", default=None)
+    add_episodes_per_task(ap, 10, "successful episodes per task")
+    add_tasks(ap, "train", "comma list, or a partition name for its tasks")
+    add_json(ap)
     ap.add_argument("--cprofile", default=None, help="also run under cProfile and dump the stats here")
-    args = ap.parse_args()
-    tasks = list(LEVEL_TASKS[args.tasks]) if args.tasks in LEVEL_TASKS else args.tasks.split(",")
+    return ap
+
+
+def main() -> None:
+    args = parser().parse_args()
+    tasks = list(LEVEL_TASKS[args.tasks]) if args.tasks in LEVEL_TASKS else task_names(args.tasks)
     install()
     prof = cProfile.Profile() if args.cprofile else None
     rows = []
@@ -201,7 +211,7 @@ def main() -> None:
         for task in tasks:
             if prof:
                 prof.enable()
-            rows.append(profile_task(task, args.episodes, tmp))
+            rows.append(profile_task(task, args.episodes_per_task, tmp))
             if prof:
                 prof.disable()
             print(f"{task}: {rows[-1]['seconds']:.1f} s", file=sys.stderr)

@@ -1,6 +1,6 @@
 """Oracle success for every registered task at every level it is evaluated at, plus the "new" suite (T18-T21).
 
-    python benchmarks/oracle_table.py [--episodes 200] [--tasks twist follow_order] [--workers 2]
+    python benchmarks/oracle_table.py [--episodes-per-task 200] [--tasks twist,follow_order] [--workers 2]
 
 Prints one row per task x level: successes, steps per episode (min/mean/max, to compare with spec/vima-bench.md
 §7) and wall-clock ms per episode. Seeds are the evaluation seeds (runner.EVAL_SEED_BASE + k). Every oracle must
@@ -10,8 +10,14 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
+import sys
 import time
+from pathlib import Path
 
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+from benchmarks.common import add_episodes_per_task, add_tasks, task_names
 from midas.bench.partitions import LEVEL_TASKS, SUITE_PARTITION, SUITES
 from midas.bench.tasks import TASKS
 
@@ -48,13 +54,17 @@ def run_row(job: tuple[str, str, str, int]) -> dict:
     return {"task": task, "level": label, "wins": wins, "n": episodes, "steps": steps, "ms": ms, "reasons": reasons}
 
 
-def main(argv: list[str] | None = None) -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--episodes", type=int, default=200)
-    ap.add_argument("--tasks", nargs="+", default=None, help="canonical task names (default: all registered)")
+    add_episodes_per_task(ap, 200, "oracle episodes per task x level")
+    add_tasks(ap, "all", "comma list of tasks, or all (every registered task)")
     ap.add_argument("--workers", type=int, default=1, help="processes; one task x level row per job")
-    args = ap.parse_args(argv)
-    jobs = [(t, p, label, args.episodes) for t, p, label in table_rows(args.tasks)]
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    jobs = [(t, p, label, args.episodes_per_task) for t, p, label in table_rows(task_names(args.tasks))]
     print(f"{'task':28s} {'level':5s} {'success':>12s} {'steps min/mean/max':>19s} {'ms/episode':>10s}", flush=True)
     below = 0
     with mp.Pool(args.workers) if args.workers > 1 else _Serial() as pool:

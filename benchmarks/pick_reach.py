@@ -232,7 +232,7 @@ def fmt(v: float | None) -> str:
     return "none" if v is None else f"{v:+.1f}"
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--shapes", default="block,shorter block,ring,round,letter A")
     ap.add_argument("--directions", default="+x,+y", help="any of +x,-x,+y,-y")
@@ -242,7 +242,11 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=1, help="placements of each object (see `placements`)")
     ap.add_argument("--sims", default="midas,vima")
     ap.add_argument("--detail", action="store_true", help="print every offset's outcome")
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = parser().parse_args()
     shapes = [s.strip() for s in args.shapes.split(",") if s.strip()]
     directions = [d.strip() for d in args.directions.split(",")]
     bad = [d for d in directions if d not in DIRECTIONS]

@@ -7,22 +7,23 @@ evaluation seeds and, after every step, names the role ("dragged", "neighbor", "
 object that moved most (over 1 cm; "nothing" when none did), and how the step ended the episode (success,
 task failure, step limit, ...; "-" when it went on).
 
-    python benchmarks/pick_roles.py --checkpoint checkpoints/midas-2M-full --tasks T16,T17 --level L1 --episodes 60
+    python benchmarks/pick_roles.py checkpoints/midas-2M-full --tasks T16,T17 --level L1 --episodes-per-task 60
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import sys
 import time
+from pathlib import Path
+
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import numpy as np
 
-from midas.bench import make_env
-from midas.bench.runner import NO_ACTION, Rollout
-from midas.bench.tasks import resolve_task
-from midas.contract import EVAL_SEED_BASE
-from midas.policy.inference import load_policy
+from benchmarks.common import add_checkpoint, add_episodes_per_task, add_level, add_tasks, policy_episodes, task_names
 
 MOVED_M = 0.01
 
@@ -41,37 +42,32 @@ def moved_role(world, before: dict[int, np.ndarray]) -> str:
 
 def run(checkpoint: str, task: str, level: str, episodes: int) -> dict[int, collections.Counter]:
     """{step: Counter((moved role, how the step ended the episode or "-"))} over the first `episodes` evaluation
-    seeds; episodes end by the benchmark's one rollout rule (`Rollout.step`)."""
-    runner = load_policy(checkpoint)
-    env = make_env(task, level)
+    seeds; a step the policy did not take (no action) moved "nothing"."""
     steps: dict[int, collections.Counter] = collections.defaultdict(collections.Counter)
-    for i in range(episodes):
-        obs, _ = env.reset(seed=EVAL_SEED_BASE + i)
-        runner.reset(env.prompt, env.prompt_assets, env.meta_info)
-        world, rollout, ended = env.unwrapped.scene.world, Rollout(env, int(env.step_limit)), None
-        while ended is None:
+    for episode in policy_episodes(checkpoint, task, level, episodes):
+        world = episode.env.unwrapped.scene.world
+        before = movable_xy(world)
+        for k, ended in episode.steps():
+            steps[k][(moved_role(world, before), ended[0] if ended else "-")] += 1
             before = movable_xy(world)
-            action = runner.act(obs)
-            if action is None:
-                steps[rollout.steps + 1][("nothing", NO_ACTION[0])] += 1
-                break
-            obs, ended = rollout.step(action)
-            steps[rollout.steps][(moved_role(world, before), ended[0] if ended else "-")] += 1
-    env.close()
     return steps
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--checkpoint", default="checkpoints/midas-2M-full")
-    p.add_argument("--tasks", default="T16,T17")
-    p.add_argument("--level", default="L1")
-    p.add_argument("--episodes", type=int, default=60)
-    args = p.parse_args()
-    for task in (resolve_task(t) for t in args.tasks.split(",")):
+    add_checkpoint(p)
+    add_tasks(p, "T16,T17")
+    add_level(p)
+    add_episodes_per_task(p, 60)
+    return p
+
+
+def main() -> None:
+    args = parser().parse_args()
+    for task in task_names(args.tasks):
         t0 = time.perf_counter()
-        steps = run(args.checkpoint, task, args.level, args.episodes)
-        print(f"\n{args.level} {task}, {args.episodes} episodes, {time.perf_counter() - t0:.0f} s")
+        steps = run(args.checkpoint, task, args.level, args.episodes_per_task)
+        print(f"\n{args.level} {task}, {args.episodes_per_task} episodes, {time.perf_counter() - t0:.0f} s")
         print("| step | moved | ended | episodes |\n|---|---|---|---|")
         for k in sorted(steps):
             for (role, end), n in sorted(steps[k].items(), key=lambda kv: -kv[1]):

@@ -2,7 +2,7 @@
 
     python benchmarks/pipeline_speed.py [--row full_midas_pretrain_inject] [--episodes-per-task 18]
                                         [--pretrain-steps 20] [--finetune-steps 20] [--eval-episodes 2]
-                                        [--eval-checkpoint DIR | --eval-trained] [--keep DIR] [--json OUT]
+                                        [CHECKPOINT | --eval-trained] [--keep DIR] [--json OUT]
                                         [--save experiments/stage_rates.json]
 
 Runs the row's own pipeline (`experiments/<scale>.yaml` + `experiments/configs/<row>.yaml`, read here without
@@ -18,7 +18,8 @@ Runs the row's own pipeline (`experiments/<scale>.yaml` + `experiments/configs/<
   metrics.jsonl (`samples_per_s` over each log interval, the first interval of a stage left out as warm-up);
   start-up is the rest of the training call's wall time (policy build, validation and checkpoint of each stage).
 * evaluation: `midas.evaluate.runner.evaluate` on the scale's evaluation partition with `--eval-episodes` per
-  task-level and the scale's workers, by default with the released checkpoint (checkpoints/midas-2M-full: its
+  task-level and the scale's workers, by default with the released checkpoint (CHECKPOINT, by default
+  checkpoints/midas-2M-full: its
   episodes are as long as a trained policy's; an untrained policy runs most episodes to the step limit). Rate:
   workers x episodes / the episodes' summed CPU seconds; start-up is the rest of the wall time.
 
@@ -41,12 +42,15 @@ import tempfile
 import time
 from pathlib import Path
 
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+from benchmarks.common import ROOT, add_checkpoint, add_json
+
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from midas.config_file import read_mapping
 from midas.pipeline_rates import Recipe, StageRates, project, recipe_for, save_rates
-
-ROOT = Path(__file__).resolve().parent.parent
 
 
 def load_row(experiments: Path, row: str) -> tuple[dict, list[str]]:
@@ -142,7 +146,7 @@ def _commit() -> str:
         return "?"
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--experiments", type=Path, default=ROOT / "experiments")
     ap.add_argument("--row", default="full_midas_pretrain_inject")
@@ -150,13 +154,17 @@ def main() -> None:
     ap.add_argument("--pretrain-steps", type=int, default=20)
     ap.add_argument("--finetune-steps", type=int, default=20)
     ap.add_argument("--eval-episodes", type=int, default=2, help="per task-level")
-    ap.add_argument("--eval-checkpoint", default=str(ROOT / "checkpoints" / "midas-2M-full"))
+    add_checkpoint(ap, help="the checkpoint the evaluation stage runs")
     ap.add_argument("--eval-trained", action="store_true", help="evaluate the checkpoint trained here instead")
     ap.add_argument("--keep", type=Path, default=None, help="work in this folder and keep it")
     ap.add_argument("--note", default="", help="what the machine was doing (saved with the rates)")
-    ap.add_argument("--json", default=None)
+    add_json(ap)
     ap.add_argument("--save", default=None, help="write the rates here (e.g. experiments/stage_rates.json)")
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = parser().parse_args()
     scale, overrides = load_row(args.experiments, args.row)
     with tempfile.TemporaryDirectory() as t:
         tmp = args.keep or Path(t)
@@ -177,7 +185,7 @@ def main() -> None:
         busy = sum(n / res["train"]["steps_per_s"][k] for k, n in small.items() if k in res["train"]["steps_per_s"])
         reads = res["reads"]["trajectories"] * res["reads"]["s_per_trajectory"]
         res["train"]["startup_s"] = max(0.0, res["train"]["wall_s"] - busy - reads)
-        ckpt = str(run / list(small)[-1] / "final") if args.eval_trained else args.eval_checkpoint
+        ckpt = str(run / list(small)[-1] / "final") if args.eval_trained else args.checkpoint
         print(f"evaluate {ckpt} ...", file=sys.stderr)
         res["eval"] = measure_eval(ckpt, scale.get("eval") or {}, args.eval_episodes, tmp / "eval")
         recipe = full_recipe(scale, overrides, tmp)

@@ -155,21 +155,25 @@ def cached_act_breakdown(policy: Policy, step: int = 5, reps: int = 20) -> dict[
     return out
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--presets", nargs="+", default=["2M", "4M", "20M"])
-    parser.add_argument("--batch", type=int, default=16)
-    parser.add_argument("--iters", type=int, default=10)
-    parser.add_argument("--steps", type=int, default=8)
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument(
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--presets", nargs="+", default=["2M", "4M", "20M"])
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--iters", type=int, default=10)
+    ap.add_argument("--steps", type=int, default=8)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument(
         "--envs",
         type=int,
         nargs="+",
         default=[1, 4],
         help="act() batch sizes to time (1 = single-env latency; the evaluator batches 4)",
     )
-    args = parser.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = parser().parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
 

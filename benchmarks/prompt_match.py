@@ -1,6 +1,6 @@
 """Can T17's first container be found from its prompt picture alone? Nearest-neighbour matching of crops.
 
-    python benchmarks/prompt_match.py [CHECKPOINT ...] [--episodes 40] [--level L1] [--probe-episodes 400]
+    python benchmarks/prompt_match.py [CHECKPOINT ...] [--episodes-per-task 40] [--level L1] [--probe-episodes 400]
 
 T17 pick_in_order_then_restore shows the first target container as a prompt picture; the scene holds six
 containers of one shape, told apart by texture only. A policy must match the picture's object crop against the
@@ -22,10 +22,16 @@ of the preset is the yardstick."""
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
+
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import torch
 import torch.nn.functional as F
 
+from benchmarks.common import add_checkpoints, add_episodes_per_task, add_level
 from midas.bench import make_env
 from midas.contract import EVAL_SEED_BASE, TRAIN_SEED_BASE
 from midas.data.objects import ObjectView, extract_objects, extract_prompt_asset
@@ -108,16 +114,20 @@ def probe_rates(train: list, test: list, steps: int, frozen: CropViT | None = No
     return rates
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("checkpoints", nargs="*")
-    ap.add_argument("--episodes", type=int, default=40)
-    ap.add_argument("--level", default="L1")
+    add_checkpoints(ap, "policies whose crop ViT is scored and probed")
+    add_episodes_per_task(ap, 40, "evaluation seeds scored")
+    add_level(ap)
     ap.add_argument("--probe-episodes", type=int, default=400, help="training seeds of the trained probe (0: none)")
     ap.add_argument("--probe-steps", type=int, default=300)
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = parser().parse_args()
     torch.set_num_threads(2)
-    data = episodes(args.episodes, args.level)
+    data = episodes(args.episodes_per_task, args.level)
     features = {
         "raw crop": lambda c: c.float().flatten(1),
         "mean colour": lambda c: c.float().mean((-1, -2)),

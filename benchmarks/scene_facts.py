@@ -1,6 +1,6 @@
 """Scene facts a policy can notice, measured the same way on midas and on the original VIMA-Bench (issue 21).
 
-    python benchmarks/scene_facts.py [--episodes 30]                      # midas
+    python benchmarks/scene_facts.py [--episodes-per-task 30]                # midas
     /path/to/vima-venv/bin/python benchmarks/scene_facts.py --sim vima    # the original, where it is importable
 
 Per fact, the median over L1 seeds of T1 visual_manipulation (ground pixels, plate and ground brightness, base
@@ -13,8 +13,15 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from collections import defaultdict
 from collections.abc import Callable, Iterator
+from pathlib import Path
+
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+from benchmarks.common import add_episodes_per_task
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -96,12 +103,16 @@ def measure(episodes: Callable[[str, int], Iterator], n: int) -> dict[str, list[
     return facts
 
 
-def main(argv: list[str] | None = None) -> None:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sim", choices=("midas", "vima"), default="midas")
-    ap.add_argument("--episodes", type=int, default=30)
-    args = ap.parse_args(argv)
-    facts = measure(midas_episodes if args.sim == "midas" else vima_episodes, args.episodes)
+    add_episodes_per_task(ap, 30, "L1 seeds of each of T1 and T12")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parser().parse_args(argv)
+    facts = measure(midas_episodes if args.sim == "midas" else vima_episodes, args.episodes_per_task)
     print(f"{'fact (' + args.sim + ')':44s} {'median':>9s} {'min':>9s} {'max':>9s} {'n':>4s}")
     for key in sorted(facts):
         v = np.asarray(facts[key])

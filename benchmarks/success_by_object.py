@@ -5,20 +5,21 @@ say whether that is the policy generalising or the benchmark's shape split; this
 evaluation seeds of each task and level and groups the episodes by the dragged object's shape (from the prompt
 assets' `obj_info`, so it is the object the instruction names, not a distractor).
 
-    python benchmarks/success_by_object.py --checkpoint checkpoints/midas-2M-full --tasks T1,T7 --levels L1,L3
+    python benchmarks/success_by_object.py checkpoints/midas-2M-full --tasks T1,T7 --levels L1,L3
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import sys
 import time
+from pathlib import Path
 
-from midas.bench import make_env
-from midas.bench.runner import Rollout
-from midas.bench.tasks import resolve_task
-from midas.contract import EVAL_SEED_BASE
-from midas.policy.inference import load_policy
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+from benchmarks.common import add_checkpoint, add_episodes_per_task, add_levels, add_tasks, policy_episodes, task_names
 
 
 def dragged_shapes(prompt_assets: dict) -> str:
@@ -35,36 +36,29 @@ def dragged_shapes(prompt_assets: dict) -> str:
 
 
 def run(checkpoint: str, task: str, level: str, episodes: int) -> dict[str, list[int]]:
-    """{shape: [successes, episodes]} over the first `episodes` evaluation seeds (the protocol's seeds); episodes
-    end by the benchmark's one rollout rule (`Rollout.step`), as in the evaluator."""
-    runner = load_policy(checkpoint)
-    env = make_env(task, level)
+    """{shape: [successes, episodes]} over the first `episodes` evaluation seeds (the protocol's seeds), played as
+    the evaluator plays them (`benchmarks.common.PolicyEpisode.steps`)."""
     stats: dict[str, list[int]] = collections.defaultdict(lambda: [0, 0])
-    for i in range(episodes):
-        obs, _ = env.reset(seed=EVAL_SEED_BASE + i)
-        shape = dragged_shapes(env.prompt_assets)
-        runner.reset(env.prompt, env.prompt_assets, env.meta_info)
-        rollout, ended = Rollout(env, int(env.step_limit)), None
-        while ended is None:
-            action = runner.act(obs)
-            if action is None:
-                break
-            obs, ended = rollout.step(action)
-        stats[shape][0] += ended is not None and ended[0] == "success"
+    for episode in policy_episodes(checkpoint, task, level, episodes):
+        shape = dragged_shapes(episode.env.prompt_assets)
+        stats[shape][0] += episode.play()[0] == "success"
         stats[shape][1] += 1
-    env.close()
     return stats
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--checkpoint", default="checkpoints/midas-2M-full")
-    p.add_argument("--tasks", default="T1")
-    p.add_argument("--levels", default="L1,L3")
-    p.add_argument("--episodes-per-task", type=int, default=100)
-    args = p.parse_args()
-    for level in args.levels.split(","):
-        for task in (resolve_task(t) for t in args.tasks.split(",")):
+    add_checkpoint(p)
+    add_tasks(p, "T1")
+    add_levels(p, "L1,L3")
+    add_episodes_per_task(p, 100)
+    return p
+
+
+def main() -> None:
+    args = parser().parse_args()
+    for level in args.levels:
+        for task in task_names(args.tasks):
             t0 = time.perf_counter()
             stats = run(args.checkpoint, task, level, args.episodes_per_task)
             wins, total = sum(s[0] for s in stats.values()), sum(s[1] for s in stats.values())

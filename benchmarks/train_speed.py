@@ -15,7 +15,7 @@ collate, forward / backward / grad clip / AdamW. Printed per preset and precisio
 
     python benchmarks/train_speed.py [--presets 2M 20M] [--precisions auto fp32] [--steps 30] [--batch 16]
                                      [--objective finetune|pretrain] [--data DIR] [--src OTHER_CHECKOUT/src]
-                                     [--cache-gb GB] [--compile] [--tasks T ...]
+                                     [--cache-gb GB] [--compile] [--tasks T1,T3,...]
 
 `--tasks` times a subset of the data's tasks (a task's batches cost what its prompt and trajectory lengths make
 them). `--src` imports midas from another checkout (e.g. `git worktree add ../base bc7aa22`), so one session can
@@ -24,7 +24,7 @@ sample cache (`data.cache_gb`) before the timed loop, so it times an epoch after
 the policy with its dense parts (decoder, prompt LM, crop ViT) compiled in place by torch.compile (inductor, dynamic
 shapes); its one-off compile falls in the `--warmup` untimed steps, whose time is printed apart. It is a measurement,
 not a trainer option: on the 2-core AVX2 CPU it did not speed up the trainer (docs/training.md). Without `--data` a 13-task
-dataset of `--episodes` per task is generated once under ~/.cache/midas/bench/."""
+dataset of `--episodes-per-task` episodes per task is generated once under ~/.cache/midas/bench/."""
 
 from __future__ import annotations
 
@@ -40,6 +40,11 @@ from collections import defaultdict
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+from benchmarks.common import add_episodes_per_task, comma_list
 
 
 def matmul_peak(dtype: Any, n: int = 1024, reps: int = 5) -> float:
@@ -149,7 +154,7 @@ def run(args: argparse.Namespace) -> None:
     from midas.train.objectives import SampleTransform
 
     torch.set_num_threads(args.threads)
-    data = args.data or default_data(args.episodes)
+    data = args.data or default_data(args.episodes_per_task)
     cache = int(args.cache_gb * 2**30)
     base = TrajectoryDataset(
         data, split="train", val_fraction=0.02, tasks=args.tasks, **({"cache_bytes": cache} if cache else {})
@@ -268,7 +273,7 @@ def run(args: argparse.Namespace) -> None:
                 )
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--presets", nargs="+", default=["2M", "20M"])
     ap.add_argument("--precisions", nargs="+", default=["auto"], help="auto | bf16 | fp32 (auto: this checkout's rule)")
@@ -280,13 +285,20 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--objective", default="finetune", choices=["finetune", "pretrain"])
     ap.add_argument("--data", default=None, help="dataset folder (default: a generated 13-task mix)")
-    ap.add_argument("--tasks", nargs="+", default=None, help="time these tasks only (default: every task of the data)")
-    ap.add_argument("--episodes", type=int, default=100, help="episodes per task of the default dataset")
+    # names as the data stores them, not resolved here: resolving would import midas before --src can pick which
+    ap.add_argument(
+        "--tasks", type=comma_list, default=None, metavar="T1,T3,...", help="time these tasks only (default: all)"
+    )
+    add_episodes_per_task(ap, 100, "episodes per task of the default dataset")
     ap.add_argument("--src", default=None, help="import midas from this src folder (time another commit)")
     ap.add_argument("--no-parts", dest="parts", action="store_false", help="time the loop only")
     ap.add_argument("--cache-gb", type=float, default=0.0, help="time with the sample cache filled (data.cache_gb)")
     ap.add_argument("--compile", action="store_true", help="torch.compile the policy's dense parts (a measurement)")
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = parser().parse_args()
     if args.src:
         sys.path.insert(0, os.path.abspath(args.src))
     run(args)

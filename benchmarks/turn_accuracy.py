@@ -10,21 +10,31 @@ Chance is 1 in 11 (twist's angles, 30 to 330 degrees)."""
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
+
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import torch
 
+from benchmarks.common import add_checkpoint
 from midas.data.reader import TrajectoryDataset
 from midas.policy import ActionTokenizer, Policy, PromptTokenizer
 from midas.policy.collate import collate
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("checkpoint")
+    add_checkpoint(ap, help="a policy with a turn head", required=True)
     ap.add_argument("data")
     ap.add_argument("--split", default="val", choices=("train", "val", "all"))
     ap.add_argument("--batch", type=int, default=16)
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = parser().parse_args()
     torch.set_num_threads(2)
     policy = Policy.from_pretrained(args.checkpoint).eval()
     if policy.turn_head is None:

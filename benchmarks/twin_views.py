@@ -20,12 +20,18 @@ import os
 import statistics
 import sys
 from dataclasses import dataclass, field
+from pathlib import Path
+
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+from benchmarks.common import add_level, add_tasks, task_names
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
-from midas.contract import EVAL_SEED_BASE, TASK_NUMBERS, VIEWS
+from midas.contract import EVAL_SEED_BASE, TASK_NUMBERS, VIEWS, VIMA_TASKS
 
 GROUPS = ("dragged, loose", "dragged, in a container", "containers")
 IN_CONTAINER = 0.05  # m: the dragged object is "in" a fixed object whose centre is this close
@@ -164,20 +170,22 @@ def print_task(task: str, pairs: Pairs) -> None:
             print(f"| {group} | {med([m for m, _ in h]):.3f} / {med([v for _, v in h]):.3f} |")
 
 
-def main() -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--tasks", default="T16,T17")
-    ap.add_argument("--scenes", type=int, default=10)
-    ap.add_argument("--level", default="L1")
-    args = ap.parse_args()
+    add_tasks(ap, "T16,T17")
+    ap.add_argument("--scenes", type=int, default=10, help="twin scenes (seeds) per task")
+    add_level(ap)
+    return ap
+
+
+def main() -> int:
+    args = parser().parse_args()
     if importlib.util.find_spec("vima_bench") is None:
         print("twin_views: the original VIMA-Bench (vima_bench) is not importable here; nothing to compare")
         return 0
-    from fidelity import chatter_to_stderr
+    from benchmarks.fidelity import chatter_to_stderr
 
-    from midas.bench.tasks import resolve_task
-
-    tasks = [resolve_task(t) for t in args.tasks.split(",")]
+    tasks = task_names(args.tasks, VIMA_TASKS)
     with chatter_to_stderr():
         results = [(t, run_task(t, args.level, args.scenes)) for t in tasks]
     print(f"{args.scenes} scenes per task at {args.level} (seeds {EVAL_SEED_BASE} + i), the original's oracle "

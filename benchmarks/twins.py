@@ -31,7 +31,13 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
+
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+from benchmarks.common import add_json, add_level, add_tasks, task_names
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -223,26 +229,28 @@ def print_table(results: list[TaskResult], scenes: int, level: str, minutes: flo
               + f" | {statistics.median(drifts):.3f} / {max(drifts):.3f} |")  # fmt: skip
 
 
-def main() -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--tasks", default="all", help="all, or a comma list of VIMA task names or T-numbers")
-    ap.add_argument("--scenes", type=int, default=20)
-    ap.add_argument("--level", default="L1")
-    ap.add_argument("--json", default=None, help="also write every episode's outcomes here")
+    add_tasks(ap, "all", "all, or a comma list of VIMA task names or T-numbers")
+    ap.add_argument("--scenes", type=int, default=20, help="twin scenes (seeds) per task, each played 5 ways")
+    add_level(ap)
+    add_json(ap, "also write every episode's outcomes here")
     ap.add_argument("--from-json", nargs="+", default=None, help="print the table of saved runs; run nothing")
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> int:
+    args = parser().parse_args()
     if args.from_json:
         print_table([r for path in args.from_json for r in load(path)], args.scenes, args.level, float("nan"))
         return 0
     if importlib.util.find_spec("vima_bench") is None:
         print("twins: the original VIMA-Bench (vima_bench) is not importable here; nothing to compare")
         return 0
-    from fidelity import chatter_to_stderr
-
-    from midas.bench.tasks import resolve_task
+    from benchmarks.fidelity import chatter_to_stderr
 
     try:
-        tasks = list(VIMA_TASKS) if args.tasks == "all" else [resolve_task(t) for t in args.tasks.split(",")]
+        tasks = task_names(args.tasks, VIMA_TASKS)
     except ValueError as err:
         print(f"twins: {err}", file=sys.stderr)
         return 2

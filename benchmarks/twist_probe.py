@@ -1,6 +1,6 @@
 """Can T9's twist angle be read from its prompt pictures? Probes trained on the before/after demonstrations.
 
-    python benchmarks/twist_probe.py [CHECKPOINT ...] [--episodes 200] [--probe-episodes 3000] [--steps 2000]
+    python benchmarks/twist_probe.py [CHECKPOINT ...] [--episodes-per-task 200] [--probe-episodes 3000] [--steps 2000]
 
 T9 twist defines "twist" by three pictures of an object before and after a rotation by an unstated angle (one of
 11, 30 to 330 degrees); the policy must read the angle from them. Every trained policy here places T9's rotation
@@ -22,12 +22,18 @@ the features must first be taught it."""
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
+
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from benchmarks.common import add_checkpoints, add_episodes_per_task, add_level
 from midas.bench import make_env
 from midas.bench.tasks.twist import ANGLES, N_DEMOS
 from midas.contract import EVAL_SEED_BASE, TRAIN_SEED_BASE
@@ -125,16 +131,23 @@ def _tensors(data: list) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     return crops, boxes, torch.tensor([a for _, _, a in data])
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("checkpoints", nargs="*", help="policies whose frozen crop ViT a probe reads")
-    ap.add_argument("--episodes", type=int, default=200, help="evaluation seeds scored")
+    add_checkpoints(ap, "policies whose frozen crop ViT a probe reads")
+    add_episodes_per_task(ap, 200, "evaluation seeds scored")
     ap.add_argument("--probe-episodes", type=int, default=3000, help="training seeds the probes learn from")
     ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--level", default="L1")
-    args = ap.parse_args()
+    add_level(ap)
+    return ap
+
+
+def main() -> None:
+    args = parser().parse_args()
     torch.set_num_threads(2)
-    test, train = episodes(args.episodes, args.level), episodes(args.probe_episodes, args.level, TRAIN_SEED_BASE)
+    test, train = (
+        episodes(args.episodes_per_task, args.level),
+        episodes(args.probe_episodes, args.level, TRAIN_SEED_BASE),
+    )
     print(f"{TASK} {args.level}: the angle (1 of {len(ANGLES)}) named from the 3 demonstrations, {len(test)} seeds")
     print(f"| probe ({args.probe_episodes} training seeds, {args.steps} steps) | accuracy |\n|---|---|")
     torch.manual_seed(0)

@@ -5,13 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from test_benchmark_helpers import load_benchmark
 from test_train_helpers import write_tiny_dataset
 
+import benchmarks.action_accuracy as acc
 from midas.policy import Policy
 from midas.policy.synthetic import tiny_config
-
-acc = load_benchmark("action_accuracy")
 
 
 def test_per_step_counts_add_up_to_the_per_task_counts_and_tasks_filter(tmp_path) -> None:

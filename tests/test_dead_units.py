@@ -6,12 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from test_benchmark_helpers import load_benchmark
 
+import benchmarks.dead_units as du
 from midas.policy import Policy
 from midas.policy.synthetic import synthetic_sample, tiny_config
-
-du = load_benchmark("dead_units")
 
 
 def test_a_killed_fusion_reads_as_dead_and_appearance_blind() -> None:

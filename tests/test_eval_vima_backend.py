@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
+import benchmarks.fidelity as fidelity
 from midas.errors import ConfigError, EnvironmentFault
 from midas.evaluate.backends import RESET_TRIES, VimaBenchEnv, get_backend
 from midas.evaluate.lockstep import EnvPool
@@ -192,25 +193,18 @@ def test_the_real_package_runs_an_oracle_episode() -> None:
     env.close()
 
 
-def _fidelity() -> dict:
-    import runpy
-    from pathlib import Path
-
-    return runpy.run_path(str(Path(__file__).parents[1] / "benchmarks" / "fidelity.py"), run_name="fidelity")
-
-
 def test_fidelity_says_so_in_one_line_and_exits_0_without_the_original(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
 ) -> None:
     monkeypatch.setitem(sys.modules, "vima_bench", None)
     monkeypatch.setattr(sys, "argv", ["fidelity.py"])
-    assert _fidelity()["main"]() == 0
+    assert fidelity.main() == 0
     out = capsys.readouterr().out
     assert out.count("\n") == 1 and "not importable" in out
 
 
 def test_fidelity_template_ignores_drawn_words_but_not_fixed_ones_or_slots() -> None:
-    match = _fidelity()["template_match"]
+    match = fidelity.template_match
     vima = ["Rotate the {dragged_obj} 30 degrees.", "Rotate the {dragged_obj} 150 degrees."]
     assert match(["Rotate the {dragged_obj} 90 degrees.", "Rotate the {dragged_obj} 60 degrees."], vima) == "same"
     assert match(["Turn the {dragged_obj} 90 degrees."], vima) == "+Turn -Rotate"

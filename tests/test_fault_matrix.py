@@ -10,9 +10,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from test_benchmark_helpers import load_benchmark
 
-fm = load_benchmark("fault_matrix")
+import benchmarks.fault_matrix as fm
 
 
 def _dataset(folder: Path, shards: list[list[tuple[str, int, np.ndarray]]], counts: dict[str, int]) -> Path:

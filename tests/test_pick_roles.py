@@ -4,11 +4,9 @@ prompt names ("dragged"), and a pick on empty table moves nothing."""
 from __future__ import annotations
 
 import numpy as np
-from test_benchmark_helpers import load_benchmark
 
+import benchmarks.pick_roles as pr
 from midas.bench import make_env
-
-pr = load_benchmark("pick_roles")
 
 
 def test_the_oracle_first_step_moves_the_dragged_object_and_an_empty_pick_moves_nothing() -> None:

@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 import torch
-from test_benchmark_helpers import load_benchmark
 
+import benchmarks.turn_accuracy as turn_accuracy
 from midas.contract import ACTION_KEYS
 from midas.data.objects import TURN_CLASSES, TURN_STEP_DEG, ObjectView, extract_objects, turn_classes, turn_partner
 from midas.data.sample import PromptAssetObjects, Sample
@@ -285,8 +285,7 @@ def test_reader_names_twists_angle_from_the_stored_trajectory_only_when_asked(tm
         policy.turn_head[2].weight.zero_()
         policy.turn_head[2].bias.copy_(torch.arange(TURN_CLASSES) == (-angles[0] // TURN_STEP_DEG) % TURN_CLASSES)
     policy.save_pretrained(tmp_path / "policy", include_prompt_lm=False)
-    bench = load_benchmark("turn_accuracy")
     monkeypatch.setattr(sys, "argv", ["turn_accuracy.py", str(tmp_path / "policy"), str(tmp_path), "--split", "all"])
-    bench.main()
+    turn_accuracy.main()
     out = capsys.readouterr().out
     assert "| per paired token (12) | 50% |" in out and "| per prompt, mean logits (2) | 50% |" in out

@@ -8,11 +8,9 @@ from types import SimpleNamespace
 
 import numpy as np
 import torch
-from test_benchmark_helpers import load_benchmark
 
+import benchmarks.prompt_match as pm
 from midas.policy.object_encoder import CropViT
-
-pm = load_benchmark("prompt_match")
 
 
 def test_five_candidates_and_an_exact_copy_of_the_prompt_is_always_the_nearest() -> None:

@@ -5,11 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from test_benchmark_helpers import load_benchmark
-
+import benchmarks.success_by_object as sbo
 from midas.bench import make_env
 
-sbo = load_benchmark("success_by_object")
 RELEASED = Path(__file__).resolve().parents[1] / "checkpoints" / "midas-2M-full"
 
 

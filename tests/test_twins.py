@@ -12,8 +12,8 @@ from types import SimpleNamespace
 import numpy as np
 import pybullet as p
 import pytest
-from test_benchmark_helpers import load_benchmark
 
+import benchmarks.twins as twins
 from midas.bench.env import MidasEnv
 from midas.bench.tasks.base import pick_place_action
 from midas.bench.twin import ObjectSpec, SceneSpec, Stage
@@ -252,7 +252,6 @@ def test_nominal_size_draws_what_the_original_draws():
 
 # -- the comparison script -------------------------------------------------------------------------------------
 def test_perturbed_sequences_change_what_they_say():
-    twins = load_benchmark("twins")
     spec = put_into_spec()
     spec.objects.append(ObjectSpec("heart", "red", LETTER, [0.3, 0.4, 0.02], 0.0, "distractor", False))
     a = {"pose0_position": np.array([0.4, -0.22]), "pose0_rotation": np.array([0, 0, 0, 1.0]),
@@ -275,7 +274,6 @@ def test_perturbed_sequences_change_what_they_say():
 def test_twin_oracle_agrees_on_the_original():
     """The real thing, where the original is installed: T16's oracle gives the same outcome on both sides."""
     pytest.importorskip("vima_bench")
-    twins = load_benchmark("twins")
     result = twins.run_task("manipulate_old_neighbor", "L1", 1, lambda s: None)
     assert not result.skipped
     oracle = [e for e in result.episodes if e.sequence == "oracle"]
@@ -283,7 +281,6 @@ def test_twin_oracle_agrees_on_the_original():
 
 
 def test_saved_results_print_the_same_table(tmp_path, capsys):
-    twins = load_benchmark("twins")
     result = twins.TaskResult("rotate", [twins.Episode("oracle", ["success"], ["success"], 0.001),
                                          twins.Episode("wrong object", ["failure"], ["continue"], 0.002)])  # fmt: skip
     path = str(tmp_path / "twins.json")

@@ -5,9 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from test_benchmark_helpers import load_benchmark
 
-tp = load_benchmark("twist_probe")
+import benchmarks.twist_probe as tp
 
 
 def test_three_demonstrations_before_and_after_with_the_angle() -> None:

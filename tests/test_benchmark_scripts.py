@@ -1,0 +1,65 @@
+"""Every benchmark script spells the shared ideas as `benchmarks.common` does (a positional checkpoint,
+`--episodes-per-task`, `--json`, `--tasks`, `--level`/`--levels`), and benchmarks/README.md lists every script.
+The parsers are built, not run: nothing is measured here."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+from pathlib import Path
+
+import pytest
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+SCRIPTS = sorted(p.stem for p in BENCHMARKS.glob("*.py") if p.stem not in ("__init__", "common"))
+# The one spelling of each idea, by the argparse dest that holds it: None means positional.
+SPELLING = {
+    "checkpoint": None,
+    "checkpoints": None,
+    "episodes_per_task": "--episodes-per-task",
+    "json": "--json",
+    "tasks": "--tasks",
+    "level": "--level",
+    "levels": "--levels",
+}
+# Spellings the scripts used before they shared one: none may come back.
+OLD = {"--checkpoint", "--eval-checkpoint", "--episodes", "--seeds", "--partition"}
+
+
+def parsers(script: str) -> list[argparse.ArgumentParser]:
+    """The script's parser and those of its sub-commands."""
+    found = [importlib.import_module(f"benchmarks.{script}").parser()]
+    for p in found:
+        for action in p._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                found.extend(action.choices.values())
+    return found
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_every_script_spells_the_shared_ideas_one_way(script: str) -> None:
+    for p in parsers(script):
+        for action in p._actions:
+            if action.help == argparse.SUPPRESS:
+                continue
+            assert not set(action.option_strings) & OLD, (script, action.option_strings)
+            if action.dest in SPELLING:
+                want = SPELLING[action.dest]
+                assert action.option_strings == ([] if want is None else [want]), (script, action.dest)
+                assert action.dest != "tasks" or action.nargs is None, f"{script}: --tasks is one comma list"
+
+
+def test_the_readme_table_lists_every_script() -> None:
+    readme = (BENCHMARKS / "README.md").read_text()
+    missing = [s for s in SCRIPTS if f"`{s}.py`" not in readme]
+    assert not missing, missing
+
+
+def test_shared_levels_and_tasks_parse_with_midas_own_parsers() -> None:
+    from benchmarks.common import level, levels, task_names
+
+    assert level("placement_generalization") == "L1" and levels("L1,l3") == ["L1", "L3"]
+    assert task_names("T1,rotate") == ["visual_manipulation", "rotate"]
+    assert task_names("all", ["rotate"]) == ["rotate"]
+    with pytest.raises(argparse.ArgumentTypeError, match="valid partitions"):
+        level("L9")
