@@ -21,14 +21,19 @@ the episode's object ids at every step) and the others:
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from collections import defaultdict
+from pathlib import Path
+
+if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from midas.bench.tasks import resolve_task
+from benchmarks.common import add_checkpoint, add_tasks, task_names
 from midas.data.reader import TrajectoryDataset
 from midas.policy import ActionTokenizer, Policy, PromptTokenizer
 from midas.policy.collate import collate
@@ -138,19 +143,23 @@ def _nearest(policy: Policy, b, t: int, slot: int, kind: str, near: dict, chance
             c += [1, int(best == slot)]
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("checkpoint")
+    add_checkpoint(ap, required=True)
     ap.add_argument("dataset")
-    ap.add_argument("--tasks", default="T5")
+    add_tasks(ap, "T5")
     ap.add_argument("--split", choices=["train", "val", "all"], default="all")
     ap.add_argument("--max", type=int, default=100, help="trajectories to read (evenly spaced)")
     ap.add_argument("--restore-px", type=float, default=4.0, help="top-view pixels from the step-0 centre")
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = parser().parse_args()
     torch.set_num_threads(2)
     began = time.perf_counter()
     policy = Policy.from_pretrained(args.checkpoint)
-    tasks = [resolve_task(t) for t in args.tasks.split(",")]
+    tasks = task_names(args.tasks)
     r = probe(policy, args.dataset, tasks, args.split, args.max, args.restore_px)
     print(f"{len(r['n'])} trajectories of {','.join(tasks)} ({args.split}), {time.perf_counter() - began:.0f} s")
     print("| steps | n | place x within 5 | place y within 5 |\n|---|---|---|---|")

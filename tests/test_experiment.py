@@ -415,13 +415,17 @@ def test_the_stage_clock_charges_the_current_stage_and_saves_while_running(tmp_p
     stage = ["pretrain"]
     clock = StageClock(tmp_path / WALL_TIMES, tick=0.02)
     with clock.timing(lambda: stage[0]):
-        time.sleep(0.15)
-        on_disk = json.loads((tmp_path / WALL_TIMES).read_text())["seconds"]
+        on_disk: dict = {}
+        deadline = time.monotonic() + 30  # waits for the clock's thread, however loaded the machine is
+        while on_disk.get("pretrain", 0) <= 0.05 and time.monotonic() < deadline:
+            time.sleep(0.05)
+            path = tmp_path / WALL_TIMES
+            on_disk = json.loads(path.read_text())["seconds"] if path.is_file() else {}
         stage[0] = "finetune"
         time.sleep(0.15)
     seconds = clock.data["seconds"]
     assert on_disk.get("pretrain", 0) > 0.05  # a kill -9 here would keep this much
-    assert seconds["pretrain"] > 0.1 and seconds["finetune"] > 0.1
+    assert seconds["pretrain"] >= on_disk["pretrain"] and seconds["finetune"] > 0.1
     assert json.loads((tmp_path / WALL_TIMES).read_text())["seconds"] == seconds
 
 
