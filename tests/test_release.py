@@ -15,7 +15,7 @@ import yaml
 from safetensors.torch import load_file
 
 from midas.cli import main
-from midas.contract import EVAL_SEED_BASE, SCENE_VERSION
+from midas.contract import EVAL_SEED_BASE, RULES_VERSION, SCENE_VERSION
 from midas.evaluate.episode_log import policy_fingerprint
 from midas.evaluate.lockstep import episode_record
 from midas.evaluate.policies import PolicySpec
@@ -62,7 +62,7 @@ def _write_results(base: Path, checkpoint: Path) -> None:
     rows = [episode_record(it, "success" if it.index == 0 else "step limit", "") for it in items]
     settings = {"policy": f"checkpoint:{checkpoint}", "policy_fingerprint": policy_fingerprint(PolicySpec("checkpoint", checkpoint=str(checkpoint))),
                 "partition": "all", "episodes_per_task": 2, "seed_base": EVAL_SEED_BASE, "git_commit": "abc1234",
-                "scene_version": SCENE_VERSION, "backend": "midas", "pure_text": False, "step_cap": "env",
+                "scene_version": SCENE_VERSION, "rules_version": RULES_VERSION, "backend": "midas", "pure_text": False, "step_cap": "env",
                 "segmentation": "ground truth"}  # fmt: skip
     out = base / "experiments" / "results" / NAME
     out.mkdir(parents=True, exist_ok=True)
@@ -94,7 +94,7 @@ def test_release_strips_the_lm_writes_a_card_and_reloads_as_the_same_policy(layo
     assert f"midas experiment release {NAME} --out {out}" in card
     # the stand-in run has no data folder, so only the evaluation's scene revision is known
     assert "generated on SCENE_VERSION unknown (its manifest is not on this machine)" in card
-    assert f"the evaluation ran on SCENE_VERSION {SCENE_VERSION} " in card
+    assert f"the evaluation ran on SCENE_VERSION {SCENE_VERSION} and RULES_VERSION {RULES_VERSION} " in card
 
 
 def test_the_card_names_the_weak_task_levels_weakest_first(layout: Path) -> None:

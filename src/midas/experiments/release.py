@@ -119,10 +119,15 @@ def _card_data_and_training(
 
     o = config.optim
     tasks = ", ".join(f"T{TASK_NUMBERS[t]} {t}" for t in d.tasks)
+
+    def recorded(value: int | None) -> str:
+        return "not recorded" if value is None else str(value)
+
     scenes = (
         f"Scenes: the demonstrations were generated on SCENE_VERSION {_data_scene_version(config)} and the "
-        f"evaluation ran on SCENE_VERSION {'not recorded' if settings.scene_version is None else settings.scene_version} (midas.contract; a "
-        "new scene revision changes every number, docs/data.md)."
+        f"evaluation ran on SCENE_VERSION {recorded(settings.scene_version)} and RULES_VERSION "
+        f"{recorded(settings.rules_version)} (midas.contract; a new scene revision changes every number, docs/data.md; "
+        "a new rules revision what ends an episode or what a pick holds, docs/benchmark.md)."
     )
     stages = ", then ".join(f"{st.name} {st.steps} steps" for st in plan_stages(config))
     overrides = f"`{shlex.join(row.overrides)}`" if row.overrides else "none"
