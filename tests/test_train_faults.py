@@ -96,7 +96,9 @@ def test_checkpoints_record_the_sha256_of_every_file_and_a_flipped_byte_is_named
 
 
 def test_the_pre_check_sees_a_flipped_byte_in_a_prompt_by_default(data, tmp_path):
-    """A prompt is an HDF5 attribute with no fletcher32: only the shard sha256 (on by default) sees a change."""
+    """A prompt is an HDF5 attribute with no fletcher32: the shard sha256 (on by default) names the change. With it
+    off, the HDF5 1.10 object headers shards are written with (issue 39) carry checksums of their own, so the
+    edited header is refused as unreadable instead of a changed prompt being read."""
     copy = tmp_path / "data"
     shutil.copytree(data, copy, ignore=shutil.ignore_patterns(".*lock"))
     shard = sorted(copy.glob("*.h5"))[0]
@@ -108,7 +110,8 @@ def test_the_pre_check_sees_a_flipped_byte_in_a_prompt_by_default(data, tmp_path
     with pytest.raises(DatasetError, match=f"{shard.name}: sha256 does not match the manifest"):
         train(_config(str(copy), tmp_path / "run"))
     assert not (tmp_path / "run" / "pretrain").exists()
-    train(_config(str(copy), tmp_path / "unchecked", data=dict(validate_checksums=False)))  # what off would miss
+    with pytest.raises(DatasetError, match=f"{shard.name}: unreadable"):
+        train(_config(str(copy), tmp_path / "unchecked", data=dict(validate_checksums=False)))
 
 
 def test_checkpoints_without_checksums_still_load_and_truncation_is_still_caught(finished, tmp_path):
