@@ -124,14 +124,10 @@ def project(recipe: Recipe, rates: StageRates) -> Projection:
     pass the amounts still to do (episodes not yet on disk, stages not finished) to estimate a resumed run."""
     notes: list[str] = []
     out: dict[str, float] = {}
-    if recipe.episodes > 0:
-        rate = rates.gen_episodes_per_s
-        if recipe.gen_workers != rates.gen_workers:
-            rate *= recipe.gen_workers / rates.gen_workers
-            notes.append(f"generation scaled from {rates.gen_workers} to {recipe.gen_workers} workers (linear)")
-        out["data"] = rates.gen_startup_s + recipe.episodes / rate
-    else:
-        out["data"] = 0.0
+    out["data"] = _episodes_seconds(
+        "generation", recipe.episodes, recipe.gen_workers, rates.gen_workers, rates.gen_episodes_per_s,
+        rates.gen_startup_s, notes,
+    )  # fmt: skip
     batch_ratio = recipe.batch_size / rates.batch_size
     if batch_ratio != 1:
         notes.append(f"training steps/s scaled by batch {rates.batch_size} -> {recipe.batch_size}")
@@ -149,15 +145,24 @@ def project(recipe: Recipe, rates: StageRates) -> Projection:
             seconds += rates.train_startup_s + recipe.trajectories * rates.read_s_per_trajectory
             first = False
         out[name] = seconds
-    if recipe.eval_episodes > 0:
-        rate = rates.eval_episodes_per_s
-        if recipe.eval_workers != rates.eval_workers:
-            rate *= recipe.eval_workers / rates.eval_workers
-            notes.append(f"evaluation scaled from {rates.eval_workers} to {recipe.eval_workers} workers (linear)")
-        out["evaluate"] = rates.eval_startup_s + recipe.eval_episodes / rate
-    else:
-        out["evaluate"] = 0.0
+    out["evaluate"] = _episodes_seconds(
+        "evaluation", recipe.eval_episodes, recipe.eval_workers, rates.eval_workers, rates.eval_episodes_per_s,
+        rates.eval_startup_s, notes,
+    )  # fmt: skip
     return Projection(out, notes)
+
+
+def _episodes_seconds(
+    what: str, episodes: int, workers: int, measured_workers: int, rate: float, startup: float, notes: list[str]
+) -> float:
+    """An episode stage (generation, evaluation): start-up plus episodes at the measured rate, scaled linearly when
+    the recipe's worker count is not the measured one; nothing to do costs nothing."""
+    if episodes <= 0:
+        return 0.0
+    if workers != measured_workers:
+        rate *= workers / measured_workers
+        notes.append(f"{what} scaled from {measured_workers} to {workers} workers (linear)")
+    return startup + episodes / rate
 
 
 def _mean(values: Any) -> float:
