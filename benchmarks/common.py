@@ -27,19 +27,27 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-# The released full-suite policy in this checkout: the folder `midas.experiments.demo.RELEASED` names from the
-# checkout's root, here absolute so a script finds it from any working folder.
-RELEASE_CHECKPOINT = ROOT / "checkpoints" / "midas-2M-full"
+RELEASE = "release"  # add_checkpoint's default: this checkout's released policy
+
+
+def release_checkpoint() -> Path:
+    """The released full-suite policy in this checkout, absolute so a script finds it from any working folder. Its
+    folder has one home, `midas.experiments.release.RELEASE_DIR`, imported here only when a script asks for it."""
+    from midas.experiments.release import RELEASE_DIR
+
+    return ROOT / RELEASE_DIR
 
 
 def add_checkpoint(
     ap: argparse.ArgumentParser | argparse._ActionsContainer,
-    default: str | Path | None = RELEASE_CHECKPOINT,
+    default: str | Path | None = RELEASE,
     help: str = "policy checkpoint",
     required: bool = False,
 ) -> None:
     """The positional `checkpoint`: required, or optional with `default` (the release unless said otherwise; None
     where the script has another policy to fall back on)."""
+    if default == RELEASE:
+        default = release_checkpoint()
     if required:
         ap.add_argument("checkpoint", metavar="CHECKPOINT", help=help)
     else:

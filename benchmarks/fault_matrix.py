@@ -305,7 +305,6 @@ class Probe:
     prepare: Callable[[Path], None] | None = None
 
 
-RELEASED = Path(__file__).resolve().parents[1] / "checkpoints" / "midas-2M-full"
 EVAL_T1 = ["--partition", "L1", "--tasks", "T1", "--episodes-per-task", "1", "--workers", "0", "--videos", "0"]
 GEN_T1 = ["--tasks", "T1", "--episodes-per-task", "1", "--workers", "1"]
 
@@ -319,7 +318,9 @@ def _edit_json(path: Path, change: Callable[[dict], None]) -> None:
 def _copy_release(tmp: Path, flip: bool = False, unrecorded: bool = False) -> None:
     import shutil
 
-    shutil.copytree(RELEASED, tmp / "ckpt")
+    from midas.experiments.release import RELEASE_DIR
+
+    shutil.copytree(Path(__file__).resolve().parents[1] / RELEASE_DIR, tmp / "ckpt")
     if flip:
         weights = tmp / "ckpt" / "model.safetensors"
         raw = bytearray(weights.read_bytes())

@@ -22,8 +22,10 @@ import numpy as np
 import pytest
 import torch
 
+from midas.experiments.release import RELEASE_DIR
+
 ROOT = Path(__file__).resolve().parents[1]
-CHECKPOINT = ROOT / "checkpoints" / "midas-2M-full"
+CHECKPOINT = ROOT / RELEASE_DIR
 FIXTURE = Path(__file__).resolve().parent / "fixtures" / "decode_bins.json"
 EPISODES = [(task, seed) for task in ("T1", "T3", "T4", "T11") for seed in (10000000, 10000001)]
 STEPS = 3

@@ -19,8 +19,10 @@ from pathlib import Path
 
 import pytest
 
+from midas.experiments.release import RELEASE_DIR
+
 REPO = Path(__file__).parents[1]
-CHECKPOINT = REPO / "checkpoints" / "midas-2M-full"
+CHECKPOINT = REPO / RELEASE_DIR
 
 pytestmark = pytest.mark.slow
 

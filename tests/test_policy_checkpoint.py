@@ -13,6 +13,7 @@ from safetensors import safe_open
 from safetensors.torch import load_file
 
 from midas.errors import ConfigError, DamagedError
+from midas.experiments.release import RELEASE_DIR
 from midas.files import CHECKSUMS_NAME, SHA256_KEY, SHA256_RECORD, SKIP_ENV, sha256_file
 from midas.files import main as files_main
 from midas.policy import PRESETS, ActionTokenizer, Policy, PolicyConfig, PromptTokenizer, count_parameters
@@ -185,7 +186,7 @@ def test_a_folder_without_a_record_is_refused_naming_the_way_out(tmp_path, polic
 
 
 def test_the_released_checkpoint_verifies_and_one_flipped_byte_is_refused(tmp_path):
-    released = Path(__file__).parents[1] / "checkpoints" / "midas-2M-full"
+    released = Path(__file__).parents[1] / RELEASE_DIR
     record = json.loads((released / CHECKSUMS_NAME).read_text())[SHA256_KEY]
     assert record == {name: sha256_file(released / name) for name in POLICY_FILES}
     copy = tmp_path / "rel"
@@ -231,7 +232,7 @@ def test_identical_weights_give_identical_bytes_in_two_fresh_processes(tmp_path)
 
 def test_the_deterministic_writer_reproduces_the_released_file():
     """Re-saving the released weights gives its bytes: the writer's header layout is safetensors' own."""
-    released = Path(__file__).parents[1] / "checkpoints" / "midas-2M-full" / "model.safetensors"
+    released = Path(__file__).parents[1] / RELEASE_DIR / "model.safetensors"
     with safe_open(released, "pt") as f:
         metadata = f.metadata()
     assert deterministic_safetensors(load_file(released), metadata) == released.read_bytes()

@@ -11,6 +11,7 @@ import torch
 from midas.contract import ACTION_KEYS
 from midas.data.objects import extract_objects
 from midas.data.sample import Sample
+from midas.experiments.release import RELEASE_DIR
 from midas.policy import ActionTokenizer, Policy, PolicyRunner, PromptTokenizer
 from midas.policy.collate import collate
 from midas.policy.config import PolicyConfig
@@ -18,7 +19,7 @@ from midas.policy.inference import prompt_assets_to_objects
 from midas.policy.synthetic import SyntheticEpisode, synthetic_sample, tiny_config
 
 torch.set_num_threads(2)
-RELEASE = Path(__file__).resolve().parents[1] / "checkpoints" / "midas-2M-full"
+RELEASE = Path(__file__).resolve().parents[1] / RELEASE_DIR
 STEPS = 3
 
 

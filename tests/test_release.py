@@ -22,6 +22,7 @@ from midas.evaluate.policies import PolicySpec
 from midas.evaluate.results import build_results
 from midas.evaluate.suites import plan
 from midas.experiments.catalog import STORE_ENV
+from midas.experiments.release import RELEASE_DIR
 from midas.policy.config import PRESETS
 from midas.policy.model import LM_PREFIX, Policy
 
@@ -75,7 +76,7 @@ def _write_results(base: Path, checkpoint: Path) -> None:
 def test_release_strips_the_lm_writes_a_card_and_reloads_as_the_same_policy(layout: Path) -> None:
     policy = _train_stand_in(layout)
     _write_results(layout, _final(layout))
-    out = layout / "checkpoints" / "midas-2M-full"
+    out = layout / RELEASE_DIR
     assert main(["experiment", "release", NAME, "--out", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["README.md", "checksums.json", "config.json", "model.safetensors"]
     assert sum(p.stat().st_size for p in out.iterdir()) < 25 * 2**20
@@ -137,7 +138,7 @@ def test_results_of_another_checkpoint_are_refused(layout: Path, capsys: pytest.
     assert "was not measured on" in capsys.readouterr().err and not (layout / "rel").exists()
 
 
-COMMITTED = Path(__file__).resolve().parents[1] / "checkpoints" / "midas-2M-full"
+COMMITTED = Path(__file__).resolve().parents[1] / RELEASE_DIR
 # T1 visual_manipulation, L1, seed EVAL_SEED_BASE, first step. Re-recorded whenever the scenes or the release change
 # on purpose: issue 21's camera and lighting (d6bdee7), issue 19's object sizes (SCENE_VERSION 3), and the release
 # trained on SCENE_VERSION 4 (issue 14; the weights before it are at 33e8804), and the release with the matched prompt

@@ -7,8 +7,9 @@ from pathlib import Path
 
 import benchmarks.success_by_object as sbo
 from midas.bench import make_env
+from midas.experiments.release import RELEASE_DIR
 
-RELEASED = Path(__file__).resolve().parents[1] / "checkpoints" / "midas-2M-full"
+RELEASED = Path(__file__).resolve().parents[1] / RELEASE_DIR
 
 
 def test_the_dragged_shape_is_the_one_the_prompt_names_and_a_goal_scene_names_none() -> None:

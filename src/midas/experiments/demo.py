@@ -18,13 +18,14 @@ import time
 from pathlib import Path
 
 from midas.experiments.catalog import Experiment, Row, build_train_config, executor_of, load_scale
+from midas.experiments.release import RELEASE_DIR
 from midas.experiments.run import WALL_TIMES, StageClock, run_stages
 
 DEMO_SCALE = Path(__file__).with_name("demo.yaml")
 # The policy `midas experiment release full_midas_pretrain_inject` publishes, measured on all 42 task-levels with few
 # episodes each so the demo stays near 15 minutes on 2 cores: 42 x 10 episodes took 25 s of an 8.7-minute
 # `make demo` (2026-12-18, 2 workers).
-RELEASED = Path("checkpoints/midas-2M-full")
+RELEASED = RELEASE_DIR  # run from the checkout's root, as `make demo` is
 RELEASED_PAPER_ROW = "MIDAS w/ Pretrain"
 RELEASED_EPISODES = 10
 TRAINED = "midas"  # the trained policy's label: its folder out/eval/midas and its column in the report

@@ -17,6 +17,9 @@ if TYPE_CHECKING:
     from midas.policy.model import Policy
     from midas.train import TrainConfig
 
+# The released full-suite policy, relative to a checkout's root: the folder `make demo` measures, the benchmark
+# scripts default to and the tests pin. Its one home; everything else joins it to a root.
+RELEASE_DIR = Path("checkpoints/midas-2M-full")
 RELEASE_LIMIT_MB = 25.0
 CARD_WEAK_PCT = 50  # a model card names every task-level below this success rate: where not to rely on the policy
 
