@@ -141,6 +141,32 @@ def _turns(g: h5py.Group, name: str, n_objects: int, first_rotation: np.ndarray 
     return out
 
 
+def _prompt_assets(
+    g: h5py.Group, table: dict, actions: dict[str, np.ndarray], scene_slots: bool, turns: bool
+) -> dict[str, PromptAssetObjects]:
+    """The trajectory's prompt assets, each its slice of the stored prompt objects, with the matching and turn
+    targets `read_sample` was asked for."""
+    pg = g["prompt_objects"]
+    po = _read_objects(pg)
+    assets = {
+        a["name"]: PromptAssetObjects(
+            a["kind"],
+            ObjectView(
+                po.crops[a["start"] : a["stop"]], po.bboxes[a["start"] : a["stop"]], po.mask[a["start"] : a["stop"]]
+            ),
+            a["description"] or None,
+            _scene_slots(g, a["name"], a["stop"] - a["start"], table) if scene_slots else None,
+        )
+        for a in json.loads(pg.attrs["assets"])
+    }
+    if turns:
+        first = actions["pose1_rotation"][0] if len(actions["pose1_rotation"]) else None
+        for name, asset in assets.items():
+            if turn_partner(name) in assets:
+                asset.turn = _turns(g, name, asset.objects.n_objects, first)
+    return assets
+
+
 def read_sample(
     f: h5py.File, shard: str, group: str, load_frames: bool = False, scene_slots: bool = False, turns: bool = False
 ) -> Sample:
@@ -155,25 +181,7 @@ def read_sample(
         actions = {k: g[f"actions/{k}"][()] for k in ACTION_KEYS}
         obs = _read_objects(g["obs/objects"])
         ee = g["obs/ee"][()]
-        pg = g["prompt_objects"]
-        po = _read_objects(pg)
-        table = meta.get("obj_id_to_info") or {}
-        assets = {
-            a["name"]: PromptAssetObjects(
-                a["kind"],
-                ObjectView(
-                    po.crops[a["start"] : a["stop"]], po.bboxes[a["start"] : a["stop"]], po.mask[a["start"] : a["stop"]]
-                ),
-                a["description"] or None,
-                _scene_slots(g, a["name"], a["stop"] - a["start"], table) if scene_slots else None,
-            )
-            for a in json.loads(pg.attrs["assets"])
-        }
-        if turns:
-            first = actions["pose1_rotation"][0] if len(actions["pose1_rotation"]) else None
-            for name, asset in assets.items():
-                if turn_partner(name) in assets:
-                    asset.turn = _turns(g, name, asset.objects.n_objects, first)
+        assets = _prompt_assets(g, meta.get("obj_id_to_info") or {}, actions, scene_slots, turns)
         bounds = meta.get("action_bounds") or {}
         kwargs: dict[str, Any] = dict(
             task=str(g.attrs["task"]),

@@ -1,5 +1,6 @@
 """The MIDAS policy and its baselines in one file: embeddings, a GPT-style decoder, action heads, loss,
-and safetensors checkpoints.
+and safetensors checkpoints. One idea over 500 lines by design, as nanoGPT's model.py: the policy end to end, so a
+reader follows a token from its embedding to the loss and to decoding in one file.
 
 Sequence (decoder-only variants "midas", "gato_obj"):
 

@@ -175,12 +175,18 @@ class TrainConfig:
     def validate(self) -> None:
         """Refuse values that would train nothing, crash later inside torch, or quietly train something else,
         naming the dotted key, so a bad config fails before the dataset is read. Runs on construction and again
-        when a run starts (the dataclasses are mutable)."""
+        when a run starts (the dataclasses are mutable). Three groups, in this order: the choices and which stages
+        run, the counts, then the optimiser's values and the probabilities."""
+        self._validate_stages()
+        self._validate_counts()
+        self._validate_rates()
+
+    def _validate_stages(self) -> None:
         _choice("precision", self.precision, PRECISIONS)
         _choice("device", self.device, ("auto", "cpu", "cuda"))
         _choice("pretrain.objective", self.pretrain.objective, OBJECTIVES)
         _choice("data.batch_grouping", self.data.batch_grouping, BATCH_GROUPINGS)
-        d, o, p, f, log = self.data, self.optim, self.pretrain, self.finetune, self.log
+        d, p, f = self.data, self.pretrain, self.finetune
         if not (p.enabled or f.enabled):
             raise ConfigError("pretrain.enabled and finetune.enabled are both false: nothing to train")
         if p.enabled and f.enabled and f.init is not None:
@@ -190,6 +196,9 @@ class TrainConfig:
             )
         if d.tasks is not None and not d.tasks:
             raise ConfigError("data.tasks is an empty list; leave it out (null) to train on every task")
+
+    def _validate_counts(self) -> None:
+        d, o, p, f, log = self.data, self.optim, self.pretrain, self.finetune, self.log
         at_least_one = [
             ("threads", self.threads),
             ("optim.batch_size", o.batch_size),
@@ -214,6 +223,9 @@ class TrainConfig:
                 f"data.cache_gb={d.cache_gb:g} needs data.workers=0 (got {d.workers}): loader workers are started "
                 "anew each epoch, so their caches would be thrown away"
             )
+
+    def _validate_rates(self) -> None:
+        d, o, p, f = self.data, self.optim, self.pretrain, self.finetune
         _check("optim.lr", o.lr, 0 < o.lr <= MAX_LR, f"> 0 and <= {MAX_LR:g}")
         _check("optim.min_lr", o.min_lr, 0 <= o.min_lr <= o.lr, f"in [0, optim.lr={o.lr:g}]")
         _check("optim.weight_decay", o.weight_decay, o.weight_decay >= 0, ">= 0")

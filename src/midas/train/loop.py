@@ -8,7 +8,10 @@ Determinism is designed in, because `--resume` after kill -9 must reproduce the 
   state (dropout) is saved in every checkpoint with the python and numpy ones.
 
 Output layout: <out>/<stage>/{step_XXXXXXXX, best, final}/, <out>/metrics.jsonl, <out>/tb/<stage>/, and
-<out>/.lock while a run writes there."""
+<out>/.lock while a run writes there.
+
+One idea at a little over 500 lines: the loop and the state a resume must restore (its plan, data, metrics and
+schedule live in midas.train.stages / dataset / metrics)."""
 
 from __future__ import annotations
 

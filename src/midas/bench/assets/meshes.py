@@ -9,6 +9,9 @@ its origin at z = size_z / 2. The x and y extents equal size[0] and size[1], and
 irregular (triangle and hexagon 15 %, pentagon 5 %). The symmetry values of §4 are therefore nominal, as they
 are for VIMA's own meshes.
 
+One idea over 500 lines: the geometry of every shape. Each builder is a few lines of outline; kept together so the
+frame and the conventions below are stated once for all of them.
+
 Orientation conventions that task code relies on:
 - letters read correctly with glyph-right = body +x and glyph-up = body +y. The prompt images are rendered
   at yaw π/2, and in the top view that shows them upright;
