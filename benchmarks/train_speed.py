@@ -15,7 +15,7 @@ collate, forward / backward / grad clip / AdamW. Printed per preset and precisio
 
     python benchmarks/train_speed.py [--presets 2M 20M] [--precisions auto fp32] [--steps 30] [--batch 16]
                                      [--objective finetune|pretrain] [--data DIR] [--src OTHER_CHECKOUT/src]
-                                     [--cache-gb GB] [--compile] [--tasks T1,T3,...]
+                                     [--cache-gb GB] [--compile] [--tasks T1,T3,...] [--policy KEY=VALUE]
 
 `--tasks` times a subset of the data's tasks (a task's batches cost what its prompt and trajectory lengths make
 them). `--src` imports midas from another checkout (e.g. `git worktree add ../base bc7aa22`), so one session can
@@ -24,7 +24,9 @@ sample cache (`data.cache_gb`) before the timed loop, so it times an epoch after
 the policy with its dense parts (decoder, prompt LM, crop ViT) compiled in place by torch.compile (inductor, dynamic
 shapes); its one-off compile falls in the `--warmup` untimed steps, whose time is printed apart. It is a measurement,
 not a trainer option: on the 2-core AVX2 CPU it did not speed up the trainer (docs/training.md). Without `--data` a 13-task
-dataset of `--episodes-per-task` episodes per task is generated once under ~/.cache/midas/bench/."""
+dataset of `--episodes-per-task` episodes per task is generated once under ~/.cache/midas/bench/. `--policy KEY=VALUE`
+sets a policy config value on every preset, to time a switch (e.g. `lm_input_grad=false`) against the default in
+one session."""
 
 from __future__ import annotations
 
@@ -176,7 +178,7 @@ def run(args: argparse.Namespace) -> None:
     device = torch.device("cpu")
     for name in args.presets:
         for prec in args.precisions:
-            cfg = TrainConfig(precision=prec, policy=dataclasses.replace(PRESETS[name]))
+            cfg = TrainConfig(precision=prec, policy=dataclasses.replace(PRESETS[name], **dict(args.policy_set)))
             ds = StageDataset(base, SampleTransform(args.objective == "pretrain"), 0, 1, True)
             batches = epoch_batches(ds.tasks, args.batch, 1, 0, 0, 0, "task")[: args.warmup + args.steps]
             loader = DataLoader(
@@ -294,7 +296,26 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-parts", dest="parts", action="store_false", help="time the loop only")
     ap.add_argument("--cache-gb", type=float, default=0.0, help="time with the sample cache filled (data.cache_gb)")
     ap.add_argument("--compile", action="store_true", help="torch.compile the policy's dense parts (a measurement)")
+    ap.add_argument(
+        "--policy",
+        dest="policy_set",
+        action="append",
+        type=policy_setting,
+        default=[],
+        metavar="KEY=VALUE",
+        help="a policy config value for every preset, YAML-typed (repeatable), e.g. lm_input_grad=false",
+    )
     return ap
+
+
+def policy_setting(text: str) -> tuple[str, Any]:
+    """`key=value` -> (key, the value as YAML reads it), so `false` is a bool and `0.1` a float."""
+    import yaml
+
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    return key.strip(), yaml.safe_load(value)
 
 
 def main() -> None:

@@ -89,6 +89,11 @@ class PolicyConfig:
     # episode's first observation (start_context.py says why): T5's restore steps return objects to places only that
     # observation shows. The object's identity is its slot, the same at every step. Off by default.
     start_inject: bool = False
+    # Let the object tokens' gradient pass back through the frozen LM (the paper's method, the default). False runs
+    # the LM on detached inputs without autograd, so no backward runs through its layers (its share of the step:
+    # docs/training.md): the object tokens then learn from the prompt only through the residual connection. An
+    # ablation of the method for speed, off unless asked; needs the LM frozen and the residual connection on.
+    lm_input_grad: bool = True
 
     def __post_init__(self) -> None:
         """Refuse a config that cannot build, naming the dotted key as a training config's errors do
@@ -132,6 +137,12 @@ class PolicyConfig:
             self.residual_connection = self.variant in RESIDUAL_VARIANTS
         if self.autoregressive_actions is None:
             self.autoregressive_actions = self.variant in AUTOREGRESSIVE_VARIANTS
+        if not self.lm_input_grad and not (self.lm_freeze == "frozen" and self.residual_connection):
+            raise ConfigError(
+                "policy.lm_input_grad=false needs policy.lm_freeze=frozen and policy.residual_connection=true (got "
+                f"{self.lm_freeze}, {self.residual_connection}): without the residual connection the object tokens "
+                "would learn nothing from the prompt, and a trained LM runs its backward anyway"
+            )
 
     @property
     def cross_attention(self) -> bool:

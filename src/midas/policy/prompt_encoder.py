@@ -48,6 +48,7 @@ class PromptEncoder(nn.Module):
         self.run_lm = config.prompt_encoder != "none"
         self.residual = bool(config.residual_connection)
         self.freeze = config.lm_freeze
+        self.input_grad = config.lm_input_grad
         # Object tokens enter the LM in its own width (Frozen-style), as VIMA's E -> 768 MLP does.
         self.obj_proj = nn.Sequential(nn.Linear(config.embed_dim, width), nn.ReLU(), nn.Linear(width, width))
         self.out_proj = nn.Linear(width, config.embed_dim, bias=False)
@@ -76,12 +77,19 @@ class PromptEncoder(nn.Module):
         self, word_ids: torch.Tensor, obj_tokens: torch.Tensor, is_obj: torch.Tensor, valid: torch.Tensor
     ) -> torch.Tensor:
         """word_ids long (B, P), obj_tokens (B, P, E) (ignored where not is_obj), is_obj/valid bool (B, P)
-        -> (B, P, E). Gradients flow through a frozen LM into the object tokens."""
+        -> (B, P, E). Gradients flow through a frozen LM into the object tokens, unless `lm_input_grad` is off: then
+        the LM reads detached inputs with autograd off, and the object tokens' gradient takes the residual path only."""
         words = self.lm.get_input_embeddings()(word_ids)
         objs = self.obj_proj(obj_tokens)
         is_obj = is_obj.unsqueeze(-1)
         x = torch.where(is_obj, objs.to(words.dtype), words)
-        h = self.lm(inputs_embeds=x, attention_mask=valid.long()).last_hidden_state if self.run_lm else x
+        if not self.run_lm:
+            h = x
+        elif self.input_grad:
+            h = self.lm(inputs_embeds=x, attention_mask=valid.long()).last_hidden_state
+        else:
+            with torch.no_grad():
+                h = self.lm(inputs_embeds=x.detach(), attention_mask=valid.long()).last_hidden_state
         if self.residual:
             h = h + torch.where(is_obj, objs.to(h.dtype), torch.zeros_like(h))
         return self.out_proj(h)
