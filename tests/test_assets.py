@@ -228,6 +228,40 @@ def test_letter_counter_is_drawn_as_a_hole_and_collides_as_solid(char: str) -> N
     assert any(_inside_part(tuple(centre), q) for q in geometry.collision_parts)
 
 
+def _covered(name: str, points: dict[str, tuple[float, float]]) -> dict[str, bool]:
+    """Which of `points` (fractions of the drawn half-extents) the drawn top face covers."""
+    geometry = build_geometry(name, SHAPES[name].size_high)
+    cap = _top_cap(geometry.visual_path)
+    half = np.asarray(SHAPES[name].visible[:2]) / 2
+    return {k: any(MplPath(tri[:, :2]).contains_point(tuple(np.asarray(pt) * half)) for tri in cap)
+            for k, pt in points.items()}  # fmt: skip
+
+
+def test_the_letter_t_lies_as_the_originals_mesh_its_crossbar_on_plus_x() -> None:
+    """At one yaw a T lies as the original's (benchmarks/shape_frames.py): its crossbar along body +x, so the
+    bar's ends at (+x, +-y) are drawn and the stem's sides at (-x, +-y) are not; the other letters read upright."""
+    t = _covered("letter T", {"bar +y": (0.95, 0.9), "bar -y": (0.95, -0.9), "stem": (-0.6, 0.0),
+                              "beside the stem +y": (-0.6, 0.7), "beside the stem -y": (-0.6, -0.7)})  # fmt: skip
+    assert t == {"bar +y": True, "bar -y": True, "stem": True, "beside the stem +y": False, "beside the stem -y": False}
+    v = _covered("letter V", {"arm tops": (0.85, 0.85), "foot": (0.0, -0.85), "beside the foot": (0.95, -0.95)})
+    assert v == {"arm tops": True, "foot": True, "beside the foot": False}  # the V's point at body -y: upright
+
+
+@pytest.mark.parametrize("name", ["triangle", "pentagon"])
+def test_triangle_and_pentagon_have_a_corner_toward_minus_y(name: str) -> None:
+    """As the original's meshes: a corner on body -y, so the face is narrow there and wide on +y (a flat side:
+    an odd polygon's side faces its corner)."""
+    side = _covered(name, {"-y corner": (0.0, -0.95), "-y wide": (0.9, -0.95), "+y wide": (0.9, 0.95)})
+    assert side == {"-y corner": True, "-y wide": False, "+y wide": True}
+
+
+def test_the_star_has_a_point_toward_plus_x() -> None:
+    """As the original's star: one point on body +x (the face reaches the +x edge on the axis only), two on -x."""
+    star = _covered("star", {"+x point": (0.95, 0.0), "+x above": (0.95, 0.6), "+x below": (0.95, -0.6),
+                             "-x arm": (-0.95, 0.6)})  # fmt: skip
+    assert star == {"+x point": True, "+x above": False, "+x below": False, "-x arm": True}
+
+
 def test_three_sided_rectangle_is_open_on_plus_y() -> None:
     geometry = build_geometry("three-sided rectangle", (0.2, 0.2, 0.003))
     probes = {"-x": (-0.095, 0.0), "+x": (0.095, 0.0), "-y": (0.0, -0.095), "+y": (0.0, 0.095)}

@@ -15,8 +15,10 @@ import numpy as np
 # changes (a mesh, a camera, a task's sampling), so that data made before and after never mix. It is part of a
 # generated folder's origin (a rerun into an older folder is refused) and of an experiment's data key (a new
 # revision generates anew). 1: the first wave; 2: the original's camera, lighting and T11 stacks (issue 21);
-# 3: objects drawn at the original's sizes (issue 19); 4: its kitting shapes collide as their convex hulls (issue 19).
-SCENE_VERSION = 4
+# 3: objects drawn at the original's sizes (issue 19); 4: its kitting shapes collide as their convex hulls (issue 19);
+# 5: the letter T, the triangle, the pentagon and the star lie in their body frames as the original's meshes do
+# (issue 34, docs/benchmark.md "Shape frames").
+SCENE_VERSION = 5
 
 # The revision of the tasks' rules and of what an action does: what ends an episode as success or failure, and
 # when (docs/benchmark.md "Task rules, side by side"), and what a pick holds. A change of these changes evaluation

@@ -13,8 +13,12 @@ One idea over 500 lines: the geometry of every shape. Each builder is a few line
 frame and the conventions below are stated once for all of them.
 
 Orientation conventions that task code relies on:
-- letters read correctly with glyph-right = body +x and glyph-up = body +y. The prompt images are rendered
-  at yaw π/2, and in the top view that shows them upright;
+- every shape lies in its body frame as the original's mesh does, so one yaw is one pose in both simulators
+  (`benchmarks/shape_frames.py` measures it; docs/benchmark.md "Shape frames"). Letters read with glyph-right =
+  body +x and glyph-up = body +y, except the T, whose glyph-up is body +x (its crossbar on +x), as the original's
+  T mesh lies; the prompt images are rendered at yaw π/2, so A, E, G, M, R, V show upright there and T on its side,
+  as in the original and in VIMA's released data. The triangle's and the pentagon's corner points to body -y,
+  a star's point to body +x;
 - the three-sided rectangle is open on its body **+y** side. Placed at yaw -90° as in T12 and T13, the
   opening then faces world +x, toward the block piles;
 - the pan's handle points to body +y, so its dish centre is (sy - sx)/2 toward -y of the origin (0.04 m at
@@ -57,7 +61,7 @@ from matplotlib.textpath import TextPath
 from midas.bench.assets.shapes import get_shape
 
 # Bump whenever the generated geometry changes, so stale files in a shared cache are never reused.
-_VERSION = 4
+_VERSION = 5
 
 _FONT = FontProperties(family="DejaVu Sans", weight="bold")
 _CURVE_SAMPLES = 6  # points per quadratic/cubic glyph segment before simplification
@@ -437,9 +441,13 @@ def _glyph_rings(char: str) -> list[Rings]:
     return list(groups.values())
 
 
-def _letter(char: str) -> Callable[[np.ndarray], Built]:
+def _letter(char: str, glyph_up_x: bool = False) -> Callable[[np.ndarray], Built]:
+    """`glyph_up_x`: the glyph turned a quarter clockwise, its up along body +x (the original's T lies so)."""
+
     def build(size: np.ndarray) -> Built:
         groups = _glyph_rings(char)
+        if glyph_up_x:  # (x, y) -> (y, -x): glyph-up (+y) goes to +x, before fitting to the footprint
+            groups = [[np.column_stack([r[:, 1], -r[:, 0]]) for r in g] for g in groups]
         every = np.concatenate([g[0] for g in groups])
         lo, hi = every.min(axis=0), every.max(axis=0)
         scale = size[:2] / (hi - lo)
@@ -488,7 +496,7 @@ def _regular(n: int, start_deg: float) -> Callable[[], Rings]:
 
 
 def _star() -> Rings:
-    t = np.deg2rad(90.0) + np.arange(10) * math.pi / 5
+    t = np.arange(10) * math.pi / 5  # a point toward body +x, as the original's star lies
     r = np.where(np.arange(10) % 2 == 0, 1.0, 0.5)  # inner corners at half the radius: the original's area
     return [np.column_stack([r * np.cos(t), r * np.sin(t)])]
 
@@ -604,16 +612,17 @@ def _pallet(size: np.ndarray) -> Built:
 
 
 _BUILDERS: dict[str, Callable[[np.ndarray], Built]] = {
-    **{f"letter {c}": _letter(c) for c in "AEGTVMR"},
+    **{f"letter {c}": _letter(c) for c in "AEGVMR"},
+    "letter T": _letter("T", glyph_up_x=True),
     "block": _flat(_rect),
     "shorter block": _flat(_rect),
     "cross": _flat(_cross_outline),
     "diamond": _flat(_diamond),
-    "triangle": _flat(_regular(3, 90.0)),
+    "triangle": _flat(_regular(3, -90.0)),  # a corner toward -y, as the original's
     "flower": _flat(_flower),
     "heart": _flat(_heart),
     "hexagon": _flat(_regular(6, 90.0)),  # corners up and down, as the original's (0.0935 x 0.108 m)
-    "pentagon": _flat(_regular(5, 90.0)),
+    "pentagon": _flat(_regular(5, -90.0)),  # a corner toward -y, as the original's
     "star": _flat(_star),
     "L-shaped block": _flat(_l_shape),
     "ring": _flat(_ring),
