@@ -37,7 +37,9 @@ from midas.contract import EVAL_SEED_BASE, TASK_NUMBERS, VIMA_TASKS
 
 STEP_DEG = 5
 HALF = 0.09  # m: the grid's half side, beyond the largest loose shape's half diagonal
-GRID = np.stack(np.meshgrid(np.arange(-HALF, HALF + 1e-9, 0.005), np.arange(-HALF, HALF + 1e-9, 0.005)), -1).reshape(-1, 2)
+GRID = np.stack(np.meshgrid(np.arange(-HALF, HALF + 1e-9, 0.005), np.arange(-HALF, HALF + 1e-9, 0.005)), -1).reshape(
+    -1, 2
+)
 NEAR_BEST = 0.02  # IoU: offsets this close to the best one are listed as matching too
 
 
