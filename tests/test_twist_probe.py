@@ -33,7 +33,8 @@ def test_the_crop_probe_learns_what_only_the_crops_carry() -> None:
     rng = np.random.default_rng(0)
     train, test = _synthetic(256, rng), _synthetic(64, rng)
     torch.manual_seed(0)  # the probes' initial weights
-    assert tp.accuracy(tp.train_probe(tp.CropProbe(), train, steps=600), test) >= 0.8
+    # 1200 steps: at 600 the result hung on the CPU kernels (AVX2 reached 1.0, AVX-512 0.67; other seeds 0.77)
+    assert tp.accuracy(tp.train_probe(tp.CropProbe(), train, steps=1200), test) >= 0.8
     assert tp.accuracy(tp.train_probe(tp.BoxProbe(), train, steps=600), test) <= 0.3
 
 
