@@ -5,6 +5,7 @@ results, or with results measured on another checkpoint, is refused in one line 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -20,7 +21,7 @@ from midas.evaluate.episode_log import policy_fingerprint
 from midas.evaluate.lockstep import episode_record
 from midas.evaluate.policies import PolicySpec
 from midas.evaluate.results import build_results
-from midas.evaluate.suites import plan
+from midas.evaluate.suites import EvalItem, plan
 from midas.experiments.catalog import STORE_ENV
 from midas.experiments.release import RELEASE_DIR
 from midas.policy.config import PRESETS
@@ -58,14 +59,23 @@ def _train_stand_in(base: Path) -> Policy:
     return policy
 
 
-def _write_results(base: Path, checkpoint: Path) -> None:
-    cells, items = plan("all", None, 2, EVAL_SEED_BASE, 0)
-    rows = [episode_record(it, "success" if it.index == 0 else "step limit", "") for it in items]
+def _write_results(
+    base: Path,
+    checkpoint: Path,
+    out: Path | None = None,
+    backend: str = "midas",
+    episodes: int = 2,
+    succeeds: Callable[[EvalItem], bool] = lambda it: it.index == 0,
+    seed_base: int = EVAL_SEED_BASE,
+) -> None:
+    """results.json of `checkpoint` (the row's, unless `out` names another folder) as `midas eval` writes it."""
+    cells, items = plan("all", None, episodes, seed_base, 0)
+    rows = [episode_record(it, "success" if succeeds(it) else "step limit", "") for it in items]
     settings = {"policy": f"checkpoint:{checkpoint}", "policy_fingerprint": policy_fingerprint(PolicySpec("checkpoint", checkpoint=str(checkpoint))),
-                "partition": "all", "episodes_per_task": 2, "seed_base": EVAL_SEED_BASE, "git_commit": "abc1234",
-                "scene_version": SCENE_VERSION, "rules_version": RULES_VERSION, "backend": "midas", "pure_text": False, "step_cap": "env",
+                "partition": "all", "episodes_per_task": episodes, "seed_base": seed_base, "git_commit": "abc1234",
+                "scene_version": SCENE_VERSION, "rules_version": RULES_VERSION, "backend": backend, "pure_text": False, "step_cap": "env",
                 "segmentation": "ground truth"}  # fmt: skip
-    out = base / "experiments" / "results" / NAME
+    out = out or base / "experiments" / "results" / NAME
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(build_results(cells, rows, settings, {})))
     (out / "command.txt").write_text(
@@ -136,6 +146,58 @@ def test_results_of_another_checkpoint_are_refused(layout: Path, capsys: pytest.
     _write_results(layout, other)
     assert main(["experiment", "release", NAME, "--out", str(layout / "rel")]) == 2
     assert "was not measured on" in capsys.readouterr().err and not (layout / "rel").exists()
+
+
+def test_the_card_shows_the_original_simulator_beside_midas(layout: Path) -> None:
+    """Measured on the release folder (the fingerprint without the LM), 20 episodes on the original: T17 fails there
+    in every episode (beyond noise against 1 of 2), T1 at L1 succeeds in 15 (within noise); the rest in 10."""
+    _train_stand_in(layout)
+    _write_results(layout, _final(layout))
+    out = layout / "rel"
+    assert main(["experiment", "release", NAME, "--out", str(out)]) == 0  # the release the original then measured
+    original = layout / "orig"
+
+    def on_original(it: EvalItem) -> bool:
+        if it.task == "pick_in_order_then_restore":
+            return False
+        if it.task == "visual_manipulation" and it.group == "L1":
+            return it.index < 15
+        return it.index % 2 == 0
+
+    _write_results(layout, out, original, backend="vima", episodes=20, succeeds=on_original)
+    assert main(["experiment", "release", NAME, "--out", str(out), "--original", str(original)]) == 0
+    card = (out / "README.md").read_text()
+    assert "## On the original VIMA-Bench" in card and "20 episodes per task-level from the same seed base" in card
+    # L1: 13 tasks at 50 on midas; on the original T1 75, T17 0, eleven at 50 -> 48.1
+    assert "| L1 | 50.0 | 48.1 | -1.9 | 13 |" in card
+    assert "| L3 | 50.0 | 45.8 | -4.2 | 12 |" in card  # T17 0, eleven at 50
+    assert "(3 of 42; midas -> original):\nL1 T17 pick_in_order_then_restore 50 -> 0, L2 T17" in card
+    assert "--backend vima --partition all --episodes-per-task 20 --envs-per-worker 1 --out ORIGINAL" in card
+    assert "and measured on it and on\n  the original simulator (above)" in card
+
+
+def test_original_results_of_another_backend_policy_or_seeds_are_refused(
+    layout: Path, capsys: pytest.CaptureFixture
+) -> None:
+    _train_stand_in(layout)
+    _write_results(layout, _final(layout))
+    out, original = layout / "rel", layout / "orig"
+    cases = [
+        ({"backend": "midas"}, "was measured with --backend midas, not on the original VIMA-Bench"),
+        ({"seed_base": EVAL_SEED_BASE + 1}, "the two simulators must run the same episodes"),
+    ]
+    for kwargs, message in cases:
+        _write_results(layout, _final(layout), original, **{"backend": "vima", **kwargs})
+        assert main(["experiment", "release", NAME, "--out", str(out), "--original", str(original)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and "\n" not in err and not out.exists()
+    other = layout / "other"
+    other.mkdir()
+    (other / "model.safetensors").write_bytes(b"weights")
+    _write_results(layout, other, original, backend="vima")
+    assert main(["experiment", "release", NAME, "--out", str(out), "--original", str(original)]) == 2
+    assert "nor on its release (policy fingerprints differ)" in capsys.readouterr().err
+    assert not out.exists() and not out.with_name("rel.tmp").exists()
 
 
 COMMITTED = Path(__file__).resolve().parents[1] / RELEASE_DIR

@@ -50,7 +50,7 @@ def add_experiment_commands(sub: argparse._SubParsersAction) -> None:
     def release(a: argparse.Namespace) -> int:
         from midas.experiments.release import release
 
-        release(a.name, a.out, root(a))
+        release(a.name, a.out, root(a), a.original)
         return 0
 
     r = verb("run", "data -> train -> evaluate experiments, one after another (resumable)")
@@ -67,4 +67,7 @@ def add_experiment_commands(sub: argparse._SubParsersAction) -> None:
     rel = verb("release", "publish a row's final checkpoint (no prompt LM) with a model card")
     rel.add_argument("name", help="the experiment whose checkpoint to release")
     rel.add_argument("--out", required=True, type=Path, help="the release folder, e.g. checkpoints/midas-2M-full")
+    rel.add_argument("--original", type=Path, default=None, metavar="RESULTS_DIR",
+                     help="results of the same policy on the original VIMA-Bench (midas eval --backend vima): "
+                     "the card shows both simulators")  # fmt: skip
     rel.set_defaults(func=release)

@@ -24,12 +24,15 @@ RELEASE_LIMIT_MB = 25.0
 CARD_WEAK_PCT = 50  # a model card names every task-level below this success rate: where not to rely on the policy
 
 
-def release(name: str, out: Path, root: Path = ROOT) -> Path:
+def release(name: str, out: Path, root: Path = ROOT, original: Path | None = None) -> Path:
     """Publish the row's final checkpoint as `out/` = config.json + model.safetensors without the prompt LM (it
     reloads from its package; the file stays small) + a model card. The fine-tune stage's `final`, not `best`: it
-    is the checkpoint the row's results measured, so the card's numbers are the released weights'. Refused, before
-    anything is written, for a run without a final checkpoint or results, results measured on another checkpoint,
-    a trained prompt LM (leaving it out would change the policy) or an output over 25 MB."""
+    is the checkpoint the row's results measured, so the card's numbers are the released weights'. `original` is
+    a results folder of the same policy evaluated on the original VIMA-Bench (`--backend vima`): the card then
+    shows both simulators side by side (issue 34: a score is only a claim until it transfers). Refused, before
+    anything is written to `out`, for a run without a final checkpoint or results, results measured on another
+    checkpoint, original results from another backend, policy or seed base, a trained prompt LM (leaving it out
+    would change the policy) or an output over 25 MB."""
     from midas.evaluate.episode_log import policy_fingerprint
     from midas.evaluate.policies import PolicySpec
     from midas.evaluate.results_file import read_results
@@ -48,7 +51,8 @@ def release(name: str, out: Path, root: Path = ROOT) -> Path:
             f"experiment {name!r} has no results at {path}; run `midas experiment run {name}` first"
         )
     results = read_results(path)
-    if results.settings.policy_fingerprint != policy_fingerprint(PolicySpec("checkpoint", checkpoint=str(final))):
+    final_print = policy_fingerprint(PolicySpec("checkpoint", checkpoint=str(final)))
+    if results.settings.policy_fingerprint != final_print:
         raise ValueError(
             f"{path} was not measured on {final} (policy fingerprints differ); rerun `midas experiment run {name}`"
         )
@@ -57,12 +61,23 @@ def release(name: str, out: Path, root: Path = ROOT) -> Path:
             f"experiment {name!r} trained its prompt LM (lm_freeze={config.policy.lm_freeze}); a release "
             "without the LM would be another policy"
         )
+    vima = _original_results(original, results) if original is not None else None
     tmp = out.with_name(out.name + ".tmp")
     if tmp.exists():
         shutil.rmtree(tmp)
     policy = Policy.from_pretrained(final)
     policy.save_pretrained(tmp, include_prompt_lm=False)
-    (tmp / "README.md").write_text(model_card(name, config, policy, results, out, root))
+    # the original's evaluation may have measured the run's checkpoint or this release of it (no LM in the file)
+    if vima is not None and vima.settings.policy_fingerprint not in (
+        final_print,
+        policy_fingerprint(PolicySpec("checkpoint", checkpoint=str(tmp))),
+    ):
+        shutil.rmtree(tmp)
+        raise ValueError(
+            f"{vima.path} was not measured on {final} nor on its release (policy fingerprints differ); evaluate "
+            f"the release with `midas eval --checkpoint {out} --backend vima`"
+        )
+    (tmp / "README.md").write_text(model_card(name, config, policy, results, out, root, vima))
     size = sum(f.stat().st_size for f in tmp.iterdir()) / 2**20
     if size > RELEASE_LIMIT_MB:
         shutil.rmtree(tmp)
@@ -75,8 +90,36 @@ def release(name: str, out: Path, root: Path = ROOT) -> Path:
     return out
 
 
-def model_card(name: str, config: TrainConfig, policy: Policy, results: Results, out: Path, root: Path = ROOT) -> str:
-    """The release's README.md, written from the row's own config and results so it cannot drift from them."""
+def _original_results(folder: Path, results: Results) -> Results:
+    """The original simulator's results for the card, checked for what a side-by-side needs: the vima backend and
+    the seeds midas's results ran (the policy is checked once the release's files exist)."""
+    from midas.evaluate.results_file import read_results
+
+    vima = read_results(folder)
+    if vima.settings.backend != "vima":
+        raise ValueError(
+            f"{vima.path} was measured with --backend {vima.settings.backend}, not on the original VIMA-Bench "
+            "(--backend vima)"
+        )
+    if vima.settings.seed_base != results.settings.seed_base:
+        raise ValueError(
+            f"{vima.path} starts its seeds at {vima.settings.seed_base}, the row's results at "
+            f"{results.settings.seed_base}: the two simulators must run the same episodes"
+        )
+    return vima
+
+
+def model_card(
+    name: str,
+    config: TrainConfig,
+    policy: Policy,
+    results: Results,
+    out: Path,
+    root: Path = ROOT,
+    original: Results | None = None,
+) -> str:
+    """The release's README.md, written from the row's own config and results (and, when given, the original
+    simulator's results of the same policy) so it cannot drift from them."""
     from midas.policy.model import count_parameters
 
     scale, row = load_experiment(name, root)
@@ -86,8 +129,9 @@ def model_card(name: str, config: TrainConfig, policy: Policy, results: Results,
         _card_intro(name, scale, row, config, size, out)
         + _card_data_and_training(name, scale, row, config, d, results.settings, root)
         + _card_results(name, row, results)
-        + _card_reproduce(name, results.settings, out, root)
-        + _card_limits(d, size)
+        + (_card_original(results, original) if original is not None else "")
+        + _card_reproduce(name, results.settings, out, root, original)
+        + _card_limits(d, size, original is not None)
     )
 
 
@@ -194,28 +238,80 @@ Task-levels under {CARD_WEAK_PCT}% (weakest first), where the policy is not yet 
 """
 
 
-def _card_reproduce(name: str, settings: RunSettings, out: Path, root: Path) -> str:
+def _card_original(results: Results, original: Results) -> str:
+    """Each level on both simulators over the task-levels both measured, and every task-level whose two rates
+    differ beyond noise (the two-proportion z-test of `midas compare`)."""
+    from midas.evaluate.compare import beyond_noise
+
+    mine = {(c.group, c.task_number): c for c in results.tasks if c.success_pct is not None}
+    theirs = {(c.group, c.task_number): c for c in original.tasks if c.success_pct is not None}
+    both = [k for k in mine if k in theirs]
+    rows = []
+    for g in results.groups:
+        keys = [k for k in both if k[0] == g.group]
+        if not keys:
+            continue
+        ours = sum(mine[k].success_pct for k in keys) / len(keys)
+        orig = sum(theirs[k].success_pct for k in keys) / len(keys)
+        rows.append(f"| {g.group} | {ours:.1f} | {orig:.1f} | {orig - ours:+.1f} | {len(keys)} |")
+    apart = [
+        f"{k[0]} T{k[1]} {mine[k].task} {mine[k].success_pct:.0f} -> {theirs[k].success_pct:.0f}"
+        for k in both
+        if beyond_noise(mine[k].successes, mine[k].episodes, theirs[k].successes, theirs[k].episodes)
+    ]
+    o = original.settings
+    table = "\n".join(rows)
+    return f"""## On the original VIMA-Bench
+
+The same policy on the original simulator (vimalabs/VIMABench through `--backend vima`, docs/evaluation.md),
+{o.episodes_per_task} episodes per task-level from the same seed base, evaluated at commit `{o.git_commit}`; each
+level's mean over the task-levels both simulators measured. Per task: `{original.path.parent}/results.md`.
+
+| level | midas.bench % | original VIMA-Bench % | original - midas (points) | task-levels |
+|---|---|---|---|---|
+{table}
+
+Task-levels beyond noise between the two simulators ({len(apart)} of {len(both)}; midas -> original):
+{", ".join(apart) or "none"}.
+
+"""
+
+
+def _card_reproduce(name: str, settings: RunSettings, out: Path, root: Path, original: Results | None) -> str:
     """The commands that remake the row, then the exact command line it was run with when one was recorded."""
     command = root / "results" / name / "command.txt"
     how = f"How it was run:\n\n```\n{command.read_text().strip()}\n```\n" if command.is_file() else ""
+    both = (
+        f"midas eval --checkpoint {out} --backend vima --partition {original.settings.partition} "
+        f"--episodes-per-task {original.settings.episodes_per_task} --envs-per-worker 1 --out ORIGINAL\n"
+        f"midas experiment release {name} --out {out} --original ORIGINAL  # this card, with both simulators\n"
+        if original is not None
+        else ""
+    )
     return f"""## Reproduce
 
 ```bash
 midas experiment run {name}
 midas experiment release {name} --out {out}
 midas eval --checkpoint {out} --partition {settings.partition} --episodes-per-task {settings.episodes_per_task}
-```
+{both}```
 
 {how}
 """
 
 
-def _card_limits(d: DataSection, size: str) -> str:
+def _card_limits(d: DataSection, size: str, on_original: bool) -> str:
     """What the numbers do not say."""
+    where = (
+        "Trained on midas.bench, a clean-room re-implementation of VIMA-Bench in pybullet, and measured on it and on\n"
+        "  the original simulator (above); the paper's numbers come from its own 650K demonstrations and 92M policy."
+        if on_original
+        else "Trained and measured on midas.bench, a clean-room re-implementation of VIMA-Bench in pybullet, not on "
+        "the original\n  benchmark: the numbers frame, but are not interchangeable with, the paper's."
+    )
     return f"""## Limits
 
-- Trained and measured on midas.bench, a clean-room re-implementation of VIMA-Bench in pybullet, not on the original
-  benchmark: the numbers frame, but are not interchangeable with, the paper's.
+- {where}
 - Observations carry ground-truth segmentation masks (as in the paper); the policy has never seen detector output.
 - {d.episodes_per_task} demonstrations per task and {size} parameters, far below the paper's 650K demonstrations and
   92M; L4's tasks are never trained on.
