@@ -1,6 +1,6 @@
 """Shape frames: at the same yaw, does a shape lie the same way in both simulators?
 
-    python benchmarks/shape_frames.py [--tasks T1,T2,T6,T7] [--scenes 20] [--level L1] [--json FILE]
+    python benchmarks/shape_frames.py [--tasks T1,T2,T6,T7] [--scenes 20] [--level L1] [--bases] [--json FILE]
 
 Twin scenes (`benchmarks/twins.py`, `midas.evaluate.vima_scene`) give every object of the original's scene to midas
 with the original's yaw. That yaw means the same pose only if both simulators' meshes share a body frame: a letter
@@ -8,7 +8,8 @@ whose glyph reads along body +x in one and along +y in the other lies a quarter 
 scene and in the prompt's picture. This script measures it. For each loose object of each twin scene it casts rays
 straight down on a grid in the object's own frame (`GRID`, 5 mm), once in the original at its yaw and, in midas, at
 its yaw plus each candidate offset (`STEP_DEG`), and takes the offset whose hit pattern matches best (IoU of the
-two footprints). Printed per shape: objects seen, IoU at offset 0, the best offset (median over objects) and its
+two footprints). `--bases` measures the fixed objects (containers, bowls, frames, pallets, pans) instead, on a
+grid twice as wide (`HALF_BASES`). Printed per shape: objects seen, IoU at offset 0, the best offset (median over objects) and its
 IoU, and the offsets within 0.02 IoU of the best (a symmetric shape matches at several). Needs `vima_bench`
 importable (docs/evaluation.md); without it the script says so in one line and exits 0."""
 
@@ -37,18 +38,25 @@ from midas.contract import EVAL_SEED_BASE, TASK_NUMBERS, VIMA_TASKS
 
 STEP_DEG = 5
 HALF = 0.09  # m: the grid's half side, beyond the largest loose shape's half diagonal
-GRID = np.stack(np.meshgrid(np.arange(-HALF, HALF + 1e-9, 0.005), np.arange(-HALF, HALF + 1e-9, 0.005)), -1).reshape(
-    -1, 2
-)
+HALF_BASES = 0.18  # m: beyond the largest base's (the pan with its handle, 0.294 m long)
+
+
+def grid(half: float) -> np.ndarray:
+    """Points 5 mm apart over the square of half side `half`, in the object's frame."""
+    axis = np.arange(-half, half + 1e-9, 0.005)
+    return np.stack(np.meshgrid(axis, axis), -1).reshape(-1, 2)
+
+
+GRID = grid(HALF)
 NEAR_BEST = 0.02  # IoU: offsets this close to the best one are listed as matching too
 
 
-def footprint(client: int, body: int, centre: np.ndarray, yaw: float) -> np.ndarray:
+def footprint(client: int, body: int, centre: np.ndarray, yaw: float, points: np.ndarray = GRID) -> np.ndarray:
     """Which grid points (in the body frame turned by `yaw`, around `centre`) a ray straight down meets `body` at."""
     import pybullet as p
 
     c, s = np.cos(yaw), np.sin(yaw)
-    world = centre + GRID @ np.array([[c, s], [-s, c]])
+    world = centre + points @ np.array([[c, s], [-s, c]])
     hits = p.rayTestBatch(np.column_stack([world, np.full(len(world), 1.0)]).tolist(),
                           np.column_stack([world, np.full(len(world), -0.05)]).tolist(),
                           physicsClientId=client)  # fmt: skip
@@ -60,7 +68,7 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
     return float((a & b).sum() / union) if union else 0.0
 
 
-def measure_task(task: str, level: str, scenes: int, found: dict[str, list[dict]]) -> None:
+def measure_task(task: str, level: str, scenes: int, found: dict[str, list[dict]], bases: bool = False) -> None:
     from midas.bench.env import MidasEnv
     from midas.evaluate.backends import VimaBenchEnv
     from midas.evaluate.vima_scene import link_origin
@@ -76,17 +84,18 @@ def measure_task(task: str, level: str, scenes: int, found: dict[str, list[dict]
             raw = vima.original
             import pybullet as p
 
+            points = grid(HALF_BASES) if bases else GRID
             for k, (vb, mb) in enumerate(zip(raw.meta_info["obj_id_to_info"], midas.world.objects)):
                 o = spec.objects[k]
-                if o.fixed:
+                if o.fixed != bases:
                     continue
                 v_centre = np.asarray(link_origin(p, raw.client_id, vb))
                 m_pos, m_yaw = midas.world.pose(mb)
-                v = footprint(raw.client_id, vb, v_centre, o.yaw)
-                scores = [iou(v, footprint(midas.world.client, mb, m_pos[:2], m_yaw + np.radians(d)))
+                v = footprint(raw.client_id, vb, v_centre, o.yaw, points)
+                scores = [iou(v, footprint(midas.world.client, mb, m_pos[:2], m_yaw + np.radians(d), points))
                           for d in range(0, 360, STEP_DEG)]  # fmt: skip
                 found[o.shape].append({"task": task, "seed": int(info["reset_seed"]), "scores": scores})
-            print(f"  T{TASK_NUMBERS[task]} scene {i}: {sum(not o.fixed for o in spec.objects)} loose objects",
+            print(f"  T{TASK_NUMBERS[task]} scene {i}: {sum(o.fixed == bases for o in spec.objects)} objects measured",
                   file=sys.stderr, flush=True)  # fmt: skip
     finally:
         vima.close()
@@ -113,6 +122,7 @@ def parser() -> argparse.ArgumentParser:
     add_tasks(ap, "T1,T2,T6,T7", "VIMA tasks whose scenes supply the shapes")
     ap.add_argument("--scenes", type=int, default=20, help="twin scenes (seeds) per task")
     add_level(ap)
+    ap.add_argument("--bases", action="store_true", help="measure the fixed objects instead of the loose ones")
     add_json(ap, "also write every object's IoU per offset here")
     return ap
 
@@ -132,8 +142,8 @@ def main() -> int:
     started, found = time.perf_counter(), defaultdict(list)
     with chatter_to_stderr():
         for task in tasks:
-            measure_task(task, args.level, args.scenes, found)
-    print(f"{sum(len(v) for v in found.values())} loose objects of {len(tasks)} tasks x {args.scenes} twin scenes at "
+            measure_task(task, args.level, args.scenes, found, args.bases)
+    print(f"{sum(len(v) for v in found.values())} {'fixed' if args.bases else 'loose'} objects of {len(tasks)} tasks x {args.scenes} twin scenes at "
           f"{args.level}, {(time.perf_counter() - started) / 60:.1f} min.\n")  # fmt: skip
     print_table(found)
     if args.json:

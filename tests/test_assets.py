@@ -353,6 +353,59 @@ def test_texture_images(name: str) -> None:
         assert np.all(image == exact, axis=-1).mean() > 0.05, (name, word)  # present, and not just a speck
 
 
+def test_texture_layouts_are_the_originals() -> None:
+    """SCENE_VERSION 6's facts of the original's images (textures.py's docstring): these decide how many stripes
+    or dots an object shows through its window."""
+    red, yellow, purple = (np.round(np.array(SPEC_RGB[c]) * 255).astype(np.uint8) for c in ("red", "yellow", "purple"))
+    stripe = get_texture("red and yellow stripe").image()
+    assert (stripe == stripe[:1]).all()  # vertical: every row the same
+    is_red = np.all(stripe[0] == red, axis=-1)
+    assert is_red[0] and np.count_nonzero(is_red[1:] != is_red[:-1]) == 19  # 20 stripes, red first
+    dots = get_texture("yellow and purple polka dot").image()
+    on_dot, on_ground = np.all(dots == yellow, axis=-1), np.all(dots == purple, axis=-1)
+    assert 0.17 < on_dot.mean() < 0.23 and on_dot.mean() + on_ground.mean() == 1.0  # first-colour dots, 20%
+    checker = get_texture("checkerboard").image().mean(axis=-1)
+    centres = [int(256 * (k + 0.5) / 6) for k in range(6)]
+    light = checker[np.ix_(centres, centres)] > 128
+    assert light[0, 0] and (light == ((np.add.outer(range(6), range(6)) % 2) == 0)).all()  # 6 x 6, light corner
+    rainbow = get_texture("rainbow").image().astype(int)
+    assert (rainbow == rainbow[:, :1]).all()  # one colour per row
+    assert rainbow[0].tolist()[0] == [255, 0, 199] and rainbow[-1, 0, 0] == 255 and rainbow[-1, 0, 1] == 0
+    swirl = np.all(get_texture("red swirl").image() == red, axis=-1)
+    theta = np.linspace(0, 2 * np.pi, 3600, endpoint=False)
+    ring = swirl[(128 + 90 * np.sin(theta)).astype(int), (128 + 90 * np.cos(theta)).astype(int)]
+    starts = np.flatnonzero(ring & ~np.roll(ring, 1))
+    ends = np.flatnonzero(~ring & np.roll(ring, 1))
+    runs = (ends - starts[0]) % 3600 - (starts - starts[0]) % 3600
+    assert np.count_nonzero(runs > 60) == 12  # 12 arms (runs over 6 degrees: a pixel's jag is no arm)
+    lace = get_texture("red paisley").image()
+    assert 0.3 < np.all(lace == red, axis=-1).mean() < 0.7  # the colour is the ground, the lace is light
+
+
+@pytest.mark.parametrize("shape", ["letter T", "heart", "star", "container", "block", "pan"])
+def test_a_shape_shows_its_texture_window_in_pybullet(shape: str) -> None:
+    """The window the mesh's UVs give is what pybullet draws: a probe texture that encodes its own pixel, an unlit
+    render from above and benchmarks/texture_scale.py's fit give back the table's coefficients, at any yaw."""
+    from benchmarks.texture_scale import probe_texture, uv_map
+    from midas.bench.assets.meshes import _TEXTURE_WINDOW
+
+    size = SHAPES[shape].drawn_size(SHAPES[shape].size_low)  # what the world builds for an object of that size
+    geometry = build_geometry(shape, size)
+    client = p.connect(p.DIRECT)
+    try:
+        vis = p.createVisualShape(p.GEOM_MESH, fileName=geometry.visual_path, physicsClientId=client)
+        yaw = 0.7
+        body = p.createMultiBody(0, -1, vis, basePosition=(0.5, 0.0, size[2] / 2),
+                                 baseOrientation=p.getQuaternionFromEuler((0, 0, yaw)), physicsClientId=client)  # fmt: skip
+        window = uv_map(client, body, np.array([0.5, 0.0]), yaw, size, probe_texture(client))
+    finally:
+        p.disconnect(client)
+    assert window is not None
+    for axis, want in zip(("column", "row"), _TEXTURE_WINDOW[shape]):
+        assert window[axis]["kept"] > 0.9
+        np.testing.assert_allclose(window[axis]["coef"], want, atol=0.02, err_msg=f"{shape} {axis}")
+
+
 def test_texture_file_writes_png_once(_tmp_cache: Path) -> None:
     assert texture_file("red") is None
     path = texture_file("tiger")

@@ -17,8 +17,9 @@ import numpy as np
 # revision generates anew). 1: the first wave; 2: the original's camera, lighting and T11 stacks (issue 21);
 # 3: objects drawn at the original's sizes (issue 19); 4: its kitting shapes collide as their convex hulls (issue 19);
 # 5: the letter T, the triangle, the pentagon and the star lie in their body frames as the original's meshes do
-# (issue 34, docs/benchmark.md "Shape frames").
-SCENE_VERSION = 5
+# (issue 34, docs/benchmark.md "Shape frames"); 6: textures show the part of their image, and the pattern layout,
+# that the original's do (docs/benchmark.md "Texture scale").
+SCENE_VERSION = 6
 
 # The revision of the tasks' rules and of what an action does: what ends an episode as success or failure, and
 # when (docs/benchmark.md "Task rules, side by side"), and what a pick holds. A change of these changes evaluation

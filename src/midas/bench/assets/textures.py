@@ -3,7 +3,13 @@
 Names, order, the nine RGB values and the named sets are restated from §4: partitions and prompts refer to
 textures by these names, and the default half-splits depend on the order. VIMA ships the patterned textures
 as image files. We draw recognisable stand-ins instead, with vectorised numpy and fixed seeds, so every process
-and every machine gets the same pixels.
+and every machine gets the same pixels. Where a pattern's layout changes what an object shows, it follows facts
+measured on the original's images (SCENE_VERSION 6; `benchmarks/texture_scale.py`, docs/benchmark.md "Texture
+scale"): 20 vertical stripes starting with the first colour; dots of the first colour on the second, 20% of the
+area, on a staggered lattice 0.152 of the width by 0.0875 of the height; a 6 x 6 checkerboard of warm grey
+(light at the corner); the rainbow as a gradient down the rows, magenta to red; swirls of 12 arms on white. An
+object shows only part of its image (the window of each shape is in meshes.py), so these counts decide how many
+stripes or dots a policy sees on it.
 
 A dark texture takes every colour of its palette down by 0.3 in HSV value, clipped at 0. §4 states this for
 flat colours, and applying the same rule to patterned ones keeps "darker" meaning one thing in T6.
@@ -23,7 +29,7 @@ from PIL import Image
 
 from midas.bench.assets.meshes import cache_dir, write_atomic
 
-_VERSION = 1  # bump when any generated image changes, so cached PNGs are redrawn
+_VERSION = 2  # bump when any generated image changes, so cached PNGs are redrawn
 _SIZE = 256
 
 RGB = tuple[float, float, float]
@@ -46,8 +52,8 @@ _NO_DARK = ("olive",)
 
 # Backgrounds of the one-colour patterns, and the representative colour of each image texture (used for text and
 # as a fallback wherever a single colour is needed). The image generators below paint with the same values.
-_SWIRL_BACKGROUND: RGB = (0.96, 0.96, 0.95)
-_PAISLEY_BACKGROUND: RGB = (0.97, 0.93, 0.83)
+_SWIRL_BACKGROUND: RGB = (0.99, 0.99, 0.99)
+_PAISLEY_LACE: RGB = (0.97, 0.95, 0.94)
 _IMAGE_RGB: dict[str, RGB] = {
     "brick": (0.62, 0.27, 0.20),
     "tiles": (0.86, 0.86, 0.86),
@@ -55,7 +61,7 @@ _IMAGE_RGB: dict[str, RGB] = {
     "granite": (0.55, 0.55, 0.56),
     "plastic": (0.84, 0.88, 0.92),
     "polka dot": (0.95, 0.95, 0.95),
-    "checkerboard": (0.5, 0.5, 0.5),
+    "checkerboard": (0.52, 0.51, 0.47),
     "tiger": (0.93, 0.53, 0.12),
     "magma": (0.55, 0.12, 0.04),
     "rainbow": (0.6, 0.6, 0.6),
@@ -210,38 +216,43 @@ def _mix(a: RGB, b: RGB, t: np.ndarray) -> np.ndarray:
 
 @functools.cache
 def _stripe_labels() -> np.ndarray:
-    return (((_X + _Y) // 45) % 2).astype(np.intp)  # diagonal bands about 32 px wide
+    """20 vertical stripes of equal width across the image, the first colour's first (the original's layout)."""
+    return ((_X * 20 // _SIZE) % 2).astype(np.intp)
 
 
 @functools.cache
-def _dot_labels(period: float = 64.0, radius: float = 14.0) -> np.ndarray:
-    """Dots on two interleaved square lattices (the classic staggered polka-dot layout)."""
-    hit = np.zeros(_X.shape, dtype=bool)
-    for offset in (0.0, period / 2):
-        dx = (_X - offset + period / 2) % period - period / 2
-        dy = (_Y - offset + period / 2) % period - period / 2
-        hit |= dx * dx + dy * dy <= radius * radius
-    return hit.astype(np.intp)
+def _dot_labels() -> np.ndarray:
+    """1 on the dots: rows 0.0875 of the height apart from 0.05 down, dots 0.152 of the width apart from 0.119 in,
+    every other row shifted half a step, each dot 0.054 of the width by 0.065 of the height across (the original's
+    image is 1920 x 1600 and maps onto the same square of the object, so its round dots are ellipses there)."""
+    u, v = (_X + 0.5) / _SIZE, (_Y + 0.5) / _SIZE
+    row = np.round((v - 0.05) / 0.0875)
+    dy = v - (0.05 + row * 0.0875)
+    shift = 0.119 - 0.076 * (row % 2)
+    dx = (u - shift + 0.076) % 0.152 - 0.076
+    return ((dx / 0.027) ** 2 + (dy / 0.0325) ** 2 <= 1.0).astype(np.intp)
 
 
 @functools.cache
 def _swirl_labels() -> np.ndarray:
     dx, dy = _X - _SIZE / 2 + 0.5, _Y - _SIZE / 2 + 0.5
     r, theta = np.hypot(dx, dy), np.arctan2(dy, dx)
-    return (np.sin(3 * theta + r / 9.0) > 0).astype(np.intp)  # three arms winding out from the centre
+    return (np.sin(12 * theta + r / 4.0) > 0).astype(np.intp)  # 12 arms, turning ~150 deg from centre to edge
 
 
 @functools.cache
 def _paisley_labels() -> np.ndarray:
-    """Curled teardrops: a round head, a tapering tail bent into a hook, and an eye in the head."""
+    """1 on the light lace: a staggered 7 x 7 of small curled teardrops, each with an eye, and tiny dots between
+    them. The original's paisleys are light lace on the colour, 37% of the area, fine enough to change about 86
+    times along a row of its 448 px image; this draws the same coverage and grain."""
     rng = np.random.default_rng(7)
     labels = np.zeros(_X.shape, dtype=np.intp)
     tail, half_angle = 2.6, math.asin(1 / 2.6)
-    scale = 22.0
-    for row in range(3):
-        for col in range(3):
-            cx = 42 + col * 86 + (row % 2) * 30
-            cy = 40 + row * 88
+    scale, step = 6.5, _SIZE / 7
+    for row in range(8):
+        for col in range(8):
+            cx = (col + 0.5 * (row % 2)) * step
+            cy = row * step
             phi = rng.uniform(0, 2 * math.pi)
             c, s = math.cos(phi), math.sin(phi)
             u = ((_X - cx) * c + (_Y - cy) * s) / scale
@@ -251,10 +262,9 @@ def _paisley_labels() -> np.ndarray:
             head = u * u + v * v <= 1.0
             cone = (u >= 0) & (u <= tail) & (np.abs(v) <= (tail - u) * math.tan(half_angle))
             eye = (u - 0.05) ** 2 + v * v <= 0.45**2
-            pupil = (u - 0.05) ** 2 + v * v <= 0.2**2
             labels[(head | cone) & ~eye] = 1
-            labels[eye] = 0
-            labels[pupil] = 1
+    dots = (((_X + 3) % 9 - 4) ** 2 + ((_Y + 3) % 9 - 4) ** 2 <= 2.5**2) & ~labels.astype(bool)
+    labels[dots] = 1
     return labels
 
 
@@ -308,11 +318,16 @@ def _plastic() -> np.ndarray:
 
 
 def _polka_image() -> np.ndarray:
-    return _paint(_dot_labels(period=56.0, radius=15.0), [(0.95, 0.95, 0.95), (0.05, 0.05, 0.05)])
+    return _paint(_dot_labels(), [(0.95, 0.95, 0.95), (0.05, 0.05, 0.05)])
 
 
 def _checkerboard() -> np.ndarray:
-    return _paint(((_X // 32 + _Y // 32) % 2).astype(np.intp), [(0.95, 0.95, 0.95), (0.05, 0.05, 0.05)])
+    """6 x 6 squares, light at the corner: a veined warm light grey and a dark grey, the original's means."""
+    rng = np.random.default_rng(18)
+    dark = ((_X * 6 // _SIZE + _Y * 6 // _SIZE) % 2).astype(bool)
+    veins = 0.06 * (_fractal(rng, 4, cells=6) - 0.5)
+    img = np.where(dark[..., None], (0.304, 0.301, 0.284), (0.742, 0.721, 0.661)) + veins[..., None]
+    return _to_uint8(img)
 
 
 def _tiger() -> np.ndarray:
@@ -336,10 +351,17 @@ def _magma() -> np.ndarray:
     return _to_uint8(img)
 
 
+# The original's rainbow down its rows, sampled every tenth of the height: one colour per row, magenta to red.
+_RAINBOW_STOPS = ((0.0, (1.0, 0.0, 0.78)), (0.1, (1.0, 0.0, 0.78)), (0.2, (0.26, 0.0, 0.59)), (0.3, (0.0, 0.22, 0.67)),
+                  (0.4, (0.0, 0.91, 0.99)), (0.5, (0.0, 0.76, 0.44)), (0.6, (0.25, 0.79, 0.11)),
+                  (0.7, (0.91, 0.99, 0.02)), (0.8, (1.0, 0.53, 0.0)), (0.9, (1.0, 0.0, 0.01)), (1.0, (1.0, 0.0, 0.01)))  # fmt: skip
+
+
 def _rainbow() -> np.ndarray:
-    bands = [(0.9, 0.1, 0.1), (1.0, 0.5, 0.0), (1.0, 0.9, 0.1), (0.2, 0.75, 0.2),
-             (0.15, 0.45, 0.95), (0.3, 0.2, 0.7), (0.6, 0.25, 0.8)]  # fmt: skip
-    return _paint((_X * len(bands) // _SIZE).astype(np.intp), bands)
+    at = np.array([t for t, _ in _RAINBOW_STOPS])
+    rgb = np.array([c for _, c in _RAINBOW_STOPS])
+    v = (_Y + 0.5) / _SIZE
+    return _to_uint8(np.stack([np.interp(v, at, rgb[:, ch]) for ch in range(3)], axis=-1))
 
 
 _IMAGES: dict[str, Callable[[], np.ndarray]] = {
@@ -366,11 +388,11 @@ def _render(name: str) -> np.ndarray:
         if spec.kind == "stripe":
             labels, palette = _stripe_labels(), colors
         elif spec.kind == "polka dot":
-            labels, palette = _dot_labels(), colors  # dots of the second colour on the first
+            labels, palette = _dot_labels(), colors[::-1]  # dots of the first colour on the second
         elif spec.kind == "swirl":
             labels, palette = _swirl_labels(), [_SWIRL_BACKGROUND, *colors]
         else:
-            labels, palette = _paisley_labels(), [_PAISLEY_BACKGROUND, *colors]
+            labels, palette = _paisley_labels(), [*colors, _PAISLEY_LACE]  # light lace on the colour
         image = _paint(labels, [darken(c) for c in palette] if spec.dark else palette)
     image.setflags(write=False)
     return image
