@@ -7,7 +7,9 @@ and every machine gets the same pixels. Where a pattern's layout changes what an
 measured on the original's images (SCENE_VERSION 6; `benchmarks/texture_scale.py`, docs/benchmark.md "Texture
 scale"): 20 vertical stripes starting with the first colour; dots of the first colour on the second, 20% of the
 area, on a staggered lattice 0.152 of the width by 0.0875 of the height; a 6 x 6 checkerboard of warm grey
-(light at the corner); the rainbow as a gradient down the rows, magenta to red; swirls of 12 arms on white. An
+(light at the corner); the rainbow as a gradient down the rows, magenta to red; swirls of 12 arms on white;
+paisleys as light lace on the colour. The other image textures take the original's grain (how often a row and a
+column cross the median) and mean colour: smaller bricks, finer tiles, upright wood grain, 20 tiger stripes. An
 object shows only part of its image (the window of each shape is in meshes.py), so these counts decide how many
 stripes or dots a policy sees on it.
 
@@ -29,7 +31,7 @@ from PIL import Image
 
 from midas.bench.assets.meshes import cache_dir, write_atomic
 
-_VERSION = 2  # bump when any generated image changes, so cached PNGs are redrawn
+_VERSION = 3  # bump when any generated image changes, so cached PNGs are redrawn
 _SIZE = 256
 
 RGB = tuple[float, float, float]
@@ -55,15 +57,15 @@ _NO_DARK = ("olive",)
 _SWIRL_BACKGROUND: RGB = (0.99, 0.99, 0.99)
 _PAISLEY_LACE: RGB = (0.97, 0.95, 0.94)
 _IMAGE_RGB: dict[str, RGB] = {
-    "brick": (0.62, 0.27, 0.20),
-    "tiles": (0.86, 0.86, 0.86),
-    "wooden": (0.62, 0.43, 0.25),
-    "granite": (0.55, 0.55, 0.56),
+    "brick": (0.70, 0.43, 0.36),
+    "tiles": (0.53, 0.52, 0.50),
+    "wooden": (0.85, 0.68, 0.49),
+    "granite": (0.70, 0.75, 0.73),
     "plastic": (0.84, 0.88, 0.92),
     "polka dot": (0.95, 0.95, 0.95),
     "checkerboard": (0.52, 0.51, 0.47),
     "tiger": (0.93, 0.53, 0.12),
-    "magma": (0.55, 0.12, 0.04),
+    "magma": (0.26, 0.07, 0.02),
     "rainbow": (0.6, 0.6, 0.6),
 }
 
@@ -269,43 +271,47 @@ def _paisley_labels() -> np.ndarray:
 
 
 def _brick() -> np.ndarray:
+    """Rows 15 px high of bricks 30 px long in light mortar: the original's image has about 17 rows and 8 bricks a
+    row (the image textures below take its grain, counted as changes along a row and a column, and its mean)."""
     rng = np.random.default_rng(11)
-    row = (_Y // 32).astype(int)
-    shifted = _X + (row % 2) * 32
-    col = (shifted // 64).astype(int)
-    mortar = (_Y % 32 < 4) | (shifted % 64 < 4)
-    shade = rng.uniform(0.85, 1.12, size=(row.max() + 1, col.max() + 1))[row, col]
-    grain = 0.94 + 0.12 * _value_noise(rng, 32)
+    row = (_Y // 15).astype(int)
+    shifted = _X + (row % 2) * 15
+    col = (shifted // 30).astype(int)
+    mortar = (_Y % 15 < 2) | (shifted % 30 < 2)
+    shade = rng.uniform(0.88, 1.1, size=(row.max() + 1, col.max() + 1))[row, col]
+    grain = 0.94 + 0.12 * _value_noise(rng, 64)
     img = np.asarray(_IMAGE_RGB["brick"]) * (shade * grain)[..., None]
     img[mortar] = (0.80, 0.78, 0.74)
     return _to_uint8(img)
 
 
 def _tiles() -> np.ndarray:
+    """16 px tiles in two greys and dark grout, four times the old count: the original's 23 changes a row."""
     rng = np.random.default_rng(12)
-    grout = (_X % 64 < 4) | (_Y % 64 < 4)
-    checker = ((_X // 64 + _Y // 64) % 2).astype(bool)
-    base = np.where(checker, 0.95, 0.78) + 0.03 * (_value_noise(rng, 16) - 0.5)
-    img = np.repeat(base[..., None], 3, axis=2)
+    grout = (_X % 16 < 2) | (_Y % 16 < 2)
+    checker = ((_X // 16 + _Y // 16) % 2).astype(bool)
+    base = np.where(checker, 0.60, 0.50) + 0.03 * (_value_noise(rng, 32) - 0.5)
+    img = np.repeat(base[..., None], 3, axis=2) * np.array([1.0, 0.99, 0.96])
     img[grout] = (0.42, 0.42, 0.44)
     return _to_uint8(img)
 
 
 def _wooden() -> np.ndarray:
+    """Light grain running down the image, 11 bands across (the original's planks stand upright)."""
     rng = np.random.default_rng(13)
     warp = _fractal(rng, 3, cells=3)
-    rings = 0.5 + 0.5 * np.sin(2 * math.pi * (_Y / _SIZE * 7 + 1.6 * warp))
+    rings = 0.5 + 0.5 * np.sin(2 * math.pi * (_X / _SIZE * 11 + 1.6 * warp))
     streaks = _value_noise(rng, 64) * 0.25
     t = np.clip(rings**3 * 0.8 + streaks, 0, 1)
-    return _to_uint8(_mix((0.74, 0.54, 0.33), (0.42, 0.26, 0.13), t))
+    return _to_uint8(_mix((0.92, 0.76, 0.57), (0.72, 0.52, 0.34), t))
 
 
 def _granite() -> np.ndarray:
-    """Mid grey with blobs of black mica, white quartz and pink feldspar: thresholded fine noise, not pixel static."""
+    """Light green-grey with blobs of dark mica, white quartz and pink feldspar: thresholded fine noise."""
     rng = np.random.default_rng(14)
-    grey = 0.52 + 0.14 * (_fractal(rng, 3, cells=8) - 0.5) + 0.05 * (rng.uniform(size=_X.shape) - 0.5)
-    img = np.repeat(grey[..., None], 3, axis=2)
-    for color, threshold in (((0.72, 0.58, 0.55), 0.74), ((0.9, 0.89, 0.88), 0.76), ((0.12, 0.12, 0.13), 0.72)):
+    grey = 0.77 + 0.12 * (_fractal(rng, 3, cells=8) - 0.5) + 0.05 * (rng.uniform(size=_X.shape) - 0.5)
+    img = grey[..., None] * np.array([0.97, 1.03, 1.0])
+    for color, threshold in (((0.78, 0.66, 0.64), 0.74), ((0.95, 0.95, 0.94), 0.76), ((0.25, 0.27, 0.3), 0.72)):
         img[_value_noise(rng, 48) > threshold] = color
     return _to_uint8(img)
 
@@ -333,7 +339,7 @@ def _checkerboard() -> np.ndarray:
 def _tiger() -> np.ndarray:
     rng = np.random.default_rng(16)
     warp = _fractal(rng, 3, cells=3)
-    wave = np.sin(2 * math.pi * (_X / _SIZE * 6 + 0.9 * warp + 0.15 * np.sin(_Y / 40)))
+    wave = np.sin(2 * math.pi * (_X / _SIZE * 20 + 0.9 * warp + 0.15 * np.sin(_Y / 40)))  # the original's 20
     width = 0.45 + 0.35 * _value_noise(rng, 6)  # stripes thicken and thin along their length
     stripe = wave > 1 - width
     img = _mix(_IMAGE_RGB["tiger"], (0.98, 0.72, 0.35), _value_noise(rng, 8) * 0.6)
@@ -343,10 +349,10 @@ def _tiger() -> np.ndarray:
 
 def _magma() -> np.ndarray:
     rng = np.random.default_rng(17)
-    turbulence = np.abs(2 * _fractal(rng, 5, cells=3) - 1)
+    turbulence = np.abs(2 * _fractal(rng, 4, cells=12) - 1)  # four times the old grain, as the original's
     heat = np.clip(1 - turbulence * 3.2, 0, 1) ** 1.5  # bright cracks where the noise crosses its midpoint
     stops = [0.0, 0.35, 0.7, 1.0]
-    palette = np.array([(0.05, 0.02, 0.02), (0.45, 0.06, 0.03), (0.95, 0.35, 0.05), (1.0, 0.85, 0.3)])
+    palette = np.array([(0.03, 0.01, 0.01), (0.2, 0.03, 0.01), (0.75, 0.22, 0.03), (1.0, 0.7, 0.2)])
     img = np.stack([np.interp(heat, stops, palette[:, ch]) for ch in range(3)], axis=-1)
     return _to_uint8(img)
 
