@@ -158,17 +158,21 @@ def test_sample_size_in_range_and_proportional() -> None:
 @pytest.mark.parametrize("name", list(SHAPES))
 def test_every_shape_builds_to_size_with_convex_parts(name: str) -> None:
     spec = SHAPES[name]
-    for size in {spec.size_low, spec.size_high}:
+    for nominal in {spec.size_low, spec.size_high}:
+        size = tuple(spec.drawn_size(nominal))  # what the world builds
         geometry = build_geometry(name, size)
         verts, faces = _read_obj(geometry.visual_path)
         extent = verts.max(axis=0) - verts.min(axis=0)
         assert np.allclose(extent, size, atol=1e-3), (name, extent, size)
-        assert np.allclose(verts.max(axis=0) + verts.min(axis=0), 0.0, atol=1e-6)  # origin at the box centre
+        centre = (verts.max(axis=0) + verts.min(axis=0)) / 2
+        assert np.allclose(centre[2], 0.0, atol=1e-6)
+        if name != "pan":  # the pan's origin is its dish's centre (test_pan_handle_and_dish_lie_as_the_originals)
+            assert np.allclose(centre, 0.0, atol=1e-6)  # origin at the box centre
         assert np.allclose(geometry.half_extents, np.array(size) / 2, atol=5e-4)
         assert len(faces) <= 2000
         assert 1 <= len(geometry.collision_parts) <= 30
         union = np.concatenate(geometry.collision_parts)
-        assert np.all(np.abs(union) <= np.array(geometry.half_extents) + 1e-7)
+        assert np.all(np.abs(union - centre) <= np.array(geometry.half_extents) + 1e-7)
         assert np.allclose(union.max(axis=0) - union.min(axis=0), size, atol=1e-3)  # nothing missing either
         for part in geometry.collision_parts:
             levels = _levels(part)
@@ -176,6 +180,18 @@ def test_every_shape_builds_to_size_with_convex_parts(name: str) -> None:
             assert len(levels) == 2
             for ring in levels:
                 assert len(ring) >= 3 and _hull_size(ring) == len(ring)
+
+
+def test_pan_handle_and_dish_lie_as_the_originals() -> None:
+    """The original's pan (benchmarks/shape_frames.py --bases, rays down on twin scenes) has its dish, 0.084 m in
+    radius, centred on its link origin and its handle along body +x to 0.208 m: so midas's, and an object put at a
+    pan's origin lands in the middle of its dish."""
+    spec = SHAPES["pan"]
+    verts, _ = _read_obj(build_geometry("pan", tuple(spec.drawn_size(spec.size_low))).visual_path)
+    assert verts[:, 0].min() == pytest.approx(-0.0845, abs=1e-3) and verts[:, 0].max() == pytest.approx(0.2075, abs=2e-3)
+    assert verts[:, 1].min() == pytest.approx(-0.0845, abs=1e-3) and verts[:, 1].max() == pytest.approx(0.0845, abs=1e-3)
+    handle = verts[verts[:, 0] > 0.09]
+    assert np.abs(handle[:, 1]).max() < 0.02  # only the handle reaches past the rim, and only along +x
 
 
 def test_bowl_is_a_dish() -> None:

@@ -3,8 +3,8 @@
 Nothing is downloaded. We build from facts instead: VIMA's shape names and sizes (§4), the letters'
 outlines from the DejaVu Sans Bold font that matplotlib bundles, and simple parametric outlines for the rest.
 
-Body frame: the origin is the centre of the axis-aligned bounding box, so an object resting on the table has
-its origin at z = size_z / 2. The x and y extents equal size[0] and size[1], and the z extent equals size[2].
+Body frame: the origin is the centre of the axis-aligned bounding box (the pan's is its dish's centre, below), so an
+object resting on the table has its origin at z = size_z / 2. The x and y extents equal size[0] and size[1], and the z extent equals size[2].
 2-D outlines are stretched on each axis to fill the footprint, so a regular polygon in a square box is slightly
 irregular (triangle and hexagon 15 %, pentagon 5 %). The symmetry values of §4 are therefore nominal, as they
 are for VIMA's own meshes.
@@ -21,8 +21,9 @@ Orientation conventions that task code relies on:
   a star's point to body +x;
 - the three-sided rectangle is open on its body **+y** side. Placed at yaw -90° as in T12 and T13, the
   opening then faces world +x, toward the block piles;
-- the pan's handle points to body +y, so its dish centre is (sy - sx)/2 toward -y of the origin (0.04 m at
-  the §4 size);
+- the pan's origin is its dish's centre, not its box's, and its handle points to body +x, as the original's mesh
+  lies (`benchmarks/shape_frames.py --bases`; SCENE_VERSION 6): placing an object at a pan's origin puts it in the
+  dish;
 - the bowl, pan and container have floors at the bottom of their box. The pallet's deck is its top 0.01 m.
 
 The original's kitting shapes (letters, ring, cross, ...; ``ShapeSpec.hull``) collide as one piece, the convex
@@ -129,7 +130,7 @@ def _cached_geometry(name: str, key: tuple[int, ...], root: str) -> Geometry:
     if not (visual.exists() and collision.exists()):
         Path(root).mkdir(parents=True, exist_ok=True)  # cache_dir made it once; it may have gone since
         size = np.array(key, dtype=np.float64) * 1e-4
-        triangles, parts = _centred(*_BUILDERS[name](size))
+        triangles, parts = _centred(*_BUILDERS[name](size), xy=name not in _OWN_ORIGIN)
         if get_shape(name).hull:
             parts = [_hull_prism(triangles)]
         flat = triangles.reshape(-1, 3)
@@ -388,10 +389,13 @@ def _circle(n: int, radius: float = 1.0) -> np.ndarray:
     return radius * np.column_stack([np.cos(t), np.sin(t)])
 
 
-def _centred(triangles: np.ndarray, parts: list[Part]) -> tuple[np.ndarray, list[Part]]:
-    """Move the origin to the centre of the visual bounding box, the body-frame convention of this module."""
+def _centred(triangles: np.ndarray, parts: list[Part], xy: bool = True) -> tuple[np.ndarray, list[Part]]:
+    """Move the origin to the centre of the visual bounding box, the body-frame convention of this module; with
+    `xy` False only in height, for a shape whose builder puts its origin where the original's is (the pan)."""
     flat = triangles.reshape(-1, 3)
     shift = -(flat.min(axis=0) + flat.max(axis=0)) / 2
+    if not xy:
+        shift[:2] = 0.0
     return triangles + shift, [(b + shift, t + shift) for b, t in parts]
 
 
@@ -574,14 +578,19 @@ def _bowl(size: np.ndarray) -> Built:
 
 
 def _pan(size: np.ndarray) -> Built:
-    """A shallow dish of diameter size_x plus a handle that makes up the rest of size_y, toward +y."""
-    radius, handle = size[0] / 2, size[1] - size[0]
+    """A shallow dish of diameter size_y centred on the origin, plus a handle toward +x that makes up the rest of
+    size_x (the original's: dish radius 0.084 m on its link origin, handle to x = 0.208 m)."""
+    radius, handle = size[1] / 2, size[0] - size[1]
     if handle <= 0:
-        raise ValueError(f"a pan needs size_y > size_x to fit its handle, got {tuple(size)}")
+        raise ValueError(f"a pan needs size_x > size_y to fit its handle, got {tuple(size)}")
     visual, parts = _dish(radius, radius, size[2], wall=0.006, floor=0.005, flare=0.8)
     half_width, thickness = 0.0125, min(0.01, size[2])
-    tris, part = _box((-half_width, radius - 0.004, size[2] - thickness), (half_width, radius + handle, size[2]))
+    tris, part = _box((radius - 0.004, -half_width, size[2] - thickness), (radius + handle, half_width, size[2]))
     return np.concatenate([visual, tris]), parts + [part]
+
+
+# Shapes whose builder places the origin (in x and y) where the original's mesh has it, instead of the box centre.
+_OWN_ORIGIN = frozenset({"pan"})
 
 
 def _container(size: np.ndarray) -> Built:
@@ -713,7 +722,7 @@ def _visual_obj(triangles: np.ndarray, name: str) -> str:
     positions, index = np.unique(np.round(flat, 9), axis=0, return_inverse=True)
     index = index.reshape(-1, 3) + 1
     lo, hi = positions.min(axis=0), positions.max(axis=0)
-    uv = texture_window(name, (positions[:, :2] - (lo[:2] + hi[:2]) / 2) / (hi[:2] - lo[:2]))
+    uv = texture_window(name, positions[:, :2] / (hi[:2] - lo[:2]))  # the origin is the body frame's (the pan's dish)
     normals = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-30)
     lines = [f"# midas procedural asset: {name}, {len(triangles)} triangles"]

@@ -146,7 +146,8 @@ _TABLE: tuple[ShapeSpec, ...] = (
     _spec("container", "base", (0.15, 0.15, 0.05), (0.17, 0.17, 0.05), profile="square"),
     _spec("square", "base", (0.2, 0.2, 0.0015), profile="square", hollow=True, visible=(0.24, 0.24, 0.0015)),
     _spec("pallet", "base", (0.21, 0.175, 0.035), profile="square"),
-    _spec("pan", "base", (0.16, 0.24, 0.03), symmetry=0.0, profile="circle", visible=(0.169, 0.294, 0.03)),
+    # drawn long along body +x, its handle's way, as the original's mesh (the nominal size keeps §4's order)
+    _spec("pan", "base", (0.16, 0.24, 0.03), symmetry=0.0, profile="circle", visible=(0.292, 0.169, 0.03)),
     _spec("small block", "sweep", (0.03, 0.03, 0.03)),
     _spec("three-sided rectangle", "sweep", (0.2, 0.2, 0.0005), solid=False),
     _spec("line", "sweep", (0.25, 0.04, 0.001)),
