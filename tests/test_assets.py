@@ -188,8 +188,12 @@ def test_pan_handle_and_dish_lie_as_the_originals() -> None:
     pan's origin lands in the middle of its dish."""
     spec = SHAPES["pan"]
     verts, _ = _read_obj(build_geometry("pan", tuple(spec.drawn_size(spec.size_low))).visual_path)
-    assert verts[:, 0].min() == pytest.approx(-0.0845, abs=1e-3) and verts[:, 0].max() == pytest.approx(0.2075, abs=2e-3)
-    assert verts[:, 1].min() == pytest.approx(-0.0845, abs=1e-3) and verts[:, 1].max() == pytest.approx(0.0845, abs=1e-3)
+    assert verts[:, 0].min() == pytest.approx(-0.0845, abs=1e-3) and verts[:, 0].max() == pytest.approx(
+        0.2075, abs=2e-3
+    )
+    assert verts[:, 1].min() == pytest.approx(-0.0845, abs=1e-3) and verts[:, 1].max() == pytest.approx(
+        0.0845, abs=1e-3
+    )
     handle = verts[verts[:, 0] > 0.09]
     assert np.abs(handle[:, 1]).max() < 0.02  # only the handle reaches past the rim, and only along +x
 
