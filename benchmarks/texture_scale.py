@@ -13,7 +13,7 @@ The exact measurement is the texture window: a probe texture whose pixel encodes
 every object in both simulators and rendered unlit from the same close-up; each pixel of the object, placed in the
 body frame over the drawn box (x, y in -0.5..0.5), says which image column and row it shows, and a trimmed least
 squares fit gives column = a + b x + c y and row likewise. Printed: per shape, both sides' median windows and their
-largest coefficient gap (meshes.py's `_TEXTURE_WINDOW` holds the original's); then per texture kind, over loose
+largest coefficient gap (`midas.bench.assets.shapes.TEXTURE_WINDOW` holds the original's); then per texture kind, over loose
 objects (a base's mask holds walls and rims, whose own windows cross the pattern), the median period on each side
 and the median per-object ratio midas / original, a coarser check of what the window and the image give together;
 below 1, midas draws the pattern finer. `--save` writes each pair of close-ups side by side as PNGs (midas

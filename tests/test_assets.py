@@ -407,7 +407,6 @@ def test_a_shape_shows_its_texture_window_in_pybullet(shape: str) -> None:
     """The window the mesh's UVs give is what pybullet draws: a probe texture that encodes its own pixel, an unlit
     render from above and benchmarks/texture_scale.py's fit give back the table's coefficients, at any yaw."""
     from benchmarks.texture_scale import probe_texture, uv_map
-    from midas.bench.assets.meshes import _TEXTURE_WINDOW
 
     size = SHAPES[shape].drawn_size(SHAPES[shape].size_low)  # what the world builds for an object of that size
     geometry = build_geometry(shape, size)
@@ -421,7 +420,7 @@ def test_a_shape_shows_its_texture_window_in_pybullet(shape: str) -> None:
     finally:
         p.disconnect(client)
     assert window is not None
-    for axis, want in zip(("column", "row"), _TEXTURE_WINDOW[shape]):
+    for axis, want in zip(("column", "row"), shapes.TEXTURE_WINDOW[shape]):
         assert window[axis]["kept"] > 0.9
         np.testing.assert_allclose(window[axis]["coef"], want, atol=0.02, err_msg=f"{shape} {axis}")
 

@@ -59,7 +59,7 @@ from matplotlib.font_manager import FontProperties
 from matplotlib.path import Path as MplPath
 from matplotlib.textpath import TextPath
 
-from midas.bench.assets.shapes import get_shape
+from midas.bench.assets.shapes import BOX_WINDOW, TEXTURE_WINDOW, get_shape
 
 # Bump whenever the generated geometry changes, so stale files in a shared cache are never reused.
 _VERSION = 6
@@ -667,50 +667,10 @@ def write_atomic(path: Path, data: bytes) -> None:
         raise
 
 
-# Which part of its texture image each shape shows, as the original's meshes map it (SCENE_VERSION 6): image
-# column and row (fractions of the image, row 0 at the top) = a + b x + c y, for x and y the body frame over the
-# drawn box (-0.5..0.5). Measured by `benchmarks/texture_scale.py` on twin scenes (a probe texture that encodes its
-# own pixel, rendered unlit from above in both simulators; every object of a shape within 0.01). The original's
-# kitting meshes show about a third of the image across the object, its box primitives (blocks, container) the
-# quarter at the image's corner; midas showed the whole image on every shape, so its patterns were 3-4 times finer.
-# The bowl, pan and pallet meshes of the original are unwrapped in pieces, not along a plane: their rows hold the
-# median window centre and, on both axes, the geometric mean of the median local scales there; the square's bars
-# are box primitives each, so it takes their window. A shape absent here (the sweep shapes) takes the box's.
-_BOX_WINDOW = ((0.875, 0.25, 0.0), (0.875, 0.0, 0.25))
-_TEXTURE_WINDOW: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
-    "letter A": ((0.539, -0.317, 0.0), (0.457, 0.0, 0.362)),
-    "letter E": ((0.296, -0.197, 0.0), (0.457, 0.0, 0.349)),
-    "letter G": ((0.381, 0.255, 0.0), (0.837, 0.0, -0.327)),
-    "letter T": ((0.167, 0.0, -0.333), (0.5, -0.333, 0.0)),
-    "letter V": ((0.152, -0.304, 0.0), (0.428, 0.0, 0.367)),
-    "letter M": ((0.451, -0.3, 0.0), (0.51, 0.0, 0.315)),
-    "letter R": ((0.442, -0.233, 0.0), (0.837, 0.0, 0.327)),
-    "block": _BOX_WINDOW,
-    "shorter block": _BOX_WINDOW,
-    "cross": ((0.166, 0.0, -0.333), (0.833, -0.333, 0.0)),
-    "diamond": ((0.836, -0.328, -0.328), (0.384, -0.41, 0.262)),
-    "triangle": ((0.562, -0.321, -0.16), (0.359, -0.16, 0.321)),
-    "flower": ((0.189, 0.311, -0.311), (0.436, -0.312, -0.311)),
-    "heart": ((0.455, 0.0, 0.223), (0.72, 0.558, 0.0)),
-    "hexagon": ((0.716, -0.216, -0.433), (0.25, -0.375, 0.25)),
-    "pentagon": ((0.49, -0.19, -0.249), (0.828, -0.262, 0.181)),
-    "star": ((0.666, 0.329, -0.251), (0.773, -0.239, -0.346)),
-    "L-shaped block": ((0.166, 0.0, 0.333), (0.5, 0.333, 0.0)),
-    "ring": ((0.167, 0.081, -0.324), (0.501, -0.324, -0.081)),
-    "round": ((0.208, 0.101, -0.402), (0.378, -0.402, -0.101)),
-    "bowl": ((0.498, 0.55, 0.0), (0.827, 0.0, -0.55)),
-    "frame": ((0.135, -0.27, 0.0), (0.865, 0.0, 0.27)),
-    "container": ((0.875, 0.258, 0.0), (0.875, 0.0, 0.254)),
-    "square": ((0.875, 0.25, 0.0), (0.878, 0.0, 0.25)),
-    "pallet": ((0.42, 0.39, 0.0), (0.696, 0.0, -0.39)),
-    "pan": ((0.235, 0.605, 0.0), (0.42, 0.0, -0.605)),
-}
-
-
 def texture_window(name: str, xy: np.ndarray) -> np.ndarray:
     """(u, v) texture coordinates of body-frame points `xy` (n x 2, over the drawn box -0.5..0.5) of shape `name`:
     the image column is u, and the row is 1 - v, since pybullet puts v = 0 on the image's bottom row."""
-    column, row = _TEXTURE_WINDOW.get(name, _BOX_WINDOW)
+    column, row = TEXTURE_WINDOW.get(name, BOX_WINDOW)
     design = np.column_stack([np.ones(len(xy)), xy])
     return np.column_stack([design @ np.asarray(column), 1.0 - design @ np.asarray(row)])
 

@@ -10,7 +10,7 @@ area, on a staggered lattice 0.152 of the width by 0.0875 of the height; a 6 x 6
 (light at the corner); the rainbow as a gradient down the rows, magenta to red; swirls of 12 arms on white;
 paisleys as light lace on the colour. The other image textures take the original's grain (how often a row and a
 column cross the median) and mean colour: smaller bricks, finer tiles, upright wood grain, 20 tiger stripes. An
-object shows only part of its image (the window of each shape is in meshes.py), so these counts decide how many
+object shows only part of its image (each shape's window is shapes.TEXTURE_WINDOW), so these counts decide how many
 stripes or dots a policy sees on it.
 
 A dark texture takes every colour of its palette down by 0.3 in HSV value, clipped at 0. §4 states this for
