@@ -26,7 +26,7 @@ Orientation conventions that task code relies on:
   dish;
 - the bowl, pan and container have floors at the bottom of their box. The pallet's deck is its top 0.01 m.
 
-The original's kitting shapes (letters, ring, cross, ...; ``ShapeSpec.hull``) collide as one piece, the convex
+The original's kitting shapes (letters, ring, cross, ...) and its pallet (``ShapeSpec.hull``) collide as one piece, the convex
 hull of the whole mesh, because that is how pybullet loads the original's one-object OBJ files: a ring is a disc
 to suction and to what is stacked on it. Every other shape's collision follows its visible outline.
 

@@ -71,8 +71,9 @@ class ShapeSpec:
     # The box the object is drawn (and collided) at when its nominal size is the middle of [size_low, size_high];
     # None when that is the nominal size itself. See the module docstring.
     visible: Size | None = None
-    # True for the original's kitting shapes: pybullet collides a one-object OBJ mesh as its convex hull, so the
-    # original's ring is a solid disc to suction and to a stacked object, and a letter's counter can be picked.
+    # True for the original's kitting shapes and its pallet: pybullet collides a one-object OBJ mesh as its convex
+    # hull, so the original's ring is a solid disc to suction and to a stacked object, a letter's counter can be
+    # picked, and a pallet is a solid block.
     hull: bool = False
 
     def drawn_size(self, size: np.ndarray) -> np.ndarray:
@@ -145,7 +146,9 @@ _TABLE: tuple[ShapeSpec, ...] = (
     ),
     _spec("container", "base", (0.15, 0.15, 0.05), (0.17, 0.17, 0.05), profile="square"),
     _spec("square", "base", (0.2, 0.2, 0.0015), profile="square", hollow=True, visible=(0.24, 0.24, 0.0015)),
-    _spec("pallet", "base", (0.21, 0.175, 0.035), profile="square"),
+    # the original's pallet is one OBJ object, so it collides as its hull: a solid block whose top (0.0316 m, rays
+    # down on twin scenes) is where anything put on it rests, whatever the gaps between its boards
+    _spec("pallet", "base", (0.21, 0.175, 0.035), profile="square", visible=(0.21, 0.175, 0.0316), hull=True),
     # drawn long along body +x, its handle's way, as the original's mesh (the nominal size keeps §4's order)
     _spec("pan", "base", (0.16, 0.24, 0.03), symmetry=0.0, profile="circle", visible=(0.292, 0.169, 0.03)),
     _spec("small block", "sweep", (0.03, 0.03, 0.03)),
