@@ -67,7 +67,6 @@ def add_experiment_commands(sub: argparse._SubParsersAction) -> None:
     rel = verb("release", "publish a row's final checkpoint (no prompt LM) with a model card")
     rel.add_argument("name", help="the experiment whose checkpoint to release")
     rel.add_argument("--out", required=True, type=Path, help="the release folder, e.g. checkpoints/midas-2M-full")
-    rel.add_argument("--original", type=Path, default=None, metavar="RESULTS_DIR",
-                     help="results of the same policy on the original VIMA-Bench (midas eval --backend vima): "
-                     "the card shows both simulators")  # fmt: skip
+    rel.add_argument("--original", type=Path, default=None, metavar="RESULTS_DIR", help="the card shows both "
+                     "simulators: results of the same policy on the original VIMA-Bench (midas eval --backend vima)")  # fmt: skip
     rel.set_defaults(func=release)

@@ -67,16 +67,8 @@ def release(name: str, out: Path, root: Path = ROOT, original: Path | None = Non
         shutil.rmtree(tmp)
     policy = Policy.from_pretrained(final)
     policy.save_pretrained(tmp, include_prompt_lm=False)
-    # the original's evaluation may have measured the run's checkpoint or this release of it (no LM in the file)
-    if vima is not None and vima.settings.policy_fingerprint not in (
-        final_print,
-        policy_fingerprint(PolicySpec("checkpoint", checkpoint=str(tmp))),
-    ):
-        shutil.rmtree(tmp)
-        raise ValueError(
-            f"{vima.path} was not measured on {final} nor on its release (policy fingerprints differ); evaluate "
-            f"the release with `midas eval --checkpoint {out} --backend vima`"
-        )
+    if vima is not None:
+        _check_original_policy(vima, final, final_print, tmp, out)
     (tmp / "README.md").write_text(model_card(name, config, policy, results, out, root, vima))
     size = sum(f.stat().st_size for f in tmp.iterdir()) / 2**20
     if size > RELEASE_LIMIT_MB:
@@ -107,6 +99,24 @@ def _original_results(folder: Path, results: Results) -> Results:
             f"{results.settings.seed_base}: the two simulators must run the same episodes"
         )
     return vima
+
+
+def _check_original_policy(vima: Results, final: Path, final_print: str, tmp: Path, out: Path) -> None:
+    """The original's evaluation may have measured the run's checkpoint or this release of it (no LM in the file,
+    so another fingerprint); anything else is refused, and the half-written release removed."""
+    from midas.evaluate.episode_log import policy_fingerprint
+    from midas.evaluate.policies import PolicySpec
+
+    if vima.settings.policy_fingerprint in (
+        final_print,
+        policy_fingerprint(PolicySpec("checkpoint", checkpoint=str(tmp))),
+    ):
+        return
+    shutil.rmtree(tmp)
+    raise ValueError(
+        f"{vima.path} was not measured on {final} nor on its release (policy fingerprints differ); evaluate "
+        f"the release with `midas eval --checkpoint {out} --backend vima`"
+    )
 
 
 def model_card(
