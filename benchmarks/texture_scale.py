@@ -51,18 +51,32 @@ MIN_PIXELS = 200  # a mask smaller than this (mostly hidden) is skipped
 FITTED = 0.6  # a window is a plane map when this share of the object's pixels lies within 0.02 of the fit
 
 
-def close_up(client: int, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(rgb, segmentation) of the square around `centre` seen straight from above, in `client`."""
+NEAR, FAR = 0.01, 2.0  # m: the close-up's clipping planes (the depth buffer is read against them)
+
+
+def _render_from_above(client: int, centre: np.ndarray, **light: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rgba, depth, segmentation) of the SPAN square around `centre` straight from above, in `client`; `light`
+    goes to pybullet's renderer (the probe's render is unlit)."""
     import pybullet as p
 
     x, y = float(centre[0]), float(centre[1])
     view = p.computeViewMatrix([x, y, EYE_HEIGHT], [x, y, 0.0], [1.0, 0.0, 0.0], physicsClientId=client)
     fov = float(np.degrees(2 * np.arctan(SPAN / 2 / EYE_HEIGHT)))
-    proj = p.computeProjectionMatrixFOV(fov, 1.0, 0.01, 2.0, physicsClientId=client)
-    _, _, rgba, _, seg = p.getCameraImage(PIXELS, PIXELS, view, proj, renderer=p.ER_TINY_RENDERER,
-                                          physicsClientId=client)  # fmt: skip
-    rgb = np.asarray(rgba, np.uint8).reshape(PIXELS, PIXELS, 4)[..., :3]
-    return rgb, np.asarray(seg).reshape(PIXELS, PIXELS)
+    proj = p.computeProjectionMatrixFOV(fov, 1.0, NEAR, FAR, physicsClientId=client)
+    _, _, rgba, depth, seg = p.getCameraImage(PIXELS, PIXELS, view, proj, renderer=p.ER_TINY_RENDERER,
+                                              physicsClientId=client, **light)  # fmt: skip
+    shape = (PIXELS, PIXELS)
+    return (
+        np.asarray(rgba).reshape(*shape, 4),
+        np.asarray(depth, np.float64).reshape(shape),
+        np.asarray(seg).reshape(shape),
+    )
+
+
+def close_up(client: int, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rgb, segmentation) of the square around `centre` seen straight from above, in `client`."""
+    rgba, _, seg = _render_from_above(client, centre)
+    return rgba[..., :3].astype(np.uint8), seg
 
 
 def erode(mask: np.ndarray, px: int) -> np.ndarray:
@@ -126,21 +140,14 @@ def uv_map(client: int, body: int, centre: np.ndarray, yaw: float, drawn: np.nda
 
     for link in range(-1, p.getNumJoints(body, physicsClientId=client)):
         p.changeVisualShape(body, link, textureUniqueId=texture, rgbaColor=[1, 1, 1, 1], physicsClientId=client)
-    x, y = float(centre[0]), float(centre[1])
-    near, far = 0.01, 2.0
-    view = p.computeViewMatrix([x, y, EYE_HEIGHT], [x, y, 0.0], [1.0, 0.0, 0.0], physicsClientId=client)
-    fov = float(np.degrees(2 * np.arctan(SPAN / 2 / EYE_HEIGHT)))
-    proj = p.computeProjectionMatrixFOV(fov, 1.0, near, far, physicsClientId=client)
-    _, _, rgba, depth, seg = p.getCameraImage(PIXELS, PIXELS, view, proj, renderer=p.ER_TINY_RENDERER, shadow=0,
-                                              lightAmbientCoeff=1.0, lightDiffuseCoeff=0.0, lightSpecularCoeff=0.0,
-                                              physicsClientId=client)  # fmt: skip
-    img = np.asarray(rgba, np.float64).reshape(PIXELS, PIXELS, 4)
-    mask = erode(np.asarray(seg).reshape(PIXELS, PIXELS) == body, ERODE)
+    rgba, depth, seg = _render_from_above(client, centre, shadow=0, lightAmbientCoeff=1.0, lightDiffuseCoeff=0.0,
+                                          lightSpecularCoeff=0.0)  # fmt: skip
+    img = rgba.astype(np.float64)
+    mask = erode(seg == body, ERODE)
     if mask.sum() < MIN_PIXELS:
         return None
     rows, cols = np.nonzero(mask)
-    d = np.asarray(depth, np.float64).reshape(PIXELS, PIXELS)[mask]
-    scale = far * near / (far - (far - near) * d) / EYE_HEIGHT  # distance from the eye over the table's
+    scale = FAR * NEAR / (FAR - (FAR - NEAR) * depth[mask]) / EYE_HEIGHT  # distance from the eye over the table's
     # the view's up is +x: image rows run along world -x, columns along world -y
     wx = -(rows + 0.5 - PIXELS / 2) * SPAN / PIXELS * scale
     wy = -(cols + 0.5 - PIXELS / 2) * SPAN / PIXELS * scale
