@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import sys
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -160,3 +161,68 @@ def policy_episodes(checkpoint: str, task: str, level: str, episodes: int) -> It
             yield PolicyEpisode(env, runner, obs)
     finally:
         env.close()
+
+
+@dataclass
+class TwinScene:
+    """One scene in both simulators: the original's, reset at an evaluation seed, and midas built from its
+    `scene_description()` (`MidasEnv.reset(options={"scene": spec})`). `seed` is the seed the original settled on
+    (its reset retries may move past the one asked for); a script that replays the scene resets both with it."""
+
+    index: int
+    seed: int
+    spec: Any
+    vima: Any
+    midas: Any
+    vima_obs: dict
+    midas_obs: dict
+
+    def replay(self) -> tuple[dict, dict]:
+        """Reset both simulators to this scene again (for another action sequence); their first observations."""
+        v_obs, _ = self.vima.reset(seed=self.seed)
+        m_obs, _ = self.midas.reset(seed=self.seed, options={"scene": self.spec})
+        return v_obs, m_obs
+
+
+def twin_tasks(script: str, spec: str) -> list[str] | int:
+    """The tasks a twin-scene script runs for its `--tasks` value (`all`: the original's T1-T17), or the exit code
+    it returns instead: 0 where the original VIMA-Bench (`vima_bench`) is not importable, so there is nothing to
+    compare (said in one line), and 2 for a task the original lacks or an unknown name (one line on stderr)."""
+    import importlib.util
+
+    if importlib.util.find_spec("vima_bench") is None:
+        print(f"{script}: the original VIMA-Bench (vima_bench) is not importable here; nothing to compare")
+        return 0
+    from midas.contract import VIMA_TASKS
+
+    try:
+        tasks = task_names(spec, VIMA_TASKS)
+    except ValueError as err:
+        print(f"{script}: {err}", file=sys.stderr)
+        return 2
+    if missing := [t for t in tasks if t not in VIMA_TASKS]:
+        print(f"{script}: the original has tasks T1-T17 only, not {missing}", file=sys.stderr)
+        return 2
+    return tasks
+
+
+def twin_scenes(task: str, level: str, scenes: int) -> Iterator[TwinScene]:
+    """The first `scenes` evaluation seeds of `task` at `level` as twin scenes, both envs closed when the loop ends.
+    The original's env is built first, at its first reset, so it gets pybullet client 0 (its code assumes it); the
+    midas env is built at the first scene. A midas builder that refuses a scene raises out of the loop."""
+    from midas.bench.env import MidasEnv
+    from midas.contract import EVAL_SEED_BASE
+    from midas.evaluate.backends import VimaBenchEnv
+
+    vima, midas = VimaBenchEnv(task, level), None
+    try:
+        for i in range(scenes):
+            v_obs, info = vima.reset(seed=EVAL_SEED_BASE + i)
+            seed, spec = int(info["reset_seed"]), vima.scene_description()
+            midas = midas or MidasEnv(task, level)
+            m_obs, _ = midas.reset(seed=seed, options={"scene": spec})
+            yield TwinScene(i, seed, spec, vima, midas, v_obs, m_obs)
+    finally:
+        vima.close()
+        if midas is not None:
+            midas.close()

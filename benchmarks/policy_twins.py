@@ -15,7 +15,6 @@ the original and on the twin, rules agreement, and how the original's episodes e
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
 import sys
@@ -26,21 +25,20 @@ from typing import Any
 if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from benchmarks.common import add_checkpoint, add_json, add_level, add_tasks, task_names
+from benchmarks.common import TwinScene, add_checkpoint, add_json, add_level, add_tasks, twin_scenes, twin_tasks
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
-from midas.contract import EVAL_SEED_BASE, TASK_NUMBERS, VIMA_TASKS
+from midas.contract import EVAL_SEED_BASE, TASK_NUMBERS
 
 
-def policy_on_original(vima: Any, midas: Any, runner: Any, seed: int, spec: Any) -> dict:
+def policy_on_original(twin: TwinScene, runner: Any) -> dict:
     """The policy on the original's observations; each action also stepped in the midas twin."""
     from benchmarks.twins import MIDAS_OUTCOME, outcome
     from midas.bench.runner import Rollout
 
-    obs, _ = vima.reset(seed=seed)
-    midas.reset(seed=seed, options={"scene": spec})
+    vima, midas, obs = twin.vima, twin.midas, twin.vima_obs
     runner.reset(vima.prompt, vima.prompt_assets, vima.meta_info)
     rollout = Rollout(midas, int(vima.step_limit))
     v_out, m_out = [], []
@@ -61,26 +59,14 @@ def policy_on_original(vima: Any, midas: Any, runner: Any, seed: int, spec: Any)
 
 
 def run_task(task: str, level: str, scenes: int, checkpoint: str) -> list[dict]:
-    from midas.bench.env import MidasEnv
-    from midas.evaluate.backends import VimaBenchEnv
     from midas.policy import load_policy
 
-    runner = load_policy(checkpoint)
-    vima, midas, rows = VimaBenchEnv(task, level), None, []
-    try:
-        for i in range(scenes):
-            _, info = vima.reset(seed=EVAL_SEED_BASE + i)
-            seed = int(info["reset_seed"])
-            spec = vima.scene_description()
-            midas = midas or MidasEnv(task, level)
-            row = policy_on_original(vima, midas, runner, seed, spec)
-            rows.append({"task": task, "seed": seed, **row})
-            print(f"  T{TASK_NUMBERS[task]} scene {i}: original {row['outcomes']}, midas twin {row['midas_outcomes']}",
-                  file=sys.stderr, flush=True)  # fmt: skip
-    finally:
-        vima.close()
-        if midas is not None:
-            midas.close()
+    runner, rows = load_policy(checkpoint), []
+    for twin in twin_scenes(task, level, scenes):
+        row = policy_on_original(twin, runner)
+        rows.append({"task": task, "seed": twin.seed, **row})
+        print(f"  T{TASK_NUMBERS[task]} scene {twin.index}: original {row['outcomes']}, midas twin "
+              f"{row['midas_outcomes']}", file=sys.stderr, flush=True)  # fmt: skip
     return rows
 
 
@@ -110,14 +96,14 @@ def parser() -> argparse.ArgumentParser:
 
 def main() -> int:
     args = parser().parse_args()
-    if importlib.util.find_spec("vima_bench") is None:
-        print("policy_twins: the original VIMA-Bench (vima_bench) is not importable here; nothing to compare")
-        return 0
+    tasks = twin_tasks("policy_twins", args.tasks)
+    if isinstance(tasks, int):
+        return tasks
     from benchmarks.fidelity import chatter_to_stderr
 
     started, rows = time.perf_counter(), []
     with chatter_to_stderr():
-        for task in task_names(args.tasks, VIMA_TASKS):
+        for task in tasks:
             rows += run_task(task, args.level, args.scenes, str(args.checkpoint))
     print(f"{args.checkpoint}: {args.scenes} twin scenes per task at {args.level} (seeds {EVAL_SEED_BASE} + i), "
           f"{(time.perf_counter() - started) / 60:.1f} min.\n")  # fmt: skip

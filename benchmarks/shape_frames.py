@@ -16,7 +16,6 @@ importable (docs/evaluation.md); without it the script says so in one line and e
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
 import statistics
@@ -28,13 +27,13 @@ from pathlib import Path
 if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from benchmarks.common import add_json, add_level, add_tasks, task_names
+from benchmarks.common import add_json, add_level, add_tasks, twin_scenes, twin_tasks
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
-from midas.contract import EVAL_SEED_BASE, TASK_NUMBERS, VIMA_TASKS
+from midas.contract import TASK_NUMBERS
 
 STEP_DEG = 5
 HALF = 0.09  # m: the grid's half side, beyond the largest loose shape's half diagonal
@@ -69,38 +68,25 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def measure_task(task: str, level: str, scenes: int, found: dict[str, list[dict]], bases: bool = False) -> None:
-    from midas.bench.env import MidasEnv
-    from midas.evaluate.backends import VimaBenchEnv
+    import pybullet as p
+
     from midas.evaluate.vima_scene import link_origin
 
-    vima = VimaBenchEnv(task, level)  # built at its first reset, before the midas env: it gets client 0
-    midas = None
-    try:
-        for i in range(scenes):
-            _, info = vima.reset(seed=EVAL_SEED_BASE + i)
-            spec = vima.scene_description()
-            midas = midas or MidasEnv(task, level)
-            midas.reset(seed=int(info["reset_seed"]), options={"scene": spec})
-            raw = vima.original
-            import pybullet as p
-
-            points = grid(HALF_BASES) if bases else GRID
-            for k, (vb, mb) in enumerate(zip(raw.meta_info["obj_id_to_info"], midas.world.objects)):
-                o = spec.objects[k]
-                if o.fixed != bases:
-                    continue
-                v_centre = np.asarray(link_origin(p, raw.client_id, vb))
-                m_pos, m_yaw = midas.world.pose(mb)
-                v = footprint(raw.client_id, vb, v_centre, o.yaw, points)
-                scores = [iou(v, footprint(midas.world.client, mb, m_pos[:2], m_yaw + np.radians(d), points))
-                          for d in range(0, 360, STEP_DEG)]  # fmt: skip
-                found[o.shape].append({"task": task, "seed": int(info["reset_seed"]), "scores": scores})
-            print(f"  T{TASK_NUMBERS[task]} scene {i}: {sum(o.fixed == bases for o in spec.objects)} objects measured",
-                  file=sys.stderr, flush=True)  # fmt: skip
-    finally:
-        vima.close()
-        if midas is not None:
-            midas.close()
+    points = grid(HALF_BASES) if bases else GRID
+    for twin in twin_scenes(task, level, scenes):
+        raw, world, spec = twin.vima.original, twin.midas.world, twin.spec
+        for k, (vb, mb) in enumerate(zip(raw.meta_info["obj_id_to_info"], world.objects)):
+            o = spec.objects[k]
+            if o.fixed != bases:
+                continue
+            v_centre = np.asarray(link_origin(p, raw.client_id, vb))
+            m_pos, m_yaw = world.pose(mb)
+            v = footprint(raw.client_id, vb, v_centre, o.yaw, points)
+            scores = [iou(v, footprint(world.client, mb, m_pos[:2], m_yaw + np.radians(d), points))
+                      for d in range(0, 360, STEP_DEG)]  # fmt: skip
+            found[o.shape].append({"task": task, "seed": twin.seed, "scores": scores})
+        print(f"  T{TASK_NUMBERS[task]} scene {twin.index}: {sum(o.fixed == bases for o in spec.objects)} objects "
+              "measured", file=sys.stderr, flush=True)  # fmt: skip
 
 
 def print_table(found: dict[str, list[dict]]) -> None:
@@ -129,16 +115,11 @@ def parser() -> argparse.ArgumentParser:
 
 def main() -> int:
     args = parser().parse_args()
-    if importlib.util.find_spec("vima_bench") is None:
-        print("shape_frames: the original VIMA-Bench (vima_bench) is not importable here; nothing to compare")
-        return 0
+    tasks = twin_tasks("shape_frames", args.tasks)
+    if isinstance(tasks, int):
+        return tasks
     from benchmarks.fidelity import chatter_to_stderr
 
-    try:
-        tasks = task_names(args.tasks, VIMA_TASKS)
-    except ValueError as err:
-        print(f"shape_frames: {err}", file=sys.stderr)
-        return 2
     started, found = time.perf_counter(), defaultdict(list)
     with chatter_to_stderr():
         for task in tasks:

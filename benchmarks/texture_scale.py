@@ -23,7 +23,6 @@ exit 0."""
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
 import statistics
@@ -34,13 +33,13 @@ from pathlib import Path
 if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from benchmarks.common import add_json, add_level, add_tasks, task_names
+from benchmarks.common import add_json, add_level, add_tasks, twin_scenes, twin_tasks
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
-from midas.contract import EVAL_SEED_BASE, TASK_NUMBERS, VIMA_TASKS
+from midas.contract import EVAL_SEED_BASE, TASK_NUMBERS
 
 SPAN = 0.16  # m: the close-up's side
 PIXELS = 256
@@ -172,50 +171,37 @@ def uv_map(client: int, body: int, centre: np.ndarray, yaw: float, drawn: np.nda
 
 
 def measure_task(task: str, level: str, scenes: int, found: list[dict], save: Path | None) -> None:
+    import pybullet as p
+
     from midas.bench.assets.shapes import SHAPES
     from midas.bench.assets.textures import get_texture
-    from midas.bench.env import MidasEnv
-    from midas.evaluate.backends import VimaBenchEnv
     from midas.evaluate.vima_scene import link_origin
 
-    vima = VimaBenchEnv(task, level)  # built at its first reset, before the midas env: it gets client 0
-    midas = None
-    try:
-        for i in range(scenes):
-            _, info = vima.reset(seed=EVAL_SEED_BASE + i)
-            spec = vima.scene_description()
-            midas = midas or MidasEnv(task, level)
-            midas.reset(seed=int(info["reset_seed"]), options={"scene": spec})
-            raw = vima.original
-            import pybullet as p
+    for twin in twin_scenes(task, level, scenes):
+        i, raw, midas, spec = twin.index, twin.vima.original, twin.midas, twin.spec
+        probes = probe_texture(raw.client_id), probe_texture(midas.world.client)
+        for k, (vb, mb) in enumerate(zip(raw.meta_info["obj_id_to_info"], midas.world.objects)):
+            o = spec.objects[k]
+            kind = get_texture(o.texture).kind
+            centre = np.asarray(link_origin(p, raw.client_id, vb))
+            m_pos, m_yaw = midas.world.pose(mb)
+            v_rgb, v_seg = close_up(raw.client_id, centre)
+            m_rgb, m_seg = close_up(midas.world.client, centre)
+            row = {"task": task, "seed": twin.seed, "shape": o.shape, "fixed": o.fixed,
+                   "texture": o.texture, "kind": kind}  # fmt: skip
+            if kind != "color":
+                row["period"] = {"midas": period_mm(m_rgb, m_seg, mb), "original": period_mm(v_rgb, v_seg, vb)}
+            drawn = SHAPES[o.shape].drawn_size(o.size)
+            row["window"] = {"original": uv_map(raw.client_id, vb, centre, o.yaw, drawn, probes[0]),
+                             "midas": uv_map(midas.world.client, mb, m_pos[:2], m_yaw, drawn, probes[1])}  # fmt: skip
+            found.append(row)
+            if save is not None and kind != "color":
+                from PIL import Image
 
-            probes = probe_texture(raw.client_id), probe_texture(midas.world.client)
-            for k, (vb, mb) in enumerate(zip(raw.meta_info["obj_id_to_info"], midas.world.objects)):
-                o = spec.objects[k]
-                kind = get_texture(o.texture).kind
-                centre = np.asarray(link_origin(p, raw.client_id, vb))
-                m_pos, m_yaw = midas.world.pose(mb)
-                v_rgb, v_seg = close_up(raw.client_id, centre)
-                m_rgb, m_seg = close_up(midas.world.client, centre)
-                row = {"task": task, "seed": int(info["reset_seed"]), "shape": o.shape, "fixed": o.fixed,
-                       "texture": o.texture, "kind": kind}  # fmt: skip
-                if kind != "color":
-                    row["period"] = {"midas": period_mm(m_rgb, m_seg, mb), "original": period_mm(v_rgb, v_seg, vb)}
-                drawn = SHAPES[o.shape].drawn_size(o.size)
-                row["window"] = {"original": uv_map(raw.client_id, vb, centre, o.yaw, drawn, probes[0]),
-                                 "midas": uv_map(midas.world.client, mb, m_pos[:2], m_yaw, drawn, probes[1])}  # fmt: skip
-                found.append(row)
-                if save is not None and kind != "color":
-                    from PIL import Image
-
-                    save.mkdir(parents=True, exist_ok=True)
-                    name = f"T{TASK_NUMBERS[task]}-{i}-{k}-{o.shape}-{o.texture}".replace(" ", "_")
-                    Image.fromarray(np.concatenate([m_rgb, v_rgb], axis=1)).save(save / f"{name}.png")
-            print(f"  T{TASK_NUMBERS[task]} scene {i}: measured", file=sys.stderr, flush=True)
-    finally:
-        vima.close()
-        if midas is not None:
-            midas.close()
+                save.mkdir(parents=True, exist_ok=True)
+                name = f"T{TASK_NUMBERS[task]}-{i}-{k}-{o.shape}-{o.texture}".replace(" ", "_")
+                Image.fromarray(np.concatenate([m_rgb, v_rgb], axis=1)).save(save / f"{name}.png")
+        print(f"  T{TASK_NUMBERS[task]} scene {i}: measured", file=sys.stderr, flush=True)
 
 
 def _window_text(w: dict) -> str:
@@ -272,15 +258,15 @@ def parser() -> argparse.ArgumentParser:
 
 def main() -> int:
     args = parser().parse_args()
-    if importlib.util.find_spec("vima_bench") is None:
-        print("texture_scale: the original VIMA-Bench (vima_bench) is not importable here; nothing to compare")
-        return 0
+    tasks = twin_tasks("texture_scale", args.tasks)
+    if isinstance(tasks, int):
+        return tasks
     from benchmarks.fidelity import chatter_to_stderr
 
     found: list[dict] = []
     started = time.perf_counter()
     with chatter_to_stderr():
-        for task in task_names(args.tasks, VIMA_TASKS):
+        for task in tasks:
             measure_task(task, args.level, args.scenes, found, args.save)
     print(f"{len(found)} objects, {args.scenes} twin scenes per task at {args.level} (seeds {EVAL_SEED_BASE} + i), "
           f"after reset, {(time.perf_counter() - started) / 60:.1f} min. Close-ups {SPAN} m / {PIXELS} px from above, "

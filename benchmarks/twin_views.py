@@ -15,7 +15,6 @@ in a container against its area loose. Needs `vima_bench` (docs/evaluation.md); 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
 import statistics
 import sys
@@ -25,13 +24,13 @@ from pathlib import Path
 if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from benchmarks.common import add_level, add_tasks, task_names
+from benchmarks.common import add_level, add_tasks, twin_scenes, twin_tasks
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
-from midas.contract import EVAL_SEED_BASE, TASK_NUMBERS, VIEWS, VIMA_TASKS
+from midas.contract import EVAL_SEED_BASE, TASK_NUMBERS, VIEWS
 
 GROUPS = ("dragged, loose", "dragged, in a container", "containers")
 IN_CONTAINER = 0.05  # m: the dragged object is "in" a fixed object whose centre is this close
@@ -102,31 +101,20 @@ def measure(vima, midas, spec, v_obs: dict, m_obs: dict, out: Pairs) -> None:
 
 
 def run_task(task: str, level: str, scenes: int) -> Pairs:
-    from midas.bench.env import MidasEnv
-    from midas.evaluate.backends import VimaBenchEnv
-
-    vima, midas, pairs = VimaBenchEnv(task, level), None, Pairs()
-    try:
-        for i in range(scenes):
-            v_obs, info = vima.reset(seed=EVAL_SEED_BASE + i)
-            spec = vima.scene_description()
-            midas = midas or MidasEnv(task, level)
-            m_obs, _ = midas.reset(seed=int(info["reset_seed"]), options={"scene": spec})
+    pairs = Pairs()
+    for twin in twin_scenes(task, level, scenes):
+        vima, midas, spec = twin.vima, twin.midas, twin.spec
+        measure(vima, midas, spec, twin.vima_obs, twin.midas_obs, pairs)
+        for _ in range(int(vima.step_limit)):
+            action = vima.oracle_action()
+            if action is None:
+                break
+            v_obs, _, v_done, _, _ = vima.step(action)
+            m_obs, _, m_done, _, _ = midas.step(action)
             measure(vima, midas, spec, v_obs, m_obs, pairs)
-            for _ in range(int(vima.step_limit)):
-                action = vima.oracle_action()
-                if action is None:
-                    break
-                v_obs, _, v_done, _, _ = vima.step(action)
-                m_obs, _, m_done, _, _ = midas.step(action)
-                measure(vima, midas, spec, v_obs, m_obs, pairs)
-                if v_done or m_done:
-                    break
-            print(f"  T{TASK_NUMBERS[task]} scene {i}: measured", file=sys.stderr, flush=True)
-    finally:
-        vima.close()
-        if midas is not None:
-            midas.close()
+            if v_done or m_done:
+                break
+        print(f"  T{TASK_NUMBERS[task]} scene {twin.index}: measured", file=sys.stderr, flush=True)
     return pairs
 
 
@@ -180,12 +168,11 @@ def parser() -> argparse.ArgumentParser:
 
 def main() -> int:
     args = parser().parse_args()
-    if importlib.util.find_spec("vima_bench") is None:
-        print("twin_views: the original VIMA-Bench (vima_bench) is not importable here; nothing to compare")
-        return 0
+    tasks = twin_tasks("twin_views", args.tasks)
+    if isinstance(tasks, int):
+        return tasks
     from benchmarks.fidelity import chatter_to_stderr
 
-    tasks = task_names(args.tasks, VIMA_TASKS)
     with chatter_to_stderr():
         results = [(t, run_task(t, args.level, args.scenes)) for t in tasks]
     print(f"{args.scenes} scenes per task at {args.level} (seeds {EVAL_SEED_BASE} + i), the original's oracle "

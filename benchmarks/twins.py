@@ -23,7 +23,6 @@ script says so in one line and exits 0."""
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
 import statistics
@@ -37,13 +36,13 @@ from typing import Any
 if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from benchmarks.common import add_json, add_level, add_tasks, task_names
+from benchmarks.common import TwinScene, add_json, add_level, add_tasks, twin_scenes, twin_tasks
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
-from midas.contract import ACTION_HIGH, ACTION_LOW, EVAL_SEED_BASE, TASK_NUMBERS, VIMA_TASKS
+from midas.contract import ACTION_HIGH, ACTION_LOW, EVAL_SEED_BASE, TASK_NUMBERS
 
 OUTSIDE_BY = 0.01  # m: the out-of-workspace place puts the object's centre at least this far past the edge
 SEQUENCES = ("oracle", "wrong object", "wrong container", "skipped step", "out of workspace")
@@ -136,13 +135,13 @@ def final_xy_vima(vima: Any) -> list[np.ndarray]:
     return [np.asarray(link_origin(p, raw.client_id, b)) for b in raw.meta_info["obj_id_to_info"]]
 
 
-def run_pair(vima: Any, midas: Any, seed: int, spec: Any, actions: list[Action] | None) -> tuple[Episode, list]:
+def run_pair(twin: TwinScene, actions: list[Action] | None) -> tuple[Episode, list]:
     """One twin episode; `actions` None runs the original's oracle live and hands its actions to midas. Returns
     the episode and the actions stepped."""
     from midas.bench.runner import Rollout
 
-    vima.reset(seed=seed)
-    midas.reset(seed=seed, options={"scene": spec})
+    twin.replay()
+    vima, midas = twin.vima, twin.midas
     rollout = Rollout(midas, int(vima.step_limit))
     v_out, m_out, stepped = [], [], []
     k = 0
@@ -167,43 +166,26 @@ def run_pair(vima: Any, midas: Any, seed: int, spec: Any, actions: list[Action] 
 
 
 def run_task(task: str, level: str, scenes: int, log: Callable[[str], None]) -> TaskResult:
-    from midas.bench.env import MidasEnv
     from midas.errors import ConfigError
-    from midas.evaluate.backends import VimaBenchEnv
 
-    result = TaskResult(task)
-    vima = VimaBenchEnv(task, level)  # built at its first reset, before the midas env: it gets client 0
-    midas = None
+    result, built = TaskResult(task), 0
     try:
-        for i in range(scenes):
-            seed = EVAL_SEED_BASE + i
-            _, info = vima.reset(seed=seed)
-            seed = int(info["reset_seed"])  # the original's retry may have moved on; both replays use that seed
-            try:
-                spec = vima.scene_description()
-                if midas is None:
-                    midas = MidasEnv(task, level)
-                midas.reset(seed=seed, options={"scene": spec})
-            except ConfigError as err:
-                result.skipped = str(err)
-                return result
-            except Exception as err:  # a builder that breaks on this scene: say so in the table, go on
-                result.skipped = f"scene {i}: {type(err).__name__}: {err}"
-                return result
+        for twin in twin_scenes(task, level, scenes):
             first = len(result.episodes)
-            episode, oracle = run_pair(vima, midas, seed, spec, None)
+            episode, oracle = run_pair(twin, None)
             episode.sequence = "oracle"
             result.episodes.append(episode)
-            for name, actions in variants(spec, oracle).items():
-                ep, _ = run_pair(vima, midas, seed, spec, actions)
+            for name, actions in variants(twin.spec, oracle).items():
+                ep, _ = run_pair(twin, actions)
                 ep.sequence = name
                 result.episodes.append(ep)
             bad = [e.sequence for e in result.episodes[first:] if not e.agrees]
-            log(f"  T{TASK_NUMBERS[task]} scene {i}: {'agree' if not bad else 'differ: ' + ', '.join(bad)}")
-    finally:
-        vima.close()
-        if midas is not None:
-            midas.close()
+            log(f"  T{TASK_NUMBERS[task]} scene {twin.index}: {'agree' if not bad else 'differ: ' + ', '.join(bad)}")
+            built += 1
+    except ConfigError as err:  # a scene midas cannot build: the task is skipped, and the table says why
+        result.skipped = str(err)
+    except Exception as err:  # a builder that breaks on a scene: say so in the table, go on with the next task
+        result.skipped = f"scene {built}: {type(err).__name__}: {err}"
     return result
 
 
@@ -244,20 +226,11 @@ def main() -> int:
     if args.from_json:
         print_table([r for path in args.from_json for r in load(path)], args.scenes, args.level, float("nan"))
         return 0
-    if importlib.util.find_spec("vima_bench") is None:
-        print("twins: the original VIMA-Bench (vima_bench) is not importable here; nothing to compare")
-        return 0
+    tasks = twin_tasks("twins", args.tasks)
+    if isinstance(tasks, int):
+        return tasks
     from benchmarks.fidelity import chatter_to_stderr
 
-    try:
-        tasks = task_names(args.tasks, VIMA_TASKS)
-    except ValueError as err:
-        print(f"twins: {err}", file=sys.stderr)
-        return 2
-    if any(t not in VIMA_TASKS for t in tasks):
-        print(f"twins: the original has tasks T1-T17 only, not {[t for t in tasks if t not in VIMA_TASKS]}",
-              file=sys.stderr)  # fmt: skip
-        return 2
     t0 = time.perf_counter()
     results = []
     with chatter_to_stderr():

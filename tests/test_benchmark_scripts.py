@@ -63,3 +63,30 @@ def test_shared_levels_and_tasks_parse_with_midas_own_parsers() -> None:
     assert task_names("all", ["rotate"]) == ["rotate"]
     with pytest.raises(argparse.ArgumentTypeError, match="valid partitions"):
         level("L9")
+
+
+def test_twin_tasks_says_why_a_twin_script_has_nothing_to_run(monkeypatch, capsys) -> None:
+    """The twin-scene scripts' shared set-up: exit 0 with one line where the original is not importable, exit 2
+    with one line for a task the original lacks or an unknown name, else the original's tasks for `all`."""
+    import importlib.util
+
+    from benchmarks.common import twin_tasks
+    from midas.contract import VIMA_TASKS
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "vima_bench" else real(name, *a))
+    assert twin_tasks("twins", "all") == 0
+    assert (
+        capsys.readouterr().out.strip()
+        == "twins: the original VIMA-Bench (vima_bench) is not importable here; nothing to compare"
+    )
+
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: object() if name == "vima_bench" else real(name, *a)
+    )
+    assert twin_tasks("twins", "all") == list(VIMA_TASKS)
+    assert twin_tasks("twins", "T16,T17") == ["manipulate_old_neighbor", "pick_in_order_then_restore"]
+    assert twin_tasks("twins", "T18") == 2
+    assert "T1-T17 only" in capsys.readouterr().err
+    assert twin_tasks("twins", "bogus") == 2
+    assert capsys.readouterr().err.startswith("twins: unknown task 'bogus'")
