@@ -228,3 +228,33 @@ def test_t12_a_block_swept_in_stays_counted(envs):
     put(env, a, start_a, z=0.02)  # swept out again
     put(env, b, inside, z=0.02)
     assert task.check(env.scene) == (True, False)
+
+
+@pytest.mark.parametrize("seed", range(EVAL_SEED_BASE, EVAL_SEED_BASE + 5))
+def test_objects_are_spawned_in_the_original_order(seed: int) -> None:
+    """The policy's object slots follow `obj_id_to_info`, which follows spawn order; a policy trained on one order
+    picks a wrong slot's object in the other (T17 on the original, docs/benchmark.md "Object order"). The original's
+    orders: T10 the mover, then the distractor; T16 the grid row by row, then the base; T17 the object, its start
+    container, the two targets in order, then the other containers."""
+    from midas.bench.tasks.manipulate_old_neighbor import COLS_Y, ROWS_X
+
+    seen = {}
+    for task in ("follow_motion", "manipulate_old_neighbor", "pick_in_order_then_restore"):
+        env = MidasEnv(task, "L1")
+        env.reset(seed=seed)
+        objs = list(env.world.objects.values())
+        assert list(env.meta_info["obj_id_to_info"]) == [o.body_id for o in objs]
+        seen[task] = (objs, env.task, [tuple(env.world.xy(o.body_id)) for o in objs])
+        env.close()
+    objs, t10, _ = seen["follow_motion"]
+    assert [o.role for o in objs] == ["dragged", "distractor"] and objs[0] is t10.mover
+    objs, t16, xys = seen["manipulate_old_neighbor"]
+    assert objs[-1] is t16.base and not any(o.fixed for o in objs[:-1])
+    cells = [
+        (int(np.argmin(np.abs(np.subtract(ROWS_X, x)))), int(np.argmin(np.abs(np.subtract(COLS_Y, y)))))
+        for x, y in xys[:-1]
+    ]
+    assert cells == sorted(cells) and len(set(cells)) == len(cells)  # row by row, each cell once
+    objs, t17, _ = seen["pick_in_order_then_restore"]
+    first, second, start = t17.goals
+    assert objs[0] is t17.obj and objs[1:4] == [start, first, second] and objs[4:] == t17.empty

@@ -18,8 +18,9 @@ import numpy as np
 # 3: objects drawn at the original's sizes (issue 19); 4: its kitting shapes collide as their convex hulls (issue 19);
 # 5: the letter T, the triangle, the pentagon and the star lie in their body frames as the original's meshes do
 # (issue 34, docs/benchmark.md "Shape frames"); 6: textures show the part of their image, and the pattern layout,
-# that the original's do (docs/benchmark.md "Texture scale").
-SCENE_VERSION = 6
+# that the original's do (docs/benchmark.md "Texture scale"); 7: T10, T16 and T17 spawn their objects in the
+# original's order, which is the order of the policy's object slots (docs/benchmark.md "Object order").
+SCENE_VERSION = 7
 
 # The revision of the tasks' rules and of what an action does: what ends an episode as success or failure, and
 # when (docs/benchmark.md "Task rules, side by side"), and what a pick holds. A change of these changes evaluation

@@ -36,9 +36,11 @@ class FollowMotion(StrictSequenceTask):
             walk.append((walk[-1] + int(scene.choice((-1, 1)))) % N_WAYPOINTS)
         shape, texture = scene.choice(shapes), scene.choice(textures)
         d_shape, d_tex, d_size = centre_distractor(scene, shapes, textures, exclude=((shape.name, texture.name),))
-        self.distractor = scene.spawn(d_shape, d_tex, size=d_size, xy=CENTRE, fixed=False, role="distractor")
-        yaw = scene.yaw()
+        d_yaw, yaw = scene.yaw(), scene.yaw()
+        # The mover first, then the distractor, as the original spawns them: the spawn order is the order of the
+        # policy's object slots (`obj_id_to_info`).
         self.mover = scene.spawn(shape, texture, xy=waypoints[walk[0]], yaw=yaw, fixed=False, role="dragged")
+        self.distractor = scene.spawn(d_shape, d_tex, size=d_size, xy=CENTRE, yaw=d_yaw, fixed=False, role="distractor")
         path = [waypoints[k] for k in walk]
         self.set_sequence((Target(self.mover, path[0]),), [(Target(self.mover, xy),) for xy in path[1:]])
         # The frames' own centre distractor: drawn afresh, so it need not look like the workspace one.

@@ -50,7 +50,7 @@ class ManipulateOldNeighbor(PutIntoTask):
             scene.choice(self.shapes("base_shapes")),
             scene.choice(self.textures("base_textures")),
         )
-        base = scene.spawn(base_shape, base_texture, fixed=True, role="base", xy=BASE_XY)
+        base_size, base_yaw = base_shape.sample_size(scene.rng), scene.yaw()
         by_cell = {}
         for cell, k in zip(filled, picks):
             shape, texture = pairs[int(k)]
@@ -59,6 +59,9 @@ class ManipulateOldNeighbor(PutIntoTask):
             xy = (ROWS_X[cell[0]], COLS_Y[cell[1]])
             role = roles.get(cell, "distractor")
             by_cell[cell] = scene.spawn(shape, texture, fixed=False, role=role, size=size, xy=xy, yaw=yaw)
+        # The base after the grid, as the original spawns it: the spawn order is the order of the policy's object
+        # slots (`obj_id_to_info`).
+        base = scene.spawn(base_shape, base_texture, fixed=True, role="base", size=base_size, xy=BASE_XY, yaw=base_yaw)
         first, neighbour = by_cell[first_cell], by_cell[neighbour_cell]
         self.first, self.neighbour = first, neighbour
         self.setup_put(scene, base, [first, neighbour], [o for cell, o in by_cell.items() if cell not in roles])

@@ -44,22 +44,27 @@ class PickInOrderThenRestore(Task):
             raise SamplingError("T17 needs a different texture for each of its six containers")
         size = base_shape.sample_size(scene.rng)
         picks = scene.rng.choice(len(base_tex), size=len(GRID), replace=False)
+        cells = [(xy, base_tex[int(k)], quarter_turns(scene)) for xy, k in zip(GRID, picks)]
+        start, first, second, *others = (cells[int(k)] for k in scene.rng.permutation(len(GRID)))
+        shape, texture = scene.choice(self.shapes("dragged_shapes")), scene.choice(self.textures("dragged_textures"))
+        obj_size = shape.sample_size(scene.rng)
+        # The original's spawn order, which is the order of the policy's object slots (`obj_id_to_info`): the
+        # object, its start container, the two targets in order, then the others. The object is spawned first at its
+        # cell and dropped in once its container stands (the drop height is the container's top).
+        self.obj = scene.world.spawn(shape, texture, obj_size, start[0], scene.yaw(), role="dragged")
         self.containers = [
-            scene.spawn(
-                base_shape, base_tex[int(k)], fixed=True, role="base", size=size, xy=xy, yaw=quarter_turns(scene)
-            )
-            for xy, k in zip(GRID, picks)
+            scene.spawn(base_shape, tex, fixed=True, role="base", size=size, xy=xy, yaw=yaw)
+            for xy, tex, yaw in (start, first, second, *others)
         ]
-        start, first, second, *others = (self.containers[int(k)] for k in scene.rng.permutation(len(GRID)))
+        start, first, second, *others = self.containers
         self.goals = [first, second, start]  # visit order; the last is the restore goal
         self.empty = others
         self.stage = 0
-        shape, texture = scene.choice(self.shapes("dragged_shapes")), scene.choice(self.textures("dragged_textures"))
-        obj_size = shape.sample_size(scene.rng)
         top = scene.world.aabb(start.body_id)[1][2]
-        start_xy = tuple(scene.world.xy(start.body_id))
-        drop_z = top + shape.drawn_size(obj_size)[2] / 2 + DROP_GAP
-        self.obj = scene.world.spawn(shape, texture, obj_size, start_xy, scene.yaw(), role="dragged", z=drop_z)
+        pos, yaw = scene.world.pose(self.obj.body_id)
+        scene.world.set_pose(
+            self.obj.body_id, (pos[0], pos[1], top + shape.drawn_size(obj_size)[2] / 2 + DROP_GAP), yaw
+        )
         self.prompt = (
             "Put {dragged_obj} into {base_obj_1} then {base_obj_2}. Finally restore it into its original container."
         )
