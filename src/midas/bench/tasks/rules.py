@@ -33,7 +33,11 @@ def distractor_conflict(
 ) -> bool:
     """The original's distractor rule: some distractor within `eps` of a target xy, or some goal object within
     `eps` of a distractor. With `turned_alike` (the rotation tasks, whose goals check yaw) a goal object near a
-    distractor only counts when its yaw also matches the distractor's within 15° modulo its symmetry."""
+    distractor only counts when its yaw also matches the distractor's within 15° modulo its symmetry.
+
+    Why the distractor's own yaw never counts: the original's pose match does compare yaws, but it registers every
+    distractor (and rearrange's goal objects) with symmetry 0, which skips the yaw test. A version that compared the
+    distractor's yaw with the target's made twin T3 episodes disagree (docs/benchmark.md "Twin episodes")."""
     goal_objects, targets, distractors = list(goal_objects), list(targets), list(distractors)
     for d in distractors:
         if any(near(world, d, xy, eps) for xy in targets):
