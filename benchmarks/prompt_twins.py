@@ -15,8 +15,9 @@ With a checkpoint, also *the matching*: for each object placeholder whose object
 shape and texture), which table object the policy's matching head finds for it (`Policy._match_loss`'s scores:
 cosine of `match_head` projections of crop features, over the objects visible in that view, after reset), with
 either simulator's picture against either simulator's table. The four cells separate the two causes: the original's
-picture on midas's table (and midas's on the original's) moves only one of prompt and table. Scene
-placeholders (several objects in one picture, e.g. T11's frames) are counted but not redrawn. `--save DIR` writes
+picture on midas's table (and midas's on the original's) moves only one of prompt and table. Of the scene
+placeholders (several objects in one picture) T11's frames are redrawn (the piles after each move), each of their
+objects measured as one picture; the objects of the others are counted but not redrawn. `--save DIR` writes
 each pair side by side (midas left). Needs `vima_bench` (docs/evaluation.md); without it, one line and exit 0."""
 
 from __future__ import annotations
@@ -41,8 +42,6 @@ import numpy as np
 
 from midas.contract import EVAL_SEED_BASE, TASK_NUMBERS, VIEWS
 
-BACKGROUND = 255  # the segmentation value of an object image's background, in both simulators
-
 
 def midas_asset(twin: TwinScene, info: dict) -> dict | None:
     """midas's picture of the object an original object placeholder shows (`obj_info`), or None when the scene has no
@@ -57,14 +56,46 @@ def midas_asset(twin: TwinScene, info: dict) -> dict | None:
     return None
 
 
-def midas_prompt_assets(twin: TwinScene) -> dict:
-    """The original's prompt assets with every object placeholder midas can draw replaced by midas's picture (for
-    `benchmarks/policy_twins.py --prompt midas`); scene placeholders and undrawable objects stay the original's."""
-    out = {}
-    for name, asset in twin.vima.prompt_assets.items():
-        drawn = midas_asset(twin, asset["segm"]["obj_info"]) if asset.get("placeholder_type") == "object" else None
-        out[name] = drawn if drawn is not None else asset
-    return out
+def midas_frames(twin: TwinScene) -> dict[str, dict] | None:
+    """midas's pictures of T11's frames for the twin scene (the piles after each move, `FollowOrder._draw`, from the
+    moves the twin scene adopted), or None for any other task: the one scene placeholder redrawn so far."""
+    if twin.spec.task != "follow_order":
+        return None
+    from midas.bench.tasks.follow_order import SLOTS, apply_move
+
+    task, scene = twin.midas.task, twin.midas.scene
+    slot_of = [int(np.argmin([np.hypot(*(scene.world.xy(b.body_id) - s)) for s in SLOTS])) for b in task.pieces]
+    piles = tuple(tuple(k for k, s in enumerate(slot_of) if s == slot) for slot in range(len(SLOTS)))
+    history = [piles]
+    for move in task.moves:
+        history.append(apply_move(history[-1], move))
+    yaws = [float(scene.world.pose(b.body_id)[1]) for b in task.pieces]
+    size = task.pieces[0].size
+    return {f"frame_{i}": scene.scene_asset(task._draw(state, size, yaws)) for i, state in enumerate(history)}
+
+
+def _pictures(twin: TwinScene, frames: dict[str, dict] | None) -> Any:
+    """(name, the original's asset, midas's or None, the object's obj_info) per object picture of the prompt: one per
+    object placeholder, one per object of each redrawn scene placeholder (the asset cut down to that object)."""
+    for name, v_asset in twin.vima.prompt_assets.items():
+        if v_asset.get("placeholder_type") == "object":
+            info = v_asset["segm"]["obj_info"]
+            yield name, v_asset, midas_asset(twin, info), info
+            continue
+        m_scene = (frames or {}).get(name)
+        m_infos = m_scene["segm"]["obj_info"] if m_scene is not None else []
+        for info in v_asset["segm"]["obj_info"]:
+            key = (info["obj_name"], info["obj_color"])
+            m_info = next((o for o in m_infos if (o["obj_name"], o["obj_color"]) == key), None)
+            if m_info is None:
+                yield name, v_asset, None, info
+            else:
+                yield name, _one_object(v_asset, info), _one_object(m_scene, m_info), info
+
+
+def _one_object(asset: dict, info: dict) -> dict:
+    """A scene asset as if it showed one object: the same images, `obj_info` naming that object alone."""
+    return {"rgb": asset["rgb"], "segm": {**asset["segm"], "obj_info": info}, "placeholder_type": "object"}
 
 
 @dataclass
@@ -100,7 +131,8 @@ def _look(asset: dict, view: str) -> tuple[np.ndarray, dict] | None:
         "box": (int(rows[-1] - rows[0] + 1), int(cols[-1] - cols[0] + 1)),
         "centre": ((rows[0] + rows[-1]) / 2, (cols[0] + cols[-1]) / 2),
         "rgb": tuple(float(v) for v in img[mask].mean(0)),
-        "background": tuple(float(v) for v in np.median(img[segm == BACKGROUND], 0)),
+        # The most common segmentation value is the background: white behind an object alone, the table in a scene.
+        "background": tuple(float(v) for v in np.median(img[segm == np.bincount(segm.ravel()).argmax()], 0)),
     }
 
 
@@ -144,7 +176,7 @@ class Match:
 
 
 def measure(twin: TwinScene, task: str, policy: Any, save: Path | None) -> tuple[list[ViewPair], list[Match], int]:
-    """Every object placeholder of the scene's prompt; also how many scene placeholders were left out."""
+    """Every object picture of the scene's prompt (`_pictures`); also how many scene objects were left out."""
     from midas.data.objects import extract_objects, scene_slots
 
     pairs, matches, scenes_left = [], [], 0
@@ -154,13 +186,9 @@ def measure(twin: TwinScene, task: str, policy: Any, save: Path | None) -> tuple
         "original": extract_objects(twin.vima_obs["rgb"], twin.vima_obs["segm"], obs_ids),
         "midas": extract_objects(twin.midas_obs["rgb"], twin.midas_obs["segm"], list(twin.midas.world.objects)),
     }
-    for name, v_asset in twin.vima.prompt_assets.items():
-        if v_asset.get("placeholder_type") != "object":
-            scenes_left += 1
-            continue
-        info = v_asset["segm"]["obj_info"]
-        m_asset = midas_asset(twin, info)
+    for name, v_asset, m_asset, info in _pictures(twin, midas_frames(twin)):
         if m_asset is None:
+            scenes_left += v_asset.get("placeholder_type") == "scene"
             continue
         for j, view in enumerate(VIEWS):
             m, v = _look(m_asset, view), _look(v_asset, view)
@@ -229,7 +257,7 @@ def print_table(pairs: list[ViewPair], left_out: dict[str, int]) -> None:
                   f"| {rgb[0]} / {rgb[1]} | {bg[0]} / {bg[1]} | {med([p.crop_gap for p in ps]):.1f} | {said} |")  # fmt: skip
     for task, n in left_out.items():
         if n:
-            print(f"\nT{TASK_NUMBERS[task]}: {n} scene placeholders not redrawn (several objects in one picture).")
+            print(f"\nT{TASK_NUMBERS[task]}: {n} objects of scene placeholders not redrawn.")
 
 
 def print_matches(matches: list[Match]) -> None:

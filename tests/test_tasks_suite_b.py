@@ -99,10 +99,14 @@ def test_follow_motion_frames_show_their_own_centre_distractor(envs):
     assert differs >= 2  # drawn separately, so almost never the same pair
 
 
-def test_follow_order_draws_from_all_twelve_stacking_sequences():
+def test_follow_order_draws_from_all_24_sequences_of_the_original():
+    """The original's moves: any (from, to) with a piece to move, onto a pile or an empty spot (SCENE_VERSION 8;
+    before, only the 12 onto non-empty piles)."""
     seqs = move_sequences(((0,), (1,), (2,)), 2)
-    assert len(seqs) == 12 and len({tuple(s) for s in seqs}) == 12
+    assert len(seqs) == 24 and len({tuple(s) for s in seqs}) == 24
     assert all(i != j for s in seqs for i, j in s)
+    assert [(0, 1), (1, 2)] in seqs  # the piece just stacked moves on
+    assert [(0, 2), (1, 0)] in seqs  # a piece onto the spot the first move emptied
 
 
 def test_follow_order_layout(envs):

@@ -207,11 +207,16 @@ def _follow_motion(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObj
 
 
 def _follow_order(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObject]) -> None:
-    """T11: each stage stacks one piece onto the pile at its xy; the task's goal states follow from the moves."""
+    """T11: each stage stacks one piece onto the pile at its xy; the task's goal states follow from the moves.
+
+    The pieces are every loose object of the moved pieces' shape (T11's pieces share one shape, its distractor has
+    another), not only the "dragged" ones: a piece that never moves is a piece of a pile, in the goal states and in
+    the frames, and the original's description names only the moved ones as goal objects."""
     from midas.bench.tasks.follow_order import SLOTS, apply_move
 
-    task.pieces = [objs[k] for k in spec.indices("dragged")]
-    others = spec.indices("distractor")
+    shape = spec.objects[spec.stages[0].object].shape
+    task.pieces = [objs[k] for k, o in enumerate(spec.objects) if not o.fixed and o.shape == shape]
+    others = [k for k, o in enumerate(spec.objects) if not o.fixed and o.shape != shape]
     task.distractor = objs[others[0]] if others else None
     slot_of = {id(p): int(np.argmin([np.hypot(*(scene.world.xy(p.body_id) - s)) for s in SLOTS])) for p in task.pieces}
     piles = tuple(tuple(k for k, p in enumerate(task.pieces) if slot_of[id(p)] == s) for s in range(len(SLOTS)))

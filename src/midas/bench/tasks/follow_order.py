@@ -2,9 +2,9 @@
 
 As in VIMA-Bench, one shape is drawn from the partition's dragged shapes (letters, flowers, crosses, rings, the
 block...; L3's unseen shapes at L3) and three copies of it with three different textures stand in a line at
-x = 0.5, y ∈ {-0.25, 0, 0.25}; each is a pile of one. The demonstration makes 2 stacking moves (the top piece of
-one pile onto another, non-empty pile), drawn uniformly from all 12 legal sequences; the frames show the three
-pieces only, before and after each move. One distractor of a different shape stands elsewhere. Strict, and
+x = 0.5, y ∈ {-0.25, 0, 0.25}; each is a pile of one. The demonstration makes 2 moves, each the top piece of one
+pile onto another spot, stacked or empty (as the original's: every (from, to) with a piece to move), drawn
+uniformly from all 24 such sequences; the frames show the three pieces only, before and after each move. One distractor of a different shape stands elsewhere. Strict, and
 matched in xy only (0.1 m): every step must bring the next move's piece onto its pile's spot, or the episode
 fails (imitation.StrictSequenceTask).
 
@@ -30,8 +30,10 @@ Piles = tuple[tuple[int, ...], ...]  # piece indices per slot, bottom first
 
 
 def stacking_moves(piles: Piles) -> list[tuple[int, int]]:
-    """Every (from slot, to slot) that puts a pile's top piece onto another non-empty pile."""
-    return [(i, j) for i, j in permutations(range(len(piles)), 2) if piles[i] and piles[j]]
+    """Every (from slot, to slot) that moves a pile's top piece to another slot, onto its pile or, where the slot is
+    empty, onto the table: the original's moves. Until SCENE_VERSION 8 only non-empty destinations were drawn, and
+    the release, which never saw a piece put on an empty spot, failed the original's sequences that do."""
+    return [(i, j) for i, j in permutations(range(len(piles)), 2) if piles[i]]
 
 
 def apply_move(piles: Piles, move: tuple[int, int]) -> Piles:
@@ -42,7 +44,7 @@ def apply_move(piles: Piles, move: tuple[int, int]) -> Piles:
 
 
 def move_sequences(piles: Piles, n: int) -> list[list[tuple[int, int]]]:
-    """All legal sequences of `n` stacking moves from `piles` (12 for three single pieces and n = 2)."""
+    """All legal sequences of `n` moves from `piles` (24 for three single pieces and n = 2)."""
     if n == 0:
         return [[]]
     return [[m, *rest] for m in stacking_moves(piles) for rest in move_sequences(apply_move(piles, m), n - 1)]
@@ -82,7 +84,8 @@ class FollowOrder(StrictSequenceTask):
 
     def oracle(self, scene: Scene) -> Action | None:
         """Put the next move's piece on the top piece of the destination pile, outlines lined up: landing a piece
-        corner-first on a two-piece tower can topple it, and a letter turned against the one below it overhangs."""
+        corner-first on a two-piece tower can topple it, and a letter turned against the one below it overhangs. An
+        empty destination takes the piece on its spot, unturned."""
         if self.stage >= len(self.goals):
             return None
         world = scene.world
@@ -90,6 +93,8 @@ class FollowOrder(StrictSequenceTask):
             if t.met(world, self.pos_eps * 0.5):
                 continue
             pile = [b for b in self.pieces if b is not t.obj and np.hypot(*(world.xy(b.body_id) - t.xy)) < 0.03]
+            if not pile:
+                return pick_place_action(world, t.obj.body_id, t.xy)
             top = max(pile, key=lambda b: world.pose(b.body_id)[0][2])
             _, yaw = world.pose(t.obj.body_id)
             _, top_yaw = world.pose(top.body_id)
