@@ -90,3 +90,15 @@ def test_twin_tasks_says_why_a_twin_script_has_nothing_to_run(monkeypatch, capsy
     assert "T1-T17 only" in capsys.readouterr().err
     assert twin_tasks("twins", "bogus") == 2
     assert capsys.readouterr().err.startswith("twins: unknown task 'bogus'")
+
+
+def test_scene_stats_distance_and_rows() -> None:
+    """scene_stats' total-variation distance (0 same, 1 disjoint) and its per-statistic rows, where a statistic one
+    side lacks in an episode (fewer oracle steps) counts as "-"."""
+    from benchmarks.scene_stats import compare, total_variation
+
+    assert total_variation(["a", "b"], ["b", "a"]) == 0.0 and total_variation(["a"], ["b"]) == 1.0
+    assert total_variation(["a", "a", "b", "b"], ["a", "a", "a", "a"]) == 0.5
+    sides = {"midas": [{"slots": "FLL", "pick 1": "slot 1"}], "vima": [{"slots": "LLF"}]}
+    rows = {r["stat"]: r for r in compare("visual_manipulation", sides)}
+    assert rows["slots"]["tv"] == 1.0 and rows["pick 1"]["original"] == "- 100%" and rows["pick 1"]["tv"] == 1.0
