@@ -200,3 +200,19 @@ def test_the_matching_loss_trains_beside_the_action_loss_and_is_logged_apart(dat
     assert len(pretrain) == 3 and all(0.0 <= r["match_accuracy"] <= 1.0 and r["match_loss"] > 0 for r in pretrain)
     policy = Policy.from_pretrained(tmp_path / "run" / "pretrain" / "final")
     assert policy.match_head is not None and policy.config.match_weight == 1.0
+
+
+def test_the_stages_share_one_dataset_and_its_sample_cache(data, tmp_path, monkeypatch):
+    """Pretraining and fine-tuning read the same trajectories through one TrajectoryDataset pair: a dataset per
+    stage kept a second sample cache of the same samples (data.cache_gb twice over) and re-read from disk in
+    fine-tuning what pretraining had cached."""
+    from midas.train.loop import Trainer
+
+    made = []
+    real = Trainer._loaders_base
+    monkeypatch.setattr(Trainer, "_loaders_base", lambda self, tasks: made.append(real(self, tasks)) or made[-1])
+    trainer = Trainer(
+        tiny_train_config(data, tmp_path / "run", pretrain_steps=2, finetune_steps=2, data=dict(cache_gb=1.0))
+    )
+    trainer.run()
+    assert len(made) == 1 and made[0][0].cached_bytes > 0

@@ -117,6 +117,7 @@ class Trainer:
         self.dist = distributed.setup(config.device)
         self.policy: Policy | None = None
         self.stop = StopRequest()
+        self._data: tuple[TrajectoryDataset, TrajectoryDataset] | None = None  # (train, val), shared by the stages
         if self.dist.device.type == "cpu":
             torch.set_num_threads(max(1, config.threads))
         # Resolved once: `auto` times a matmul on first use, and the choice must not change within a run.
@@ -311,7 +312,11 @@ class Trainer:
                 device_ids=[dist.device.index] if dist.device.type == "cuda" else None,
                 find_unused_parameters=True,
             )
-        base_train, base_val = self._loaders_base(tasks)
+        if self._data is None:
+            # One pair for every stage: the stages read the same trajectories, so a second sample cache would hold
+            # the same samples twice (and fine-tuning's first epoch would read from disk what pretraining cached).
+            self._data = self._loaders_base(tasks)
+        base_train, base_val = self._data
         sid = STAGE_IDS[stage.name]
         bar = tqdm(
             total=stage.steps,
