@@ -11,7 +11,8 @@ T4 seed 10000000 at step 2 (the object put on its goal with the parked distracto
 is unchanged, the third step is gone; the previous fixture passes at 22f8463), and when SCENE_VERSION 5 turned the
 letter T, triangle, pentagon and star into the original's body frames (issue 34; the previous fixture passes at
 294803b), and when SCENE_VERSION 6 gave textures the original's windows and layouts (the previous fixture passes
-at d34e50c).
+at d34e50c), and when the release was retrained on SCENE_VERSION 8 (the original's object order and T11 moves; the
+previous weights and fixture are at 6f34333).
 `python tests/test_decode_fixture.py --write` rewrites it; do that only on purpose. Episodes run single-env and, the
 evaluator's way, batched in lockstep (a finished env passes None); both must give the recorded bins."""
 
