@@ -61,17 +61,10 @@ def midas_frames(twin: TwinScene) -> dict[str, dict] | None:
     moves the twin scene adopted), or None for any other task: the one scene placeholder redrawn so far."""
     if twin.spec.task != "follow_order":
         return None
-    from midas.bench.tasks.follow_order import SLOTS, apply_move
-
     task, scene = twin.midas.task, twin.midas.scene
-    slot_of = [int(np.argmin([np.hypot(*(scene.world.xy(b.body_id) - s)) for s in SLOTS])) for b in task.pieces]
-    piles = tuple(tuple(k for k, s in enumerate(slot_of) if s == slot) for slot in range(len(SLOTS)))
-    history = [piles]
-    for move in task.moves:
-        history.append(apply_move(history[-1], move))
     yaws = [float(scene.world.pose(b.body_id)[1]) for b in task.pieces]
     size = task.pieces[0].size
-    return {f"frame_{i}": scene.scene_asset(task._draw(state, size, yaws)) for i, state in enumerate(history)}
+    return {f"frame_{i}": scene.scene_asset(task._draw(state, size, yaws)) for i, state in enumerate(task.history)}
 
 
 def _pictures(twin: TwinScene, frames: dict[str, dict] | None) -> Any:
@@ -201,14 +194,14 @@ def measure(twin: TwinScene, task: str, policy: Any, save: Path | None) -> tuple
             if policy is not None:
                 # The scene's other objects as the original's first observation shows them: the policy's yardstick
                 # of "a different object".
-                others = extract_objects(twin.vima_obs["rgb"], twin.vima_obs["segm"], obs_ids, [view])
+                others = tables["original"]
                 keep = [
                     k
                     for k, o in enumerate(raw.meta_info["obj_id_to_info"].values())
-                    if others.mask[k, 0]
+                    if others.mask[k, j]
                     and (o.get("obj_name"), o.get("texture_name")) != (info["obj_name"], info["obj_color"])
                 ]
-                feats = _features(policy, [m[0], v[0]] + [others.crops[k, 0] for k in keep])
+                feats = _features(policy, [m[0], v[0]] + [others.crops[k, j] for k in keep])
                 pair.cosine = float(feats[0] @ feats[1])
                 if keep:
                     pair.cosine_others = float(np.median(feats[2:] @ feats[1]))

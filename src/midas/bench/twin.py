@@ -227,7 +227,7 @@ def _follow_order(task: Any, scene: Scene, spec: SceneSpec, objs: list[WorldObje
         dst = int(np.argmin([np.hypot(*(np.asarray(target_xy(objs, scene, stage)) - s)) for s in SLOTS]))
         moves.append((src, dst))
         history.append(apply_move(history[-1], (src, dst)))
-    task.moves = moves
+    task.moves, task.history = moves, history
     states = [task._state(p) for p in history]
     task.set_sequence(states[0], states[1:])
 

@@ -77,6 +77,7 @@ class FollowOrder(StrictSequenceTask):
         history = [piles]
         for m in self.moves:
             history.append(apply_move(history[-1], m))
+        self.history = history  # the piles before and after each move: what the frames show
         states = [self._state(p) for p in history]
         self.set_sequence(states[0], states[1:])
         self.prompt = "Stack objects in this order {frame_0} {frame_1} {frame_2}."
