@@ -62,9 +62,8 @@ def midas_frames(twin: TwinScene) -> dict[str, dict] | None:
     if twin.spec.task != "follow_order":
         return None
     task, scene = twin.midas.task, twin.midas.scene
-    yaws = [float(scene.world.pose(b.body_id)[1]) for b in task.pieces]
     size = task.pieces[0].size
-    return {f"frame_{i}": scene.scene_asset(task._draw(state, size, yaws)) for i, state in enumerate(task.history)}
+    return {f"frame_{i}": scene.scene_asset(task._draw(state, size)) for i, state in enumerate(task.history)}
 
 
 def _pictures(twin: TwinScene, frames: dict[str, dict] | None) -> Any:

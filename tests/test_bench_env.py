@@ -197,3 +197,34 @@ def test_unknown_names_list_valid_ones():
         MidasEnv("no_such_task")
     with pytest.raises(ValueError, match="valid partitions: .*placement_generalization"):
         MidasEnv("rotate", "L9")
+
+
+def _front_row(obs: dict, body: int) -> float:
+    rows = np.nonzero(obs["segm"]["front"] == body)[0]
+    return float(rows.min() + rows.max()) / 2
+
+
+def test_the_first_observation_shows_kit_shapes_where_the_original_spawns_them():
+    """The original renders its first observation before any physics step, so its kitting shapes stand half their
+    nominal height above the table and drop at the first action (VIMA-Data's unmoved letters are 2.5-3 px lower
+    in the front view of its second frame). midas draws that picture and keeps the physics at rest: the unmoved
+    distractor is higher at reset than after the first step, observing moves nothing, and a container is not
+    lifted."""
+    env = MidasEnv("visual_manipulation", "L1")
+    try:
+        obs, _ = env.reset(seed=EVAL_SEED_BASE + 1)
+        world = env.world
+        distractor = next(b for b, o in world.objects.items() if o.role == "distractor")
+        kit = world.objects[distractor]
+        assert kit.shape.origin_at_bottom
+        lifts = env._first_view_lifts()
+        assert lifts[distractor] == pytest.approx(kit.size[2] / 2)
+        assert all(world.objects[b].shape.origin_at_bottom for b in lifts)  # no container, bowl or block
+        poses = {b: world.pose(b)[0].copy() for b in world.objects}
+        again = env._observe()
+        assert np.array_equal(again["rgb"]["front"], obs["rgb"]["front"])  # still the first view
+        assert all(np.array_equal(world.pose(b)[0], poses[b]) for b in world.objects)  # and nothing moved
+        after, *_ = env.step(env.oracle_action())
+        assert _front_row(after, distractor) - _front_row(obs, distractor) >= 2.0
+    finally:
+        env.close()

@@ -258,3 +258,20 @@ def test_objects_are_spawned_in_the_original_order(seed: int) -> None:
     objs, t17, _ = seen["pick_in_order_then_restore"]
     first, second, start = t17.goals
     assert objs[0] is t17.obj and objs[1:4] == [start, first, second] and objs[4:] == t17.empty
+
+
+def test_t17_first_view_shows_the_object_where_the_original_spawns_it(envs) -> None:
+    """The original spawns T17's object with its origin at half its nominal height in a container or frame and at
+    twice it over a bowl or pallet, and its first observation shows it there (SCENE_VERSION 9); midas rests it in
+    its container for the physics and draws it at that height."""
+    env = envs("pick_in_order_then_restore")
+    seen = set()
+    for seed in range(EVAL_SEED_BASE, EVAL_SEED_BASE + 12):
+        env.reset(seed=seed)
+        obj, base = env.task.obj, env.task.containers[0].shape.name
+        origin = obj.size[2] * (2.0 if base in ("bowl", "pallet") else 0.5)
+        assert obj.shown_bottom == pytest.approx(origin - obj.size[2] / 2 + obj.shape.spawn_lift(obj.size))
+        rest = env.world.pose(obj.body_id)[0][2] - obj.shape.drawn_size(obj.size)[2] / 2
+        assert env._first_view_lifts().get(obj.body_id, 0.0) == pytest.approx(max(obj.shown_bottom - rest, 0), abs=1e-3)
+        seen.add(base in ("bowl", "pallet"))
+    assert seen == {True, False}

@@ -123,6 +123,22 @@ def test_follow_order_layout(envs):
         assert [o["obj_name"] for o in env.prompt_assets[frame]["segm"]["obj_info"]] == [name] * 3
 
 
+def test_follow_order_pieces_stand_unturned_and_frames_stack_by_the_nominal_height(envs):
+    """As in the original (SCENE_VERSION 9): every piece at yaw 0, and the frames put the bottom piece where the
+    original spawns it (`spawn_lift` above the table) and each level one nominal height above the one below."""
+    env = envs("follow_order")
+    for k in range(4):
+        env.reset(seed=EVAL_SEED_BASE + k)
+        assert all(abs(env.world.pose(p.body_id)[1]) < 0.01 for p in env.task.pieces)
+    task = env.task
+    size, shape = task.pieces[0].size, task.pieces[0].shape
+    stacked = ((0, 1, 2), (), ())
+    draws = task._draw(stacked, size)
+    bottom = shape.drawn_size(size)[2] / 2 + shape.spawn_lift(size)
+    assert [d.z for d in draws] == pytest.approx([bottom, bottom + size[2], bottom + 2 * size[2]])
+    assert all(d.yaw == 0.0 for d in draws)
+
+
 @pytest.mark.parametrize("level", ["L1", "L3"])
 def test_follow_order_stacks_the_partitions_shapes_as_vima_does(envs, level):
     """VIMA-Bench stacks three copies of one of the partition's dragged shapes (its L1 data stacks letters,

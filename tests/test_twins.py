@@ -102,6 +102,19 @@ def test_midas_builds_the_described_scene(env_factory):
     assert env.task.base is objs[0] and env.task.dragged == [objs[1]] and env.task.distractors == [objs[2]]
 
 
+def test_the_first_observation_shows_objects_at_their_described_height(env_factory):
+    """The original's first observation is taken before any physics step (its kitting shapes stand above the
+    table); a twin scene draws each object at the height its description gives, and rests it for the physics."""
+    env = env_factory("visual_manipulation")
+    spec = put_into_spec()
+    spec.objects[1].position[2] = 0.0344  # the letter's centre as the original shows it after reset
+    env.reset(seed=3, options={"scene": spec})
+    letter = list(env.world.objects)[1]
+    drawn = env.world.objects[letter].shape.drawn_size(np.asarray(LETTER))[2]
+    assert env.world.pose(letter)[0][2] == pytest.approx(drawn / 2, abs=2e-3)  # at rest
+    assert env._first_view_lifts()[letter] == pytest.approx(0.0344 - drawn / 2, abs=2e-3)
+
+
 def test_described_goal_is_the_one_judged(env_factory):
     """The built task succeeds by the description's stages: the dragged letter into the described base."""
     env = env_factory("visual_manipulation")

@@ -25,6 +25,8 @@ from midas.bench.world import World
 from midas.contract import ACTION_HIGH, ACTION_KEYS, ACTION_LOW, BONUS_STEPS, MIN_QUATERNION_NORM, VIEWS, is_rotation
 
 RESET_TRIES = 10
+ON_TABLE = 2e-3  # m: an object whose bottom is this low after reset stands on the table, not on or in another
+MIN_LIFT = 1e-3  # m: a first-view lift below this is a rounding of the two simulators' rest heights, not drawn
 
 
 def _image_space(channels: int | None) -> spaces.Box:
@@ -58,6 +60,7 @@ class MidasEnv(gym.Env):
         self.world = World()
         self.studio = World(physics=False)
         self.scene: Scene | None = None
+        self._first_view = False  # True between reset and the first step (`_first_view_lifts`)
         self.elapsed_steps = 0
         self.seed_used: int | None = None
         self._meta: dict[str, Any] = {}
@@ -117,6 +120,7 @@ class MidasEnv(gym.Env):
         else:
             self._sample(base_seed)
         self.world.settle()
+        self._first_view = True
         self.elapsed_steps = 0
         self.seed_used = base_seed
         self._meta = {
@@ -165,6 +169,7 @@ class MidasEnv(gym.Env):
                 step_hook=lambda: self.task.on_sim_step(scene),
             )
         self.elapsed_steps += 1
+        self._first_view = False
         success, failure = self.task.check(self.scene)
         truncated = not (success or failure) and self.elapsed_steps >= self.step_limit
         info = {"prompt": self.prompt, "success": success, "failure": failure, "sim_steps": result.sim_steps}
@@ -191,9 +196,29 @@ class MidasEnv(gym.Env):
     # -- internals -----------------------------------------------------------------------------------------------
     def _observe(self) -> dict:
         rgb, segm = {}, {}
-        for view in VIEWS:
-            rgb[view], segm[view] = self.world.render(view)
+        with self.world.raised(self._first_view_lifts() if self._first_view else {}):
+            for view in VIEWS:
+                rgb[view], segm[view] = self.world.render(view)
         return {"rgb": rgb, "segm": segm, "ee": END_EFFECTORS[self.task.end_effector]}
+
+    def _first_view_lifts(self) -> dict[int, float]:
+        """How far each object is drawn above where it rests in the observation after reset: the original renders
+        that one before any physics step, with every object where it spawned it, so its kitting shapes on the table
+        stand `ShapeSpec.spawn_lift` (half their nominal height) above it, and the first action drops them (as in
+        VIMA-Data's first frames). Only the picture moves: the physics, the oracle and the rules see the scene at
+        rest (SCENE_VERSION 9)."""
+        lifts = {}
+        for body, obj in self.world.objects.items():
+            bottom = float(self.world.pose(body)[0][2] - obj.shape.drawn_size(obj.size)[2] / 2)
+            if obj.shown_bottom is not None:
+                lift = obj.shown_bottom - bottom
+            elif bottom < ON_TABLE:
+                lift = obj.shape.spawn_lift(obj.size)
+            else:
+                continue
+            if lift > MIN_LIFT:
+                lifts[body] = lift
+        return lifts
 
     def _validate(self, action: dict) -> dict[str, np.ndarray]:
         """Shape, finiteness and bounds of every key; a clear ValueError (or clipping when asked).

@@ -111,6 +111,8 @@ def spawn(scene: Scene, spec: SceneSpec) -> list[WorldObject]:
             get_shape(o.shape), get_texture(o.texture), np.asarray(o.size, np.float64), (o.position[0], o.position[1]),
             o.yaw, fixed=o.fixed, role=o.role, z=None if o.resting else float(o.position[2]),
         )  # fmt: skip
+        # the original's first observation shows it at the described height (its AABB's centre), resting or not
+        obj.shown_bottom = float(o.position[2] - obj.shape.drawn_size(obj.size)[2] / 2)
         scene.reserve(o.position[:2], obj.size)
         out.append(obj)
     return out

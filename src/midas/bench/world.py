@@ -6,8 +6,9 @@ invisible (`midas.bench.primitives`); everything that touches objects is still r
 
 from __future__ import annotations
 
+import contextlib
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,6 +41,10 @@ class WorldObject:
     fixed: bool
     role: str  # free-form label used by tasks, e.g. "dragged", "base", "distractor"
     extra: dict = field(default_factory=dict)
+    # Where the original's first observation shows the object's bottom (m), when that is neither where it rests
+    # nor its shape's `spawn_lift` above the table (T17's object over a bowl, a twin scene's objects): the env
+    # draws its first observation with the object there (`MidasEnv._first_view_lifts`).
+    shown_bottom: float | None = None
 
     def info(self) -> dict:
         return {
@@ -217,6 +222,25 @@ class World:
 
     def set_pose(self, body: int, xyz, yaw: float) -> None:
         p.resetBasePositionAndOrientation(body, list(xyz), yaw_quat(yaw), physicsClientId=self.client)
+
+    @contextlib.contextmanager
+    def raised(self, lifts: dict[int, float]) -> Iterator[None]:
+        """Bodies moved up by `lifts` (m) while the block runs, then put back as they were, pose and velocity: a
+        picture of another state without simulating it."""
+        saved = {
+            b: (p.getBasePositionAndOrientation(b, physicsClientId=self.client),
+                p.getBaseVelocity(b, physicsClientId=self.client))
+            for b in lifts
+        }  # fmt: skip
+        try:
+            for b, dz in lifts.items():
+                (x, y, z), orn = saved[b][0]
+                p.resetBasePositionAndOrientation(b, [x, y, z + dz], orn, physicsClientId=self.client)
+            yield
+        finally:
+            for b, ((pos, orn), (lin, ang)) in saved.items():
+                p.resetBasePositionAndOrientation(b, pos, orn, physicsClientId=self.client)
+                p.resetBaseVelocity(b, lin, ang, physicsClientId=self.client)
 
     # -- physics ---------------------------------------------------------------------------------------------
     def step(self, n: int = 1) -> None:

@@ -75,6 +75,10 @@ class ShapeSpec:
     # hull, so the original's ring is a solid disc to suction and to a stacked object, a letter's counter can be
     # picked, and a pallet is a solid block.
     hull: bool = False
+    # True for the original's kitting meshes: their origin is their bottom face, and the original puts every object's
+    # origin at half its nominal height and renders its first observation before any physics step, so there these
+    # stand half their nominal height above the table until the first action drops them (`spawn_lift`).
+    origin_at_bottom: bool = False
 
     def drawn_size(self, size: np.ndarray) -> np.ndarray:
         """The mesh's box for an object of nominal `size`: scaled by `visible` over the nominal middle, so a task's
@@ -84,6 +88,14 @@ class ShapeSpec:
             return size
         middle = (np.asarray(self.size_low) + np.asarray(self.size_high)) / 2
         return size * np.asarray(self.visible) / middle
+
+    def spawn_lift(self, size: np.ndarray) -> float:
+        """How far above its resting place the original shows an object where it spawned it (at reset, in T11's
+        frames): half the nominal height for the kitting meshes, 0 for the others, whose origin is their centre.
+        Measured on VIMABench 97e0af1: after reset, 480 physics steps drop every kitting shape by its origin's
+        height, size z / 2, and the blocks, bowls and containers by at most 1 mm; in VIMA-Data's first frames the
+        unmoved letters and kit shapes stand 2.5-3 px higher in the front view than in the second."""
+        return float(size[2]) / 2 if self.origin_at_bottom else 0.0
 
     def sample_size(self, rng: np.random.Generator) -> np.ndarray:
         """Draw a size in [size_low, size_high] with one scale factor for all axes (see the module docstring)."""
@@ -95,14 +107,15 @@ class ShapeSpec:
 def _spec(name: str, kind: str, low: Size, high: Size | None = None, *, symmetry: float | None = None,
           profile: str | None = None, hollow: bool = False, alias: tuple[str, ...] = (),
           novel_name: tuple[str, ...] = (), solid: bool = True, visible: Size | None = None,
-          hull: bool = False) -> ShapeSpec:  # fmt: skip
+          hull: bool = False, origin_at_bottom: bool = False) -> ShapeSpec:  # fmt: skip
     """Table-row helper: ``high`` defaults to ``low`` for the many fixed-size shapes."""
-    return ShapeSpec(name, kind, low, high or low, symmetry, profile, hollow, alias, novel_name, solid, visible, hull)
+    return ShapeSpec(name, kind, low, high or low, symmetry, profile, hollow, alias, novel_name, solid, visible, hull,
+                     origin_at_bottom)  # fmt: skip
 
 
 def _kit(name: str, low: Size, high: Size | None = None, **kw: Any) -> ShapeSpec:
     """A dragged shape the original loads from its kitting meshes: drawn at `visible`, collided as its hull."""
-    return _spec(name, "dragged", low, high, hull=True, **kw)
+    return _spec(name, "dragged", low, high, hull=True, origin_at_bottom=True, **kw)
 
 
 _LETTER: Size = (0.144, 0.144, 0.036)

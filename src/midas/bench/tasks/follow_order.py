@@ -2,11 +2,12 @@
 
 As in VIMA-Bench, one shape is drawn from the partition's dragged shapes (letters, flowers, crosses, rings, the
 block...; L3's unseen shapes at L3) and three copies of it with three different textures stand in a line at
-x = 0.5, y ∈ {-0.25, 0, 0.25}; each is a pile of one. The demonstration makes 2 moves, each the top piece of one
-pile onto another spot, stacked or empty (as the original's: every (from, to) with a piece to move), drawn
-uniformly from all 24 such sequences; the frames show the three pieces only, before and after each move. One distractor of a different shape stands elsewhere. Strict, and
-matched in xy only (0.1 m): every step must bring the next move's piece onto its pile's spot, or the episode
-fails (imitation.StrictSequenceTask).
+x = 0.5, y ∈ {-0.25, 0, 0.25}, unturned as the original's (SCENE_VERSION 9; before, each at a random yaw); each
+is a pile of one. The demonstration makes 2 moves, each the top piece of one pile onto another spot, stacked or
+empty (as the original's: every (from, to) with a piece to move), drawn uniformly from all 24 such sequences; the
+frames show the three pieces only, before and after each move. One distractor of a different shape stands
+elsewhere. Strict, and matched in xy only (0.1 m): every step must bring the next move's piece onto its pile's
+spot, or the episode fails (imitation.StrictSequenceTask).
 
 Every dragged shape stacks: the flat kit shapes and letters are prisms with convex-decomposed collision, and the
 oracle lands each piece face-aligned on the top of the destination pile (measured: every shape of every level,
@@ -63,11 +64,10 @@ class FollowOrder(StrictSequenceTask):
         for _ in SLOTS:
             chosen.append(scene.choice(textures, exclude=chosen))
         size = shape.sample_size(scene.rng)
-        yaws = [scene.yaw() for _ in SLOTS]
         self.pieces = []
-        for xy, tex, yaw in zip(SLOTS, chosen, yaws):
+        for xy, tex in zip(SLOTS, chosen):
             scene.reserve(xy, size)
-            self.pieces.append(scene.spawn(shape, tex, size=size, xy=xy, yaw=yaw, fixed=False, role="dragged"))
+            self.pieces.append(scene.spawn(shape, tex, size=size, xy=xy, yaw=0.0, fixed=False, role="dragged"))
         d_shape = scene.choice([s for s in shapes if s.name != shape.name])
         self.distractor = scene.spawn(d_shape, scene.choice(textures), fixed=False, role="distractor")
 
@@ -81,7 +81,7 @@ class FollowOrder(StrictSequenceTask):
         states = [self._state(p) for p in history]
         self.set_sequence(states[0], states[1:])
         self.prompt = "Stack objects in this order {frame_0} {frame_1} {frame_2}."
-        self.prompt_assets = {f"frame_{i}": scene.scene_asset(self._draw(p, size, yaws)) for i, p in enumerate(history)}
+        self.prompt_assets = {f"frame_{i}": scene.scene_asset(self._draw(p, size)) for i, p in enumerate(history)}
 
     def oracle(self, scene: Scene) -> Action | None:
         """Put the next move's piece on the top piece of the destination pile, outlines lined up: landing a piece
@@ -107,11 +107,17 @@ class FollowOrder(StrictSequenceTask):
         where = {k: SLOTS[s] for s, pile in enumerate(piles) for k in pile}
         return tuple(Target(b, where[k]) for k, b in enumerate(self.pieces))
 
-    def _draw(self, piles: Piles, size, yaws: list[float]) -> list[ObjectDraw]:
-        """The pieces as `piles` stacks them (each keeps its starting yaw; levels are one piece high apart)."""
-        out, height = [], self.pieces[0].shape.drawn_size(size)[2]
+    def _draw(self, piles: Piles, size: np.ndarray) -> list[ObjectDraw]:
+        """The pieces as `piles` stacks them, unturned, where the original's frames put them: the bottom piece where
+        it spawned (`ShapeSpec.spawn_lift` above the table, as the first observation shows it) and each level one
+        nominal height (`size`'s z) above the one below. Until SCENE_VERSION 9 the bottom piece rested on the table
+        and levels were the mesh's own height apart, 2.5-3 px lower in the front view."""
+        shape = self.pieces[0].shape
+        bottom = shape.drawn_size(size)[2] / 2 + shape.spawn_lift(size)
+        out = []
         for s, pile in enumerate(piles):
             for level, k in enumerate(pile):
                 b = self.pieces[k]
-                out.append(ObjectDraw(b.shape, b.texture, size, SLOTS[s], yaws[k], z=height * (level + 0.5)))
+                z = float(bottom + level * size[2])
+                out.append(ObjectDraw(b.shape, b.texture, size, SLOTS[s], 0.0, z=z))
         return out
