@@ -228,3 +228,28 @@ def test_the_first_observation_shows_kit_shapes_where_the_original_spawns_them()
         assert _front_row(after, distractor) - _front_row(obs, distractor) >= 2.0
     finally:
         env.close()
+
+
+def test_scene_pictures_draw_kit_shapes_at_the_original_spawn_height():
+    """The original renders a scene placeholder (rearrange's goal, twist's frames) without simulating it, so its
+    kitting shapes stand half their nominal height above the table there too; a block's origin is its centre, so it
+    rests as before."""
+    from midas.bench.assets import get_shape, get_texture
+    from midas.bench.tasks.base import ObjectDraw
+
+    env = MidasEnv("rearrange", "L1")
+    try:
+        env.reset(seed=EVAL_SEED_BASE)
+        scene = env.scene
+        for name, lifted in (("letter T", True), ("block", False)):
+            shape, tex = get_shape(name), get_texture("red")
+            size = np.asarray(shape.size_low, np.float64)
+            rest = float(shape.drawn_size(size)[2] / 2 + 1e-4)
+            rows = []
+            for z in (None, rest):
+                asset = scene.scene_asset([ObjectDraw(shape, tex, size, (0.5, 0.0), z=z)])
+                body = asset["segm"]["obj_info"][0]["obj_id"]
+                rows.append(_front_row({"segm": {"front": np.asarray(asset["segm"]["front"])}}, body))
+            assert (rows[1] - rows[0] >= 2.0) if lifted else rows[0] == rows[1], (name, rows)
+    finally:
+        env.close()

@@ -20,8 +20,9 @@ import numpy as np
 # (issue 34, docs/benchmark.md "Shape frames"); 6: textures show the part of their image, and the pattern layout,
 # that the original's do (docs/benchmark.md "Texture scale"); 7: T10, T16 and T17 spawn their objects in the
 # original's order, which is the order of the policy's object slots (docs/benchmark.md "Object order"); 8: T11 draws
-# its moves as the original does, onto empty spots too (docs/benchmark.md "T11's moves"); 9: T11's pieces stand
-# unturned and its frames space their levels by the nominal height, as the original's (docs/benchmark.md "T11's moves").
+# its moves as the original does, onto empty spots too (docs/benchmark.md "T11's moves"); 9: the observation after
+# reset and the prompt's scene pictures show the kitting shapes where the original spawns them, half their nominal
+# height above the table, and T11's pieces stand unturned (docs/benchmark.md "The first observation").
 SCENE_VERSION = 9
 
 # The revision of the tasks' rules and of what an action does: what ends an episode as success or failure, and

@@ -130,13 +130,20 @@ class Scene:
         return {"rgb": rgb, "segm": segm, "placeholder_type": "object"}
 
     def scene_asset(self, draws: Sequence[ObjectDraw]) -> dict:
-        """VIMA scene placeholder: plane 0, workspace 1, the listed objects from 2; views in (top, front) order."""
+        """VIMA scene placeholder: plane 0, workspace 1, the listed objects from 2; views in (top, front) order.
+
+        An object without a height is drawn where the original's scene renderer puts it, which simulates nothing:
+        its kitting shapes `ShapeSpec.spawn_lift` above the table (VIMA-Data's rearrange goal scene shows its
+        letters 3-3.5 px higher in the front view than the same letters resting there after the episode;
+        SCENE_VERSION 9)."""
         self.studio.reset()
         info = []
         for d in draws:
-            o = self.studio.spawn(
-                d.shape, d.texture, d.size, d.xy, d.yaw, fixed=True, grey=d.grey, scale=d.scale, z=d.z
-            )
+            z = d.z
+            if z is None and d.shape.origin_at_bottom:
+                size = np.asarray(d.size, dtype=np.float64) * d.scale
+                z = float(d.shape.drawn_size(size)[2] / 2 + d.shape.spawn_lift(size))
+            o = self.studio.spawn(d.shape, d.texture, d.size, d.xy, d.yaw, fixed=True, grey=d.grey, scale=d.scale, z=z)
             info.append({"obj_id": o.body_id, "obj_name": d.shape.name, "obj_color": d.texture.name})
         rgb, segm = {}, {}
         for view in ("top", "front"):
