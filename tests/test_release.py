@@ -108,6 +108,22 @@ def test_release_strips_the_lm_writes_a_card_and_reloads_as_the_same_policy(layo
     assert f"the evaluation ran on SCENE_VERSION {SCENE_VERSION} and RULES_VERSION {RULES_VERSION} " in card
 
 
+def test_the_card_names_the_data_the_checkpoint_was_trained_on(layout: Path) -> None:
+    """After a scene revision the row's data key points at a folder not yet generated; the card reads the data
+    folder from the checkpoint's own train_config.json, so it still names the scenes the weights learnt from."""
+    from midas.data.manifest import Manifest, write_manifest
+
+    _train_stand_in(layout)
+    _write_results(layout, _final(layout))
+    data = layout / "old_data"
+    data.mkdir()
+    write_manifest(data, Manifest(origin={"kind": "generate", "scene_version": 5}))
+    (_final(layout) / "train_config.json").write_text(json.dumps({"data": {"path": str(data)}}))
+    out = layout / RELEASE_DIR
+    assert main(["experiment", "release", NAME, "--out", str(out)]) == 0
+    assert "the demonstrations were generated on SCENE_VERSION 5 and" in (out / "README.md").read_text()
+
+
 def test_the_card_names_the_weak_task_levels_weakest_first(layout: Path) -> None:
     _train_stand_in(layout)
     _write_results(layout, _final(layout))

@@ -45,6 +45,11 @@ def release(name: str, out: Path, root: Path = ROOT, original: Path | None = Non
         raise FileNotFoundError(
             f"experiment {name!r} has no final checkpoint at {final}; run `midas experiment run {name}` first"
         )
+    # The card names the data the checkpoint was trained on, which after a scene revision is not the folder
+    # today's code would generate for the row (its data key includes SCENE_VERSION).
+    trained_on = final / "train_config.json"
+    if trained_on.is_file():
+        config.data.path = json.loads(trained_on.read_text())["data"]["path"]
     path = root / "results" / name / "results.json"
     if not path.is_file():
         raise FileNotFoundError(
