@@ -216,3 +216,24 @@ def test_the_stages_share_one_dataset_and_its_sample_cache(data, tmp_path, monke
     )
     trainer.run()
     assert len(made) == 1 and made[0][0].cached_bytes > 0
+
+
+def test_training_returns_freed_memory_every_trim_interval(data, tmp_path, monkeypatch):
+    """glibc keeps the holes of a step's variable-size tensors in its heap (11 MB a step on the full suite,
+    docs/training.md); the trainer trims it every `memory.TRIM_EVERY` optimizer steps of each stage."""
+    from midas.train import memory
+
+    calls = []
+    monkeypatch.setattr(memory, "TRIM_EVERY", 2)
+    monkeypatch.setattr(memory, "release_freed_memory", lambda: calls.append(1) or True)
+    Trainer(tiny_train_config(data, tmp_path / "run", pretrain_steps=4, finetune_steps=5)).run()
+    assert len(calls) == 2 + 2  # pretraining steps 2 and 4, fine-tuning steps 2 and 4
+
+
+def test_release_freed_memory_trims_where_glibc_offers_it():
+    import ctypes.util
+
+    from midas.train import memory
+
+    has_glibc = ctypes.util.find_library("c") is not None and sys.platform.startswith("linux")
+    assert memory.release_freed_memory() is has_glibc

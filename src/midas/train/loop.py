@@ -37,7 +37,7 @@ from midas.files import LOCK_NAME, FolderLock
 from midas.policy.collate import Batch
 from midas.policy.model import Policy
 from midas.train import checkpoint as ckpt
-from midas.train import distributed
+from midas.train import distributed, memory
 from midas.train.batching import epoch_batches
 from midas.train.config import TrainConfig
 from midas.train.dataset import Collator, StageDataset, check_dataset
@@ -414,6 +414,8 @@ class Trainer:
         """What follows an optimizer step: its metrics record, validation, one checkpoint when anything asks
         for one, and the exit a SIGTERM / Ctrl-C asked for once that checkpoint is on disk."""
         step, log, last = run.progress.step, self.config.log, run.progress.step == run.stage.steps
+        if step % memory.TRIM_EVERY == 0:
+            memory.release_freed_memory()
         if step % log.log_every == 0 or last:
             self._log_step(run, result, logger)
         improved = (step % log.eval_every == 0 or last) and self._validate_step(run, logger)
