@@ -275,3 +275,33 @@ def test_t17_first_view_shows_the_object_where_the_original_spawns_it(envs) -> N
         assert env._first_view_lifts().get(obj.body_id, 0.0) == pytest.approx(max(obj.shown_bottom - rest, 0), abs=1e-3)
         seen.add(base in ("bowl", "pallet"))
     assert seen == {True, False}
+
+
+def test_t9_frames_and_t10_objects_stand_at_the_originals_heights(envs, monkeypatch) -> None:
+    """Two tasks place their objects at other heights than half the nominal height (SCENE_VERSION 10): T9's
+    demonstration frames put the object's origin at z = 0 (a kitting shape rests on the table), T10 spawns its
+    mover and distractor, and draws its frames, with the origin at the full nominal height."""
+    from midas.bench.tasks.base import Scene
+
+    drawn = []
+    real = Scene.scene_asset
+    monkeypatch.setattr(Scene, "scene_asset", lambda self, draws: drawn.append(list(draws)) or real(self, draws))
+    env = envs("twist")
+    env.reset(seed=EVAL_SEED_BASE)
+    assert len(drawn) == 6
+    for (d,) in drawn:
+        assert d.z == pytest.approx(d.shape.placed_centre(d.size, 0.0))
+        assert d.z == pytest.approx(d.shape.drawn_size(d.size)[2] / 2 if d.shape.origin_at_bottom else 0.0)
+    drawn.clear()
+    env = envs("follow_motion", "L4")
+    env.reset(seed=EVAL_SEED_BASE)
+    mover, distractor = env.task.mover, env.task.distractor
+    assert len(drawn) == 3
+    for frame in drawn:
+        assert frame[0].z == pytest.approx(mover.shape.placed_centre(mover.size, mover.size[2]))
+        assert frame[1].z == pytest.approx(frame[1].shape.placed_centre(frame[1].size, distractor.size[2]))
+    for obj in (mover, distractor):
+        expected = obj.size[2] if obj.shape.origin_at_bottom else obj.size[2] - obj.shape.drawn_size(obj.size)[2] / 2
+        assert obj.shown_bottom == pytest.approx(expected)
+        rest = env.world.pose(obj.body_id)[0][2] - obj.shape.drawn_size(obj.size)[2] / 2
+        assert env._first_view_lifts()[obj.body_id] == pytest.approx(expected - rest, abs=1e-3)

@@ -22,8 +22,9 @@ import numpy as np
 # original's order, which is the order of the policy's object slots (docs/benchmark.md "Object order"); 8: T11 draws
 # its moves as the original does, onto empty spots too (docs/benchmark.md "T11's moves"); 9: the observation after
 # reset and the prompt's scene pictures show the kitting shapes where the original spawns them, half their nominal
-# height above the table, and T11's pieces stand unturned (docs/benchmark.md "The first observation").
-SCENE_VERSION = 9
+# height above the table, and T11's pieces stand unturned (docs/benchmark.md "The first observation"); 10: T9's
+# demonstration frames and T10's objects (scene and frames) at the heights the original gives those two tasks.
+SCENE_VERSION = 10
 
 # The revision of the tasks' rules and of what an action does: what ends an episode as success or failure, and
 # when (docs/benchmark.md "Task rules, side by side"), and what a pick holds. A change of these changes evaluation

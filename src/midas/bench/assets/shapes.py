@@ -89,6 +89,12 @@ class ShapeSpec:
         middle = (np.asarray(self.size_low) + np.asarray(self.size_high)) / 2
         return size * np.asarray(self.visible) / middle
 
+    def placed_centre(self, size: np.ndarray, origin_z: float) -> float:
+        """The drawn mesh's centre height when the original puts this object's origin at `origin_z` and does not
+        simulate (a first observation, a prompt's scene picture): the kitting meshes' origin is their bottom face,
+        the others' their centre."""
+        return float(origin_z + (self.drawn_size(size)[2] / 2 if self.origin_at_bottom else 0.0))
+
     def spawn_lift(self, size: np.ndarray) -> float:
         """How far above its resting place the original shows an object where it spawned it (at reset, in T11's
         frames): half the nominal height for the kitting meshes, 0 for the others, whose origin is their centre.

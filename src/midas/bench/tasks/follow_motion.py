@@ -41,14 +41,31 @@ class FollowMotion(StrictSequenceTask):
         # policy's object slots (`obj_id_to_info`).
         self.mover = scene.spawn(shape, texture, xy=waypoints[walk[0]], yaw=yaw, fixed=False, role="dragged")
         self.distractor = scene.spawn(d_shape, d_tex, size=d_size, xy=CENTRE, yaw=d_yaw, fixed=False, role="distractor")
+        # The original spawns both with their origin at their full nominal height (not half, as elsewhere), and its
+        # first observation shows them there (`WorldObject.shown_bottom`); its frames put them at the same height.
+        for obj in (self.mover, self.distractor):
+            obj.shown_bottom = obj.shape.placed_centre(obj.size, obj.size[2]) - obj.shape.drawn_size(obj.size)[2] / 2
         path = [waypoints[k] for k in walk]
         self.set_sequence((Target(self.mover, path[0]),), [(Target(self.mover, xy),) for xy in path[1:]])
         # The frames' own centre distractor: drawn afresh, so it need not look like the workspace one.
         f_shape, f_tex, f_size = centre_distractor(scene, shapes, textures, exclude=((shape.name, texture.name),))
-        frame_distractor = ObjectDraw(f_shape, f_tex, f_size, CENTRE, scene.yaw())
+        # Its height is the workspace distractor's nominal one, as the original's frames have it.
+        frame_distractor = ObjectDraw(
+            f_shape, f_tex, f_size, CENTRE, scene.yaw(), z=f_shape.placed_centre(f_size, d_size[2])
+        )
         self.prompt = "Follow this motion for {dragged_obj}: {frame_0} {frame_1} {frame_2}."
         self.prompt_assets = {"dragged_obj": scene.object_asset(ObjectDraw(shape, texture, self.mover.size))}
         for i, xy in enumerate(path):
             self.prompt_assets[f"frame_{i}"] = scene.scene_asset(
-                [ObjectDraw(shape, texture, self.mover.size, xy, yaw), frame_distractor]
+                [
+                    ObjectDraw(
+                        shape,
+                        texture,
+                        self.mover.size,
+                        xy,
+                        yaw,
+                        z=shape.placed_centre(self.mover.size, self.mover.size[2]),
+                    ),
+                    frame_distractor,
+                ]  # fmt: skip
             )

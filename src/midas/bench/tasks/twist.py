@@ -69,8 +69,15 @@ class Twist(Task):
             xy = (float(scene.rng.uniform(x0, x1)), float(scene.rng.uniform(y0, y1)))
             theta = scene.yaw()
             after = theta - np.deg2rad(self.angle)
-            self.prompt_assets[f"before_twist_{k}"] = scene.scene_asset([ObjectDraw(shape, texture, size, xy, theta)])
-            self.prompt_assets[f"after_twist_{k}"] = scene.scene_asset([ObjectDraw(shape, texture, size, xy, after)])
+            # The original puts the demonstration object's origin at z = 0: a kitting shape rests on the table there,
+            # where its other scene pictures stand them half their height above it (Scene.scene_asset).
+            z = shape.placed_centre(size, 0.0)
+            self.prompt_assets[f"before_twist_{k}"] = scene.scene_asset(
+                [ObjectDraw(shape, texture, size, xy, theta, z=z)]
+            )
+            self.prompt_assets[f"after_twist_{k}"] = scene.scene_asset(
+                [ObjectDraw(shape, texture, size, xy, after, z=z)]
+            )
             sentences.append(f"From {{before_twist_{k}}} to {{after_twist_{k}}}.")
         self.prompt = (
             '"Twist" is defined as rotating object a specific angle. For examples: '
