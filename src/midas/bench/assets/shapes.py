@@ -95,13 +95,17 @@ class ShapeSpec:
         the others' their centre."""
         return float(origin_z + (self.drawn_size(size)[2] / 2 if self.origin_at_bottom else 0.0))
 
+    def placed_bottom(self, size: np.ndarray, origin_z: float) -> float:
+        """The drawn mesh's bottom height for the same placement (`placed_centre`)."""
+        return self.placed_centre(size, origin_z) - float(self.drawn_size(size)[2]) / 2
+
     def spawn_lift(self, size: np.ndarray) -> float:
         """How far above its resting place the original shows an object where it spawned it (at reset, in T11's
         frames): half the nominal height for the kitting meshes, 0 for the others, whose origin is their centre.
         Measured on VIMABench 97e0af1: after reset, 480 physics steps drop every kitting shape by its origin's
         height, size z / 2, and the blocks, bowls and containers by at most 1 mm; in VIMA-Data's first frames the
         unmoved letters and kit shapes stand 2.5-3 px higher in the front view than in the second."""
-        return float(size[2]) / 2 if self.origin_at_bottom else 0.0
+        return self.placed_bottom(size, float(size[2]) / 2) if self.origin_at_bottom else 0.0
 
     def sample_size(self, rng: np.random.Generator) -> np.ndarray:
         """Draw a size in [size_low, size_high] with one scale factor for all axes (see the module docstring)."""

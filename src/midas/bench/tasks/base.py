@@ -142,7 +142,7 @@ class Scene:
             z = d.z
             if z is None and d.shape.origin_at_bottom:
                 size = np.asarray(d.size, dtype=np.float64) * d.scale
-                z = float(d.shape.drawn_size(size)[2] / 2 + d.shape.spawn_lift(size))
+                z = d.shape.placed_centre(size, float(size[2]) / 2)
             o = self.studio.spawn(d.shape, d.texture, d.size, d.xy, d.yaw, fixed=True, grey=d.grey, scale=d.scale, z=z)
             info.append({"obj_id": o.body_id, "obj_name": d.shape.name, "obj_color": d.texture.name})
         rgb, segm = {}, {}

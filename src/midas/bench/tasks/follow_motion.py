@@ -44,7 +44,7 @@ class FollowMotion(StrictSequenceTask):
         # The original spawns both with their origin at their full nominal height (not half, as elsewhere), and its
         # first observation shows them there (`WorldObject.shown_bottom`); its frames put them at the same height.
         for obj in (self.mover, self.distractor):
-            obj.shown_bottom = obj.shape.placed_centre(obj.size, obj.size[2]) - obj.shape.drawn_size(obj.size)[2] / 2
+            obj.shown_bottom = obj.shape.placed_bottom(obj.size, float(obj.size[2]))
         path = [waypoints[k] for k in walk]
         self.set_sequence((Target(self.mover, path[0]),), [(Target(self.mover, xy),) for xy in path[1:]])
         # The frames' own centre distractor: drawn afresh, so it need not look like the workspace one.
@@ -55,17 +55,8 @@ class FollowMotion(StrictSequenceTask):
         )
         self.prompt = "Follow this motion for {dragged_obj}: {frame_0} {frame_1} {frame_2}."
         self.prompt_assets = {"dragged_obj": scene.object_asset(ObjectDraw(shape, texture, self.mover.size))}
+        mover_z = shape.placed_centre(self.mover.size, float(self.mover.size[2]))
         for i, xy in enumerate(path):
             self.prompt_assets[f"frame_{i}"] = scene.scene_asset(
-                [
-                    ObjectDraw(
-                        shape,
-                        texture,
-                        self.mover.size,
-                        xy,
-                        yaw,
-                        z=shape.placed_centre(self.mover.size, self.mover.size[2]),
-                    ),
-                    frame_distractor,
-                ]  # fmt: skip
+                [ObjectDraw(shape, texture, self.mover.size, xy, yaw, z=mover_z), frame_distractor]
             )

@@ -112,12 +112,10 @@ class FollowOrder(StrictSequenceTask):
         it spawned (`ShapeSpec.spawn_lift` above the table, as the first observation shows it) and each level one
         nominal height (`size`'s z) above the one below. Until SCENE_VERSION 9 the bottom piece rested on the table
         and levels were the mesh's own height apart, 2.5-3 px lower in the front view."""
-        shape = self.pieces[0].shape
-        bottom = shape.drawn_size(size)[2] / 2 + shape.spawn_lift(size)
         out = []
         for s, pile in enumerate(piles):
             for level, k in enumerate(pile):
                 b = self.pieces[k]
-                z = float(bottom + level * size[2])
+                z = b.shape.placed_centre(size, float(size[2]) * (level + 0.5))  # the original's origin heights
                 out.append(ObjectDraw(b.shape, b.texture, size, SLOTS[s], 0.0, z=z))
         return out

@@ -68,7 +68,7 @@ class PickInOrderThenRestore(Task):
         # The original spawns the object at half its nominal height in a container or frame, at twice it over a bowl
         # or pallet; its first observation shows it there (`WorldObject.shown_bottom`).
         origin = obj_size[2] * (2.0 if base_shape.name in ("bowl", "pallet") else 0.5)
-        self.obj.shown_bottom = float(origin - obj_size[2] / 2 + shape.spawn_lift(obj_size))
+        self.obj.shown_bottom = shape.placed_bottom(obj_size, float(origin))
         self.prompt = (
             "Put {dragged_obj} into {base_obj_1} then {base_obj_2}. Finally restore it into its original container."
         )
