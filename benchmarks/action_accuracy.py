@@ -1,13 +1,16 @@
 """Per-task, per-action-dimension accuracy of a checkpoint on a dataset split (teacher-forced).
 
     python benchmarks/action_accuracy.py CHECKPOINT DATASET [--split val] [--max 150] [--tasks T16,T17]
+                                         [--by-step] [--objective inverse_dynamics]
 
 Success rates say *that* a policy fails; this says *where*: for each task and each action dimension (pick x, y;
 place x, y; place rotation z, w) the share of demonstration steps whose argmax bin is exact, within 2 and within 5
 bins. It is how the object-encoder position problem (docs/results.md) was found: pick x stuck at chance while
 place x, which can copy the teacher-forced pick token, looked fine. Note that exact-bin pick accuracy is capped
 near 14% by the oracle itself (its pick point varies by ~3 cm around the object's centre); within 5 bins is the
-column that tracks success."""
+column that tracks success. `--objective inverse_dynamics` scores the pretraining task instead: every trajectory
+rewritten as training's inverse-dynamics stage sees it (`inverse_dynamics_sample`: its own observations as the
+prompt's frames), which is how a pretrained checkpoint is read before any fine-tuning."""
 
 from __future__ import annotations
 
@@ -26,6 +29,7 @@ from benchmarks.common import add_checkpoint, add_tasks, task_names
 from midas.data.reader import TrajectoryDataset
 from midas.policy import ActionTokenizer, Policy, PromptTokenizer
 from midas.policy.collate import collate
+from midas.train.objectives import inverse_dynamics_sample
 
 TOLERANCES = (0, 2, 5)
 
@@ -39,6 +43,7 @@ def accuracy(
     tasks: list[str] | None = None,
     by_step: bool = False,
     batch: int = 16,
+    objective: str = "imitation",
 ) -> dict[str, np.ndarray]:
     """task -> array (len(TOLERANCES) + 1, D): row 0 the step count, then the hit counts per tolerance. by_step:
     keys "task step k" instead, because a multi-step task can fail at one step only (T17's first container).
@@ -61,6 +66,8 @@ def accuracy(
     with torch.no_grad():
         for idx in batches:
             samples = [data[i] for i in idx]
+            if objective == "inverse_dynamics":
+                samples = [inverse_dynamics_sample(s) for s in samples]
             b = collate(samples, actions, prompts, policy.config.max_prompt_tokens)
             out = policy(b)
             logits = out.logits
@@ -94,6 +101,12 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--max", type=int, default=150, help="trajectories to read (evenly spaced)")
     add_tasks(ap, None, "comma list (names or T-numbers); default: every task")
     ap.add_argument("--by-step", action="store_true", help="one table per task and step index")
+    ap.add_argument(
+        "--objective",
+        choices=["imitation", "inverse_dynamics"],
+        default="imitation",
+        help="the task's own prompt, or the pretraining rewrite (the trajectory's observations as the prompt)",
+    )
     return ap
 
 
@@ -104,7 +117,9 @@ def main() -> None:
     policy = Policy.from_pretrained(args.checkpoint)
     names = [d.name for d in policy.dims]
     for task, c in sorted(
-        accuracy(policy, args.dataset, args.split, args.max, args.val_fraction, tasks, args.by_step).items()
+        accuracy(
+            policy, args.dataset, args.split, args.max, args.val_fraction, tasks, args.by_step, objective=args.objective
+        ).items()
     ):
         if task.endswith(" match"):
             print(f"{task}: {c[0, 1] / c[0, 0]:.0%} of {int(c[0, 0])} prompt objects find their table object")
