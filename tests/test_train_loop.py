@@ -156,15 +156,14 @@ def test_the_sample_cache_changes_no_loss_and_keeps_its_budget(data, tmp_path):
     """Several epochs with decoded samples held in memory train exactly as reading every sample from disk: the
     cache hands out samples that nothing downstream writes into (Modified FT and the pretraining rewrite run
     on them every epoch)."""
-    from midas.data.arena import packed_nbytes
-    from midas.data.reader import TrajectoryDataset
+    from midas.data.reader import TrajectoryDataset, sample_nbytes
 
     kw = dict(pretrain_steps=8, finetune_steps=8, finetune=dict(modified_ft_prob=0.5), log=dict(eval_every=4))
     train(tiny_train_config(data, tmp_path / "disk", **kw))
     train(tiny_train_config(data, tmp_path / "cached", data=dict(cache_gb=1.0), **kw))
     losses = lambda run: [(r["step"], r.get("loss"), r.get("val_loss")) for r in _records(run)]  # noqa: E731
     assert losses(tmp_path / "cached") == losses(tmp_path / "disk")
-    one = packed_nbytes(TrajectoryDataset(data)[0])
+    one = sample_nbytes(TrajectoryDataset(data)[0])
     ds = TrajectoryDataset(data, cache_bytes=int(2.5 * one))
     first = [ds[i] for i in range(len(ds))]
     assert 0 < ds.cached_bytes <= 2.5 * one and len(ds._cache) == 2  # only what fits is kept

@@ -20,7 +20,6 @@ import torch
 from torch.utils.data import Dataset, IterableDataset, Subset, get_worker_info
 
 from midas.contract import ACTION_KEYS
-from midas.data.arena import Arena
 from midas.data.format import ACTION_DIMS, DatasetError, ShardInfo, TrajectoryRecord
 from midas.data.manifest import REPAIR, read_manifest, shard_damage, trajectory_key
 from midas.data.objects import TURN_CLASSES, VIEWS, ObjectView, scene_slots, turn_classes, turn_partner
@@ -246,13 +245,21 @@ def _entries(
     return entries, {s.name: (s.bytes, s.contents_digest()) for s in manifest.shards}
 
 
+def sample_nbytes(sample: Sample) -> int:
+    """Bytes of a sample's arrays: what keeping it in memory costs (strings and small objects aside)."""
+    arrays = [sample.obs_crops, sample.obs_bboxes, sample.obs_mask, *sample.actions.values()]
+    for a in sample.prompt_assets.values():
+        arrays += [a.objects.crops, a.objects.bboxes, a.objects.mask]
+    return sum(x.nbytes for x in arrays)
+
+
 class TrajectoryDataset(Dataset):
     """Random access over the trajectories of a dataset folder, ordered by (seed, task).
 
     tasks: keep only these tasks. split: "train" / "val" keeps one side of the deterministic per-trajectory
     split (`is_val` with val_fraction and split_seed); None keeps all. cache_bytes: keep decoded samples in this
-    process's memory up to that many bytes (first come, first kept; their arrays packed into an `Arena`, outside
-    the heap the training step allocates from), so later epochs skip the HDF5 read and decompression; scene_slots: name each prompt object's table slot, turns: each after-picture's turn (`read_sample`).
+    process's memory up to that many bytes (first come, first kept), so later epochs skip the HDF5 read and
+    decompression; scene_slots: name each prompt object's table slot, turns: each after-picture's turn (`read_sample`).
     A cached sample is returned itself, not a copy, which is safe because the training transforms and collate build
     new arrays rather than write into a sample's."""
 
@@ -273,7 +280,7 @@ class TrajectoryDataset(Dataset):
         self.load_frames, self.scene_slots, self.turns = load_frames, scene_slots, turns
         self.entries, sizes = _entries(self.root, tasks, split, val_fraction, split_seed)
         self._files = _ShardFiles(self.root, sizes)
-        self._arena = Arena(cache_bytes) if cache_bytes > 0 else None
+        self.cache_bytes, self.cached_bytes = cache_bytes, 0
         self._cache: dict[int, Sample] = {}
 
     def __len__(self) -> int:
@@ -281,10 +288,6 @@ class TrajectoryDataset(Dataset):
 
     def record(self, index: int) -> TrajectoryRecord:
         return self.entries[index].record
-
-    @property
-    def cached_bytes(self) -> int:
-        return 0 if self._arena is None else self._arena.used
 
     def __getitem__(self, index: int) -> Sample:
         hit = self._cache.get(index)
@@ -294,10 +297,11 @@ class TrajectoryDataset(Dataset):
         sample = read_sample(
             self._files.get(e.shard), e.shard, e.record.group, self.load_frames, self.scene_slots, self.turns
         )
-        if self._arena is not None:
-            kept = self._arena.keep(sample)
-            if kept is not None:
-                self._cache[index] = sample = kept
+        if self.cached_bytes < self.cache_bytes:
+            size = sample_nbytes(sample)
+            if self.cached_bytes + size <= self.cache_bytes:
+                self._cache[index] = sample
+                self.cached_bytes += size
         return sample
 
     def close(self) -> None:
