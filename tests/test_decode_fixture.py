@@ -13,7 +13,8 @@ letter T, triangle, pentagon and star into the original's body frames (issue 34;
 294803b), and when SCENE_VERSION 6 gave textures the original's windows and layouts (the previous fixture passes
 at d34e50c), and when the release was retrained on SCENE_VERSION 8 (the original's object order and T11 moves; the
 previous weights and fixture are at 6f34333), and when SCENE_VERSION 9 drew the first observation as the original's
-and stood T11's pieces unturned (only T11's episodes changed; the previous fixture passes at c2f7a5c).
+and stood T11's pieces unturned (only T11's episodes changed; the previous fixture passes at c2f7a5c), and when the
+release was retrained on SCENE_VERSION 10 (the previous weights and fixture are at a0b1084).
 `python tests/test_decode_fixture.py --write` rewrites it; do that only on purpose. Episodes run single-env and, the
 evaluator's way, batched in lockstep (a finished env passes None); both must give the recorded bins."""
 

@@ -221,12 +221,14 @@ COMMITTED = Path(__file__).resolve().parents[1] / RELEASE_DIR
 # on purpose: issue 21's camera and lighting (d6bdee7), issue 19's object sizes (SCENE_VERSION 3), and the release
 # trained on SCENE_VERSION 4 (issue 14; the weights before it are at 33e8804), and the release with the matched prompt
 # context (full_midas_pretrain_inject; the weights before it are at 94df6bf), and the release retrained on SCENE_VERSION 8
-# (the weights before it are at 6f34333: only the place rotation's last component moved, 0.2 to 0.08).
+# (the weights before it are at 6f34333: only the place rotation's last component moved, 0.2 to 0.08), and the release
+# retrained on SCENE_VERSION 10 (the weights before it are at a0b1084: the place rotation moved, (-0.96, 0.08) to
+# (-0.12, 0.96)).
 RELEASED_ACTION = {
     "pose0_position": [0.64, 0.1],
     "pose0_rotation": [0.0, 0.0, 0.0, 1.0],
     "pose1_position": [0.49, -0.19],
-    "pose1_rotation": [0.0, 0.0, -0.96, 0.08],
+    "pose1_rotation": [0.0, 0.0, -0.12, 0.96],
 }
 
 
