@@ -623,3 +623,22 @@ def test_a_bad_scale_or_row_is_refused_before_work_starts_naming_the_dotted_key(
         with pytest.raises(ConfigError, match=message) as err:
             verb()
         assert exit_code(err.value) == 2 and "\n" not in str(err.value)
+
+
+def test_rows_on_other_scenes_or_rules_never_share_a_table(tmp_path: Path) -> None:
+    """One section per (SCENE_VERSION, RULES_VERSION), newest first, each with its own level tables."""
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "scale.yaml").write_text(_scale())
+    (tmp_path / "full.yaml").write_text(_scale(store="x", eval={"partition": "all"}))
+    for name, scene, rules in (("old", 4, None), ("new", 10, 3)):
+        doc = _full_results("L1", 1)
+        doc["settings"] = {**doc["settings"], "scene_version": scene, "rules_version": rules}
+        (tmp_path / "configs" / f"{name}.yaml").write_text(yaml.safe_dump({"scale": "full", "paper_row": None}))
+        (tmp_path / "results" / name).mkdir(parents=True)
+        (tmp_path / "results" / name / "results.json").write_text(json.dumps(doc))
+    text = table1_report("full", tmp_path).read_text()
+    new, old = text.split("## SCENE_VERSION 10, RULES_VERSION 3")[1].split(
+        "## SCENE_VERSION 4, rules version not recorded"
+    )
+    assert "### L1 (placement_generalization)" in new and "| new |" in new and "| old |" not in new
+    assert "### L1 (placement_generalization)" in old and "| old |" in old and "| new |" not in old

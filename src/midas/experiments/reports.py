@@ -113,14 +113,38 @@ def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
         f"Tasks: {names}.",
         "",
     ]
-    for level in LEVELS:
-        table = level_table(level, entries)
-        if len(table) > 1:  # a scale evaluated on fewer levels (the sweep: L1) shows only those
-            lines += [f"## {level} ({long.get(level, level)})", "", *markdown_table(table), ""]
+    groups = _by_scene_and_rules(entries)
+    for version, members in groups.items():
+        # Rows measured on other scenes or rules never share a table: their differences would be the revision's.
+        head = "##"
+        if len(groups) > 1:
+            lines += [f"## {version}", ""]
+            head = "###"
+        for level in LEVELS:
+            table = level_table(level, members)
+            if len(table) > 1:  # a scale evaluated on fewer levels (the sweep: L1) shows only those
+                lines += [f"{head} {level} ({long.get(level, level)})", "", *markdown_table(table), ""]
     out = root / f"report_{scale_name}.md"
     out.write_text("\n".join(lines))
     print(out.read_text())
     return out
+
+
+def _by_scene_and_rules(entries: list[tuple]) -> dict[str, list[tuple]]:
+    """Rows grouped by the scene and rules revisions their results name (midas.contract), newest first."""
+
+    def key(entry: tuple) -> tuple[int, int]:
+        settings = entry[1].get("settings", {})
+        return (settings.get("scene_version") or 0, settings.get("rules_version") or 0)
+
+    groups: dict[str, list[tuple]] = {}
+    for entry in sorted(entries, key=key, reverse=True):
+        scene, rules = key(entry)
+        label = (f"SCENE_VERSION {scene}" if scene else "scene version not recorded") + (
+            f", RULES_VERSION {rules}" if rules else ", rules version not recorded"
+        )
+        groups.setdefault(label, []).append(entry)
+    return groups
 
 
 def reports(root: Path = ROOT) -> list[Path]:
