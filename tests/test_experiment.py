@@ -269,18 +269,20 @@ def test_the_full_rows_are_the_papers_three_and_ours_on_the_same_data_and_fine_t
 
 
 @pytest.mark.parametrize(
-    ("row", "switches"),
+    ("row", "switches", "finetune"),
     [
-        ("full_midas_pretrain_inject_turn", {"turn_weight": 0.1, "turn_inject": True}),
-        ("full_midas_pretrain_inject_restore", {"start_inject": True}),
+        ("full_midas_pretrain_inject_turn", {"turn_weight": 0.1, "turn_inject": True}, {}),
+        ("full_midas_pretrain_inject_restore", {"start_inject": True}, {}),
+        ("full_midas_pretrain_inject_idshare", {}, {"inverse_dynamics_prob": 0.25}),
     ],
 )
-def test_each_lever_row_is_the_release_row_plus_its_switches(row, switches) -> None:
+def test_each_lever_row_is_the_release_row_plus_its_switches(row, switches, finetune) -> None:
     """Issue 35's levers are measured beside the released recipe, on its data and stages: only their switches differ."""
     lever, release = train_config(row, REPO_EXPERIMENTS), train_config("full_midas_pretrain_inject", REPO_EXPERIMENTS)
     assert lever.data.path == release.data.path
     assert {s.name: s.steps for s in plan_stages(lever)} == {s.name: s.steps for s in plan_stages(release)}
     assert lever.policy == dataclasses.replace(release.policy, **switches)
+    assert lever.finetune == dataclasses.replace(release.finetune, **finetune)
 
 
 def test_the_papers_other_rows_on_the_full_suite_change_one_thing_each() -> None:

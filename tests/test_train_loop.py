@@ -154,11 +154,16 @@ def test_two_step_pretraining_keeps_only_object_encoder(data, tmp_path):
 
 def test_the_sample_cache_changes_no_loss_and_keeps_its_budget(data, tmp_path):
     """Several epochs with decoded samples held in memory train exactly as reading every sample from disk: the
-    cache hands out samples that nothing downstream writes into (Modified FT and the pretraining rewrite run
-    on them every epoch)."""
+    cache hands out samples that nothing downstream writes into (Modified FT and the pretraining rewrite, in both
+    stages, run on them every epoch)."""
     from midas.data.reader import TrajectoryDataset, sample_nbytes
 
-    kw = dict(pretrain_steps=8, finetune_steps=8, finetune=dict(modified_ft_prob=0.5), log=dict(eval_every=4))
+    kw = dict(
+        pretrain_steps=8,
+        finetune_steps=8,
+        finetune=dict(modified_ft_prob=0.5, inverse_dynamics_prob=0.5),
+        log=dict(eval_every=4),
+    )
     train(tiny_train_config(data, tmp_path / "disk", **kw))
     train(tiny_train_config(data, tmp_path / "cached", data=dict(cache_gb=1.0), **kw))
     losses = lambda run: [(r["step"], r.get("loss"), r.get("val_loss")) for r in _records(run)]  # noqa: E731

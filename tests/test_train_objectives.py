@@ -88,6 +88,24 @@ def test_transform_validation_mode_is_deterministic_rewrite_only():
     assert v.prompt.startswith("Follow this motion:")
 
 
+def test_finetune_inverse_dynamics_share_rewrites_that_share_of_training_samples_only():
+    from midas.train.stages import plan_stages
+
+    s = _sample()
+    config = TrainConfig.from_dict(apply_overrides({}, ["finetune.inverse_dynamics_prob=0.3"]))
+    finetune = plan_stages(config)[-1]
+    assert finetune.name == "finetune" and finetune.transform.inverse_dynamics_prob == 0.3
+    rewritten = [finetune.transform(s, np.random.default_rng([0, 3, 0, i])).prompt != s.prompt for i in range(400)]
+    assert 0.22 < np.mean(rewritten) < 0.38  # a binomial(400, 0.3) share is within this band at > 99.9%
+    again = [finetune.transform(s, np.random.default_rng([0, 3, 0, i])).prompt != s.prompt for i in range(400)]
+    assert again == rewritten  # the choice is the sample's seeded draw, the same in any worker and after a resume
+    assert all(finetune.transform(s, np.random.default_rng(i), train=False).prompt == s.prompt for i in range(50))
+    default = plan_stages(TrainConfig())[-1].transform
+    assert all(default(s, np.random.default_rng(i)).prompt == s.prompt for i in range(50))
+    with pytest.raises(ValueError, match="finetune.inverse_dynamics_prob"):
+        TrainConfig.from_dict(apply_overrides({}, ["finetune.inverse_dynamics_prob=1.5"]))
+
+
 def test_config_overrides_type_checked_and_unknown_keys_listed():
     data = apply_overrides(
         {"policy": "20M"}, ["policy.variant=vima", "optim.lr=3e-4", "data.exclude_tasks=[twist, follow_order]"]

@@ -129,11 +129,14 @@ class PretrainConfig:
 @dataclass
 class FinetuneConfig:
     """Stage 2: multi-task imitation on the original prompts. `modified_ft_prob`: chance that each *object*
-    placeholder is replaced by its text description (scene placeholders never are). `init`: a checkpoint to
-    start from when pretraining is skipped in this run (`midas finetune --init`)."""
+    placeholder is replaced by its text description (scene placeholders never are). `inverse_dynamics_prob`:
+    chance that a sample is trained on its pretraining rewrite (`Follow this motion:` and its own frames) instead,
+    a lever beyond the paper (issue 35: the fine-tuned release no longer reads the place from the frames). `init`:
+    a checkpoint to start from when pretraining is skipped in this run (`midas finetune --init`)."""
 
     enabled: bool = True
     steps: int = 51580
+    inverse_dynamics_prob: float = 0.0
     modified_ft_prob: float = 0.0
     init: str | None = None
 
@@ -238,6 +241,7 @@ class TrainConfig:
         for key, value in (
             ("pretrain.modified_ft_prob", p.modified_ft_prob),
             ("finetune.modified_ft_prob", f.modified_ft_prob),
+            ("finetune.inverse_dynamics_prob", f.inverse_dynamics_prob),
             ("pretrain.grayscale_prob", p.grayscale_prob),
             ("pretrain.color_jitter", p.color_jitter),
         ):  # > 1 would invert colours

@@ -108,9 +108,12 @@ class SampleTransform:
     """What one stage does to each training sample, in order: objective rewrite, Modified FT, augmentation.
 
     Pretraining rewrites first so the shift reaches the frames of the motion prompt too (they are the
-    trajectory's own observations). Validation uses `train=False`: the rewrite only, no randomness."""
+    trajectory's own observations). `inverse_dynamics_prob` rewrites a training sample with that chance instead of
+    always: fine-tuning that keeps a share of the pretraining task, so reading the place from the frames is not
+    unlearnt. Validation uses `train=False`: the fixed rewrite only, no randomness."""
 
     rewrite_inverse_dynamics: bool
+    inverse_dynamics_prob: float = 0.0
     modified_ft_prob: float = 0.0
     augment: bool = False
     color_jitter: float = 0.0
@@ -122,6 +125,8 @@ class SampleTransform:
             sample = inverse_dynamics_sample(sample)
         if not train:
             return sample
+        if self.inverse_dynamics_prob > 0.0 and rng.random() < self.inverse_dynamics_prob:
+            sample = inverse_dynamics_sample(sample)
         sample = modified_ft(sample, self.modified_ft_prob, rng)
         if self.augment:
             sample = augment_prompt_images(sample, self.color_jitter, self.grayscale_prob, rng)

@@ -43,7 +43,8 @@ def plan_stages(config: TrainConfig) -> list[Stage]:
     f = config.finetune
     if f.enabled:
         init = "previous" if stages else f.init
-        stages.append(Stage("finetune", f.steps, "causal", SampleTransform(False, f.modified_ft_prob), init=init))
+        t = SampleTransform(False, inverse_dynamics_prob=f.inverse_dynamics_prob, modified_ft_prob=f.modified_ft_prob)
+        stages.append(Stage("finetune", f.steps, "causal", t, init=init))
     return stages  # never empty: TrainConfig.validate refuses a config with both stages off
 
 
