@@ -31,3 +31,14 @@ eval:
   episodes_per_task: 100
   workers: 2
   videos_per_task: 1
+# `midas experiment report` draws these beside the tables (the paper's Fig. 8), each from rows of one scene and
+# rules revision: x is the policy's parameters without the prompt LM, or the share of the 26K demonstrations.
+curves:
+  model_size:
+    title: Model size (Fig. 8), MIDAS w/ Pretrain, same data and steps
+    x_label: parameters, millions (prompt LM not counted)
+    rows: {full_midas_pretrain: 2, full_size_4M: 4, full_size_9M: 9}
+  data_size:
+    title: Data size (Fig. 8), MIDAS w/ Pretrain, same steps
+    x_label: share of the 26K demonstrations (%)
+    rows: {full_data_10: 10, full_data_50: 50, full_midas_pretrain: 100}

@@ -644,3 +644,47 @@ def test_rows_on_other_scenes_or_rules_never_share_a_table(tmp_path: Path) -> No
     )
     assert "### L1 (placement_generalization)" in new and "| new |" in new and "| old |" not in new
     assert "### L1 (placement_generalization)" in old and "| old |" in old and "| new |" not in old
+
+
+def test_the_full_report_draws_its_curves_and_the_in_context_table(tmp_path: Path) -> None:
+    """A scale's curves become a table of level means with intervals and a plot, from one revision's rows only;
+    an ICL row gets the in-context table with the paper's per-task line for its row."""
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "scale.yaml").write_text(_scale())
+    curves = {"size": {"title": "Model size", "x_label": "M parameters", "rows": {"small": 2, "big": 9, "huge": 20}}}
+    (tmp_path / "full.yaml").write_text(_scale(store="x", eval={"partition": "all"}, curves=curves))
+    for name, wins, scene, paper_row, partition in (
+        ("small", 1, 10, None, "all"),
+        ("big", 2, 10, None, "all"),
+        ("huge", 2, 4, None, "all"),  # another scene revision: not a point of the SCENE_VERSION 10 curve
+        ("icl_row", 1, 10, "ICL MIDAS", "icl"),
+    ):
+        doc = _full_results(partition, wins)
+        doc["settings"] = {**doc["settings"], "scene_version": scene, "rules_version": 3}
+        (tmp_path / "configs" / f"{name}.yaml").write_text(yaml.safe_dump({"scale": "full", "paper_row": paper_row}))
+        (tmp_path / "results" / name).mkdir(parents=True)
+        (tmp_path / "results" / name / "results.json").write_text(json.dumps(doc))
+    text = table1_report("full", tmp_path).read_text()
+    new, old = text.split("## SCENE_VERSION 10, RULES_VERSION 3")[1].split("## SCENE_VERSION 4, RULES_VERSION 3")
+    assert "| 2 | small | 50.0 [" in new and "| 9 | big | 100.0 [" in new and "| huge |" not in new
+    assert "Not measured yet: huge." in new and "![Model size](report_full_size_scene10_rules3.png)" in new
+    png = tmp_path / "report_full_size_scene10_rules3.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "| 20 | huge |" in old and "report_full_size_scene4" not in old  # one point: a table, no plot
+    assert not (tmp_path / "report_full_size_scene4_rules3.png").exists()
+    icl = new.split("### icl: the in-context suite")[1].split("###")[0]
+    assert "| icl_row | 50 [9, 91] | 50 [9, 91] | 50 [9, 91] | 50.0 |" in icl
+    assert "| paper (reference): ICL MIDAS | 26.5 | 74.0 | 8.0 | 36.2 |" in icl
+
+
+def test_a_curve_naming_no_row_of_its_scale_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "scale.yaml").write_text(_scale())
+    curves = {"size": {"title": "t", "x_label": "x", "rows": {"smal": 2}}}
+    (tmp_path / "full.yaml").write_text(_scale(store="x", curves=curves))
+    (tmp_path / "configs" / "small.yaml").write_text(yaml.safe_dump({"scale": "full"}))
+    with pytest.raises(ConfigError, match=r"curves.size names 'smal', not a row of"):
+        table1_report("full", tmp_path)
+    (tmp_path / "full.yaml").write_text(_scale(store="x", curves={"size": {"title": "t", "x_label": "x", "rows": 2}}))
+    with pytest.raises(ConfigError, match=r"curves.size.rows: expected a mapping"):
+        table1_report("full", tmp_path)

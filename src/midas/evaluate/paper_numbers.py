@@ -47,6 +47,16 @@ PAPER_ROW_MEANS: dict[str, dict[str, float]] = {
     "ICL VIMA": {"new": 0.1},
 }  # fmt: skip
 
+# Per-task rates by the `paper_row` names of the experiment configs, where the paper prints a row per task: its main
+# row on every level, and the ICL table's rows (its "Our Method" is the ICL MIDAS row; T9 / T10 / T11).
+PAPER_ROW_TASK_RATES: dict[str, dict[str, dict[int, float]]] = {
+    "MIDAS w/ Pretrain": {g: PAPER_TASK_RATES[g] for g in ("L1", "L2", "L3", "L4")},
+    "ICL MIDAS": {g: PAPER_TASK_RATES[g] for g in ("icl", "new")},
+    "ICL w/o Modified FT": {"icl": {9: 10.0, 10: 43.5, 11: 16.5}},
+    "ICL pretrain only": {"icl": {9: 8.0, 10: 2.0, 11: 15.5}},
+    "ICL w/o Pretrain": {"icl": {9: 1.5, 10: 0.5, 11: 0.0}},
+}
+
 PAPER_SOURCES: dict[str, str] = {
     "L1": "Table L1 (appendix), MIDAS w/ Pretrain, 92M",
     "L2": "Table L2 (appendix), MIDAS w/ Pretrain, 92M",

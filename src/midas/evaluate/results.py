@@ -21,8 +21,8 @@ from pathlib import Path
 from midas.evaluate.paper_numbers import (
     PAPER_LABEL,
     PAPER_ROW_MEANS,
+    PAPER_ROW_TASK_RATES,
     PAPER_SOURCES,
-    PAPER_TASK_RATES,
     paper_mean,
     paper_rate,
 )
@@ -33,7 +33,6 @@ SCHEMA = "midas-eval-results/1"
 CRASHED = "worker crashed"  # the outcome of an episode lost to a crashed worker (see workers.py)
 RERUN_HINT = "rerun the same command with the same --out to run them again"
 MAX_REASONS = 5  # distinct error reasons kept per cell; the episode rows keep every one
-PER_TASK_PAPER_ROW = "MIDAS w/ Pretrain"  # the row PAPER_TASK_RATES transcribes; the others have level means only
 
 
 def _pct(x: float) -> float:
@@ -184,9 +183,10 @@ def lost_text(results: dict) -> str:
 
 
 def level_table(level: str, entries: Sequence[tuple[str, dict, str | None]]) -> list[list[str]]:
-    """One level of the paper's Table 1, widened to every task: a header row ("policy", "T1", ..., "mean"), then per
-    (label, results, paper row name) entry with any cell in this level its row, followed by the paper's line for
-    that method as a labelled reference (per task for the w/ Pretrain row, the level mean alone for the others).
+    """One level of the paper's Table 1 (or one suite's group: icl, new), widened to every task: a header row
+    ("policy", "T1", ..., "mean"), then per (label, results, paper row name) entry with any cell in this group its
+    row, followed by the paper's line for that method as a labelled reference (per task where the paper prints the
+    row per task, `PAPER_ROW_TASK_RATES`; the group mean alone otherwise).
     Columns are the level's tasks that any entry measured, so a task one run lacks and another has shows as "-"
     rather than vanishing, and a scale trained on a few tasks (the sweep's four) gets no columns of "-" only; a mean
     over fewer tasks than the level has says how many."""
@@ -200,11 +200,12 @@ def level_table(level: str, entries: Sequence[tuple[str, dict, str | None]]) -> 
             continue
         summary = next(g for g in results["groups"] if g["group"] == level)
         mean = _fmt(summary["mean_success_pct"])
-        if summary["tasks_evaluated"] < len(LEVEL_TASKS[level]):
-            mean += f" ({summary['tasks_evaluated']}/{len(LEVEL_TASKS[level])} tasks)"
+        total = len(LEVEL_TASKS[level]) if level in LEVEL_TASKS else summary["tasks_planned"]  # a suite: its own
+        if summary["tasks_evaluated"] < total:
+            mean += f" ({summary['tasks_evaluated']}/{total} tasks)"
         table.append([label, *(_cell_text(cells[n], 0) if n in cells else "-" for n in numbers), mean])
         if paper_row is not None:
-            rates = PAPER_TASK_RATES.get(level, {}) if paper_row == PER_TASK_PAPER_ROW else {}
+            rates = PAPER_ROW_TASK_RATES.get(paper_row, {}).get(level, {})
             table.append(
                 [
                     f"paper (reference): {paper_row}",

@@ -78,11 +78,21 @@ class EvalSection:
 
 
 @dataclass(frozen=True)
+class Curve:
+    """A scale's `curves.NAME`: rows that vary one quantity (model size, data size), each at its `x`, drawn by
+    `experiment report` as success per level against x (the paper's Fig. 8)."""
+
+    title: str
+    x_label: str
+    rows: dict[str, float]
+
+
+@dataclass(frozen=True)
 class Scale:
     """`experiments/NAME.yaml`: what every row of the scale shares. `train` is a training config's mapping,
     checked as one when a row's config is built (`build_train_config`, which every verb reaches before work
     starts); `store` moves the data and run folders out of the work tree; `executor`/`ray_address` say where
-    generation and evaluation run."""
+    generation and evaluation run; `curves` name the rows its report draws as curves."""
 
     data: DataSection
     train: Any
@@ -90,6 +100,7 @@ class Scale:
     store: str | None = None
     executor: str | None = None
     ray_address: str | None = None
+    curves: dict[str, Curve] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

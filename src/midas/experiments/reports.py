@@ -1,12 +1,30 @@
 """`experiment report`: finished rows side by side, as markdown beside the paper's numbers as labelled references.
 The default scale's rows go to report.md (one table per result group: rows of different suites are not
-comparable); every other scale with finished rows gets report_<scale>.md in the paper's Table 1 layout."""
+comparable); every other scale with finished rows gets report_<scale>.md in the paper's layouts: Table 1 per
+level, the in-context table, and the scale's curves (model and data size) as plots beside it."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
-from midas.experiments.catalog import DEFAULT_SCALE, ROOT, experiment_names, load_experiment, load_scale, scale_names
+from midas.errors import ConfigError
+from midas.experiments.catalog import (
+    DEFAULT_SCALE,
+    ROOT,
+    Curve,
+    Scale,
+    experiment_names,
+    load_experiment,
+    load_scale,
+    scale_names,
+)
+
+# The suites' result groups a Table 1 report shows after the levels, with what each table is.
+SUITE_TITLES = {
+    "icl": "the in-context suite (T9, T10, T11 with edited prompts; twist and follow_order held out of training)",
+    "new": "the four new tasks (T18-T21, with in-context examples in their prompts)",
+}
 
 
 def report(root: Path = ROOT) -> Path:
@@ -72,18 +90,17 @@ def report(root: Path = ROOT) -> Path:
 def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
     """A full-suite scale's finished rows in the paper's Table 1 layout, in `report_<scale>.md` (not report.md,
     whose header states the CPU scale and whose rows would look comparable to these): one table per level with
-    every task of the level and the level mean, each row followed by the paper's line for the same method.
-    None when no row of the scale has results."""
+    every task of the level and the level mean, each row followed by the paper's line for the same method; then
+    the suites' tables (in-context, new tasks) and the scale's curves. None when no row of the scale has results."""
     from midas.bench.partitions import LONG_NAMES
     from midas.bench.tasks import TASK_NUMBERS
-    from midas.evaluate.results import (
-        PER_TASK_PAPER_ROW,
-        level_table,
-        markdown_table,
-    )
+    from midas.evaluate.paper_numbers import PAPER_ROW_TASK_RATES
+    from midas.evaluate.results import level_table, markdown_table
     from midas.evaluate.results_file import read_results
     from midas.evaluate.suites import LEVELS
 
+    scale = load_scale(scale_name, root)
+    check_curves(scale_name, scale, root)
     entries = []
     for name in experiment_names(root):
         path = root / "results" / name / "results.json"
@@ -92,7 +109,6 @@ def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
             entries.append((name, read_results(path).document, row.paper_row))
     if not entries:
         return None
-    scale = load_scale(scale_name, root)
     long = {v: k for k, v in LONG_NAMES.items()}
     names = ", ".join(f"T{n} {t}" for t, n in sorted(TASK_NUMBERS.items(), key=lambda kv: kv[1]))
     e = scale.eval
@@ -102,8 +118,9 @@ def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
         f"evaluated on {where}, {e.episodes_per_task} episodes per task-level. "
         "Success % with 95% Wilson intervals; mean = mean over the level's tasks. The `paper (reference)` line "
         "under a row is the paper's figure for the same method (original VIMA-Bench, 650K demonstrations, "
-        f"92M policy; per task for {PER_TASK_PAPER_ROW} only, the level mean for the others), not a result "
-        "of this project."
+        f"92M policy; per task where the paper prints the row per task ({', '.join(PAPER_ROW_TASK_RATES)}), the "
+        "level mean for the others), not a result of this project. Rows on other scene or rules revisions never "
+        "share a table or a curve."
     )
     lines = [
         f"# Experiments at the `{scale_name}` scale, in the paper's Table 1 layout",
@@ -124,10 +141,108 @@ def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
             table = level_table(level, members)
             if len(table) > 1:  # a scale evaluated on fewer levels (the sweep: L1) shows only those
                 lines += [f"{head} {level} ({long.get(level, level)})", "", *markdown_table(table), ""]
+        for group, title in SUITE_TITLES.items():
+            table = level_table(group, members)
+            if len(table) > 1:
+                lines += [f"{head} {group}: {title}", "", *markdown_table(table), ""]
+        for curve_name, curve in scale.curves.items():
+            png = root / f"report_{scale_name}_{curve_name}_{_slug(version)}.png"
+            lines += _curve_lines(curve, members, png, head)
     out = root / f"report_{scale_name}.md"
     out.write_text("\n".join(lines))
     print(out.read_text())
     return out
+
+
+def check_curves(scale_name: str, scale: Scale, root: Path = ROOT) -> None:
+    """Every row a curve names is a row of this scale: a misspelt name would silently drop a point."""
+    names = set(experiment_names(root))
+    for curve_name, curve in scale.curves.items():
+        for row in curve.rows:
+            if row not in names:
+                raise ConfigError(f"{root / scale_name}.yaml: curves.{curve_name} names {row!r}, not a row of {root}")
+            if load_experiment(row, root)[1].scale != scale_name:
+                raise ConfigError(
+                    f"{root / scale_name}.yaml: curves.{curve_name} names {row!r}, a row of another scale"
+                )
+
+
+def _slug(version: str) -> str:
+    """'SCENE_VERSION 10, RULES_VERSION 3' -> 'scene10_rules3': a file name per scene and rules revision."""
+    scene, rules = (re.search(r"(\d+)", part) for part in version.split(","))
+    return f"scene{scene.group(1) if scene else 'x'}_rules{rules.group(1) if rules else 'x'}"
+
+
+def _curve_lines(curve: Curve, members: list[tuple], png: Path, head: str) -> list[str]:
+    """A curve's section: its points' level means with 95% intervals as a table and, with two points or more,
+    the plot `png` beside it; nothing when none of its rows is among `members`, the rows of one scene and rules
+    revision, so points of two revisions never share a curve."""
+    from midas.evaluate.results import markdown_table
+    from midas.evaluate.stats import wilson_interval
+
+    docs = {name: doc for name, doc, _ in members}
+    points = sorted((x, row) for row, x in curve.rows.items() if row in docs)
+    missing = [row for row in curve.rows if row not in docs]
+    if not points:
+        return []  # a revision none of its rows was measured on gets no section
+    lines = [f"{head} {curve.title}", ""]
+    levels = [g["group"] for g in docs[points[0][1]]["groups"] if g["group"] in ("L1", "L2", "L3", "L4")]
+    means: dict[str, list[tuple[float, float, float] | None]] = {level: [] for level in levels}
+    table = [[curve.x_label, "row", *levels]]
+    for x, row in points:
+        groups = {g["group"]: g for g in docs[row]["groups"]}
+        cells = []
+        for level in levels:
+            g = groups.get(level)
+            if g is None or not g["episodes"]:
+                means[level].append(None)
+                cells.append("-")
+                continue
+            lo, hi = wilson_interval(g["successes"], g["episodes"])
+            means[level].append((g["mean_success_pct"], 100 * lo, 100 * hi))
+            cells.append(f"{g['mean_success_pct']:.1f} [{100 * lo:.1f}, {100 * hi:.1f}]")
+        table.append([f"{x:g}", row, *cells])
+    lines += markdown_table(table)
+    if missing:
+        lines += ["", f"Not measured yet: {', '.join(missing)}."]
+    if len(points) >= 2:
+        _draw_curve(curve, [x for x, _ in points], means, png)
+        lines += ["", f"![{curve.title}]({png.name})"]
+    return lines + [""]
+
+
+def _draw_curve(curve: Curve, xs: list[float], means: dict[str, list], png: Path) -> None:
+    """Level means against x with their 95% intervals, one line per level (log x when x spans 4x or more, as
+    the paper's 2M-92M sizes do)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    log = max(xs) >= 4 * min(xs) > 0
+    for i, (level, values) in enumerate(means.items()):
+        pts = [(x, v) for x, v in zip(xs, values) if v is not None]
+        if not pts:
+            continue
+        # Each level a little aside (2% of the axis per level), so equal means and their intervals stay visible.
+        shift = 0.02 * (i - (len(means) - 1) / 2)
+        px = [x * (1 + shift) if log else x + shift * (max(xs) - min(xs)) for x, _ in pts]
+        ys, los, his = zip(*(v for _, v in pts))
+        err = [[y - lo for y, lo in zip(ys, los)], [hi - y for y, hi in zip(ys, his)]]
+        ax.errorbar(px, ys, yerr=err, marker="o", capsize=3, label=level)
+    if log:
+        ax.set_xscale("log")
+    ax.set_xticks(xs, [f"{x:g}" for x in xs])
+    ax.minorticks_off()
+    ax.set_ylim(0, 102)
+    ax.set_xlabel(curve.x_label)
+    ax.set_ylabel("mean success over the level's tasks (%)")
+    ax.set_title(f"{curve.title}\n95% Wilson intervals over each level's episodes", fontsize=10, loc="left")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    fig.savefig(png, dpi=110, bbox_inches="tight", metadata={"Software": None})
+    plt.close(fig)
 
 
 def _by_scene_and_rules(entries: list[tuple]) -> dict[str, list[tuple]]:
