@@ -4,10 +4,12 @@ start.
 Why: the memory tasks are where the full-suite policy fails (docs/results.md), but a failed episode does not say
 whether the policy forgot something or never got the first step right. This script runs a checkpoint on the
 evaluation seeds and, after every step, names the role ("dragged", "neighbor", "distractor", ...) of the movable
-object that moved most (over 1 cm; "nothing" when none did), and how the step ended the episode (success,
-task failure, step limit, ...; "-" when it went on).
+object that moved most (over 1 cm; "nothing" when none did; a distractor of the dragged object's shape, T6/T8's
+adjective twin, is named apart), and how the step ended the episode (success, task failure, step limit, ...; "-"
+when it went on).
 
     python benchmarks/pick_roles.py checkpoints/midas-2M-full --tasks T16,T17 --level L1 --episodes-per-task 60
+    python benchmarks/pick_roles.py checkpoints/midas-2M-full --tasks T8 --level L4 --episodes-per-task 100
 """
 
 from __future__ import annotations
@@ -33,11 +35,25 @@ def movable_xy(world) -> dict[int, np.ndarray]:
     return {body: world.xy(body).copy() for body, obj in world.objects.items() if not obj.fixed}
 
 
+TWIN = "distractor of the dragged's shape"
+
+
+def role_of(world, body: int) -> str:
+    """The object's role, with a distractor of a dragged object's shape named apart (TWIN): on T6/T8 that is the
+    adjective's confusion twin, so a pick of it is the adjective misread, a pick of another distractor the noun."""
+    obj = world.objects[body]
+    dragged = {o.shape.name for o in world.objects.values() if o.role == "dragged"}
+    if obj.role == "distractor" and obj.shape.name in dragged:
+        return TWIN
+    return obj.role or "?"
+
+
 def moved_role(world, before: dict[int, np.ndarray]) -> str:
-    """The role of the movable object displaced most since `before` (body -> xy), or "nothing" under MOVED_M."""
+    """The role (`role_of`) of the movable object displaced most since `before` (body -> xy), or "nothing" under
+    MOVED_M."""
     shifts = {body: float(np.linalg.norm(world.xy(body) - xy)) for body, xy in before.items()}
     body = max(shifts, key=shifts.get, default=None)
-    return "nothing" if body is None or shifts[body] < MOVED_M else world.objects[body].role or "?"
+    return "nothing" if body is None or shifts[body] < MOVED_M else role_of(world, body)
 
 
 def run(checkpoint: str, task: str, level: str, episodes: int) -> dict[int, collections.Counter]:
