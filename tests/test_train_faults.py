@@ -462,3 +462,21 @@ def test_resume_accepts_cosmetic_changes_and_refuses_real_ones(finished, tmp_pat
     real = _config(data, run, log=dict(eval_every=3))
     with pytest.raises(ConfigError, match=r"differing fields:\n  log\.eval_every: checkpoint 2 vs requested 3\n"):
         train(real, resume=True)
+
+
+def test_a_field_added_since_a_checkpoint_counts_as_its_default(tmp_path):
+    """A run saved before a field existed resumes under code that has it, as long as the field stays at its
+    default (what the older code did); a non-default value is a real change and is refused by name."""
+    config = tiny_train_config("data", tmp_path / "run")
+    saved = config.to_dict()
+    del saved["allocator"], saved["finetune"]["inverse_dynamics_prob"]  # the fields older code did not write
+    (tmp_path / "ckpt").mkdir()
+    (tmp_path / "ckpt" / ckpt.CONFIG_JSON).write_text(json.dumps(saved))
+    ckpt.check_config(tmp_path / "ckpt", config)
+    changed = TrainConfig.from_dict(apply_overrides(config.to_dict(), ["finetune.inverse_dynamics_prob=0.25"]))
+    with pytest.raises(ConfigError, match=r"finetune\.inverse_dynamics_prob: checkpoint 0\.0 vs requested 0\.25"):
+        ckpt.check_config(tmp_path / "ckpt", changed)
+    saved["finetune"]["a_removed_field"] = 1
+    (tmp_path / "ckpt" / ckpt.CONFIG_JSON).write_text(json.dumps(saved))
+    with pytest.raises(ConfigError, match=r"finetune\.a_removed_field: checkpoint 1 vs requested None"):
+        ckpt.check_config(tmp_path / "ckpt", config)

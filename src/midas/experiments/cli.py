@@ -24,8 +24,13 @@ def add_experiment_commands(sub: argparse._SubParsersAction) -> None:
         return experiments_root(a.experiments)
 
     def run(a: argparse.Namespace) -> int:
+        from midas.experiments.catalog import train_config
         from midas.experiments.run import run_experiments
+        from midas.train.memory import JEMALLOC, exec_with_allocator
 
+        # The heap is the process's, chosen at its start: jemalloc if any row asks for it (a restart, before work).
+        if any(train_config(name, root(a)).allocator == JEMALLOC for name in a.names):
+            exec_with_allocator(JEMALLOC)
         run_experiments(a.names, root(a), executor=a.executor, ray_address=a.ray_address)
         return 0
 

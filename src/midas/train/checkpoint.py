@@ -249,8 +249,14 @@ def _read_header(path: Path, name: str) -> None:
 
 def check_config(path: Path, config: TrainConfig) -> None:
     """Refuse to resume from a checkpoint made with another config, naming every differing field; the fields
-    in RESUME_MAY_CHANGE (logging, loader processes, the folder) may differ."""
+    in RESUME_MAY_CHANGE (logging, loader processes, the folder) may differ. A field the saved config lacks (added
+    to TrainConfig since) counts as its default, which is what the code that wrote it did: every new switch
+    defaults to the behaviour before it."""
     saved = _read_json(path, CONFIG_JSON)
+    try:
+        saved = TrainConfig.from_dict(saved).to_dict()
+    except ConfigError:
+        pass  # a field since removed or renamed: compared as saved, so the diff names it
     diff = config_diff(saved, config.to_dict(), ignore=RESUME_MAY_CHANGE)
     if diff:
         raise ConfigError(

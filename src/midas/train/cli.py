@@ -56,6 +56,9 @@ def _run(args: argparse.Namespace, extra: list[str], needs_init: bool = False) -
             "--init CKPT (or finetune.init in the config) is required; `midas train` pretrains first, and "
             "`midas train --override pretrain.enabled=false` fine-tunes from scratch",
         )
+    from midas.train.memory import exec_with_allocator
+
+    exec_with_allocator(config.allocator)  # may restart this command on jemalloc, before any work
     print(f"final checkpoint: {train(config, resume=args.resume)}")
     return 0
 

@@ -37,6 +37,7 @@ from midas.policy.config import PRESETS, PolicyConfig
 
 OBJECTIVES = ("inverse_dynamics", "masked", "imitation")
 PRECISIONS = ("auto", "bf16", "fp32")  # what midas.train.precision resolves
+ALLOCATORS = ("system", "jemalloc")  # the process's heap (midas.train.memory); never what is learned
 BATCH_GROUPINGS = ("task", "none")  # how midas.train.batching cuts an epoch into micro-batches
 PAPER_WARMUP_FRACTION = 7000 / 103160
 # Bounds past which a value is a typo, not a setting: an AdamW step moves each weight by about lr, so lr > 10
@@ -51,6 +52,7 @@ MAX_THREADS = 1024
 # decide which step becomes `best`), `data.path` (the data may differ).
 RESUME_MAY_CHANGE = {
     "out": "the run folder may be moved; a resume continues the folder it is given",
+    "allocator": "the process's heap: the same values on either (tests/test_train_memory.py)",
     "data.workers": "batches and per-sample seeds do not depend on the loader processes",
     "data.validate_checksums": "a check of the shards before the first step",
     "data.cache_gb": "a cached sample is the very sample the disk gives",
@@ -165,6 +167,9 @@ class TrainConfig:
     precision: str = "auto"  # "auto": bf16 where bf16 matmuls are fast (GPU, AMX CPUs), else fp32 (precision.py)
     device: str = "auto"  # "auto" | "cpu" | "cuda"
     threads: int = 2  # torch intra-op threads on CPU
+    # "jemalloc": the `midas train` / `midas experiment run` process restarts itself on jemalloc where the library
+    # is installed (midas.train.memory: the glibc heap slows a long CPU run; values are the same bit for bit)
+    allocator: str = "system"
     data: DataConfig = field(default_factory=DataConfig)
     policy: PolicyConfig = field(default_factory=lambda: dataclasses.replace(PRESETS["2M"]))
     optim: OptimConfig = field(default_factory=OptimConfig)
@@ -186,6 +191,7 @@ class TrainConfig:
 
     def _validate_stages(self) -> None:
         _choice("precision", self.precision, PRECISIONS)
+        _choice("allocator", self.allocator, ALLOCATORS)
         _choice("device", self.device, ("auto", "cpu", "cuda"))
         _choice("pretrain.objective", self.pretrain.objective, OBJECTIVES)
         _choice("data.batch_grouping", self.data.batch_grouping, BATCH_GROUPINGS)

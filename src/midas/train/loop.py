@@ -211,7 +211,8 @@ class Trainer:
                 print(
                     f"midas train: {len(tasks)} tasks, effective batch {o.batch_size} = {self._micro_batch()} "
                     f"per micro-batch x {o.grad_accum} accumulation x {self.dist.world_size} ranks, "
-                    f"device {self.dist.device}, {describe(config.precision, self.precision, self.dist.device)}",
+                    f"device {self.dist.device}, {describe(config.precision, self.precision, self.dist.device)}, "
+                    f"allocator {memory.allocator_in_use()}",
                     file=sys.stderr,
                 )
             held.enter_context(self.stop)
