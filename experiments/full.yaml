@@ -19,6 +19,7 @@ data:
 train:
   seed: 0
   precision: auto  # bf16 on GPUs and AMX CPUs (where the committed rows were trained), fp32 on CPUs without fast bf16
+  allocator: jemalloc  # 1.4x the steps/s over a whole row on 2 cores, same values (docs/training.md); else the system heap
   policy: 2M
   data: {workers: 0, val_fraction: 0.02, batch_grouping: task, cache_gb: 4}  # the 25K decoded samples: ~2 GB
   optim: {batch_size: 16, lr: 3.0e-4, min_lr: 1.0e-6, warmup_fraction: 0.02}
