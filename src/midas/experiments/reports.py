@@ -5,7 +5,6 @@ level, the in-context table, and the scale's curves (model and data size) as plo
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 from midas.errors import ConfigError
@@ -131,11 +130,11 @@ def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
         "",
     ]
     groups = _by_scene_and_rules(entries)
-    for version, members in groups.items():
+    for (scene, rules), members in groups.items():
         # Rows measured on other scenes or rules never share a table: their differences would be the revision's.
         head = "##"
         if len(groups) > 1:
-            lines += [f"## {version}", ""]
+            lines += [f"## {_revision_label(scene, rules)}", ""]
             head = "###"
         for level in LEVELS:
             table = level_table(level, members)
@@ -146,7 +145,7 @@ def table1_report(scale_name: str, root: Path = ROOT) -> Path | None:
             if len(table) > 1:
                 lines += [f"{head} {group}: {title}", "", *markdown_table(table), ""]
         for curve_name, curve in scale.curves.items():
-            png = root / f"report_{scale_name}_{curve_name}_{_slug(version)}.png"
+            png = root / f"report_{scale_name}_{curve_name}_scene{scene or 'x'}_rules{rules or 'x'}.png"
             lines += _curve_lines(curve, members, png, head)
     out = root / f"report_{scale_name}.md"
     out.write_text("\n".join(lines))
@@ -167,18 +166,13 @@ def check_curves(scale_name: str, scale: Scale, root: Path = ROOT) -> None:
                 )
 
 
-def _slug(version: str) -> str:
-    """'SCENE_VERSION 10, RULES_VERSION 3' -> 'scene10_rules3': a file name per scene and rules revision."""
-    scene, rules = (re.search(r"(\d+)", part) for part in version.split(","))
-    return f"scene{scene.group(1) if scene else 'x'}_rules{rules.group(1) if rules else 'x'}"
-
-
 def _curve_lines(curve: Curve, members: list[tuple], png: Path, head: str) -> list[str]:
     """A curve's section: its points' level means with 95% intervals as a table and, with two points or more,
     the plot `png` beside it; nothing when none of its rows is among `members`, the rows of one scene and rules
     revision, so points of two revisions never share a curve."""
     from midas.evaluate.results import markdown_table
     from midas.evaluate.stats import wilson_interval
+    from midas.evaluate.suites import LEVELS
 
     docs = {name: doc for name, doc, _ in members}
     points = sorted((x, row) for row, x in curve.rows.items() if row in docs)
@@ -186,7 +180,7 @@ def _curve_lines(curve: Curve, members: list[tuple], png: Path, head: str) -> li
     if not points:
         return []  # a revision none of its rows was measured on gets no section
     lines = [f"{head} {curve.title}", ""]
-    levels = [g["group"] for g in docs[points[0][1]]["groups"] if g["group"] in ("L1", "L2", "L3", "L4")]
+    levels = [g["group"] for g in docs[points[0][1]]["groups"] if g["group"] in LEVELS]
     means: dict[str, list[tuple[float, float, float] | None]] = {level: [] for level in levels}
     table = [[curve.x_label, "row", *levels]]
     for x, row in points:
@@ -245,21 +239,25 @@ def _draw_curve(curve: Curve, xs: list[float], means: dict[str, list], png: Path
     plt.close(fig)
 
 
-def _by_scene_and_rules(entries: list[tuple]) -> dict[str, list[tuple]]:
-    """Rows grouped by the scene and rules revisions their results name (midas.contract), newest first."""
+def _by_scene_and_rules(entries: list[tuple]) -> dict[tuple[int, int], list[tuple]]:
+    """Rows grouped by the (scene, rules) revisions their results name (midas.contract; 0: not recorded), newest
+    first."""
 
     def key(entry: tuple) -> tuple[int, int]:
         settings = entry[1].get("settings", {})
         return (settings.get("scene_version") or 0, settings.get("rules_version") or 0)
 
-    groups: dict[str, list[tuple]] = {}
+    groups: dict[tuple[int, int], list[tuple]] = {}
     for entry in sorted(entries, key=key, reverse=True):
-        scene, rules = key(entry)
-        label = (f"SCENE_VERSION {scene}" if scene else "scene version not recorded") + (
-            f", RULES_VERSION {rules}" if rules else ", rules version not recorded"
-        )
-        groups.setdefault(label, []).append(entry)
+        groups.setdefault(key(entry), []).append(entry)
     return groups
+
+
+def _revision_label(scene: int, rules: int) -> str:
+    """A section heading: 'SCENE_VERSION 10, RULES_VERSION 3', or which of the two the results do not record."""
+    return (f"SCENE_VERSION {scene}" if scene else "scene version not recorded") + (
+        f", RULES_VERSION {rules}" if rules else ", rules version not recorded"
+    )
 
 
 def reports(root: Path = ROOT) -> list[Path]:
