@@ -241,10 +241,11 @@ def test_every_full_suite_row_fits_the_full_scale(name: str) -> None:
     assert config.out == str(store / "runs" / name)
     assert Path(config.data.path) == data_dir(data_section(scale, exp), store)
     assert scale.data.partition == "train" and scale.eval.episodes_per_task == 100
-    if exp.suite:  # the in-context rows: T9 and T11 held out, measured on their two suites
-        assert tuple(data_section(scale, exp).tasks) == ICL_FULL_TASKS and exp.suite == "icl,new"
+    assert tuple(data_section(scale, exp).tasks) == TRAIN_TASKS
+    if exp.suite:  # the in-context rows: T9 and T11 held out of the store's 13, measured on their two suites
+        assert tuple(t for t in TRAIN_TASKS if t not in config.data.exclude_tasks) == ICL_FULL_TASKS
+        assert exp.suite == "icl,new"
     else:
-        assert tuple(data_section(scale, exp).tasks) == TRAIN_TASKS
         assert (scale.eval.partition, scale.eval.tasks) == ("all", "all")
 
 
@@ -287,7 +288,8 @@ def test_each_lever_row_is_the_release_row_plus_its_switches(row, switches, fine
 
 def test_the_papers_other_rows_on_the_full_suite_change_one_thing_each() -> None:
     """Table 1's remaining rows, the prompt encoder, size and data rows are the paper configuration with the
-    paper's one change each, on the same data and steps; the in-context rows share one 11-task data folder."""
+    paper's one change each, on the same data and steps; the in-context rows read the
+    same store with twist and follow_order held out."""
     base = train_config("full_midas_pretrain", REPO_EXPERIMENTS)
     changed = {
         "full_midas_masked_pretrain": lambda c: c.pretrain.objective == "masked",
@@ -306,7 +308,8 @@ def test_the_papers_other_rows_on_the_full_suite_change_one_thing_each() -> None
     assert sorted(icl) == ["full_icl_midas", "full_icl_no_modified_ft", "full_icl_no_pretrain", "full_icl_pretrain_only",
                            "full_icl_vima"]  # fmt: skip
     configs = {n: train_config(n, REPO_EXPERIMENTS) for n in icl}
-    assert len({c.data.path for c in configs.values()}) == 1 and configs["full_icl_midas"].data.path != base.data.path
+    assert all(c.data.path == base.data.path for c in configs.values())
+    assert all(sorted(c.data.exclude_tasks) == ["follow_order", "twist"] for c in configs.values())
     assert (
         configs["full_icl_midas"].finetune.modified_ft_prob > 0
         and configs["full_icl_no_modified_ft"].finetune.modified_ft_prob == 0
