@@ -21,6 +21,7 @@ from midas.evaluate.results import SCHEMA, build_results
 from midas.evaluate.suites import plan
 from midas.experiments import catalog
 from midas.experiments import run as pipeline
+from midas.experiments.borrow import Borrowed, borrow_plan
 from midas.experiments.catalog import (
     DEFAULT_SCALE,
     ROOT,
@@ -414,6 +415,65 @@ def test_a_run_resumes_from_its_store_and_sums_wall_time_over_sessions(
     run_experiment("row", root)  # a later session: training is finished, only the (resumable) evaluation reruns
     assert calls["train"] == [True] and len(calls["evaluate"]) == 2
     assert json.loads((run / WALL_TIMES).read_text())["sessions"] == 4
+
+
+def test_a_row_that_differs_only_in_fine_tuning_borrows_the_finished_pretraining(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """The second row pretrains nothing: it hard-links the first row's pretraining (made with its config on every
+    field pretraining reads), takes its metrics records, and says so in command.txt with the minutes it took there;
+    a row with another learning rate borrows nothing, and a row with a checkpoint of its own never borrows."""
+    root, store = tmp_path / "experiments", tmp_path / "store"
+    _tiny_root(root, store)
+    for name, overrides in {"row_ft": ["finetune.steps=3"], "row_lr": ["optim.lr=1e-3"]}.items():
+        (root / "configs" / f"{name}.yaml").write_text(yaml.safe_dump({"scale": "tiny", "overrides": overrides}))
+    trained: dict[str, list[str]] = {}
+
+    def fake_train(config, resume: bool) -> str:
+        out = Path(config.out)
+        for stage in plan_stages(config):
+            final = out / stage.name / "final"
+            if not final.is_dir():
+                trained.setdefault(out.name, []).append(stage.name)
+                final.mkdir(parents=True)
+                (final / "model.safetensors").write_bytes(out.name.encode())
+                config.save(final / "train_config.json")
+                with (out / "metrics.jsonl").open("a") as f:
+                    f.write(json.dumps({"stage": stage.name, "step": 2, "loss": 1.0}) + "\n")
+        return str(out / "finetune" / "final")
+
+    def fake_evaluate(policy: str, **kw) -> dict:
+        for name in ("results.json", "results.md", "results.csv"):
+            Path(kw["out"]).mkdir(parents=True, exist_ok=True)
+            (Path(kw["out"]) / name).write_text(name)
+        return {}
+
+    monkeypatch.setattr("midas.data.generate.generate", lambda out, **kw: None)
+    monkeypatch.setattr("midas.train.train", fake_train)
+    monkeypatch.setattr("midas.evaluate.runner.evaluate", fake_evaluate)
+    runs = store / "tiny" / "runs"
+    run_experiment("row", root)
+    (runs / "row" / WALL_TIMES).write_text(json.dumps({"sessions": 1, "seconds": {"pretrain": 600.0}}))
+    assert "pretrain  2 steps at batch 128 (to borrow from row)" in plan_text("row_ft", root)
+    assert "to borrow" not in plan_text("row_lr", root)
+
+    out = run_experiment("row_ft", root)
+    assert trained == {"row": ["pretrain", "finetune"], "row_ft": ["finetune"]}
+    lent = runs / "row_ft" / "pretrain" / "final" / "model.safetensors"
+    assert (
+        lent.read_bytes() == b"row"
+        and lent.stat().st_ino == (runs / "row" / lent.relative_to(runs / "row_ft")).stat().st_ino
+    )
+    stages = [json.loads(ln)["stage"] for ln in (runs / "row_ft" / "metrics.jsonl").read_text().splitlines()]
+    assert stages == ["pretrain", "finetune"]
+    assert "pretrain borrowed from row (not counted, 10.0 min there)" in (out / "command.txt").read_text()
+
+    run_experiment("row_lr", root)
+    assert trained["row_lr"] == ["pretrain", "finetune"]
+    (runs / "row_own" / "pretrain" / "step_00000001").mkdir(parents=True)
+    config = train_config("row_ft", root)
+    assert borrow_plan(runs / "row_own", config) is None
+    assert borrow_plan(runs / "row_ft2", config) == Borrowed(runs / "row_ft", ("pretrain", "finetune"))  # all of it
 
 
 def test_the_stage_clock_charges_the_current_stage_and_saves_while_running(tmp_path: Path) -> None:

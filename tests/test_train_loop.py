@@ -20,7 +20,7 @@ from midas.policy.model import Policy
 from midas.train import TrainConfig, train
 from midas.train.dataset import Collator
 from midas.train.loop import Trainer
-from midas.train.stages import plan_stages
+from midas.train.stages import UNREAD_FIELDS, plan_stages
 
 
 @pytest.fixture(scope="module")
@@ -116,6 +116,35 @@ def test_mismatched_config_and_existing_run_refused(data, tmp_path):
     )
     with pytest.raises(ConfigError, match=r"optim\.lr: checkpoint 0\.003 vs requested 0\.001"):
         train(other, resume=True)
+
+
+def test_a_pretraining_stage_reads_none_of_its_unread_fields(data, tmp_path, capsys):
+    """UNREAD_FIELDS is a promise rows rely on when they borrow a stage (midas.experiments.borrow): change every
+    field it names for `pretrain` and the stage's weights are the same bit for bit; a run then resumes its finished
+    pretraining under another fine-tuning section instead of refusing it."""
+    import torch
+    from safetensors.torch import load_file
+
+    a = tiny_train_config(data, tmp_path / "a", pretrain_steps=3, finetune_steps=2)
+    b = tiny_train_config(
+        data,
+        tmp_path / "b",
+        pretrain=dict(steps=3, two_step=True, two_step_steps=1),
+        finetune=dict(enabled=False, steps=5, modified_ft_prob=0.5, inverse_dynamics_prob=0.5),
+    )
+    assert {"finetune", "pretrain.two_step", "pretrain.two_step_steps"} == UNREAD_FIELDS["pretrain"]
+    train(a)
+    train(b)
+    wa, wb = (load_file(tmp_path / r / "pretrain" / "final" / "model.safetensors") for r in "ab")
+    assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+    capsys.readouterr()
+    then_finetune = tiny_train_config(
+        data, tmp_path / "b", finetune_steps=2, pretrain=dict(steps=3, two_step=True, two_step_steps=1)
+    )
+    train(then_finetune, resume=True)
+    err = capsys.readouterr().err
+    assert "stage pretrain already finished" in err and "stage pretrain2 already finished" in err
+    assert (tmp_path / "b" / "finetune" / "final" / "model.safetensors").is_file()
 
 
 def test_missing_or_corrupted_dataset_is_clear(data, tmp_path):

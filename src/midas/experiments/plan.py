@@ -64,6 +64,7 @@ def plan_text(name: str, root: Path = ROOT) -> str:
     and whether it is already finished, the evaluation episodes, and an estimate from measured rows."""
     from midas.data.manifest import read_manifest
     from midas.evaluate.suites import plan
+    from midas.experiments.borrow import borrow_plan
     from midas.train.stages import plan_stages
 
     exp = resolve(name, root)
@@ -78,8 +79,11 @@ def plan_text(name: str, root: Path = ROOT) -> str:
             f"{d.partition}); {min(have, need)} already in {config.data.path}"
         ),
     ]
+    lent = borrow_plan(run, config)
+    lent_stages = lent.stages if lent is not None else ()
     for st in plan_stages(config):
         done = " (finished)" if stage_done(run, st.name) else ""
+        done = f" (to borrow from {lent.donor.name})" if lent is not None and st.name in lent_stages else done
         lines.append(f"  {st.name:<9s} {st.steps} steps at batch {config.optim.batch_size}{done}")
     partition, tasks = exp.eval_target()
     cells, items = plan(partition, tasks, e.episodes_per_task, 0, 0)
@@ -93,7 +97,7 @@ def plan_text(name: str, root: Path = ROOT) -> str:
     )
     rates = load_rates(root / RATES_FILE)
     if rates is not None:
-        done = {st.name for st in plan_stages(config) if stage_done(run, st.name)}
+        done = {st.name for st in plan_stages(config) if stage_done(run, st.name)} | set(lent_stages)
         recipe = recipe_for(
             config, episodes=max(0, need - have), dataset_episodes=need, gen_workers=d.workers,
             eval_episodes=len(items), eval_workers=e.workers, policy=str(exp.scale.train.get("policy", "2M")),

@@ -15,6 +15,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from midas.experiments.borrow import Borrowed, borrow, borrow_plan
 from midas.experiments.catalog import ROOT, Experiment, executor_of, resolve, store_dir
 from midas.experiments.plan import plan_text, stage_done
 
@@ -71,10 +72,26 @@ class StageClock:
             thread.join()
             charge()
 
+    def borrowed(self, lent: Borrowed) -> None:
+        """Record stages taken over from another row with the minutes they took there, so command.txt says
+        where a stage came from instead of counting it as free."""
+        theirs = json.loads(p.read_text()) if (p := lent.donor / WALL_TIMES).is_file() else {"seconds": {}}
+        with self._lock:
+            for name in lent.stages:
+                self.data.setdefault("borrowed", {})[name] = {
+                    "from": lent.donor.name,
+                    "seconds": theirs["seconds"].get(name),
+                }
+            self._save()
+
     def summary(self) -> str:
         seconds = self.data["seconds"]
         parts = ", ".join(f"{k} {v / 60:.1f}" for k, v in seconds.items())
-        return f"wall time {sum(seconds.values()) / 60:.1f} min in {self.data['sessions']} session(s): {parts} min"
+        text = f"wall time {sum(seconds.values()) / 60:.1f} min in {self.data['sessions']} session(s): {parts} min"
+        for name, b in self.data.get("borrowed", {}).items():
+            there = f", {b['seconds'] / 60:.1f} min there" if b["seconds"] is not None else ""
+            text += f"; {name} borrowed from {b['from']} (not counted{there})"
+        return text
 
 
 def _current_stage(run: Path, stages: list[Stage]) -> str:
@@ -107,6 +124,11 @@ def run_stages(exp: Experiment, engine: tuple[str, str | None], clock: StageCloc
         )
     print(f"  {report}", flush=True)  # new and present episodes, and any shortfall: worth seeing before training
     heading("train", run)
+    lent = borrow_plan(run, config)
+    if lent is not None:
+        borrow(run, lent)
+        clock.borrowed(lent)
+        print(f"  {', '.join(lent.stages)}: borrowed from {lent.donor} (made with this config)", flush=True)
     final = run / stages[-1].name / "final"
     if not stage_done(run, stages[-1].name):
         with clock.timing(lambda: _current_stage(run, stages)):

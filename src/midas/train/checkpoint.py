@@ -26,7 +26,7 @@ import os
 import random
 import re
 import shutil
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -40,7 +40,7 @@ from midas.errors import ConfigError, DamagedError
 from midas.files import SHA256_KEY, SHA256_RECORD, check_sha256, sha256_file
 from midas.policy.config import PolicyConfig
 from midas.policy.model import POLICY_FILES, Policy
-from midas.train.config import RESUME_MAY_CHANGE, TrainConfig, config_diff
+from midas.train.config import TrainConfig, saved_config_diff
 
 STEP_RE = re.compile(r"^step_(\d{8})$")
 FINAL, BEST = "final", "best"
@@ -247,17 +247,11 @@ def _read_header(path: Path, name: str) -> None:
         raise CheckpointError(f"checkpoint {path} is damaged: {name} ({err})") from err
 
 
-def check_config(path: Path, config: TrainConfig) -> None:
+def check_config(path: Path, config: TrainConfig, ignore: Collection[str] = ()) -> None:
     """Refuse to resume from a checkpoint made with another config, naming every differing field; the fields
-    in RESUME_MAY_CHANGE (logging, loader processes, the folder) may differ. A field the saved config lacks (added
-    to TrainConfig since) counts as its default, which is what the code that wrote it did: every new switch
-    defaults to the behaviour before it."""
-    saved = _read_json(path, CONFIG_JSON)
-    try:
-        saved = TrainConfig.from_dict(saved).to_dict()
-    except ConfigError:
-        pass  # a field since removed or renamed: compared as saved, so the diff names it
-    diff = config_diff(saved, config.to_dict(), ignore=RESUME_MAY_CHANGE)
+    in RESUME_MAY_CHANGE (logging, loader processes, the folder) and `ignore` (those the checkpoint's stage never
+    reads: `stages.unread_fields`) may differ."""
+    diff = saved_config_diff(_read_json(path, CONFIG_JSON), config, ignore)
     if diff:
         raise ConfigError(
             f"checkpoint {path} was made with a different config; differing fields:\n  "

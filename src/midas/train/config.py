@@ -444,3 +444,14 @@ def config_diff(a: dict[str, Any], b: dict[str, Any], prefix: str = "", ignore: 
         elif json.dumps(va) != json.dumps(vb):
             out.append(f"{key}: checkpoint {va!r} vs requested {vb!r}")
     return out
+
+
+def saved_config_diff(saved: dict[str, Any], config: TrainConfig, ignore: Collection[str] = ()) -> list[str]:
+    """`config_diff` of a checkpoint's saved train_config.json against `config`, leaving out RESUME_MAY_CHANGE and
+    `ignore`. A field the saved config lacks (added to TrainConfig since) counts as its default, which is what the
+    code that wrote it did: every new switch defaults to the behaviour before it."""
+    try:
+        saved = TrainConfig.from_dict(saved).to_dict()
+    except ConfigError:
+        pass  # a field since removed or renamed: compared as saved, so the diff names it
+    return config_diff(saved, config.to_dict(), ignore={*RESUME_MAY_CHANGE, *ignore})

@@ -43,7 +43,7 @@ from midas.train.config import TrainConfig
 from midas.train.dataset import Collator, StageDataset, check_dataset
 from midas.train.metrics import Logger
 from midas.train.precision import autocast, describe, resolve_precision
-from midas.train.stages import STAGE_IDS, Stage, lr_lambda, plan_stages
+from midas.train.stages import STAGE_IDS, UNREAD_FIELDS, Stage, lr_lambda, plan_stages
 
 
 class StopRequest:
@@ -257,7 +257,7 @@ class Trainer:
                 continue
             for err in damaged if self.dist.is_main else []:
                 print(f"midas train: {err}; resuming from {path.name}", file=sys.stderr)
-            ckpt.check_config(path, self.config)
+            ckpt.check_config(path, self.config, UNREAD_FIELDS[s.name])
             points[s.name] = path
         if not points and self.dist.is_main:
             what = "no checkpoint" if (self.out / "train_config.json").is_file() else "no run (nothing to resume)"

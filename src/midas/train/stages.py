@@ -48,6 +48,18 @@ def plan_stages(config: TrainConfig) -> list[Stage]:
     return stages  # never empty: TrainConfig.validate refuses a config with both stages off
 
 
+# Config fields a stage never reads, by stage: a pretraining stage sees nothing of fine-tuning, and the first one
+# nothing of the second (its schedule is its own steps'). So a checkpoint of it stays valid when they change: a run
+# can resume its pretraining under a changed fine-tuning section, and a row that differs from another only there
+# can take that row's finished pretraining over (`midas.experiments.borrow`). tests/test_train_loop.py checks that
+# a pretraining stage's weights are the same bit for bit when these fields change.
+UNREAD_FIELDS: dict[str, frozenset[str]] = {
+    "pretrain": frozenset({"finetune", "pretrain.two_step", "pretrain.two_step_steps"}),
+    "pretrain2": frozenset({"finetune"}),
+    "finetune": frozenset(),
+}
+
+
 def lr_lambda(steps: int, warmup_fraction: float, lr: float, min_lr: float):
     """Linear warm-up over `warmup_fraction * steps` (step 0 already at lr / warm-up steps), then cosine from `lr`
     towards `min_lr`, which it would reach at step `steps` (one past the last).
