@@ -18,9 +18,8 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from midas.experiments.plan import stage_done
 from midas.train.config import TrainConfig, saved_config_diff
-from midas.train.stages import UNREAD_FIELDS, plan_stages
+from midas.train.stages import UNREAD_FIELDS, plan_stages, stage_done
 
 CONFIG_JSON = "train_config.json"  # what every checkpoint folder holds (midas.train.checkpoint.CONFIG_JSON)
 METRICS = "metrics.jsonl"

@@ -7,6 +7,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from midas.experiments.borrow import borrow_plan
 from midas.experiments.catalog import (
     DEFAULT_SCALE,
     ROOT,
@@ -18,11 +19,7 @@ from midas.experiments.catalog import (
     train_config,
 )
 from midas.pipeline_rates import RATES_FILE, load_rates, project, recipe_for
-
-
-def stage_done(run: Path, stage: str) -> bool:
-    """A training stage is finished when its final checkpoint's weights are on disk."""
-    return (run / stage / "final" / "model.safetensors").exists()
+from midas.train.stages import stage_done
 
 
 def _timed_minutes(name: str, root: Path) -> float | None:
@@ -64,7 +61,6 @@ def plan_text(name: str, root: Path = ROOT) -> str:
     and whether it is already finished, the evaluation episodes, and an estimate from measured rows."""
     from midas.data.manifest import read_manifest
     from midas.evaluate.suites import plan
-    from midas.experiments.borrow import borrow_plan
     from midas.train.stages import plan_stages
 
     exp = resolve(name, root)

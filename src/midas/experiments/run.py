@@ -17,7 +17,8 @@ from typing import TYPE_CHECKING
 
 from midas.experiments.borrow import Borrowed, borrow, borrow_plan
 from midas.experiments.catalog import ROOT, Experiment, executor_of, resolve, store_dir
-from midas.experiments.plan import plan_text, stage_done
+from midas.experiments.plan import plan_text
+from midas.train.stages import stage_done
 
 if TYPE_CHECKING:
     from midas.train.stages import Stage

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 from midas.train.config import TrainConfig
 from midas.train.objectives import SampleTransform
@@ -58,6 +59,12 @@ UNREAD_FIELDS: dict[str, frozenset[str]] = {
     "pretrain2": frozenset({"finetune"}),
     "finetune": frozenset(),
 }
+
+
+def stage_done(run: Path, stage: str) -> bool:
+    """A run's stage is finished when its final checkpoint's weights are on disk (`midas.train.checkpoint` writes
+    them into a temp folder renamed at the end, so a half-written save never counts)."""
+    return (run / stage / "final" / "model.safetensors").exists()
 
 
 def lr_lambda(steps: int, warmup_fraction: float, lr: float, min_lr: float):
