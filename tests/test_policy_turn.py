@@ -16,6 +16,7 @@ from midas.data.sample import PromptAssetObjects, Sample
 from midas.errors import ConfigError
 from midas.policy import ActionTokenizer, Policy, PolicyRunner, PromptTokenizer
 from midas.policy.collate import collate
+from midas.policy.config import TURN_FEATURES
 from midas.policy.inference import prompt_assets_to_objects
 from midas.policy.synthetic import SyntheticEpisode, synthetic_sample, tiny_config
 
@@ -111,10 +112,12 @@ def test_switches_off_build_nothing_and_ignore_the_pairs():
         tiny_config(turn_weight=-1.0)
 
 
-@pytest.mark.parametrize("variant", ("midas", "vima"))
-def test_turn_inject_starts_as_the_plain_policy(variant):
+@pytest.mark.parametrize("variant,features", [("midas", "match"), ("vima", "match"), ("midas", "own")])
+def test_turn_inject_starts_as_the_plain_policy(variant, features):
     torch.manual_seed(0)
-    policy = Policy(tiny_config(variant=variant, prompt_encoder="none", turn_inject=True, turn_weight=1.0))
+    policy = Policy(
+        tiny_config(variant=variant, prompt_encoder="none", turn_inject=True, turn_weight=1.0, turn_features=features)
+    )
     assert not policy.turn_context.weight.any()
     plain = Policy(tiny_config(variant=variant, prompt_encoder="none"))
     plain.load_weights({k: v for k, v in policy.state_dict().items() if not k.startswith("turn_")})
@@ -209,12 +212,13 @@ def test_decoding_with_turn_inject_equals_the_training_forward():
     assert (torch.cat([lg.flatten() for lg in out.logits]) - plain_logits).abs().max() > 1e-4
 
 
-def test_turn_head_learns_a_synthetic_turn():
+@pytest.mark.parametrize("features", TURN_FEATURES)
+def test_turn_head_learns_a_synthetic_turn(features):
     """On ray pictures turned by one of 12 angles from one of two opposite starts, the head's held-out accuracy goes
     from about chance (1 in 12) to far above it in 100 steps of the turn loss alone (the decoder plays no part in
-    it, so only the prompt is embedded)."""
+    it, so only the prompt is embedded), reading the shared crop ViT's features or its own crop ViT's."""
     torch.manual_seed(0)
-    policy = Policy(tiny_config(prompt_encoder="none", turn_weight=1.0))
+    policy = Policy(tiny_config(prompt_encoder="none", turn_weight=1.0, turn_features=features))
     cfg = policy.config
     opt = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=1e-2)
     pool = [
@@ -239,6 +243,26 @@ def test_turn_head_learns_a_synthetic_turn():
         opt.zero_grad()
     after = accuracy()
     assert before < 0.2 and after > 0.35, (before, after)
+
+
+def test_an_own_turn_vit_leaves_the_shared_object_encoder_to_the_other_losses():
+    """Under turn_features="own" the turn loss trains the turn's own crop ViT and head only: none of its gradient
+    reaches the shared object encoder (whose features serve the actions and the matching), and the head reads the
+    own ViT's features (changing the shared ViT leaves the turn logits as they were)."""
+    torch.manual_seed(0)
+    policy = Policy(tiny_config(prompt_encoder="none", turn_weight=1.0, turn_features="own", match_weight=1.0))
+    batch = _batch([_twist_sample(np.random.default_rng(i))[0] for i in range(4)], policy.config)
+    turn = policy._turn_loss(policy._embed_prompt(batch.prompt, match=False)[2], batch)[0]
+    turn.backward()
+    assert all(p.grad is None or not p.grad.any() for p in policy.object_encoder.parameters())
+    assert all(p.grad is not None and p.grad.any() for p in policy.turn_vit.parameters() if p.requires_grad)
+    with torch.no_grad():
+        before = policy._embed_prompt(batch.prompt, match=False)[2]
+        for p in policy.object_encoder.vit.parameters():
+            p.add_(torch.randn_like(p))
+        assert torch.equal(before, policy._embed_prompt(batch.prompt, match=False)[2])
+    with pytest.raises(ConfigError, match="turn_features"):
+        tiny_config(turn_features="vit")
 
 
 def test_reader_names_twists_angle_from_the_stored_trajectory_only_when_asked(tmp_path, capsys, monkeypatch):

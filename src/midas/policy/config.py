@@ -22,6 +22,7 @@ PROMPT_ENCODERS = ("minilm", "t5", "none")
 LM_FREEZE = ("frozen", "trainable", "last_k")
 OBJECT_ACTIVATIONS = ("relu", "gelu")  # midas.policy.object_encoder.ACTIVATIONS builds them
 MATCH_FEATURES = ("vit", "fusion")  # in the order midas.policy.object_encoder.ObjectEncoder.encode returns them
+TURN_FEATURES = ("match", "own")  # what the turn head reads: the matching features, or a crop ViT of its own
 
 # Which variants read the prompt through cross-attention (encoder-decoder) rather than as a sequence prefix,
 # and which decode one token per action dimension (MIDAS) rather than one independent head per dimension.
@@ -85,6 +86,11 @@ class PolicyConfig:
     # Add to each after-picture's prompt tokens the turn the head reads off the prompt's pairs (model.py,
     # `Policy._turn_context`), zero-initialised: the decoder then reads the angle off one token. Off by default.
     turn_inject: bool = False
+    # What the turn head reads: "match" (the matching features, `match_features`, of the shared crop ViT) or "own" (a
+    # fresh crop ViT of the same size that only the turn loss trains, on the prompt's object crops). Why "own": the
+    # shared ViT serves the actions and the matching loss, which asks one object's pictures to look alike whatever
+    # its pose, while the turn is exactly the pose; a fresh ViT trained on the turn alone names it (twist_probe).
+    turn_features: str = "match"
     # Add to each object's token, at every step, a zero-initialised linear map of the same object's token in the
     # episode's first observation (start_context.py says why): T5's restore steps return objects to places only that
     # observation shows. The object's identity is its slot, the same at every step. Off by default.
@@ -103,6 +109,7 @@ class PolicyConfig:
         _check_choice("lm_freeze", self.lm_freeze, LM_FREEZE)
         _check_choice("object_activation", self.object_activation, OBJECT_ACTIVATIONS)
         _check_choice("match_features", self.match_features, MATCH_FEATURES)
+        _check_choice("turn_features", self.turn_features, TURN_FEATURES)
         _check("action_dims", self.action_dims in (6, 12), "6 or 12", self.action_dims)
         _check("bbox_fourier", self.bbox_fourier >= 0, ">= 0", self.bbox_fourier)
         _check("match_weight", self.match_weight >= 0, ">= 0", self.match_weight)

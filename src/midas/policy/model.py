@@ -43,7 +43,7 @@ from midas.files import POLICY_FILES, SKIP_ENV, check_sha256, recorded_sha256, w
 from midas.policy.actions import DIMS_6, DIMS_12
 from midas.policy.collate import Batch, ObservationInputs, PromptInputs
 from midas.policy.config import MATCH_FEATURES, PolicyConfig
-from midas.policy.object_encoder import ObjectEncoder, encode_valid, encode_valid_parts
+from midas.policy.object_encoder import CropViT, ObjectEncoder, encode_valid, encode_valid_crops, encode_valid_parts
 from midas.policy.prompt_encoder import PromptEncoder
 from midas.policy.start_context import StartContext
 
@@ -320,9 +320,12 @@ class Policy(nn.Module):
         self.match_context = nn.Linear(e, e, bias=False) if config.match_inject else None
         # The turn from a before- to an after-picture, read off both pictures' matching features (`_turn_logits`).
         turning = config.turn_weight > 0 or config.turn_inject
+        own = turning and config.turn_features == "own"
+        self.turn_vit = CropViT(config.vit_width, config.vit_layers, config.vit_heads, config.dropout) if own else None
+        turn_width = config.vit_width if own else width
         h = config.head_hidden
         self.turn_head = (
-            nn.Sequential(nn.Linear(2 * width, h), nn.GELU(), nn.Linear(h, TURN_CLASSES)) if turning else None
+            nn.Sequential(nn.Linear(2 * turn_width, h), nn.GELU(), nn.Linear(h, TURN_CLASSES)) if turning else None
         )
         self.turn_context = nn.Linear(TURN_CLASSES, e, bias=False) if config.turn_inject else None
         # Each object's token from the episode's first observation, handed to its later tokens (start_context.py).
@@ -365,21 +368,26 @@ class Policy(nn.Module):
         objects (B, P, width), zeros at words; and, with a turn head, its logits (B, P, TURN_CLASSES), else None."""
         valid = prompt.is_obj & prompt.valid
         turning = self.turn_head is not None
-        obj, features = self._encode_objects(prompt.crops, prompt.bboxes, prompt.views, valid, match or turning)
+        own = self.turn_vit is not None
+        obj, features = self._encode_objects(
+            prompt.crops, prompt.bboxes, prompt.views, valid, match or (turning and not own)
+        )
         tokens = self.prompt_encoder(prompt.ids, obj, prompt.is_obj, prompt.valid)
         pos = (prompt.valid.long().cumsum(1) - 1).clamp(min=0)
         tokens = tokens + self.prompt_pos(pos)
         turn = None
         if turning:
             paired = (prompt.pair >= 0) & prompt.valid & prompt.is_obj  # after-pictures with a before-picture
-            turn = self._turn_logits(features, prompt.pair, paired)
+            seen = encode_valid_crops(self.turn_vit, prompt.crops, valid) if own else features
+            turn = self._turn_logits(seen, prompt.pair, paired)
             if self.turn_context is not None:
                 tokens = tokens + self._turn_context(turn, paired).to(tokens.dtype)
         return tokens, features if match else None, turn
 
     def _turn_logits(self, features: torch.Tensor, pair: torch.Tensor, paired: torch.Tensor) -> torch.Tensor:
         """(B, P, TURN_CLASSES): at each after-picture object token with a before-picture (`PromptInputs.pair`), the
-        turn head's logits of the turn between the two, from both tokens' matching features; zeros elsewhere.
+        turn head's logits of the turn between the two, from both tokens' `features` (the matching features, or the
+        turn's own crop ViT's under `turn_features="own"`); zeros elsewhere.
 
         Why: T9 twist shows its unstated angle only as before/after pictures, and action training left the crop
         features hardly better than random ones at naming it, while a fresh crop ViT trained on the angle alone names

@@ -148,6 +148,13 @@ def encode_valid(
     return _unflatten(encoder(*flat), idx, valid.shape)
 
 
+def encode_valid_crops(vit: CropViT, crops: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """A crop ViT's features (*S, width) of the entries of (*S, 3, 32, 32) where `valid` (*S) is True; zeros
+    elsewhere (boxes and views play no part: the turn head's own ViT reads pictures only)."""
+    idx = valid.reshape(-1).nonzero(as_tuple=True)[0]
+    return _unflatten(vit(crops.reshape(-1, *crops.shape[-3:])[idx]), idx, valid.shape)
+
+
 def encode_valid_parts(
     encoder: ObjectEncoder, crops: torch.Tensor, bboxes: torch.Tensor, views: torch.Tensor, valid: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
