@@ -276,6 +276,7 @@ def test_the_full_rows_are_the_papers_three_and_ours_on_the_same_data_and_fine_t
         ("full_midas_pretrain_inject_turn", {"turn_weight": 0.1, "turn_inject": True}, {}),
         ("full_midas_pretrain_inject_restore", {"start_inject": True}, {}),
         ("full_midas_pretrain_inject_idshare", {}, {"inverse_dynamics_prob": 0.25}),
+        ("full_midas_pretrain_inject_fast", {"lm_input_grad": False}, {}),
     ],
 )
 def test_each_lever_row_is_the_release_row_plus_its_switches(row, switches, finetune) -> None:
