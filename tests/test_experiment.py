@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 from midas.bench.partitions import TRAIN_TASKS
-from midas.contract import EVAL_SEED_BASE
+from midas.contract import EVAL_SEED_BASE, RULES_VERSION, SCENE_VERSION
 from midas.errors import ConfigError
 from midas.evaluate.lockstep import episode_record
 from midas.evaluate.results import SCHEMA, build_results
@@ -160,7 +160,7 @@ def test_the_listing_keeps_its_columns_for_the_longest_name() -> None:
     lines = list_lines(names, REPO_EXPERIMENTS)
     longest = max(names, key=len)
     column = len(longest) + 2
-    assert all(line[column:].split()[0] in ("done", "partial", "not") for line in lines)
+    assert all(line[column:].split()[0] in ("done", "stale", "partial", "not") for line in lines)
     assert all(line.startswith(name + " ") for name, line in zip(names, lines))
 
 
@@ -588,6 +588,14 @@ def test_list_marks_rows_and_run_prints_its_plan_with_an_estimate(tmp_path: Path
         "midas experiment run twice\n# wall time 16.0 min in 1 session(s)\n"
     )
     assert row_status("twice", root) == "done"
+    for scene, rules, status in (
+        (SCENE_VERSION, RULES_VERSION, "done"),
+        (4, None, "stale"),
+        (SCENE_VERSION, 2, "stale"),
+    ):
+        settings = {"scene_version": scene, "rules_version": rules}
+        (root / "results" / "twice" / "results.json").write_text(json.dumps({"settings": settings}))
+        assert row_status("twice", root) == status, (scene, rules)
     assert "estimate  ~8 min from scratch (median of 1 timed rows" in plan_text("row", root)  # 16 min x 4 / 8 steps
 
 

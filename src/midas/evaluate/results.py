@@ -132,6 +132,13 @@ def build_results(cells: Iterable[Cell | dict], rows: Sequence[dict], settings: 
     }
 
 
+def revision(results: dict) -> tuple[int, int]:
+    """The (SCENE_VERSION, RULES_VERSION) a results document was measured on (midas.contract); 0 where it predates
+    the field. Two documents of different revisions are never one comparison."""
+    settings = results.get("settings", {})
+    return (settings.get("scene_version") or 0, settings.get("rules_version") or 0)
+
+
 def load_results(path: str | Path) -> dict:
     """results.json from a run folder (or the file itself), checked for the schema this code reads."""
     p = Path(path)

@@ -4,9 +4,12 @@ done / partial / not run)."""
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
+from midas.contract import RULES_VERSION, SCENE_VERSION
+from midas.evaluate.results import revision
 from midas.experiments.borrow import borrow_plan
 from midas.experiments.catalog import (
     DEFAULT_SCALE,
@@ -104,10 +107,13 @@ def plan_text(name: str, root: Path = ROOT) -> str:
 
 
 def row_status(name: str, root: Path = ROOT) -> str:
-    """ "done" (published results), "partial" (a run folder with something in it, e.g. an interrupted run that
-    `experiment run` resumes) or "not run"."""
-    if (root / "results" / name / "results.json").is_file():
-        return "done"
+    """ "done" (published results of today's scenes and rules), "stale" (published on an older SCENE_VERSION or
+    RULES_VERSION: a table of today's rows cannot hold it, and `experiment run` measures it again), "partial" (a run
+    folder with something in it, e.g. an interrupted run that `experiment run` resumes) or "not run"."""
+    path = root / "results" / name / "results.json"
+    if path.is_file():
+        results = json.loads(path.read_text())
+        return "done" if "settings" not in results or revision(results) == (SCENE_VERSION, RULES_VERSION) else "stale"
     scale, row = load_experiment(name, root)
     run = run_dir(store_dir(row.scale, scale, root), name)
     return "partial" if run.is_dir() and any(run.iterdir()) else "not run"

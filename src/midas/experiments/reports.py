@@ -8,6 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from midas.errors import ConfigError
+from midas.evaluate.results import revision
 from midas.experiments.catalog import (
     DEFAULT_SCALE,
     ROOT,
@@ -244,8 +245,7 @@ def _by_scene_and_rules(entries: list[tuple]) -> dict[tuple[int, int], list[tupl
     first."""
 
     def key(entry: tuple) -> tuple[int, int]:
-        settings = entry[1].get("settings", {})
-        return (settings.get("scene_version") or 0, settings.get("rules_version") or 0)
+        return revision(entry[1])
 
     groups: dict[tuple[int, int], list[tuple]] = {}
     for entry in sorted(entries, key=key, reverse=True):
