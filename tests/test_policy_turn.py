@@ -10,6 +10,7 @@ import pytest
 import torch
 
 import benchmarks.turn_accuracy as turn_accuracy
+from benchmarks.turn_accuracy import with_turn_head
 from midas.contract import ACTION_KEYS
 from midas.data.objects import TURN_CLASSES, TURN_STEP_DEG, ObjectView, extract_objects, turn_classes, turn_partner
 from midas.data.sample import PromptAssetObjects, Sample
@@ -313,3 +314,18 @@ def test_reader_names_twists_angle_from_the_stored_trajectory_only_when_asked(tm
     turn_accuracy.main()
     out = capsys.readouterr().out
     assert "| per paired token (12) | 50% |" in out and "| per prompt, mean logits (2) | 50% |" in out
+
+    # --train gives a headless policy a fresh head (own ViT here) and trains the turn's modules only; --save keeps it.
+    plain = Policy(tiny_config(prompt_encoder="none"))
+    plain.save_pretrained(tmp_path / "plain", include_prompt_lm=False)
+    argv = ["turn_accuracy.py", str(tmp_path / "plain"), str(tmp_path), "--split", "all", "--train", "3"]
+    argv += ["--train-batch", "2", "--features", "own", "--save", str(tmp_path / "turned")]
+    monkeypatch.setattr(sys, "argv", argv)
+    turn_accuracy.main()
+    assert "step 3: turn loss" in capsys.readouterr().out
+    turned = Policy.from_pretrained(tmp_path / "turned")
+    assert turned.config.turn_features == "own" and turned.turn_vit is not None
+    before, after = plain.state_dict(), turned.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)  # every weight but the turn's is the checkpoint's
+    fresh = with_turn_head(plain, "own").state_dict()
+    assert any(not torch.equal(fresh[k], after[k]) for k in after if k.startswith("turn_head."))  # the head learnt
