@@ -288,6 +288,16 @@ def test_each_lever_row_is_the_release_row_plus_its_switches(row, switches, fine
     assert lever.finetune == dataclasses.replace(release.finetune, **finetune)
 
 
+def test_the_seed_row_is_the_release_row_with_another_seed() -> None:
+    """The run-to-run noise row trains the released recipe unchanged but for the seed."""
+    again, release = (
+        train_config("full_midas_pretrain_inject_seed1", REPO_EXPERIMENTS),
+        train_config("full_midas_pretrain_inject", REPO_EXPERIMENTS),
+    )
+    assert again.seed == 1 != release.seed
+    assert dataclasses.replace(again, seed=release.seed, out=release.out) == release
+
+
 def test_the_papers_other_rows_on_the_full_suite_change_one_thing_each() -> None:
     """Table 1's remaining rows, the prompt encoder, size and data rows are the paper configuration with the
     paper's one change each, on the same data and steps; the in-context rows read the
