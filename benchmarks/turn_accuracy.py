@@ -52,11 +52,12 @@ def parser() -> argparse.ArgumentParser:
 
 def with_turn_head(policy: Policy, features: str | None) -> Policy:
     """`policy` itself if it has a turn head (and `features` is unset or its own), else a copy with a fresh head
-    reading `features`, every other weight the checkpoint's."""
+    reading `features`, every other weight the checkpoint's. The copy has `turn_inject` on (its context map zero, so
+    nothing changes until fine-tuning trains it): what `--save` writes is then a fine-tuning init for it as it is."""
     if policy.turn_head is not None and features in (None, policy.config.turn_features):
         return policy
     torch.manual_seed(0)
-    config = dataclasses.replace(policy.config, turn_weight=max(policy.config.turn_weight, 1.0))
+    config = dataclasses.replace(policy.config, turn_weight=max(policy.config.turn_weight, 1.0), turn_inject=True)
     turned = Policy(dataclasses.replace(config, turn_features=features or "match"), load_lm=False)
     result = turned.load_state_dict(
         {k: v for k, v in policy.state_dict().items() if not k.startswith("turn_")}, strict=False

@@ -325,6 +325,7 @@ def test_reader_names_twists_angle_from_the_stored_trajectory_only_when_asked(tm
     assert "step 3: turn loss" in capsys.readouterr().out
     turned = Policy.from_pretrained(tmp_path / "turned")
     assert turned.config.turn_features == "own" and turned.turn_vit is not None
+    assert turned.config.turn_inject and not turned.turn_context.weight.any()  # a fine-tuning init, inert until trained
     before, after = plain.state_dict(), turned.state_dict()
     assert all(torch.equal(before[k], after[k]) for k in before)  # every weight but the turn's is the checkpoint's
     fresh = with_turn_head(plain, "own").state_dict()
