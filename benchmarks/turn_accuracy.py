@@ -25,7 +25,6 @@ from pathlib import Path
 if not __package__:  # run as `python benchmarks/NAME.py`: the checkout's root on the path, for `benchmarks.common`
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-import numpy as np
 import torch
 
 from benchmarks.common import add_checkpoint
@@ -33,6 +32,7 @@ from midas.data.reader import TrajectoryDataset
 from midas.policy import ActionTokenizer, Policy, PromptTokenizer
 from midas.policy.collate import collate
 from midas.policy.config import TURN_FEATURES
+from midas.train.turn_stage import train_turn
 
 
 def parser() -> argparse.ArgumentParser:
@@ -85,27 +85,6 @@ def scores(policy: Policy, data: TrajectoryDataset, batch: int, tokenize: tuple)
     return token_hits / max(tokens, 1), tokens, prompt_hits / max(prompts, 1), prompts
 
 
-def train_turn(policy: Policy, data: TrajectoryDataset, held_out: TrajectoryDataset, args, tokenize: tuple) -> None:
-    """AdamW on the turn modules alone (the head, and the turn's own ViT), turn loss on the prompt only."""
-    own = [p for n, p in policy.named_parameters() if n.startswith(("turn_head.", "turn_vit."))]
-    for p in policy.parameters():
-        p.requires_grad_(False)
-    for p in own:
-        p.requires_grad_(True)
-    opt = torch.optim.AdamW(own, lr=args.lr)
-    rng = np.random.default_rng(0)
-    for step in range(1, args.train + 1):
-        policy.train()
-        b = collate([data[int(i)] for i in rng.integers(0, len(data), args.train_batch)], *tokenize)
-        loss = policy._turn_loss(policy._embed_prompt(b.prompt, match=False)[2], b)[0]
-        loss.backward()
-        opt.step()
-        opt.zero_grad()
-        if step % args.every == 0 or step == args.train:
-            token_acc = scores(policy, held_out, args.batch, tokenize)[0]
-            print(f"step {step}: turn loss {loss.item():.3f}, held-out per-token accuracy {token_acc:.0%}", flush=True)
-
-
 def main() -> None:
     args = parser().parse_args()
     torch.set_num_threads(2)
@@ -117,7 +96,14 @@ def main() -> None:
     data = TrajectoryDataset(args.data, ["twist"], None if args.split == "all" else args.split, turns=True)
     tokenize = ActionTokenizer(action_dims=policy.config.action_dims), PromptTokenizer.from_config(policy.config)
     if args.train:
-        train_turn(policy, TrajectoryDataset(args.data, ["twist"], "train", turns=True), data, args, tokenize)
+
+        def report(step: int, loss: float, _accuracy: float) -> None:
+            if step % args.every == 0 or step == args.train:
+                held_out = scores(policy, data, args.batch, tokenize)[0]
+                print(f"step {step}: turn loss {loss:.3f}, held-out per-token accuracy {held_out:.0%}", flush=True)
+
+        train = TrajectoryDataset(args.data, ["twist"], "train", turns=True)
+        train_turn(policy, train, args.train, args.train_batch, args.lr, seed=0, on_step=report)
         if args.save is not None:
             policy.save_pretrained(args.save, include_prompt_lm=False)
     token_acc, tokens, prompt_acc, prompts = scores(policy, data, args.batch, tokenize)

@@ -288,6 +288,20 @@ def test_each_lever_row_is_the_release_row_plus_its_switches(row, switches, fine
     assert lever.finetune == dataclasses.replace(release.finetune, **finetune)
 
 
+def test_the_turn_stage_row_is_the_release_row_plus_the_stage() -> None:
+    """The T9 lever row: the release's recipe with the turn's own modules, a 2000-step turn stage between its
+    pretraining and fine-tuning, the other stages' steps unchanged."""
+    lever, release = (
+        train_config("full_midas_pretrain_inject_turnstage", REPO_EXPERIMENTS),
+        train_config("full_midas_pretrain_inject", REPO_EXPERIMENTS),
+    )
+    switches = dict(turn_features="own", turn_weight=1.0, turn_inject=True)
+    assert lever.policy == dataclasses.replace(release.policy, **switches) and lever.turn.steps == 2000
+    assert [(s.name, s.steps) for s in plan_stages(lever)] == [("pretrain", 2500), ("turn", 2000), ("finetune", 7500)]
+    assert dataclasses.replace(lever, policy=release.policy, turn=release.turn, out=release.out) == release
+    assert "turn      2000 steps at batch 32" in plan_text("full_midas_pretrain_inject_turnstage", REPO_EXPERIMENTS)
+
+
 def test_the_seed_row_is_the_release_row_with_another_seed() -> None:
     """The run-to-run noise row trains the released recipe unchanged but for the seed."""
     again, release = (

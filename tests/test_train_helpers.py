@@ -11,7 +11,15 @@ from test_data_helpers import synthetic_episode
 from midas.data.manifest import Manifest, write_manifest
 from midas.data.writer import ShardWriter
 from midas.policy.synthetic import tiny_config
-from midas.train.config import DataConfig, FinetuneConfig, LogConfig, OptimConfig, PretrainConfig, TrainConfig
+from midas.train.config import (
+    DataConfig,
+    FinetuneConfig,
+    LogConfig,
+    OptimConfig,
+    PretrainConfig,
+    TrainConfig,
+    TurnStageConfig,
+)
 
 
 def write_tiny_dataset(
@@ -58,6 +66,7 @@ def tiny_train_config(
         optim=OptimConfig(lr=3e-3, min_lr=1e-5, warmup_fraction=0.1, batch_size=4),
         pretrain=PretrainConfig(steps=pretrain_steps, two_step_steps=2),
         finetune=FinetuneConfig(steps=finetune_steps),
+        turn=TurnStageConfig(),
         log=LogConfig(
             log_every=1, eval_every=2, val_batches=1, checkpoint_every=2, keep_last=2, tensorboard=False, progress=False
         ),

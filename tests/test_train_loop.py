@@ -132,7 +132,8 @@ def test_a_pretraining_stage_reads_none_of_its_unread_fields(data, tmp_path, cap
         pretrain=dict(steps=3, two_step=True, two_step_steps=1),
         finetune=dict(enabled=False, steps=5, modified_ft_prob=0.5, inverse_dynamics_prob=0.5),
     )
-    assert {"finetune", "pretrain.two_step", "pretrain.two_step_steps"} == UNREAD_FIELDS["pretrain"]
+    # (the turn stage's fields are exercised in tests/test_train_turn_stage.py, on real twist data)
+    assert {"finetune", "turn", "pretrain.two_step", "pretrain.two_step_steps"} == UNREAD_FIELDS["pretrain"]
     train(a)
     train(b)
     wa, wb = (load_file(tmp_path / r / "pretrain" / "final" / "model.safetensors") for r in "ab")

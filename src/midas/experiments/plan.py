@@ -83,7 +83,8 @@ def plan_text(name: str, root: Path = ROOT) -> str:
     for st in plan_stages(config):
         done = " (finished)" if stage_done(run, st.name) else ""
         done = f" (to borrow from {lent.donor.name})" if lent is not None and st.name in lent_stages else done
-        lines.append(f"  {st.name:<9s} {st.steps} steps at batch {config.optim.batch_size}{done}")
+        batch = config.turn.batch_size if st.name == "turn" else config.optim.batch_size
+        lines.append(f"  {st.name:<9s} {st.steps} steps at batch {batch}{done}")
     partition, tasks = exp.eval_target()
     cells, items = plan(partition, tasks, e.episodes_per_task, 0, 0)
     lines.append(f"  evaluate  {len(items)} episodes ({e.episodes_per_task} x {len(cells)} task-levels, {partition})")

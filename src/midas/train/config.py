@@ -144,6 +144,20 @@ class FinetuneConfig:
 
 
 @dataclass
+class TurnStageConfig:
+    """The turn stage (ours; 0 steps, the default, builds none): between pretraining and fine-tuning, the turn's own
+    crop ViT and head (`policy.turn_features="own"`) trained alone on the twist trajectories' before/after pictures
+    with the turn loss, every other weight frozen, at its own batch and constant LR. Why a stage: the turn is learnt
+    only after a plateau of ~600 steps at batch 32 and LR 1e-3 that no fine-tuning gives it (docs/policy.md, "A turn
+    stage first"). It saves only its final checkpoint: interrupted, it starts again (~13 min at 2000 steps on 2
+    cores)."""
+
+    steps: int = 0
+    batch_size: int = 32
+    lr: float = 1e-3
+
+
+@dataclass
 class LogConfig:
     log_every: int = 10
     eval_every: int = 1000  # validation loss on held-out trajectories
@@ -175,6 +189,7 @@ class TrainConfig:
     optim: OptimConfig = field(default_factory=OptimConfig)
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
     finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
+    turn: TurnStageConfig = field(default_factory=TurnStageConfig)
     log: LogConfig = field(default_factory=LogConfig)
 
     def __post_init__(self) -> None:
@@ -198,6 +213,11 @@ class TrainConfig:
         d, p, f = self.data, self.pretrain, self.finetune
         if not (p.enabled or f.enabled):
             raise ConfigError("pretrain.enabled and finetune.enabled are both false: nothing to train")
+        if self.turn.steps > 0 and (self.policy.turn_features != "own" or not f.enabled):
+            raise ConfigError(
+                "turn.steps > 0 trains the turn's own crop ViT before fine-tuning: it needs "
+                "policy.turn_features=own (and a turn loss or turn_inject) and finetune.enabled=true"
+            )
         if p.enabled and f.enabled and f.init is not None:
             raise ConfigError(
                 "finetune.init is used only when pretraining is off (pretrain.enabled=false, as in "
@@ -221,6 +241,7 @@ class TrainConfig:
         at_least_one += [("pretrain.steps", p.steps)] if p.enabled else []
         at_least_one += [("pretrain.two_step_steps", p.two_step_steps)] if p.enabled and p.two_step else []
         at_least_one += [("finetune.steps", f.steps)] if f.enabled else []
+        at_least_one += [("turn.batch_size", self.turn.batch_size)] if self.turn.steps > 0 else []
         at_least_one += [("data.max_trajectories", d.max_trajectories)] if d.max_trajectories is not None else []
         for key, value in at_least_one:
             _check(key, value, value >= 1, ">= 1")
@@ -236,6 +257,8 @@ class TrainConfig:
     def _validate_rates(self) -> None:
         d, o, p, f = self.data, self.optim, self.pretrain, self.finetune
         _check("optim.lr", o.lr, 0 < o.lr <= MAX_LR, f"> 0 and <= {MAX_LR:g}")
+        _check("turn.lr", self.turn.lr, 0 < self.turn.lr <= MAX_LR, f"> 0 and <= {MAX_LR:g}")
+        _check("turn.steps", self.turn.steps, self.turn.steps >= 0, ">= 0")
         _check("optim.min_lr", o.min_lr, 0 <= o.min_lr <= o.lr, f"in [0, optim.lr={o.lr:g}]")
         _check("optim.weight_decay", o.weight_decay, o.weight_decay >= 0, ">= 0")
         _check("optim.grad_clip", o.grad_clip, o.grad_clip > 0, "> 0 (a very large value turns clipping off)")

@@ -44,6 +44,7 @@ from midas.train.dataset import Collator, StageDataset, check_dataset
 from midas.train.metrics import Logger
 from midas.train.precision import autocast, describe, resolve_precision
 from midas.train.stages import STAGE_IDS, UNREAD_FIELDS, Stage, lr_lambda, plan_stages
+from midas.train.turn_stage import train_turn
 
 
 class StopRequest:
@@ -219,6 +220,9 @@ class Trainer:
             previous: Path | None = None
             for i, stage in enumerate(stages):
                 try:
+                    if stage.name == "turn":
+                        previous = self._run_turn_stage(stage, i, previous, starts.get(stage.name), tasks, logger)
+                        continue
                     previous = self._run_stage(
                         stage, i, previous, starts.get(stage.name), tasks, logger, [s.name for s in stages[:i]]
                     )
@@ -288,6 +292,54 @@ class Trainer:
         run.bar.close()
         self.policy = run.policy
         return run.dir / ckpt.FINAL
+
+    def _run_turn_stage(
+        self,
+        stage: Stage,
+        index: int,
+        previous: Path | None,
+        resume_from: Path | None,
+        tasks: list[str],
+        logger: Logger,
+    ) -> Path:
+        """The turn stage (`midas.train.turn_stage`): the previous stage's policy with its turn modules trained
+        alone on the twist trajectories of the training split; only its final checkpoint is saved, so an
+        interrupted turn stage starts again."""
+        if resume_from is not None and ckpt.read_progress(resume_from).done:
+            if self.dist.is_main:
+                print(f"midas train: stage {stage.name} already finished ({resume_from})", file=sys.stderr)
+            return resume_from
+        if "twist" not in tasks:
+            raise ConfigError("turn.steps > 0 but the training data has no twist trajectories to learn the turn from")
+        config, t, d = self.config, self.config.turn, self.config.data
+        policy = self._build_policy(stage, previous, index).to(self.dist.device)
+        twist = TrajectoryDataset(d.path, ["twist"], "train", val_fraction=d.val_fraction, split_seed=0, turns=True)
+        bar = tqdm(total=stage.steps, desc=stage.name, disable=not (self.dist.is_main and config.log.progress))
+        logger.truncate(set(), stage.name, 0)
+
+        def on_step(step: int, loss: float, accuracy: float) -> None:
+            bar.update(1)
+            if step % config.log.log_every == 0 or step == stage.steps:
+                logger.log(stage.name, step, {"turn_loss": loss, "turn_accuracy": accuracy, "lr": t.lr})
+            if self.stop.signum is not None:  # nothing of the stage is kept: a resume starts it again
+                bar.close()
+                print(
+                    f"midas train: {signal.Signals(self.stop.signum).name} at {stage.name} step {step}/{stage.steps}; "
+                    "the turn stage saves no step checkpoints, --resume starts it again",
+                    file=sys.stderr,
+                    flush=True,
+                )
+                raise SystemExit(128 + self.stop.signum)
+
+        opt = train_turn(policy, twist, stage.steps, t.batch_size, t.lr, config.seed + STAGE_IDS[stage.name], on_step)
+        bar.close()
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda _: 1.0)
+        path = self.out / stage.name / ckpt.FINAL
+        if self.dist.is_main:
+            progress = ckpt.Progress(stage.name, step=stage.steps, done=True)
+            ckpt.save_checkpoint(path, policy, config, opt, sched, progress)
+        distributed.barrier(self.dist)
+        return path
 
     def _open_stage(
         self, stage: Stage, index: int, previous: Path | None, resume_from: Path | None, tasks: list[str]

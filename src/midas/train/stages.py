@@ -12,7 +12,12 @@ from pathlib import Path
 from midas.train.config import TrainConfig
 from midas.train.objectives import SampleTransform
 
-STAGE_IDS = {"pretrain": 1, "pretrain2": 2, "finetune": 3}
+STAGE_IDS = {
+    "pretrain": 1,
+    "pretrain2": 2,
+    "finetune": 3,
+    "turn": 4,
+}  # an id seeds a stage's data order: never renumber
 
 
 @dataclass(frozen=True)
@@ -42,6 +47,9 @@ def plan_stages(config: TrainConfig) -> list[Stage]:
         if p.two_step:
             stages.append(Stage("pretrain2", p.two_step_steps, attn, t, init="object_encoder"))
     f = config.finetune
+    if config.turn.steps > 0:  # the turn's own modules alone, before fine-tuning (midas.train.turn_stage)
+        init = "previous" if stages else f.init
+        stages.append(Stage("turn", config.turn.steps, "causal", SampleTransform(False), init=init))
     if f.enabled:
         init = "previous" if stages else f.init
         t = SampleTransform(False, inverse_dynamics_prob=f.inverse_dynamics_prob, modified_ft_prob=f.modified_ft_prob)
@@ -49,14 +57,16 @@ def plan_stages(config: TrainConfig) -> list[Stage]:
     return stages  # never empty: TrainConfig.validate refuses a config with both stages off
 
 
-# Config fields a stage never reads, by stage: a pretraining stage sees nothing of fine-tuning, and the first one
-# nothing of the second (its schedule is its own steps'). So a checkpoint of it stays valid when they change: a run
-# can resume its pretraining under a changed fine-tuning section, and a row that differs from another only there
-# can take that row's finished pretraining over (`midas.experiments.borrow`). tests/test_train_loop.py checks that
-# a pretraining stage's weights are the same bit for bit when these fields change.
+# Config fields a stage never reads, by stage: a pretraining stage sees nothing of fine-tuning or of the turn stage,
+# the first one nothing of the second (its schedule is its own steps'), the turn stage nothing of fine-tuning. So a
+# checkpoint of it stays valid when they change: a run can resume its pretraining under a changed fine-tuning
+# section, and a row that differs from another only there can take that row's finished pretraining over
+# (`midas.experiments.borrow`). tests/test_train_loop.py checks that a pretraining stage's weights are the same bit
+# for bit when these fields change.
 UNREAD_FIELDS: dict[str, frozenset[str]] = {
-    "pretrain": frozenset({"finetune", "pretrain.two_step", "pretrain.two_step_steps"}),
-    "pretrain2": frozenset({"finetune"}),
+    "pretrain": frozenset({"finetune", "turn", "pretrain.two_step", "pretrain.two_step_steps"}),
+    "pretrain2": frozenset({"finetune", "turn"}),
+    "turn": frozenset({"finetune"}),
     "finetune": frozenset(),
 }
 
