@@ -71,6 +71,7 @@ def test_the_turn_stage_trains_the_turn_modules_alone_between_pretraining_and_fi
     records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     turn = [r for r in records if r["stage"] == "turn"]
     assert [r["step"] for r in turn] == [1, 2, 3] and all(np.isfinite(r["turn_loss"]) for r in turn)
+    assert [r["stage"] for r in records if r["stage"] != "turn"][:1] == ["pretrain"]  # the earlier records kept
     assert (run / "finetune" / "final" / "model.safetensors").is_file()
 
     # Pretraining reads nothing of the turn stage: the same run without it pretrains the same weights.

@@ -219,13 +219,15 @@ class Trainer:
             held.enter_context(self.stop)
             previous: Path | None = None
             for i, stage in enumerate(stages):
+                start = starts.get(stage.name)
+                if start is not None and ckpt.read_progress(start).done:
+                    if self.dist.is_main:
+                        print(f"midas train: stage {stage.name} already finished ({start})", file=sys.stderr)
+                    previous = start
+                    continue
+                run_stage = self._run_turn_stage if stage.name == "turn" else self._run_stage
                 try:
-                    if stage.name == "turn":
-                        previous = self._run_turn_stage(stage, i, previous, starts.get(stage.name), tasks, logger)
-                        continue
-                    previous = self._run_stage(
-                        stage, i, previous, starts.get(stage.name), tasks, logger, [s.name for s in stages[:i]]
-                    )
+                    previous = run_stage(stage, i, previous, start, tasks, logger, [s.name for s in stages[:i]])
                 except torch.cuda.OutOfMemoryError as err:
                     raise EnvironmentFault(
                         f"out of GPU memory in {stage.name} with micro-batches of "
@@ -280,10 +282,6 @@ class Trainer:
     ) -> Path:
         """Open the stage, take optimizer steps until it is done, each followed by its logging, validation and
         checkpointing, and return its final checkpoint."""
-        if resume_from is not None and ckpt.read_progress(resume_from).done:
-            if self.dist.is_main:
-                print(f"midas train: stage {stage.name} already finished ({resume_from})", file=sys.stderr)
-            return resume_from
         run = self._open_stage(stage, index, previous, resume_from, tasks)
         logger.truncate(set(earlier), stage.name, run.progress.step)
         run.model.train()
@@ -301,21 +299,18 @@ class Trainer:
         resume_from: Path | None,
         tasks: list[str],
         logger: Logger,
+        earlier: list[str],
     ) -> Path:
         """The turn stage (`midas.train.turn_stage`): the previous stage's policy with its turn modules trained
         alone on the twist trajectories of the training split; only its final checkpoint is saved, so an
-        interrupted turn stage starts again."""
-        if resume_from is not None and ckpt.read_progress(resume_from).done:
-            if self.dist.is_main:
-                print(f"midas train: stage {stage.name} already finished ({resume_from})", file=sys.stderr)
-            return resume_from
+        interrupted turn stage starts again (`resume_from`, never a finished one here, is not used)."""
         if "twist" not in tasks:
             raise ConfigError("turn.steps > 0 but the training data has no twist trajectories to learn the turn from")
         config, t, d = self.config, self.config.turn, self.config.data
         policy = self._build_policy(stage, previous, index).to(self.dist.device)
         twist = TrajectoryDataset(d.path, ["twist"], "train", val_fraction=d.val_fraction, split_seed=0, turns=True)
         bar = tqdm(total=stage.steps, desc=stage.name, disable=not (self.dist.is_main and config.log.progress))
-        logger.truncate(set(), stage.name, 0)
+        logger.truncate(set(earlier), stage.name, 0)
 
         def on_step(step: int, loss: float, accuracy: float) -> None:
             bar.update(1)
